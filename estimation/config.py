@@ -1,0 +1,78 @@
+"""Filter configuration: a frozen dataclass validated on construction."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from estimation.trips import InputError
+
+MODELS = ("paper", "improved")
+RHO_SOURCES = ("fixed", "entrance", "middle", "exit")
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    """Parameters of the scalar Kalman filter (defaults: the paper's).
+
+    :param rho: the historic market penetration rate (LMP) the filter assumes, in (0, 1].
+    :param model: ``"paper"`` (Aljamal et al. 2020 exactly) or ``"improved"``.
+    :param sample_size: n, probes crossing the stop bar per variable interval.
+    :param interval: ``"variable"`` (the paper's) or a fixed interval length in seconds.
+    :param n0: initial posterior count N+(0) (veh).
+    :param p0: initial posterior variance P+(0) (veh^2).
+    :param r: measurement noise variance R.
+    :param q: process noise added to P at each prior (the paper: 0).
+    :param rho_min: lower bound on rho in the state equation (Eq. 15).
+    :param rho_source: ``"fixed"`` or the loop detector location of Eq. 16 fusion.
+    :param cycle_s: signal cycle length (s), known to a controller; used by ``improved``.
+    """
+
+    rho: float
+    model: str = "paper"
+    sample_size: int = 5
+    interval: str | float = "variable"
+    n0: float = 5.0
+    p0: float = 5.0
+    r: float = 5.0
+    q: float = 0.0
+    rho_min: float = 0.5
+    rho_source: str = "fixed"
+    cycle_s: float | None = None
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.rho, (int, float)) or not 0.0 < float(self.rho) <= 1.0:
+            raise InputError(f"rho must be in (0, 1], got {self.rho!r}")
+        if self.model not in MODELS:
+            raise InputError(f"model must be one of {', '.join(MODELS)}, got {self.model!r}")
+        if not isinstance(self.sample_size, int) or isinstance(self.sample_size, bool) or self.sample_size < 1:
+            raise InputError(f"sample_size must be an integer >= 1, got {self.sample_size!r}")
+        if self.interval != "variable":
+            if isinstance(self.interval, bool) or not isinstance(self.interval, (int, float)):
+                raise InputError(f"interval must be 'variable' or a number of seconds, got {self.interval!r}")
+            if not math.isfinite(self.interval) or self.interval <= 0:
+                raise InputError(f"interval must be a positive number of seconds, got {self.interval!r}")
+            object.__setattr__(self, "interval", float(self.interval))
+        for name in ("n0", "p0", "r", "q", "rho_min"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise InputError(f"{name} must be a finite number, got {value!r}")
+        if self.p0 < 0 or self.q < 0:
+            raise InputError("p0 and q must be >= 0")
+        if self.r <= 0:
+            raise InputError(f"r must be > 0, got {self.r!r}")
+        if not 0.0 <= self.rho_min <= 1.0:
+            raise InputError(f"rho_min must be in [0, 1], got {self.rho_min!r}")
+        if self.rho_source not in RHO_SOURCES:
+            raise InputError(f"rho_source must be one of {', '.join(RHO_SOURCES)}, got {self.rho_source!r}")
+        if self.cycle_s is not None and (not math.isfinite(self.cycle_s) or self.cycle_s <= 0):
+            raise InputError(f"cycle_s must be a positive number of seconds, got {self.cycle_s!r}")
+
+    @property
+    def variable(self) -> bool:
+        return self.interval == "variable"
+
+    @property
+    def state_rho(self) -> float:
+        """The rho of the state equation: max(rho, rho_min) (Eq. 15)."""
+        return max(float(self.rho), float(self.rho_min))

@@ -1,0 +1,104 @@
+"""The filter's equations, written once for scalars and for arrays of Monte Carlo samples.
+
+Both the streaming estimator (one probe set, events as they happen) and the batch
+estimator (S probe samples at once) reduce each estimation interval (t_{k-1}, t_k] to an
+:class:`Interval` of aggregates and call :func:`step`. Every function here works
+element-wise on floats or numpy arrays of one shape, with no branch on the values, so
+the two paths compute the same numbers.
+
+Paper model (Aljamal, Abdelghaffar and Rakha 2020):
+
+- prior (Eq. 15): ``N- = N+ + (A - Dp) / max(rho, rho_min)``, ``P- = P+ + Q``
+- measurement (Eq. 8/16): ``TT = mean travel time of the probes that exited``,
+  ``H = 2 rho / ((A + Dp) / dt)``
+- update (Eq. 12-14): ``G = P- H / (H^2 P- + R)``, ``N+ = N- + G (TT - H N-)``,
+  ``P+ = P- (1 - H G)``
+
+An interval without a probe exit has no measurement: ``H = 0`` there, so ``G = 0`` and
+the posterior is the prior (flagged ``updated = False``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Union
+
+import numpy as np
+
+from estimation.config import FilterConfig
+
+Number = Union[float, np.ndarray]
+
+
+@dataclass
+class Interval:
+    """Aggregates of one estimation interval (t_{k-1}, t_k] (floats or arrays of one shape).
+
+    :param dt: t_k - t_{k-1} (s).
+    :param arrivals: A, probes that entered the approach in the interval.
+    :param departures: Dp, probes that crossed the stop bar in the interval.
+    :param tt_sum: summed travel time (s) of those departing probes.
+    :param rho_h: the rho of the measurement equation (fixed rho, or Eq. 16's rho_k).
+    :param on_approach: probes on the approach at t_k (entered minus exited since t_0).
+    :param window_flow: probe flow in+out (veh/s) averaged over the whole cycles ending at t_k
+        (used by the improved model only).
+    """
+
+    dt: Number
+    arrivals: Number
+    departures: Number
+    tt_sum: Number
+    rho_h: Number
+    on_approach: Number = 0.0
+    window_flow: Number = 0.0
+
+
+@dataclass
+class StepResult:
+    """What one interval does to the filter (floats or arrays)."""
+
+    prior: Number
+    posterior: Number
+    gain: Number
+    variance: Number
+    travel_time: Number
+    updated: Number
+
+
+def propagate(config: FilterConfig, n_post: Number, arrivals: Number, departures: Number, rho: Number | None = None) -> Number:
+    """The state equation (Eq. 15): the count after ``arrivals`` and ``departures`` probes."""
+    state_rho = config.state_rho if rho is None else np.maximum(rho, config.rho_min)
+    return n_post + (arrivals - departures) / state_rho
+
+
+def _safe_div(num: Number, den: Number) -> Number:
+    """num / den where den > 0, else 0 (no warnings, no NaN)."""
+    den = np.asarray(den, dtype=float)
+    positive = den > 0
+    return np.where(positive, np.asarray(num, dtype=float) / np.where(positive, den, 1.0), 0.0)
+
+
+def paper_step(config: FilterConfig, n_post: Number, p_post: Number, iv: Interval, rho: Number | None = None) -> StepResult:
+    """One prediction and update of the paper's filter.
+
+    :param rho: per-sample filter rho (arrays of samples at different LMPs); default ``config.rho``.
+    """
+    prior = propagate(config, n_post, iv.arrivals, iv.departures, rho)
+    p_prior = p_post + config.q
+    measured = np.asarray(iv.departures) > 0
+    flow = _safe_div(np.asarray(iv.arrivals) + np.asarray(iv.departures), iv.dt)
+    h = np.where(measured, _safe_div(2.0 * np.asarray(iv.rho_h, dtype=float), flow), 0.0)
+    tt = np.where(measured, _safe_div(iv.tt_sum, iv.departures), 0.0)
+    gain = p_prior * h / (h * h * p_prior + config.r)
+    posterior = prior + gain * (tt - h * prior)
+    variance = p_prior * (1.0 - h * gain)
+    return StepResult(prior, posterior, gain, variance, tt, measured)
+
+
+def step(config: FilterConfig, n_post: Number, p_post: Number, iv: Interval, rho: Number | None = None) -> StepResult:
+    """One interval of the configured model."""
+    if config.model == "paper":
+        return paper_step(config, n_post, p_post, iv, rho)
+    from estimation.improved import improved_step
+
+    return improved_step(config, n_post, p_post, iv, rho)

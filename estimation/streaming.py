@@ -1,0 +1,183 @@
+"""The estimator fed probe events as they happen (used by the Gymnasium environment).
+
+It sees probe events only: a probe entering the approach, a probe crossing the stop bar
+(with its entry time), and in fusion mode the counts of one loop detector. Feed events in
+non-decreasing time order and call :meth:`StreamingEstimator.advance` with the current
+time once every event up to it has been fed; updates fall due there, so that an event at
+exactly an interval's end still belongs to that interval, as in the batch estimator.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+from estimation.config import FilterConfig
+from estimation.kalman import Interval, propagate, step
+
+
+@dataclass(frozen=True)
+class UpdateRecord:
+    """One estimation instant t_k."""
+
+    time: float
+    interval: float
+    probe_arrivals: int
+    probe_departures: int
+    travel_time: float
+    prior: float
+    posterior: float
+    gain: float
+    variance: float
+    rho_h: float
+    updated: bool
+
+
+class StreamingEstimator:
+    """Streaming Kalman-filter count estimate for one approach.
+
+    :param config: the filter configuration (model, rho, n, interval, ...).
+    :param start_time: t_0, the time the estimation starts (s).
+    """
+
+    def __init__(self, config: FilterConfig, start_time: float = 0.0) -> None:
+        self.config = config
+        self.start_time = float(start_time)
+        self.n_post = float(config.n0)
+        self.p_post = float(config.p0)
+        self.rho_h = float(config.rho)
+        self.records: list[UpdateRecord] = []
+        self.probes_on_approach = 0
+        self._last_boundary = self.start_time
+        self._last_event = -math.inf
+        self._arrivals = 0
+        self._departures = 0
+        self._tt_total = 0.0  # cumulative travel time of every probe exit since t_0
+        self._tt_at_boundary = 0.0
+        self._loop_vehicles = 0
+        self._loop_probes = 0
+        self._pending: float | None = None  # variable interval: t_k found, not yet closed
+        # probe entry and exit times inside the last cycles, kept for the improved model only
+        self._window: deque[float] = deque()
+        self._track_window = config.model == "improved" and config.cycle_s is not None
+        self._k = 0
+
+    # -- events ---------------------------------------------------------------------------
+    def _check_time(self, t: float) -> None:
+        if t < self._last_event:
+            raise ValueError(f"events must come in time order: {t} after {self._last_event}")
+        if t <= self._last_boundary:
+            raise ValueError(f"event at {t} is not after the last estimation instant {self._last_boundary}")
+        self._close_before(t)
+        self._last_event = t
+
+    def probe_entered(self, t: float) -> None:
+        """A probe passed the approach's upstream observer at time ``t`` (after ``start_time``)."""
+        t = float(t)
+        self._check_time(t)
+        self._arrivals += 1
+        self.probes_on_approach += 1
+        if self._track_window:
+            self._window.append(t)
+
+    def probe_exited(self, t: float, entry_time: float) -> None:
+        """A probe crossed the stop bar at time ``t``, having entered at ``entry_time``."""
+        t = float(t)
+        self._check_time(t)
+        self._departures += 1
+        self.probes_on_approach -= 1
+        self._tt_total += t - float(entry_time)
+        if self._track_window:
+            self._window.append(t)
+        if self.config.variable and self._pending is None and self._departures >= self.config.sample_size:
+            self._pending = t
+
+    def loop_passed(self, t: float, vehicles: int, probes: int) -> None:
+        """Fusion mode: ``vehicles`` vehicles, ``probes`` of them probes, passed the loop at ``t``."""
+        t = float(t)
+        self._check_time(t)
+        self._loop_vehicles += int(vehicles)
+        self._loop_probes += int(probes)
+
+    # -- clock ----------------------------------------------------------------------------
+    def advance(self, now: float) -> list[UpdateRecord]:
+        """Declare every event with time <= ``now`` fed; run the updates due by then."""
+        now = float(now)
+        before = len(self.records)
+        if self.config.variable:
+            if self._pending is not None and self._pending <= now:
+                self._close(self._pending)
+        else:
+            while self._next_fixed() <= now:
+                self._close(self._next_fixed())
+        return self.records[before:]
+
+    def estimate(self) -> float:
+        """The current estimate: the last posterior carried forward by the state equation."""
+        return float(propagate(self.config, self.n_post, self._arrivals, self._departures))
+
+    # -- internals ------------------------------------------------------------------------
+    def _next_fixed(self) -> float:
+        return self.start_time + (self._k + 1) * float(self.config.interval)
+
+    def _close_before(self, t: float) -> None:
+        """Close every interval that ends strictly before an event at ``t``."""
+        if self.config.variable:
+            if self._pending is not None and self._pending < t:
+                self._close(self._pending)
+        else:
+            while self._next_fixed() < t:
+                self._close(self._next_fixed())
+
+    def _window_flow(self, t_k: float) -> float:
+        cycle = self.config.cycle_s
+        if cycle is None:
+            return 0.0
+        span = cycle * max(1, math.ceil((t_k - self._last_boundary) / cycle))
+        count = sum(1 for e in self._window if t_k - span < e <= t_k)
+        # a later window starts at or after t_k - cycle: older events are never needed again
+        while self._window and self._window[0] <= t_k - cycle:
+            self._window.popleft()
+        return count / span
+
+    def _close(self, t_k: float) -> None:
+        cfg = self.config
+        if cfg.rho_source != "fixed" and self._loop_vehicles > 0:
+            self.rho_h = self._loop_probes / self._loop_vehicles
+        tt_sum = self._tt_total - self._tt_at_boundary
+        iv = Interval(
+            dt=t_k - self._last_boundary,
+            arrivals=float(self._arrivals),
+            departures=float(self._departures),
+            tt_sum=tt_sum,
+            rho_h=self.rho_h,
+            on_approach=float(self.probes_on_approach),
+            window_flow=self._window_flow(t_k) if self._track_window else 0.0,
+        )
+        res = step(cfg, self.n_post, self.p_post, iv)
+        self.n_post = float(res.posterior)
+        self.p_post = float(res.variance)
+        self.records.append(
+            UpdateRecord(
+                time=t_k,
+                interval=float(iv.dt),
+                probe_arrivals=self._arrivals,
+                probe_departures=self._departures,
+                travel_time=float(res.travel_time),
+                prior=float(res.prior),
+                posterior=self.n_post,
+                gain=float(res.gain),
+                variance=self.p_post,
+                rho_h=self.rho_h,
+                updated=bool(res.updated),
+            )
+        )
+        self._last_boundary = t_k
+        self._tt_at_boundary = self._tt_total
+        self._arrivals = 0
+        self._departures = 0
+        self._loop_vehicles = 0
+        self._loop_probes = 0
+        self._pending = None
+        self._k += 1
