@@ -1,0 +1,209 @@
+"""The paper's filter: Table I, a hand-computed update, streaming == batch, no NaN, properties."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from estimation.batch import draw_probes, run_batch
+from estimation.config import FilterConfig
+from estimation.paper import paper_tables
+from estimation.reproduce import table1
+from estimation.streaming import StreamingEstimator
+from estimation.trips import InputError, Trips
+from tests.conftest import synthetic_approach
+
+
+def test_table1_equals_the_paper_exactly():
+    ours = table1()
+    paper = paper_tables()["I"]
+    cols = paper["columns"]
+    for name in ("n_prior_eq9", "n_prior_eq15", "actual"):
+        j = cols.index(name)
+        assert [row[j] for row in ours["rows"]] == [row[j] for row in paper["rows"]], name
+
+
+def hand_case() -> Trips:
+    # one non-probe sets t_0 = 0; probes p1..p5 enter at 1..5 and exit 20 s later, p6 stays
+    entry = [0.0, 1, 2, 3, 4, 5, 6]
+    exit_ = [100.0, 21, 22, 23, 24, 25, 200]
+    probe = [False, True, True, True, True, True, True]
+    return Trips(vehicle_id=np.array([f"v{i}" for i in range(7)]), entry=entry, exit=exit_, is_probe=probe)
+
+
+def test_update_equations_against_a_hand_computed_case():
+    cfg = FilterConfig(rho=0.5, sample_size=5)
+    res = run_batch(hand_case(), hand_case().is_probe, cfg)
+    assert res.estimates.tolist() == [1]
+    # t_1 = 25 (the 5th probe exit); A = 6 entries in (0, 25], Dp = 5 exits, TT = 20 s
+    rho, dt, a, d, tt = 0.5, 25.0, 6, 5, 20.0
+    prior = 5 + (a - d) / max(rho, 0.5)
+    h = 2 * rho / ((a + d) / dt)
+    gain = 5 * h / (h * h * 5 + 5)
+    post = prior + gain * (tt - h * prior)
+    var = 5 * (1 - h * gain)
+    assert prior == 7.0 and math.isclose(h, 25 / 11)
+    assert res.time[0, 0] == 25.0
+    assert res.prior[0, 0] == pytest.approx(prior, abs=1e-12)
+    assert res.gain[0, 0] == pytest.approx(gain, abs=1e-12)
+    assert res.posterior[0, 0] == pytest.approx(post, abs=1e-12)
+    assert res.variance[0, 0] == pytest.approx(var, abs=1e-12)
+    assert res.truth[0, 0] == 2  # 7 entered by t=25, 5 left
+    # by hand: H = 25/11, G = 5H/(5H^2 + 5) = 0.36864, N+ = 7 + G (20 - 7H) = 8.50804
+    assert res.posterior[0, 0] == pytest.approx(8.50804, abs=1e-5)
+
+
+def feed_streaming(trips: Trips, probe: np.ndarray, cfg: FilterConfig, t0: float, t_end: float) -> StreamingEstimator:
+    """Feed one probe set's events (and loop counts in fusion mode) in time order."""
+    est = StreamingEstimator(cfg, start_time=t0)
+    events: dict[float, list] = {}
+    for i in np.flatnonzero(probe):
+        if trips.entry[i] > t0:
+            events.setdefault(float(trips.entry[i]), []).append(("in", i))
+        if trips.exit[i] > t0:
+            events.setdefault(float(trips.exit[i]), []).append(("out", i))
+    if cfg.rho_source != "fixed":
+        loc = {"entrance": trips.entry, "middle": trips.middle, "exit": trips.exit}[cfg.rho_source]
+        for i in range(len(trips)):
+            if loc[i] > t0:
+                events.setdefault(float(loc[i]), []).append(("loop", i))
+    for t in sorted(events):
+        for kind, i in events[t]:
+            if kind == "in":
+                est.probe_entered(t)
+            elif kind == "out":
+                est.probe_exited(t, trips.entry[i])
+            else:
+                est.loop_passed(t, 1, int(probe[i]))
+        est.advance(t)
+    est.advance(t_end)
+    return est
+
+
+@pytest.mark.parametrize("interval", ["variable", 15.0, 60.0])
+@pytest.mark.parametrize("rho_source", ["fixed", "entrance", "middle", "exit"])
+def test_streaming_and_batch_give_identical_estimates(approach, interval, rho_source):
+    probe = draw_probes(len(approach), 0.3, 1, np.random.default_rng(7))[0]
+    cfg = FilterConfig(rho=0.3, sample_size=5, interval=interval, rho_source=rho_source)
+    t0, t_end = float(approach.entry.min()), float(approach.exit.max())
+    batch = run_batch(approach, probe, cfg)
+    stream = feed_streaming(approach, probe, cfg, t0, t_end)
+    k = int(batch.estimates[0])
+    assert k == len(stream.records) and k > 10
+    for name in ("time", "prior", "posterior", "gain", "variance", "probe_arrivals", "probe_departures", "rho_h"):
+        ours = np.array([getattr(r, name) for r in stream.records])
+        np.testing.assert_allclose(ours, getattr(batch, name)[0, :k], rtol=0, atol=1e-9, err_msg=name)
+    assert [r.updated for r in stream.records] == batch.updated[0, :k].tolist()
+
+
+def test_streaming_estimate_between_updates_is_the_propagated_prior():
+    cfg = FilterConfig(rho=0.25, sample_size=3)
+    est = StreamingEstimator(cfg, start_time=0.0)
+    assert est.estimate() == 5.0
+    est.probe_entered(1.0)
+    est.probe_entered(2.0)
+    est.advance(2.0)
+    assert est.estimate() == pytest.approx(5.0 + 2 / 0.5)
+    assert est.probes_on_approach == 2 and not est.records
+    with pytest.raises(ValueError, match="time order"):
+        est.probe_entered(1.5)
+
+
+def test_a_batch_of_several_lmps_equals_separate_runs(approach):
+    rng = np.random.default_rng(3)
+    lmps = np.repeat([0.2, 0.6], 4)
+    probes = np.vstack([draw_probes(len(approach), p, 1, rng) for p in lmps])
+    together = run_batch(approach, probes, FilterConfig(rho=0.5, sample_size=5), rho=lmps)
+    for s in (0, 5):
+        alone = run_batch(approach, probes[s], FilterConfig(rho=float(lmps[s]), sample_size=5))
+        k = int(alone.estimates[0])
+        np.testing.assert_array_equal(together.posterior[s, :k], alone.posterior[0, :k])
+
+
+def test_fixed_interval_gaps_predict_only_and_never_nan(approach):
+    probes = draw_probes(len(approach), 0.1, 20, np.random.default_rng(1))
+    res = run_batch(approach, probes, FilterConfig(rho=0.1, interval=15.0))
+    for name in ("prior", "posterior", "gain", "variance", "travel_time"):
+        assert np.all(np.isfinite(getattr(res, name))), name
+    gaps = res.valid & ~res.updated
+    assert gaps.sum() > 100  # at 10 % LMP most 15 s intervals see no probe exit
+    np.testing.assert_array_equal(res.posterior[gaps], res.prior[gaps])
+    assert np.all(res.probe_departures[gaps] == 0)
+    summary = res.summary()
+    assert all(v is None or math.isfinite(v) for v in summary.values())
+
+
+def test_rrmse_is_equation_17(approach):
+    probes = draw_probes(len(approach), 0.5, 3, np.random.default_rng(2))
+    res = run_batch(approach, probes, FilterConfig(rho=0.5))
+    for s in range(3):
+        k = int(res.estimates[s])
+        est, truth = res.posterior[s, :k], res.truth[s, :k]
+        eq17 = 100 * math.sqrt(k * np.sum((est - truth) ** 2)) / np.sum(truth)
+        eq18 = math.sqrt(np.sum((est - truth) ** 2) / k)
+        assert res.rrmse()[s] == pytest.approx(eq17)
+        assert res.rmse()[s] == pytest.approx(eq18)
+
+
+def test_truth_counts_vehicles_with_entry_at_or_before_and_exit_after():
+    trips = hand_case()
+    np.testing.assert_array_equal(trips.truth([0.0, 1.0, 21.0, 24.9, 25.0, 100.0, 200.0]), [1, 2, 6, 3, 2, 1, 0])
+
+
+def test_variable_interval_ends_at_every_nth_probe_exit_with_ties(approach):
+    probe = draw_probes(len(approach), 0.5, 1, np.random.default_rng(5))[0]
+    res = run_batch(approach, probe, FilterConfig(rho=0.5, sample_size=4))
+    k = int(res.estimates[0])
+    exits = np.sort(approach.exit[probe])
+    t_prev = approach.entry.min()
+    for j in range(k):
+        after = exits[exits > t_prev]
+        assert res.time[0, j] == after[3]
+        assert res.probe_departures[0, j] == np.sum(after <= after[3]) >= 4
+        t_prev = after[3]
+    assert np.sum(exits > t_prev) < 4  # the last partial interval is not estimated
+
+
+def test_config_rejects_bad_values():
+    for kwargs in ({"rho": 0.0}, {"rho": 1.5}, {"rho": 0.3, "sample_size": 0}, {"rho": 0.3, "interval": -5.0},
+                   {"rho": 0.3, "model": "kalman"}, {"rho": 0.3, "rho_source": "loop"}, {"rho": 0.3, "r": 0.0}):
+        with pytest.raises(InputError):
+            FilterConfig(**kwargs)
+    with pytest.raises(TypeError):
+        FilterConfig(rho=0.3, sampel_size=5)  # a typo in a keyword is an error
+
+
+event_streams = st.lists(
+    st.tuples(st.floats(0, 3000, allow_nan=False), st.floats(0, 400, allow_nan=False), st.booleans(),
+              st.floats(0, 1)),
+    min_size=1, max_size=120)
+
+
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(events=event_streams, n=st.integers(1, 8), rho=st.floats(0.05, 1.0),
+       interval=st.one_of(st.just("variable"), st.floats(1.0, 400.0)),
+       rho_source=st.sampled_from(["fixed", "entrance", "middle", "exit"]),
+       step=st.sampled_from([0.0, 1.0]))
+def test_random_event_streams_give_finite_outputs_and_p_never_increases(events, n, rho, interval, rho_source, step):
+    entry = np.array([e[0] for e in events])
+    exit_ = entry + np.array([e[1] for e in events])
+    if step:
+        entry, exit_ = np.floor(entry), np.ceil(exit_)  # ties, as in a simulator's records
+    middle = entry + (exit_ - entry) * np.array([e[3] for e in events])
+    probe = np.array([e[2] for e in events])
+    trips = Trips(vehicle_id=np.arange(len(events)).astype(str), entry=entry, exit=exit_, middle=middle)
+    cfg = FilterConfig(rho=rho, sample_size=n, interval=interval, rho_source=rho_source)
+    res = run_batch(trips, probe, cfg)
+    k = int(res.estimates[0])
+    for name in ("prior", "posterior", "gain", "variance", "travel_time", "truth"):
+        assert np.all(np.isfinite(getattr(res, name))), name
+    var = np.concatenate([[cfg.p0], res.variance[0, :k]])
+    assert np.all(np.diff(var) <= 1e-12)
+    assert np.all(var >= 0)
+    stream = feed_streaming(trips, probe, cfg, float(entry.min()), float(exit_.max()))
+    assert len(stream.records) == k
+    np.testing.assert_allclose([r.posterior for r in stream.records], res.posterior[0, :k], atol=1e-6, rtol=1e-9)
