@@ -164,7 +164,16 @@ def run_batch(
         loop_all_prev = np.searchsorted(loop_sorted, t_prev, side="right")
         loop_probe_prev = count(loop_sorted, cum_loop_probe, t_prev)
     cycle = config.cycle_s
-    track_window = config.model == "improved" and cycle is not None
+    improved = config.model == "improved"
+    track_window = improved and cycle is not None
+    if improved:
+        cum_tt2 = np.concatenate([zeros, np.cumsum(np.where(p_ext, tt_ext[None, :] ** 2, 0.0), axis=1)], axis=1)
+        ent_by_ext = trips.entry[ext_order]
+        max_exited_entry = np.concatenate(
+            [np.full((n_samples, 1), -np.inf),
+             np.maximum.accumulate(np.where(p_ext & (ext_sorted > t0)[None, :], ent_by_ext[None, :], -np.inf), axis=1)],
+            axis=1)
+        tt2_prev = count(ext_sorted, cum_tt2, t_prev)
 
     for k in range(k_max):
         if config.variable:
@@ -189,11 +198,26 @@ def run_batch(
             loop_all_prev, loop_probe_prev = loop_all, loop_probe
         window_flow = 0.0
         if track_window:
-            span = cycle * np.maximum(1, np.ceil(dt / cycle))
-            lo = t_k - span
-            window_flow = (ent_k - count(ent_sorted, cum_ent, lo) + ext_k - count(ext_sorted, cum_ext, lo)) / span
+            lo = np.maximum(t_k - cycle * np.maximum(1, np.ceil(dt / cycle)), t0)
+            window_flow = (ent_k - count(ent_sorted, cum_ent, lo) + ext_k - count(ext_sorted, cum_ext, lo)) / (t_k - lo)
         iv = Interval(dt=dt, arrivals=arrivals, departures=departures, tt_sum=tt_k - tt_prev, rho_h=rho_h,
                       on_approach=(ent_k - ent_start) - (ext_k - ext_start), window_flow=window_flow)
+        if improved:
+            tt2_k = count(ext_sorted, cum_tt2, t_k)
+            last_entry = count(ext_sorted, max_exited_entry, t_k)
+            iv.tt_sq_sum = tt2_k - tt2_prev
+            seen = np.isfinite(last_entry)
+            e_star = np.where(seen, last_entry, t_k)
+            iv.elapsed = t_k - e_star
+            hist = np.zeros(n_samples)
+            cycles = np.zeros(n_samples)
+            for j in range(1, config.profile_cycles + 1):
+                lo, hi = e_star - j * config.period, t_k - j * config.period
+                inside = seen & (lo >= t0)
+                hist += np.where(inside, count(ent_sorted, cum_ent, hi) - count(ent_sorted, cum_ent, lo), 0.0)
+                cycles += inside
+            iv.hist_arrivals, iv.hist_cycles = hist, cycles
+            tt2_prev = tt2_k
         res = step(config, n_post, p_post, iv, rho_row)
         n_post = np.where(valid, res.posterior, n_post)
         p_post = np.where(valid, res.variance, p_post)

@@ -9,6 +9,9 @@ from estimation.trips import InputError
 
 MODELS = ("paper", "improved")
 RHO_SOURCES = ("fixed", "entrance", "middle", "exit")
+FEATURES = ("unbounded_rho", "binomial_q", "travel_time", "cycle_flow", "tt_noise", "fifo", "clip")
+# the improved model's parts that help on the simulated study (docs/reproduction.md has the ablation)
+DEFAULT_FEATURES = ("unbounded_rho", "binomial_q", "fifo", "clip")
 
 
 @dataclass(frozen=True)
@@ -26,6 +29,8 @@ class FilterConfig:
     :param rho_min: lower bound on rho in the state equation (Eq. 15).
     :param rho_source: ``"fixed"`` or the loop detector location of Eq. 16 fusion.
     :param cycle_s: signal cycle length (s), known to a controller; used by ``improved``.
+    :param features: the parts of the ``improved`` model that are on (see estimation/improved.py).
+    :param profile_cycles: the improved model's arrival history, in signal cycles.
     """
 
     rho: float
@@ -39,6 +44,8 @@ class FilterConfig:
     rho_min: float = 0.5
     rho_source: str = "fixed"
     cycle_s: float | None = None
+    features: tuple[str, ...] = DEFAULT_FEATURES
+    profile_cycles: int = 10
 
     def __post_init__(self) -> None:
         if not isinstance(self.rho, (int, float)) or not 0.0 < float(self.rho) <= 1.0:
@@ -67,6 +74,18 @@ class FilterConfig:
             raise InputError(f"rho_source must be one of {', '.join(RHO_SOURCES)}, got {self.rho_source!r}")
         if self.cycle_s is not None and (not math.isfinite(self.cycle_s) or self.cycle_s <= 0):
             raise InputError(f"cycle_s must be a positive number of seconds, got {self.cycle_s!r}")
+
+        unknown = [f for f in self.features if f not in FEATURES]
+        if unknown or isinstance(self.features, str):
+            raise InputError(f"features must be a tuple of {', '.join(FEATURES)}, got {self.features!r}")
+        object.__setattr__(self, "features", tuple(self.features))
+        if isinstance(self.profile_cycles, bool) or not isinstance(self.profile_cycles, int) or self.profile_cycles < 1:
+            raise InputError(f"profile_cycles must be an integer >= 1, got {self.profile_cycles!r}")
+
+    @property
+    def period(self) -> float:
+        """The period of the improved model's arrival profile: the cycle, or 120 s if unknown."""
+        return float(self.cycle_s) if self.cycle_s is not None else 120.0
 
     @property
     def variable(self) -> bool:

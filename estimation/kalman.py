@@ -40,8 +40,15 @@ class Interval:
     :param tt_sum: summed travel time (s) of those departing probes.
     :param rho_h: the rho of the measurement equation (fixed rho, or Eq. 16's rho_k).
     :param on_approach: probes on the approach at t_k (entered minus exited since t_0).
-    :param window_flow: probe flow in+out (veh/s) averaged over the whole cycles ending at t_k
-        (used by the improved model only).
+    :param window_flow: probe flow in+out (veh/s) averaged over the whole cycles ending at t_k.
+    :param tt_sq_sum: summed squared travel times of the departing probes (s^2).
+    :param elapsed: t_k minus the latest entry time among the probes exited by t_k (s); 0 before any exit.
+    :param hist_arrivals: probes that entered in the same stretch of the previous cycles,
+        ``sum_j #entries in (e* - jC, t_k - jC]`` over j = 1..K whose stretch starts after t_0
+        (e* the latest entry time among exited probes, C the cycle).
+    :param hist_cycles: how many cycles j entered that sum.
+
+    The fields after ``on_approach`` are used by the improved model only.
     """
 
     dt: Number
@@ -51,6 +58,10 @@ class Interval:
     rho_h: Number
     on_approach: Number = 0.0
     window_flow: Number = 0.0
+    tt_sq_sum: Number = 0.0
+    elapsed: Number = 0.0
+    hist_arrivals: Number = 0.0
+    hist_cycles: Number = 0.0
 
 
 @dataclass

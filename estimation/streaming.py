@@ -10,6 +10,7 @@ exactly an interval's end still belongs to that interval, as in the batch estima
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from collections import deque
 from dataclasses import dataclass
 
@@ -61,6 +62,11 @@ class StreamingEstimator:
         # probe entry and exit times inside the last cycles, kept for the improved model only
         self._window: deque[float] = deque()
         self._track_window = config.model == "improved" and config.cycle_s is not None
+        self._improved = config.model == "improved"
+        self._entries: list[float] = []  # probe entries of the last cycles (improved), sorted
+        self._tt_sq_total = 0.0
+        self._tt_sq_at_boundary = 0.0
+        self._max_exited_entry = -math.inf
         self._k = 0
 
     # -- events ---------------------------------------------------------------------------
@@ -80,6 +86,8 @@ class StreamingEstimator:
         self.probes_on_approach += 1
         if self._track_window:
             self._window.append(t)
+        if self._improved:
+            self._entries.append(t)
 
     def probe_exited(self, t: float, entry_time: float) -> None:
         """A probe crossed the stop bar at time ``t``, having entered at ``entry_time``."""
@@ -88,6 +96,9 @@ class StreamingEstimator:
         self._departures += 1
         self.probes_on_approach -= 1
         self._tt_total += t - float(entry_time)
+        if self._improved:
+            self._tt_sq_total += (t - float(entry_time)) ** 2
+            self._max_exited_entry = max(self._max_exited_entry, float(entry_time))
         if self._track_window:
             self._window.append(t)
         if self.config.variable and self._pending is None and self._departures >= self.config.sample_size:
@@ -134,12 +145,12 @@ class StreamingEstimator:
         cycle = self.config.cycle_s
         if cycle is None:
             return 0.0
-        span = cycle * max(1, math.ceil((t_k - self._last_boundary) / cycle))
-        count = sum(1 for e in self._window if t_k - span < e <= t_k)
+        lo = max(t_k - cycle * max(1, math.ceil((t_k - self._last_boundary) / cycle)), self.start_time)
+        count = sum(1 for e in self._window if lo < e <= t_k)
         # a later window starts at or after t_k - cycle: older events are never needed again
         while self._window and self._window[0] <= t_k - cycle:
             self._window.popleft()
-        return count / span
+        return count / (t_k - lo)
 
     def _close(self, t_k: float) -> None:
         cfg = self.config
@@ -155,6 +166,22 @@ class StreamingEstimator:
             on_approach=float(self.probes_on_approach),
             window_flow=self._window_flow(t_k) if self._track_window else 0.0,
         )
+        if self._improved:
+            iv.tt_sq_sum = self._tt_sq_total - self._tt_sq_at_boundary
+            seen = math.isfinite(self._max_exited_entry)
+            e_star = self._max_exited_entry if seen else t_k
+            iv.elapsed = t_k - e_star
+            hist, cycles = 0.0, 0.0
+            for j in range(1, cfg.profile_cycles + 1):
+                lo, hi = e_star - j * cfg.period, t_k - j * cfg.period
+                if seen and lo >= self.start_time:
+                    hist += bisect_right(self._entries, hi) - bisect_right(self._entries, lo)
+                    cycles += 1
+            iv.hist_arrivals, iv.hist_cycles = hist, cycles
+            # later stretches start after e* - K C (e* never decreases): older entries are not needed
+            if seen:
+                del self._entries[: bisect_right(self._entries, e_star - cfg.profile_cycles * cfg.period)]
+            self._tt_sq_at_boundary = self._tt_sq_total
         res = step(cfg, self.n_post, self.p_post, iv)
         self.n_post = float(res.posterior)
         self.p_post = float(res.variance)

@@ -84,11 +84,12 @@ def feed_streaming(trips: Trips, probe: np.ndarray, cfg: FilterConfig, t0: float
     return est
 
 
+@pytest.mark.parametrize("model", ["paper", "improved"])
 @pytest.mark.parametrize("interval", ["variable", 15.0, 60.0])
 @pytest.mark.parametrize("rho_source", ["fixed", "entrance", "middle", "exit"])
-def test_streaming_and_batch_give_identical_estimates(approach, interval, rho_source):
+def test_streaming_and_batch_give_identical_estimates(approach, interval, rho_source, model):
     probe = draw_probes(len(approach), 0.3, 1, np.random.default_rng(7))[0]
-    cfg = FilterConfig(rho=0.3, sample_size=5, interval=interval, rho_source=rho_source)
+    cfg = FilterConfig(rho=0.3, sample_size=5, interval=interval, rho_source=rho_source, model=model, cycle_s=120.0)
     t0, t_end = float(approach.entry.min()), float(approach.exit.max())
     batch = run_batch(approach, probe, cfg)
     stream = feed_streaming(approach, probe, cfg, t0, t_end)
@@ -187,8 +188,9 @@ event_streams = st.lists(
 @given(events=event_streams, n=st.integers(1, 8), rho=st.floats(0.05, 1.0),
        interval=st.one_of(st.just("variable"), st.floats(1.0, 400.0)),
        rho_source=st.sampled_from(["fixed", "entrance", "middle", "exit"]),
-       step=st.sampled_from([0.0, 1.0]))
-def test_random_event_streams_give_finite_outputs_and_p_never_increases(events, n, rho, interval, rho_source, step):
+       step=st.sampled_from([0.0, 1.0]), model=st.sampled_from(["paper", "improved"]))
+def test_random_event_streams_give_finite_outputs_and_p_never_increases(events, n, rho, interval, rho_source, step,
+                                                                        model):
     entry = np.array([e[0] for e in events])
     exit_ = entry + np.array([e[1] for e in events])
     if step:
@@ -196,13 +198,15 @@ def test_random_event_streams_give_finite_outputs_and_p_never_increases(events, 
     middle = entry + (exit_ - entry) * np.array([e[3] for e in events])
     probe = np.array([e[2] for e in events])
     trips = Trips(vehicle_id=np.arange(len(events)).astype(str), entry=entry, exit=exit_, middle=middle)
-    cfg = FilterConfig(rho=rho, sample_size=n, interval=interval, rho_source=rho_source)
+    cfg = FilterConfig(rho=rho, sample_size=n, interval=interval, rho_source=rho_source, model=model,
+                       cycle_s=120.0 if model == "improved" else None)
     res = run_batch(trips, probe, cfg)
     k = int(res.estimates[0])
     for name in ("prior", "posterior", "gain", "variance", "travel_time", "truth"):
         assert np.all(np.isfinite(getattr(res, name))), name
     var = np.concatenate([[cfg.p0], res.variance[0, :k]])
-    assert np.all(np.diff(var) <= 1e-12)
+    if model == "paper":  # Q = 0: P never increases (the improved model adds process noise)
+        assert np.all(np.diff(var) <= 1e-12)
     assert np.all(var >= 0)
     stream = feed_streaming(trips, probe, cfg, float(entry.min()), float(exit_.max()))
     assert len(stream.records) == k
