@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from estimation.config import FilterConfig
-from estimation.kalman import Interval, step
+from estimation.kalman import Interval, _safe_div, step
 from estimation.trips import InputError, Trips
 
 
@@ -98,7 +98,8 @@ def run_batch(
     :param probes: boolean array (S, V), or (V,) for one sample: which vehicles are probes.
     :param config: the filter configuration (its ``rho`` unless ``rho`` is given).
     :param rho: per-sample filter rho, shape (S,), e.g. each sample's LMP.
-    :param start: t_0 (default: earliest entry time).
+    :param start: t_0 (default: earliest entry time); the first interval is [t_0, t_1], later
+        ones (t_{k-1}, t_k], so a vehicle entering at t_0 is counted.
     :param end: last time a fixed interval may end (default: latest exit time).
     """
     probes = np.atleast_2d(np.asarray(probes, dtype=bool))
@@ -132,8 +133,8 @@ def run_batch(
         loop_sorted = loop_times[loop_order]
         cum_loop_probe = np.concatenate([zeros, np.cumsum(probes[:, loop_order], axis=1)], axis=1)
 
-    def count(sorted_times: np.ndarray, cum: np.ndarray, t: np.ndarray) -> np.ndarray:
-        idx = np.searchsorted(sorted_times, t, side="right")
+    def count(sorted_times: np.ndarray, cum: np.ndarray, t: np.ndarray, side: str = "right") -> np.ndarray:
+        idx = np.searchsorted(sorted_times, t, side=side)
         return cum[rows, idx]
 
     # variable intervals: the n-th probe exit after t_{k-1}, from each row's sorted probe exits
@@ -155,14 +156,15 @@ def run_batch(
     n_post = np.full(n_samples, float(config.n0))
     p_post = np.full(n_samples, float(config.p0))
     rho_h = rho_row.copy()
+    # the first interval is [t_0, t_1]: events at t_0 itself count in it
     t_prev = np.full(n_samples, t0)
-    ent_prev = count(ent_sorted, cum_ent, t_prev)
-    ext_prev = count(ext_sorted, cum_ext, t_prev)
-    tt_prev = count(ext_sorted, cum_tt, t_prev)
+    ent_prev = count(ent_sorted, cum_ent, t_prev, side="left")
+    ext_prev = count(ext_sorted, cum_ext, t_prev, side="left")
+    tt_prev = count(ext_sorted, cum_tt, t_prev, side="left")
     ent_start, ext_start = ent_prev.copy(), ext_prev.copy()
     if loop_times is not None:
-        loop_all_prev = np.searchsorted(loop_sorted, t_prev, side="right")
-        loop_probe_prev = count(loop_sorted, cum_loop_probe, t_prev)
+        loop_all_prev = np.searchsorted(loop_sorted, t_prev, side="left")
+        loop_probe_prev = count(loop_sorted, cum_loop_probe, t_prev, side="left")
     cycle = config.cycle_s
     improved = config.model == "improved"
     track_window = improved and cycle is not None
@@ -171,7 +173,7 @@ def run_batch(
         ent_by_ext = trips.entry[ext_order]
         max_exited_entry = np.concatenate(
             [np.full((n_samples, 1), -np.inf),
-             np.maximum.accumulate(np.where(p_ext & (ext_sorted > t0)[None, :], ent_by_ext[None, :], -np.inf), axis=1)],
+             np.maximum.accumulate(np.where(p_ext & (ext_sorted >= t0)[None, :], ent_by_ext[None, :], -np.inf), axis=1)],
             axis=1)
         tt2_prev = count(ext_sorted, cum_tt2, t_prev)
 
@@ -199,7 +201,7 @@ def run_batch(
         window_flow = 0.0
         if track_window:
             lo = np.maximum(t_k - cycle * np.maximum(1, np.ceil(dt / cycle)), t0)
-            window_flow = (ent_k - count(ent_sorted, cum_ent, lo) + ext_k - count(ext_sorted, cum_ext, lo)) / (t_k - lo)
+            window_flow = _safe_div(ent_k - count(ent_sorted, cum_ent, lo) + ext_k - count(ext_sorted, cum_ext, lo), t_k - lo)
         iv = Interval(dt=dt, arrivals=arrivals, departures=departures, tt_sum=tt_k - tt_prev, rho_h=rho_h,
                       on_approach=(ent_k - ent_start) - (ext_k - ext_start), window_flow=window_flow)
         if improved:

@@ -4,7 +4,8 @@ It sees probe events only: a probe entering the approach, a probe crossing the s
 (with its entry time), and in fusion mode the counts of one loop detector. Feed events in
 non-decreasing time order and call :meth:`StreamingEstimator.advance` with the current
 time once every event up to it has been fed; updates fall due there, so that an event at
-exactly an interval's end still belongs to that interval, as in the batch estimator.
+exactly an interval's end still belongs to that interval, as in the batch estimator. The
+first interval is [t_0, t_1]: events at ``start_time`` itself count.
 """
 
 from __future__ import annotations
@@ -73,13 +74,13 @@ class StreamingEstimator:
     def _check_time(self, t: float) -> None:
         if t < self._last_event:
             raise ValueError(f"events must come in time order: {t} after {self._last_event}")
-        if t <= self._last_boundary:
+        if t < self._last_boundary or (t == self._last_boundary and self.records):
             raise ValueError(f"event at {t} is not after the last estimation instant {self._last_boundary}")
         self._close_before(t)
         self._last_event = t
 
     def probe_entered(self, t: float) -> None:
-        """A probe passed the approach's upstream observer at time ``t`` (after ``start_time``)."""
+        """A probe passed the approach's upstream observer at time ``t`` (``>= start_time``)."""
         t = float(t)
         self._check_time(t)
         self._arrivals += 1
@@ -150,7 +151,7 @@ class StreamingEstimator:
         # a later window starts at or after t_k - cycle: older events are never needed again
         while self._window and self._window[0] <= t_k - cycle:
             self._window.popleft()
-        return count / (t_k - lo)
+        return count / (t_k - lo) if t_k > lo else 0.0
 
     def _close(self, t_k: float) -> None:
         cfg = self.config

@@ -28,7 +28,7 @@ def test_table1_equals_the_paper_exactly():
 
 
 def hand_case() -> Trips:
-    # one non-probe sets t_0 = 0; probes p1..p5 enter at 1..5 and exit 20 s later, p6 stays
+    # a non-probe enters at t_0 = 0; probes p1..p5 enter at 1..5 and exit 20 s later, p6 stays
     entry = [0.0, 1, 2, 3, 4, 5, 6]
     exit_ = [100.0, 21, 22, 23, 24, 25, 200]
     probe = [False, True, True, True, True, True, True]
@@ -39,7 +39,7 @@ def test_update_equations_against_a_hand_computed_case():
     cfg = FilterConfig(rho=0.5, sample_size=5)
     res = run_batch(hand_case(), hand_case().is_probe, cfg)
     assert res.estimates.tolist() == [1]
-    # t_1 = 25 (the 5th probe exit); A = 6 entries in (0, 25], Dp = 5 exits, TT = 20 s
+    # t_1 = 25 (the 5th probe exit); A = 6 probe entries in [0, 25], Dp = 5 exits, TT = 20 s
     rho, dt, a, d, tt = 0.5, 25.0, 6, 5, 20.0
     prior = 5 + (a - d) / max(rho, 0.5)
     h = 2 * rho / ((a + d) / dt)
@@ -62,14 +62,14 @@ def feed_streaming(trips: Trips, probe: np.ndarray, cfg: FilterConfig, t0: float
     est = StreamingEstimator(cfg, start_time=t0)
     events: dict[float, list] = {}
     for i in np.flatnonzero(probe):
-        if trips.entry[i] > t0:
+        if trips.entry[i] >= t0:
             events.setdefault(float(trips.entry[i]), []).append(("in", i))
-        if trips.exit[i] > t0:
+        if trips.exit[i] >= t0:
             events.setdefault(float(trips.exit[i]), []).append(("out", i))
     if cfg.rho_source != "fixed":
         loc = {"entrance": trips.entry, "middle": trips.middle, "exit": trips.exit}[cfg.rho_source]
         for i in range(len(trips)):
-            if loc[i] > t0:
+            if loc[i] >= t0:
                 events.setdefault(float(loc[i]), []).append(("loop", i))
     for t in sorted(events):
         for kind, i in events[t]:
@@ -211,3 +211,14 @@ def test_random_event_streams_give_finite_outputs_and_p_never_increases(events, 
     stream = feed_streaming(trips, probe, cfg, float(entry.min()), float(exit_.max()))
     assert len(stream.records) == k
     np.testing.assert_allclose([r.posterior for r in stream.records], res.posterior[0, :k], atol=1e-6, rtol=1e-9)
+
+
+def test_a_probe_entering_at_t0_is_counted_in_the_first_interval():
+    trips = Trips(vehicle_id=np.array(["a", "b"]), entry=[0.0, 5.0], exit=[30.0, 40.0], is_probe=[True, True])
+    res = run_batch(trips, trips.is_probe, FilterConfig(rho=1.0, sample_size=2))
+    assert res.probe_arrivals[0, 0] == 2 and res.probe_departures[0, 0] == 2
+    assert res.prior[0, 0] == 5.0  # conservation: both came and both left
+    est = StreamingEstimator(FilterConfig(rho=1.0, sample_size=2), start_time=0.0)
+    est.probe_entered(0.0)
+    est.advance(0.0)
+    assert est.estimate() == 6.0
