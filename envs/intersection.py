@@ -1,0 +1,485 @@
+"""ProbeCountIntersection-v0: a SUMO intersection whose observation is the KF-estimated approach counts."""
+
+from __future__ import annotations
+
+import math
+import os
+import xml.etree.ElementTree as ET
+from dataclasses import asdict, replace
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from envs.config import EnvConfig
+from envs.monitor import ApproachMonitor, ProbeFeed, loop_detectors_xml
+from envs.network import IntersectionLayout, read_layout
+from envs.scenario import TLS_ID, ScenarioConfig, approach_edge, build_scenario, default_cache_dir
+from envs.signal import TrafficSignal
+from envs.sumo import SumoError, SumoSimulation
+
+SATURATION_FLOW_VEH_H_PER_LANE = 1800.0
+
+
+def _read_sumocfg(path: str) -> tuple[str, tuple[str, ...], tuple[str, ...]]:
+    """Network, route and additional files named by a SUMO configuration (absolute paths)."""
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise ValueError(f"sumocfg {path}: not a SUMO configuration ({exc})") from None
+    base = os.path.dirname(os.path.abspath(path))
+
+    def values(name: str) -> tuple[str, ...]:
+        out = []
+        for el in root.iter(name):
+            for part in (el.get("value") or "").split(","):
+                if part.strip():
+                    p = part.strip()
+                    out.append(p if os.path.isabs(p) else os.path.join(base, p))
+        return tuple(out)
+
+    nets = values("net-file")
+    if len(nets) != 1:
+        raise ValueError(f"sumocfg {path}: expected one net-file, found {len(nets)}")
+    for p in nets + values("route-files") + values("additional-files"):
+        if not os.path.isfile(p):
+            raise ValueError(f"sumocfg {path}: no such file: {p}")
+    return nets[0], values("route-files"), values("additional-files")
+
+
+class ProbeCountIntersectionEnv(gym.Env):
+    """
+    ## Description
+
+    One signalized intersection simulated by SUMO. The agent picks the next green phase;
+    what it observes of the traffic is, by default, the number of vehicles on each
+    approach as estimated by the streaming Kalman filter of Aljamal, Abdelghaffar and
+    Rakha (2020) from probe vehicles only. Each vehicle is a probe with probability
+    `lmp`, drawn from the environment's seed.
+
+    The default scenario is a four-leg intersection with 400 m approaches of two lanes
+    (through + right, and a left-turn lane) and four greens (N-S through, N-S left, E-W
+    through, E-W left); demand is N-S heavy in the first half of the episode and E-W
+    heavy in the second. Any SUMO scenario can be brought instead (`net_file` +
+    `route_file` or `sumocfg`, `tls_id`, `begin_time`).
+
+    ## Action Space
+
+    `Discrete(number of green phases)`: the green to show next. A switch is granted once
+    the current green has lasted `min_green` seconds; yellow (`yellow_time`) and all-red
+    (`all_red_time`) are inserted automatically; a green that reaches `max_green` ends
+    and the signal moves on to the next green in plan order. With
+    `signal_control="sumo"` the network's own program runs and actions are ignored.
+
+    ## Observation Space
+
+    `Box(float32)` of length `approaches + greens + 1`, the same in every mode:
+
+    | index | observation |
+    |-------|-------------|
+    | 0 .. A-1 | vehicles on each approach / its jam capacity, clipped to [0, 3] |
+    | A .. A+G-1 | one-hot of the current green (during a transition: the next green) |
+    | A+G | seconds the current green has been shown / `max_green`, clipped to [0, 1] (0 during a transition) |
+
+    The counts are, with `observation=`: `"estimated"` the KF estimate (probe events only
+    reach it); `"true"` the ground truth; `"probe"` probes on the approach / rho.
+
+    ## Rewards
+
+    `reward="waiting"` (default): minus the vehicle-seconds of waiting (speed < 0.1 m/s)
+    accrued on the approaches during the step, i.e. minus the increase of the accumulated
+    waiting time. `"queue"`: minus the halting vehicles at the end of the step.
+    `"pressure"`: minus |vehicles on the approaches - vehicles on the exit edges|. All
+    are multiplied by `reward_scale` (default 0.01) and computed from the simulation's
+    truth (a training signal, not an observation).
+
+    ## Starting State
+
+    The simulation starts empty at `begin_time` with the first green showing; SUMO's seed
+    is drawn from `np_random`, so the traffic differs from episode to episode and is the
+    same for the same seed.
+
+    ## Episode End
+
+    No termination. Truncation after `episode_seconds` simulated seconds; the last step's
+    `info["episode_summary"]` (also `env.unwrapped.episode_summary()`) holds mean delay
+    (SUMO timeLoss of completed trips), travel time, waiting time, queue, throughput and
+    the vehicles still in the network.
+
+    ## Arguments
+
+    See :class:`envs.config.EnvConfig`: `observation`, `lmp`, `rho`, `sample_size`,
+    `interval`, `rho_source`, `model`, `reward`, `reward_scale`, `delta_time`,
+    `min_green`, `max_green`, `yellow_time`, `all_red_time`, `episode_seconds`,
+    `begin_time`, `net_file`, `route_file`, `sumocfg`, `tls_id`, `signal_control`,
+    `backend`, `step_length`, `time_to_teleport`, `approach_length_m`, `demand_scale`,
+    `jam_spacing_m`, `cache_dir`, `render_mode`, `sumo_options`.
+
+    ```python
+    import gymnasium as gym
+    import envs  # registers ProbeCountIntersection-v0
+    env = gym.make("ProbeCountIntersection-v0", lmp=0.3, observation="estimated")
+    ```
+
+    libsumo (the default backend) runs one simulation per process: use SubprocVecEnv for
+    several environments, or `backend="traci"`.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
+
+    def __init__(self, config: EnvConfig | None = None, **kwargs: Any) -> None:
+        """Validate the arguments, build or read the scenario (no SUMO start).
+
+        :param config: an :class:`EnvConfig`; keyword arguments override its fields.
+        :param kwargs: :class:`EnvConfig` fields.
+        """
+        if config is None:
+            config = EnvConfig(**kwargs)
+        elif kwargs:
+            config = replace(config, **kwargs)
+        self.config = config
+        self.render_mode = config.render_mode
+        self._additional: tuple[str, ...] = ()
+        self.scenario: ScenarioConfig | None = None
+        if config.default_scenario:
+            self.scenario = ScenarioConfig(
+                approach_length_m=config.approach_length_m, episode_seconds=config.episode_seconds,
+                begin_time=config.begin_time, demand_scale=config.demand_scale, min_green=config.min_green,
+                max_green=config.max_green, yellow_time=config.yellow_time, all_red_time=config.all_red_time,
+            )
+            files = build_scenario(self.scenario, config.cache_dir)
+            self.net_file, self.route_files = str(files.net_file), (str(files.route_file),)
+            tls_id = config.tls_id if config.tls_id is not None else TLS_ID
+        elif config.sumocfg is not None:
+            self.net_file, self.route_files, self._additional = _read_sumocfg(config.sumocfg)
+            tls_id = config.tls_id
+        else:
+            self.net_file, self.route_files = str(config.net_file), tuple(config.route_file)
+            tls_id = config.tls_id
+        self.layout: IntersectionLayout = read_layout(self.net_file, tls_id, config.jam_spacing_m)
+        self.tls_id = self.layout.tls_id
+        self.loop_file: str | None = None
+        if config.rho_source != "fixed":
+            self.loop_file = self._write_loops(config.rho_source)
+        self.signal = TrafficSignal(self.layout, config.signal_control, config.min_green, config.max_green,
+                                    config.yellow_time, config.all_red_time)
+        self.monitor = ApproachMonitor(self.layout, config.lmp, config.rho_source if self.loop_file else None)
+        self.n_approaches = len(self.layout.approaches)
+        self.action_space = spaces.Discrete(self.signal.n_greens)
+        low, high = self.signal.observation_bounds()
+        self.observation_space = spaces.Box(low=low, high=high, dtype=np.float32)
+        cycle = sum(p.duration for p in self.layout.program)
+        self.filter_config = config.filter_config(cycle_s=cycle if cycle > 0 else None)
+        self.record_events = False  # set True before reset() to keep the probe event stream
+        self._sim: SumoSimulation | None = SumoSimulation(config.backend, self)
+        self._steps_per_action = int(round(config.delta_time / config.step_length))
+        self._time = float(config.begin_time)
+        self._end = float(config.begin_time) + float(config.episode_seconds)
+        self._feed: ProbeFeed | None = None
+        self._episode_summary: dict | None = None
+        self._sumo_seed: int | None = None
+        self._renderer = None
+        self._closed = False
+
+    # -- scenario facts for controllers ------------------------------------------------
+    @property
+    def approach_ids(self) -> tuple[str, ...]:
+        """Edge id of each approach, in observation order."""
+        return tuple(a.edge for a in self.layout.approaches)
+
+    @property
+    def approach_lengths(self) -> np.ndarray:
+        """Length of each approach (m)."""
+        return np.array([a.length for a in self.layout.approaches])
+
+    @property
+    def jam_capacities(self) -> np.ndarray:
+        """Vehicles each approach holds at jam density (the observation's normaliser)."""
+        return np.array([a.jam_capacity for a in self.layout.approaches])
+
+    @property
+    def green_states(self) -> tuple[str, ...]:
+        """The green phases (SUMO state strings), indexed by action."""
+        return self.layout.green_states
+
+    @property
+    def phase_approaches(self) -> tuple[tuple[int, ...], ...]:
+        """For each green phase, the approaches it serves (indices into the observation)."""
+        return self.layout.phase_approaches
+
+    @property
+    def phase_movements(self) -> tuple[tuple[tuple[int, str, str, str], ...], ...]:
+        """For each green phase, its movements ``(approach, movement, in_lane, out_lane)``."""
+        return self.layout.phase_movements
+
+    @property
+    def phase_lane_share(self) -> tuple[tuple[float, ...], ...]:
+        """``[phase][approach]``: share of the approach's lanes that phase serves."""
+        return self.layout.phase_lane_share
+
+    @property
+    def demand_veh_h(self) -> dict[str, dict[str, float]] | None:
+        """Default scenario: episode-average demand ``{approach edge: {movement: veh/h}}``; else ``None``."""
+        if self.scenario is None:
+            return None
+        return {approach_edge(a): flows for a, flows in self.scenario.demand_veh_h().items()}
+
+    @property
+    def period_demand_veh_h(self) -> list[dict[str, Any]] | None:
+        """Default scenario: each demand period's ``begin``, ``end`` and ``demand`` (as :attr:`demand_veh_h`)."""
+        if self.scenario is None:
+            return None
+        out = []
+        for (b, e), d in zip(self.scenario.period_bounds(), self.scenario.period_demand_veh_h()):
+            out.append({"begin": b, "end": e, "demand": {approach_edge(a): f for a, f in d.items()}})
+        return out
+
+    @property
+    def saturation_flow_veh_h_per_lane(self) -> float:
+        """Nominal saturation flow per lane (veh/h) for Webster's method."""
+        return SATURATION_FLOW_VEH_H_PER_LANE
+
+    @property
+    def timing(self) -> dict[str, float]:
+        """Signal timing constraints and the decision interval (s)."""
+        c = self.config
+        return {"delta_time": c.delta_time, "min_green": c.min_green, "max_green": c.max_green,
+                "yellow_time": c.yellow_time, "all_red_time": c.all_red_time}
+
+    @property
+    def sumo_api(self) -> Any:
+        """The running simulation's libsumo module or TraCI connection (``None`` when not running)."""
+        return self._sim.api if self._sim is not None else None
+
+    @property
+    def sim_time(self) -> float:
+        return self._time
+
+    @property
+    def estimators(self) -> list:
+        """The per-approach streaming estimators of the current episode."""
+        return list(self._feed.estimators) if self._feed is not None else []
+
+    @property
+    def probe_events(self) -> list[tuple]:
+        """The probe event stream fed to the estimators (when :attr:`record_events` was set)."""
+        return list(self._feed.events) if self._feed is not None else []
+
+    # -- simulation ----------------------------------------------------------------------
+    def _write_loops(self, where: str) -> str:
+        import hashlib
+
+        text = loop_detectors_xml(self.layout, where)
+        folder = Path(self.config.cache_dir) if self.config.cache_dir else default_cache_dir()
+        folder = folder / "detectors"
+        folder.mkdir(parents=True, exist_ok=True)
+        path = folder / f"loops-{hashlib.sha256(text.encode()).hexdigest()[:16]}.add.xml"
+        if not path.is_file():
+            tmp = folder / f".{path.name}.{os.getpid()}"
+            tmp.write_text(text)
+            os.replace(tmp, path)
+        return str(path)
+
+    def _sumo_args(self, seed: int) -> list[str]:
+        c = self.config
+        if c.sumocfg is not None:
+            args = ["-c", c.sumocfg]
+        else:
+            args = ["-n", self.net_file, "-r", ",".join(self.route_files)]
+        additional = list(self._additional) + ([self.loop_file] if self.loop_file else [])
+        if additional:
+            args += ["--additional-files", ",".join(additional)]
+        args += [
+            "--begin", f"{c.begin_time:g}",
+            "--step-length", f"{c.step_length:g}",
+            "--seed", str(seed),
+            "--time-to-teleport", f"{c.time_to_teleport:g}",
+            "--device.tripinfo.probability", "1",
+            "--no-step-log", "true",
+            "--no-warnings", "true",
+            "--duration-log.disable", "true",
+        ]
+        return args + list(c.sumo_options)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
+        """Start (or reload) SUMO and begin an episode.
+
+        :param seed: seeds ``np_random``, from which SUMO's ``--seed`` and the probe draws come.
+        :param options: unused.
+        """
+        super().reset(seed=seed)
+        if self._closed or self._sim is None:
+            raise RuntimeError("the environment is closed")
+        self._sumo_seed = int(self.np_random.integers(0, 2**31 - 1))
+        self._sim.start(self._sumo_args(self._sumo_seed))
+        api = self._sim.api
+        from estimation.streaming import StreamingEstimator
+
+        begin = float(self.config.begin_time)
+        estimators = [StreamingEstimator(self.filter_config, start_time=begin) for _ in range(self.n_approaches)]
+        self._feed = ProbeFeed(estimators, record=self.record_events)
+        self.monitor.start(api, self._feed, self.np_random)
+        self.signal.reset(api)
+        self._time = begin
+        self._episode_summary = None
+        obs, info = self._observe(None)
+        return obs, info
+
+    def _counts(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        true = self.monitor.true_counts()
+        est = np.array([e.estimate() for e in self._feed.estimators], dtype=np.float64)
+        probe = self.monitor.probe_count.astype(np.float64)
+        return true, est, probe
+
+    def _observe(self, measures) -> tuple[np.ndarray, dict]:
+        true, est, probe = self._counts()
+        mode = self.config.observation
+        if mode == "estimated":
+            counts = est
+        elif mode == "true":
+            counts = true
+        else:
+            counts = probe / self.config.filter_rho
+        obs = self.signal.observation(counts)
+        info = {
+            "true_counts": true,
+            "estimated_counts": est,
+            "probe_counts": probe,
+            "probe_share": float(self.monitor.probe_share()),
+            "delay_s": float(measures.delay_s) if measures else 0.0,
+            "waiting_time_s": float(measures.waiting_s) if measures else 0.0,
+            "queue_veh": float(self.monitor.halting.sum()),
+            "served_veh": int(measures.served) if measures else 0,
+            "phase": int(self.signal.green),
+            "in_transition": bool(self.signal.in_transition),
+            "sim_time": float(self._time),
+        }
+        return obs, info
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
+        """Request a green, run ``delta_time`` simulated seconds, observe.
+
+        :param action: index of the green phase to show next.
+        """
+        if self._sim is None or not self._sim.running or self._feed is None:
+            raise RuntimeError("call reset() before step() (and after a SUMO error)")
+        a = int(action)
+        if not 0 <= a < self.action_space.n:
+            raise ValueError(f"action must be in [0, {self.action_space.n - 1}]; got {action!r}")
+        switched = self.signal.request(a)
+        dt = float(self.config.step_length)
+        sim, monitor, signal = self._sim, self.monitor, self.signal
+        for _ in range(self._steps_per_action):
+            t = self._time + dt
+            sim.step(t)
+            self._time = t
+            monitor.after_step(t, dt)
+            signal.after_step(dt)
+        signal.sync()
+        self._feed.advance(self._time)
+        measures = monitor.take_measures()
+        obs, info = self._observe(measures)
+        info["switched"] = bool(switched)
+        reward = self._reward(measures, info)
+        truncated = self._time >= self._end - 1e-9
+        if truncated:
+            self._episode_summary = self.episode_summary()
+            info["episode_summary"] = dict(self._episode_summary)
+        return obs, float(reward), False, bool(truncated), info
+
+    def _reward(self, measures, info: dict) -> float:
+        kind = self.config.reward
+        if kind == "waiting":
+            value = -measures.waiting_s
+        elif kind == "queue":
+            value = -info["queue_veh"]
+        else:
+            value = -abs(float(info["true_counts"].sum()) - self.monitor.out_counts())
+        return float(self.config.reward_scale * value)
+
+    def episode_summary(self) -> dict[str, float]:
+        """Measures of the episode so far (the last episode's after it ended or after close()).
+
+        Keys: ``mean_delay_s`` (SUMO timeLoss, mean over completed trips),
+        ``mean_travel_time_s``, ``mean_waiting_time_s``, ``mean_depart_delay_s``,
+        ``completed_trips``, ``mean_queue_veh`` (halting vehicles on the approaches,
+        time-averaged), ``throughput_veh`` (vehicles that crossed a stop bar),
+        ``total_delay_s`` and ``total_waiting_s`` (vehicle-seconds on the approaches, every
+        vehicle including those still there), ``vehicles_in_network``,
+        ``vehicles_waiting_to_depart``, ``probe_share``, ``sim_seconds``. Means over no
+        completed trip are NaN.
+        """
+        if self._sim is None or not self._sim.running:
+            if self._episode_summary is not None:
+                return dict(self._episode_summary)
+            raise RuntimeError("no episode to summarise: call reset() first")
+        api = self._sim.api
+
+        def param(key: str) -> float:
+            return float(api.simulation.getParameter("", key))
+
+        completed = int(param("device.tripinfo.count"))
+
+        def mean(key: str) -> float:
+            return param(key) if completed else math.nan
+
+        total = self.monitor.total
+        pending = self.monitor.measures
+        seconds = self.monitor.seconds
+        waiting = total.waiting_s + pending.waiting_s
+        return {
+            "mean_delay_s": mean("device.tripinfo.timeLoss"),
+            "mean_travel_time_s": mean("device.tripinfo.duration"),
+            "mean_waiting_time_s": mean("device.tripinfo.waitingTime"),
+            "mean_depart_delay_s": mean("device.tripinfo.departDelay"),
+            "completed_trips": completed,
+            "mean_queue_veh": waiting / seconds if seconds > 0 else 0.0,
+            "throughput_veh": int(total.served + pending.served),
+            "total_delay_s": float(total.delay_s + pending.delay_s),
+            "total_waiting_s": float(waiting),
+            "vehicles_in_network": int(api.vehicle.getIDCount()),
+            "vehicles_waiting_to_depart": int(param("stats.vehicles.waiting")),
+            "probe_share": float(self.monitor.probe_share()),
+            "sim_seconds": float(seconds),
+        }
+
+    def render(self) -> np.ndarray | None:
+        """``rgb_array``: an HxWx3 uint8 picture of the intersection (probes in orange)."""
+        if self.render_mode is None:
+            return None
+        if self._sim is None or not self._sim.running:
+            raise RuntimeError("call reset() before render()")
+        if self._renderer is None:
+            from envs.render import IntersectionRenderer
+
+            self._renderer = IntersectionRenderer(self.layout, self.net_file)
+        return self._renderer.frame(self._sim.api, self.monitor.is_probe)
+
+    def close(self) -> None:
+        """Close SUMO and free the libsumo slot. Safe to call more than once."""
+        if self._sim is not None and self._sim.running and self._episode_summary is None and self._feed is not None:
+            try:
+                self._episode_summary = self.episode_summary()
+            except Exception:  # noqa: BLE001 - SUMO already gone
+                pass
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        if self._sim is not None:
+            self._sim.close()
+        self._closed = True
+
+    def describe(self) -> dict[str, Any]:
+        """The scenario facts a controller or a report needs, as plain data."""
+        return {
+            "tls_id": self.tls_id,
+            "net_file": self.net_file,
+            "route_files": list(self.route_files),
+            "approaches": [asdict(a) for a in self.layout.approaches],
+            "green_states": list(self.green_states),
+            "phase_approaches": [list(p) for p in self.phase_approaches],
+            "demand_veh_h": self.demand_veh_h,
+            "timing": self.timing,
+        }

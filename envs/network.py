@@ -1,0 +1,243 @@
+"""Static description of one signalized intersection, read from a SUMO network with sumolib.
+
+No SUMO simulation is started here. An *approach* is an incoming edge with at least one
+lane controlled by the signal (vehicle lanes only: sidewalks, bike lanes and crossings are
+left out); it runs from the edge's upstream end (the upstream observer) to its stop bar.
+Its jam capacity is the sum over its lanes of lane length / jam spacing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+GREEN = "Gg"
+DIRECTION_NAMES = {"s": "through", "l": "left", "L": "left", "r": "right", "R": "right", "t": "uturn"}
+
+
+@dataclass(frozen=True)
+class Approach:
+    """One approach (an incoming edge) of the intersection.
+
+    :param edge: the SUMO edge id.
+    :param lanes: ids of its lanes controlled by the signal, rightmost first.
+    :param lane_lengths: their lengths (m).
+    :param length: the approach length, the longest of its lanes (m).
+    :param jam_capacity: vehicles the approach holds at jam density.
+    :param speed_limit: the edge's speed limit (m/s).
+    """
+
+    edge: str
+    lanes: tuple[str, ...]
+    lane_lengths: tuple[float, ...]
+    length: float
+    jam_capacity: float
+    speed_limit: float
+
+
+@dataclass(frozen=True)
+class Link:
+    """One signal-controlled connection (a movement through the junction).
+
+    :param index: the link index in the signal state string.
+    :param in_lane: incoming lane id.
+    :param out_lane: outgoing lane id.
+    :param approach: index of the approach the incoming lane belongs to (-1: not a vehicle lane).
+    :param movement: ``through``, ``left``, ``right`` or ``uturn``.
+    """
+
+    index: int
+    in_lane: str
+    out_lane: str
+    approach: int
+    movement: str
+
+
+@dataclass(frozen=True)
+class ProgramPhase:
+    """One phase of the network's own signal program.
+
+    :param state: the signal state string.
+    :param duration: its duration (s).
+    :param green: index of the green phase (in :attr:`IntersectionLayout.green_states`) it
+        shows, or of the green it leads to when it is a yellow/red transition phase.
+    :param is_green: whether the phase is one of the green phases.
+    """
+
+    state: str
+    duration: float
+    green: int
+    is_green: bool
+
+
+@dataclass(frozen=True)
+class IntersectionLayout:
+    """Everything static a controller or the environment needs about the intersection.
+
+    :param tls_id: the traffic light id.
+    :param approaches: the approaches, in order of their first link index.
+    :param links: the controlled links, by index.
+    :param green_states: the green phases (state strings) the agent chooses between.
+    :param program_id: id of the network's own program the green phases were read from.
+    :param program: that program's phases.
+    :param out_edges: ids of the edges leaving the intersection through controlled links.
+    """
+
+    tls_id: str
+    approaches: tuple[Approach, ...]
+    links: tuple[Link, ...]
+    green_states: tuple[str, ...]
+    program_id: str
+    program: tuple[ProgramPhase, ...]
+    out_edges: tuple[str, ...]
+
+    @property
+    def n_links(self) -> int:
+        return len(self.links)
+
+    @property
+    def phase_approaches(self) -> tuple[tuple[int, ...], ...]:
+        """For each green phase, the indices of the approaches with at least one green link."""
+        out = []
+        for state in self.green_states:
+            served = sorted({lk.approach for lk in self.links if lk.approach >= 0 and state[lk.index] in GREEN})
+            out.append(tuple(served))
+        return tuple(out)
+
+    @property
+    def phase_movements(self) -> tuple[tuple[tuple[int, str, str, str], ...], ...]:
+        """For each green phase, its green movements as ``(approach, movement, in_lane, out_lane)``."""
+        out = []
+        for state in self.green_states:
+            out.append(tuple((lk.approach, lk.movement, lk.in_lane, lk.out_lane) for lk in self.links
+                             if lk.approach >= 0 and state[lk.index] in GREEN))
+        return tuple(out)
+
+    @property
+    def phase_lane_share(self) -> tuple[tuple[float, ...], ...]:
+        """``share[p][a]``: fraction of approach ``a``'s lanes with a green link in phase ``p``."""
+        out = []
+        for state in self.green_states:
+            row = []
+            for ai, ap in enumerate(self.approaches):
+                green_lanes = {lk.in_lane for lk in self.links if lk.approach == ai and state[lk.index] in GREEN}
+                row.append(len(green_lanes) / len(ap.lanes))
+            out.append(tuple(row))
+        return tuple(out)
+
+
+def _is_vehicle_lane(lane) -> bool:
+    allows = getattr(lane, "allows", None)
+    if allows is None:
+        return True
+    return bool(allows("passenger"))
+
+
+def read_layout(net_file: str | Path, tls_id: str | None, jam_spacing_m: float = 7.5) -> IntersectionLayout:
+    """Read the intersection controlled by ``tls_id`` from a network (sumolib, no SUMO start).
+
+    :param net_file: path of the ``.net.xml``.
+    :param tls_id: the traffic light id; ``None`` picks the only one, if there is only one.
+    :param jam_spacing_m: space per vehicle at jam density (m), vehicle length plus gap.
+    :raises ValueError: unknown ``tls_id`` (the message lists the valid ids), or a signal
+        without controlled vehicle lanes or without a green phase.
+    """
+    import sumolib
+
+    net = sumolib.net.readNet(str(net_file), withPrograms=True)
+    ids = sorted(t.getID() for t in net.getTrafficLights())
+    if not ids:
+        raise ValueError(f"net_file {net_file}: the network has no traffic light")
+    if tls_id is None:
+        if len(ids) != 1:
+            raise ValueError(f"tls_id: the network has {len(ids)} traffic lights, choose one of: {', '.join(ids)}")
+        tls_id = ids[0]
+    if tls_id not in ids:
+        shown = ", ".join(ids[:20]) + (" ..." if len(ids) > 20 else "")
+        raise ValueError(f"tls_id {tls_id!r} is not a traffic light of {net_file}; valid choices: {shown}")
+    tls = net.getTLS(tls_id)
+    connections = sorted(tls.getConnections(), key=lambda c: c[2])
+    n_links = max(c[2] for c in connections) + 1 if connections else 0
+    # approaches: incoming edges with a controlled vehicle lane, in order of first link index
+    order: list[str] = []
+    lanes_of: dict[str, list] = {}
+    for in_lane, _out_lane, _index in connections:
+        edge = in_lane.getEdge()
+        if edge.getFunction() in ("internal", "crossing", "walkingarea") or not _is_vehicle_lane(in_lane):
+            continue
+        eid = edge.getID()
+        if eid not in lanes_of:
+            order.append(eid)
+            lanes_of[eid] = []
+        if in_lane not in lanes_of[eid]:
+            lanes_of[eid].append(in_lane)
+    if not order:
+        raise ValueError(f"tls_id {tls_id!r}: the signal controls no vehicle lane")
+    approaches = []
+    for eid in order:
+        lanes = sorted(lanes_of[eid], key=lambda ln: ln.getIndex())
+        lengths = tuple(float(ln.getLength()) for ln in lanes)
+        approaches.append(Approach(
+            edge=eid,
+            lanes=tuple(ln.getID() for ln in lanes),
+            lane_lengths=lengths,
+            length=max(lengths),
+            jam_capacity=sum(lengths) / float(jam_spacing_m),
+            speed_limit=float(net.getEdge(eid).getSpeed()),
+        ))
+    index_of = {ap.edge: i for i, ap in enumerate(approaches)}
+    links = []
+    seen = set()
+    out_edges: list[str] = []
+    for in_lane, out_lane, index in connections:
+        if index in seen:
+            continue
+        seen.add(index)
+        ai = index_of.get(in_lane.getEdge().getID(), -1)
+        movement = "through"
+        for conn in in_lane.getOutgoing():
+            if conn.getToLane() is out_lane or conn.getToLane().getID() == out_lane.getID():
+                movement = DIRECTION_NAMES.get(conn.getDirection(), "through")
+                break
+        links.append(Link(index=index, in_lane=in_lane.getID(), out_lane=out_lane.getID(), approach=ai, movement=movement))
+        if ai >= 0 and out_lane.getEdge().getID() not in out_edges:
+            out_edges.append(out_lane.getEdge().getID())
+    # sumolib gives one entry per (in, out) pair; keep one per link index, in index order
+    links.sort(key=lambda lk: lk.index)
+    programs = tls.getPrograms()
+    if not programs:
+        raise ValueError(f"tls_id {tls_id!r}: the signal has no program in {net_file}")
+    program_id = list(programs)[-1]  # SUMO runs the last program loaded for a signal
+    phases = programs[program_id].getPhases()
+    vehicle_links = [lk.index for lk in links if lk.approach >= 0]
+
+    def is_green(state: str) -> bool:
+        return "y" not in state.lower() and any(state[i] in GREEN for i in vehicle_links if i < len(state))
+
+    greens: list[str] = []
+    for ph in phases:
+        state = ph.state
+        if len(state) < n_links:
+            raise ValueError(f"tls_id {tls_id!r}: program state {state!r} is shorter than its {n_links} links")
+        if is_green(state) and state not in greens:
+            greens.append(state)
+    if not greens:
+        raise ValueError(f"tls_id {tls_id!r}: program {program_id!r} has no green phase")
+    program = []
+    n = len(phases)
+    for k, ph in enumerate(phases):
+        if is_green(ph.state):
+            program.append(ProgramPhase(ph.state, float(ph.duration), greens.index(ph.state), True))
+        else:
+            nxt = next((greens.index(phases[(k + j) % n].state) for j in range(1, n + 1)
+                        if is_green(phases[(k + j) % n].state)), 0)
+            program.append(ProgramPhase(ph.state, float(ph.duration), nxt, False))
+    return IntersectionLayout(
+        tls_id=tls_id,
+        approaches=tuple(approaches),
+        links=tuple(links),
+        green_states=tuple(greens),
+        program_id=str(program_id),
+        program=tuple(program),
+        out_edges=tuple(out_edges),
+    )

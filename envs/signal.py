@@ -1,0 +1,211 @@
+"""The traffic signal: green phases, automatic yellow and all-red, min/max green, observation and reward.
+
+The environment owns the simulation and the clock; a :class:`TrafficSignal` owns what the
+controller sees and does at the intersection (the split of sumo-rl). In ``agent`` mode it
+sets the signal state with ``trafficlight.setRedYellowGreenState`` only when it changes;
+in ``sumo`` mode the network's own program runs and the signal only reads which green is
+shown.
+
+Timing, in ``agent`` mode: the agent asks for a green at each decision. A different green
+is granted once the current one has lasted ``min_green`` seconds (otherwise the request is
+ignored); the links that lose their green then show yellow for ``yellow_time`` and red for
+``all_red_time`` before the new green starts. A green that reaches ``max_green`` ends on its
+own and the signal moves on to the next green in plan order. Requests made during a
+transition are ignored.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from envs.network import GREEN, IntersectionLayout
+
+OBS_COUNT_HIGH = 3.0  # counts are normalised by jam capacity and clipped to [0, 3]
+
+
+def transition_states(current: str, target: str) -> tuple[str, str] | None:
+    """Yellow and all-red states between two greens, or ``None`` if no link loses its green.
+
+    :param current: the green state ending.
+    :param target: the green state starting.
+    """
+    yellow, red = [], []
+    loses = False
+    for a, b in zip(current, target):
+        if a in GREEN and b not in GREEN:
+            loses = True
+            yellow.append("y")
+            red.append("r")
+        elif a in GREEN and b in GREEN:
+            c = "G" if a == "G" and b == "G" else "g"
+            yellow.append(c)
+            red.append(c)
+        else:
+            c = a if a == b else "r"
+            yellow.append(c)
+            red.append(c)
+    if not loses:
+        return None
+    return "".join(yellow), "".join(red)
+
+
+class TrafficSignal:
+    """Phases, transitions, observation and reward of the controlled intersection.
+
+    :param layout: the static intersection description.
+    :param control: ``"agent"`` or ``"sumo"``.
+    :param min_green: shortest green before a switch is granted (s).
+    :param max_green: longest green (s).
+    :param yellow_time: yellow after a green (s).
+    :param all_red_time: all-red after the yellow (s).
+    """
+
+    def __init__(self, layout: IntersectionLayout, control: str, min_green: float, max_green: float,
+                 yellow_time: float, all_red_time: float) -> None:
+        self.layout = layout
+        self.tls_id = layout.tls_id
+        self.control = control
+        self.greens = tuple(layout.green_states)
+        self.n_greens = len(self.greens)
+        self.min_green = float(min_green)
+        self.max_green = float(max_green)
+        self.yellow_time = float(yellow_time)
+        self.all_red_time = float(all_red_time)
+        self.jam_capacity = np.array([a.jam_capacity for a in layout.approaches], dtype=np.float64)
+        self._transitions = {
+            (i, j): transition_states(self.greens[i], self.greens[j])
+            for i in range(self.n_greens) for j in range(self.n_greens) if i != j
+        }
+        self.api: Any = None
+        self.green = 0  # the green shown, or the one being switched to
+        self.elapsed = 0.0  # seconds the current green has been shown
+        self.in_transition = False
+        self._t_transition = 0.0
+        self._stage = ""
+        self._state = ""
+        self._sumo_phase = -1
+        self._program_matches = True
+
+    @property
+    def n_observations(self) -> int:
+        return len(self.layout.approaches) + self.n_greens + 1
+
+    def reset(self, api: Any) -> None:
+        """Start an episode: the first green shows (agent mode) or the program is read (sumo mode).
+
+        :param api: the libsumo module or a TraCI connection.
+        """
+        self.api = api
+        self.green = 0
+        self.elapsed = 0.0
+        self.in_transition = False
+        self._t_transition = 0.0
+        self._stage = ""
+        self._state = ""
+        self._sumo_phase = -1
+        if self.control == "agent":
+            self._set(self.greens[0])
+        else:
+            self._program_matches = api.trafficlight.getProgram(self.tls_id) == self.layout.program_id
+            self._read_sumo()
+
+    def _set(self, state: str) -> None:
+        if state != self._state:
+            self.api.trafficlight.setRedYellowGreenState(self.tls_id, state)
+            self._state = state
+
+    def request(self, action: int) -> bool:
+        """The agent asks for green ``action``; returns whether a switch started.
+
+        :param action: index of the requested green.
+        """
+        if self.control != "agent" or self.in_transition:
+            return False
+        if action == self.green or self.elapsed < self.min_green - 1e-9:
+            return False
+        self._start_transition(int(action))
+        return True
+
+    def _start_transition(self, target: int) -> None:
+        states = self._transitions[(self.green, target)]
+        self.green = target
+        if states is None:
+            self.elapsed = 0.0
+            self._set(self.greens[target])
+            return
+        self.in_transition = True
+        self._t_transition = 0.0
+        self._stage = "yellow"
+        self._set(states[0])
+        self._pending_red = states[1]
+
+    def after_step(self, dt: float) -> None:
+        """Advance the signal's clock by one simulation step of ``dt`` seconds (agent mode).
+
+        :param dt: the step length (s).
+        """
+        if self.control != "agent":
+            return
+        if self.in_transition:
+            self._t_transition += dt
+            if self._stage == "yellow" and self._t_transition >= self.yellow_time - 1e-9:
+                if self.all_red_time > 0:
+                    self._stage = "red"
+                    self._set(self._pending_red)
+                else:
+                    self._end_transition()
+            elif self._stage == "red" and self._t_transition >= self.yellow_time + self.all_red_time - 1e-9:
+                self._end_transition()
+            return
+        self.elapsed += dt
+        if self.elapsed >= self.max_green - 1e-9 and self.n_greens > 1:
+            self._start_transition((self.green + 1) % self.n_greens)
+
+    def _end_transition(self) -> None:
+        self.in_transition = False
+        self._stage = ""
+        self.elapsed = 0.0
+        self._set(self.greens[self.green])
+
+    def _read_sumo(self) -> None:
+        api = self.api
+        if self._program_matches:
+            k = api.trafficlight.getPhase(self.tls_id)
+            phase = self.layout.program[k] if 0 <= k < len(self.layout.program) else None
+        else:
+            phase = None
+        if phase is None:
+            state = api.trafficlight.getRedYellowGreenState(self.tls_id)
+            if state in self.greens:
+                self.green, self.in_transition = self.greens.index(state), False
+            else:
+                self.in_transition = True
+        else:
+            self.green, self.in_transition = phase.green, not phase.is_green
+        self.elapsed = 0.0 if self.in_transition else float(api.trafficlight.getSpentDuration(self.tls_id))
+
+    def sync(self) -> None:
+        """Sumo mode: read which green SUMO's program shows (call at each decision)."""
+        if self.control == "sumo":
+            self._read_sumo()
+
+    def observation(self, counts: np.ndarray) -> np.ndarray:
+        """The observation vector (float32, a fresh array).
+
+        :param counts: per approach, the vehicle count of the chosen observation mode.
+        """
+        obs = np.zeros(self.n_observations, dtype=np.float32)
+        n = len(self.jam_capacity)
+        obs[:n] = np.clip(np.asarray(counts, dtype=np.float64) / self.jam_capacity, 0.0, OBS_COUNT_HIGH)
+        obs[n + self.green] = 1.0
+        obs[-1] = 0.0 if self.in_transition else min(1.0, self.elapsed / self.max_green)
+        return obs
+
+    def observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper bounds of :meth:`observation`."""
+        low = np.zeros(self.n_observations, dtype=np.float32)
+        high = np.ones(self.n_observations, dtype=np.float32)
+        high[: len(self.jam_capacity)] = OBS_COUNT_HIGH
+        return low, high

@@ -1,0 +1,167 @@
+"""Starting, reloading and closing one SUMO simulation through libsumo or TraCI.
+
+libsumo runs one simulation per process, and a second ``libsumo.start`` silently replaces
+the first. :class:`SumoSimulation` therefore lets only one live libsumo simulation exist
+per process: creating a second one raises a ``RuntimeError`` that points to
+``SubprocVecEnv`` or ``backend="traci"``. TraCI simulations use labelled connections, so
+several can live in one process. Resets reload the simulation (``load``) instead of
+restarting SUMO. SUMO's errors become :class:`SumoError` with SUMO's own message.
+Nothing happens at import time: libsumo and traci are imported when a simulation starts.
+"""
+
+from __future__ import annotations
+
+import itertools
+import os
+import tempfile
+import threading
+import weakref
+from pathlib import Path
+from typing import Any
+
+_LOCK = threading.Lock()
+_LIBSUMO_OWNER: weakref.ref | None = None
+_LABELS = itertools.count()
+
+
+class SumoError(RuntimeError):
+    """SUMO failed; the message quotes what SUMO said."""
+
+
+def libsumo_owner() -> Any | None:
+    """The live owner of this process's libsumo simulation, if any."""
+    with _LOCK:
+        owner = _LIBSUMO_OWNER() if _LIBSUMO_OWNER is not None else None
+        return owner
+
+
+class SumoSimulation:
+    """One SUMO simulation, started on first :meth:`start` and reloaded by later ones.
+
+    :param backend: ``"libsumo"`` or ``"traci"``.
+    :param owner: the object the libsumo slot is reserved for (weakly referenced).
+    """
+
+    def __init__(self, backend: str, owner: object) -> None:
+        global _LIBSUMO_OWNER
+        self.backend = backend
+        self._label: str | None = None
+        self.api: Any = None  # the libsumo module or a traci Connection
+        self._running = False
+        self._closed = False
+        fd, self._error_log = tempfile.mkstemp(prefix="probecount-sumo-", suffix=".err")
+        os.close(fd)
+        if backend == "libsumo":
+            with _LOCK:
+                current = _LIBSUMO_OWNER() if _LIBSUMO_OWNER is not None else None
+                if current is not None and current is not owner:
+                    os.unlink(self._error_log)
+                    raise RuntimeError(
+                        "another libsumo environment is alive in this process, and libsumo runs one "
+                        "simulation per process (a second start would silently replace the first). "
+                        "Close the first (env.close()), run each environment in its own process "
+                        "(stable_baselines3 SubprocVecEnv), or pass backend=\"traci\"."
+                    )
+                _LIBSUMO_OWNER = weakref.ref(owner)
+        self._owner_ref = weakref.ref(owner)
+        self._finalizer = weakref.finalize(self, SumoSimulation._cleanup, backend, self._error_log)
+
+    @staticmethod
+    def _cleanup(backend: str, error_log: str) -> None:
+        try:
+            os.unlink(error_log)
+        except OSError:
+            pass
+
+    @property
+    def running(self) -> bool:
+        return self._running
+
+    def _sumo_error(self, exc: BaseException, when: str) -> SumoError:
+        said = str(exc).strip()
+        try:
+            logged = Path(self._error_log).read_text().strip()
+        except OSError:
+            logged = ""
+        parts = [p for p in (logged, said) if p]
+        # libsumo proxies without a message print as "<... proxy of <Swig Object ...>>"
+        parts = [p for p in parts if "Swig Object" not in p] or ["(SUMO gave no message)"]
+        message = " | ".join(dict.fromkeys(parts))
+        return SumoError(f"SUMO failed {when}: {message}")
+
+    def start(self, args: list[str]) -> None:
+        """Start SUMO with ``args`` (options without the binary), or reload it if running.
+
+        :param args: SUMO command-line options.
+        """
+        if self._closed:
+            raise RuntimeError("the simulation was closed")
+        Path(self._error_log).write_text("")
+        args = list(args) + ["--error-log", self._error_log]
+        try:
+            if self._running:
+                self.api.load(args)
+                return
+            import sumolib
+
+            binary = sumolib.checkBinary("sumo")
+            if self.backend == "libsumo":
+                import libsumo
+
+                libsumo.start([binary] + args)
+                self.api = libsumo
+            else:
+                import traci
+
+                self._label = f"probecount-{os.getpid()}-{next(_LABELS)}"
+                traci.start([binary] + args, label=self._label, stdout=open(os.devnull, "w"))
+                self.api = traci.getConnection(self._label)
+            self._running = True
+        except Exception as exc:  # noqa: BLE001 - libsumo raises its own exception classes
+            self._force_close()
+            raise self._sumo_error(exc, "to start") from None
+
+    def step(self, time: float) -> None:
+        """Advance one step.
+
+        :param time: the simulation time the step reaches (for the error message).
+        """
+        try:
+            self.api.simulationStep()
+        except Exception as exc:  # noqa: BLE001
+            error = self._sumo_error(exc, f"at t={time:g} s")
+            self._force_close()
+            raise error from None
+
+    def wrap_error(self, exc: BaseException, time: float) -> SumoError:
+        """Turn an exception raised by a TraCI call into a :class:`SumoError` and close SUMO.
+
+        :param exc: the exception raised.
+        :param time: the simulation time.
+        """
+        error = self._sumo_error(exc, f"at t={time:g} s")
+        self._force_close()
+        return error
+
+    def _force_close(self) -> None:
+        if self._running or self.api is not None:
+            try:
+                self.api.close()
+            except Exception:  # noqa: BLE001 - already gone
+                pass
+        self._running = False
+        self.api = None
+
+    def close(self) -> None:
+        """Close SUMO and free the libsumo slot. Idempotent."""
+        global _LIBSUMO_OWNER
+        if self._closed:
+            return
+        self._force_close()
+        self._closed = True
+        if self.backend == "libsumo":
+            with _LOCK:
+                current = _LIBSUMO_OWNER() if _LIBSUMO_OWNER is not None else None
+                if current is None or current is self._owner_ref():
+                    _LIBSUMO_OWNER = None
+        self._finalizer()
