@@ -100,8 +100,11 @@ def test_stop_bar_crossings_follow_the_reported_signal_plan(tmp_path: Path) -> N
     # every crossing during green or the following yellow (a vehicle unable to stop), never on red
     assert np.all(phase <= timing.green_s + timing.yellow_s + scenario.step_s)
     assert np.mean(phase > timing.green_s) < 0.05
-    # the window is [0, duration]: vehicles on the approach at t = 0 entered during the warm-up
-    assert np.any(trips.entry < 0) and np.all(trips.exit > 0) and np.all(trips.entry < scenario.duration_s)
+    # the window is [0, duration]; the warm-up's vehicles are kept (negative times), so the
+    # approach is empty at the first entry and the truth is exact everywhere
+    assert np.any(trips.exit < 0) and np.any((trips.entry < 0) & (trips.exit > 0))
+    assert np.all(trips.entry < scenario.duration_s) and trips.entry.min() >= -scenario.warmup_s
+    assert trips.truth([trips.entry.min() - 1e-9])[0] == 0
     assert np.all(np.diff(trips.entry) >= 0)
     counts = trips.truth(np.arange(0, scenario.duration_s, 1.0))
     assert counts.min() >= 0 and counts.max() <= 200 / 6.25 + 1  # jam density bounds the count

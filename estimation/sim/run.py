@@ -8,11 +8,11 @@ here or in the network/vehicle code changes what a run produces.
 Time frame and what is recorded
 -------------------------------
 Demand runs from simulation time 0 to ``warmup_s + duration_s``. The trips are shifted so
-that t = 0 is the end of the warm-up: the measurement window is ``[0, duration_s]``. A trip
-is kept if the vehicle is on the approach at some time in the window (``entry < duration_s``
-and ``exit > 0``), so ``Trips.truth(t)`` is exact for t in the window; the vehicles already
-on the approach at t = 0 have negative entry times (an estimator starting at t = 0 sees
-them as its initial condition). After the demand ends the run continues, with no new
+that t = 0 is the end of the warm-up: the measurement window is ``[0, duration_s]``. Every
+vehicle that entered the approach before the end of the window is kept, the warm-up's too
+(their times are negative), so ``Trips.truth(t)`` is exact at any time and an estimator can
+start, as the paper's did, on an empty approach at the first entry and be scored on the
+window only. After the demand ends the run continues, with no new
 departures, until every vehicle that entered before the end of the window has crossed the
 stop bar (capped at :data:`MAX_DRAIN_S`; a vehicle still on the approach then is dropped and
 counted in the metadata, which in practice never happens).
@@ -55,7 +55,7 @@ from estimation.sim.network import (
 )
 from estimation.trips import InputError, Trips, read_trips_csv, write_trips_csv
 
-CODE_VERSION = 1
+CODE_VERSION = 2  # 2: the warm-up vehicles are kept
 DEFAULT_DURATION_S = 7200.0
 DEFAULT_WARMUP_S = 960.0  # 8 cycles: t = 0 of the trips is a downstream green onset
 DEFAULT_STEP_S = 0.5
@@ -283,7 +283,7 @@ def _simulate_to_csv(scenario: Scenario, cache_dir: str) -> str:
     for vid, t_in in raw["entry"].items():
         t_out = raw["exit"].get(vid)
         t_mid = raw["middle"].get(vid)
-        if t_out is None or t_mid is None or t_in >= end or t_out <= scenario.warmup_s:
+        if t_out is None or t_mid is None or t_in >= end:
             continue
         rows.append((t_in, vid, t_mid, t_out))
     rows.sort()
