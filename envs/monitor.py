@@ -29,7 +29,6 @@ from envs.network import IntersectionLayout
 LAST_STEP_MEAN_SPEED = 0x11
 LAST_STEP_VEHICLE_ID_LIST = 0x12
 LAST_STEP_VEHICLE_HALTING_NUMBER = 0x14
-LAST_STEP_VEHICLE_DATA = 0x17
 LAST_STEP_VEHICLE_NUMBER = 0x10
 LOOP_POSITIONS = {"entrance": "start", "middle": "middle", "exit": "end"}
 
@@ -135,7 +134,7 @@ class ApproachMonitor:
         self.measures = StepMeasures()
         self.total = StepMeasures()
         self.seconds = 0.0
-        self._loop_prev: list[set] = [set() for _ in range(sum(len(ids) for ids in self.loop_ids))]
+        self._loop_prev: list[set] = [set() for _ in self.loop_ids]
 
     def start(self, api: Any, feed: ProbeFeed, rng: np.random.Generator) -> None:
         """Subscribe to the approaches (after every start or reload of SUMO).
@@ -153,7 +152,7 @@ class ApproachMonitor:
             api.edge.subscribe(edge, variables)
         for ids in self.loop_ids:
             for det in ids:
-                api.inductionloop.subscribe(det, [LAST_STEP_VEHICLE_DATA])
+                api.inductionloop.subscribe(det, [LAST_STEP_VEHICLE_ID_LIST])
         self._departed = api.simulation.getDepartedIDList
         self._edge_results = api.edge.getAllSubscriptionResults
         self._loop_results = api.inductionloop.getAllSubscriptionResults
@@ -219,20 +218,16 @@ class ApproachMonitor:
         self.seconds += dt
 
     def _read_loops(self, t: float) -> None:
+        # a vehicle is on a loop for one or more consecutive steps: it passed when it first shows
         results = self._loop_results()
-        k = 0
         for i, ids in enumerate(self.loop_ids):
-            vehicles = probes = 0
+            on = set()
             for det in ids:
-                data = results[det][LAST_STEP_VEHICLE_DATA]
-                keys = {(d[0], d[2]) for d in data}
-                new = keys - self._loop_prev[k]
-                self._loop_prev[k] = keys
-                k += 1
-                vehicles += len(new)
-                probes += sum(1 for vid, _ in new if vid in self.probes)
-            if vehicles:
-                self.feed.loop(i, t, vehicles, probes)
+                on.update(results[det][LAST_STEP_VEHICLE_ID_LIST])
+            new = on - self._loop_prev[i]
+            self._loop_prev[i] = on
+            if new:
+                self.feed.loop(i, t, len(new), len(new & self.probes))
 
     def true_counts(self) -> np.ndarray:
         """Vehicles on each approach now (a fresh array)."""

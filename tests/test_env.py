@@ -1,0 +1,323 @@
+"""ProbeCountIntersection-v0 on the default scenario: checkers, determinism, signal timing,
+probe-only observation, estimation quality, SUMO-program mode, episode summary."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import warnings
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+from test_env_support import make_env  # noqa: F401  (fixture)
+
+from envs.network import GREEN
+from estimation.streaming import StreamingEstimator
+
+
+def rollout(env, seed: int, actions) -> list:
+    out = [env.reset(seed=seed)]
+    for a in actions:
+        out.append(env.step(a))
+    return out
+
+
+def same(a, b) -> bool:
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
+    if isinstance(a, (tuple, list)):
+        return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b))
+    if isinstance(a, np.ndarray):
+        return isinstance(b, np.ndarray) and a.dtype == b.dtype and np.array_equal(a, b, equal_nan=True)
+    if isinstance(a, float) and np.isnan(a):
+        return isinstance(b, float) and np.isnan(b)
+    return type(a) is type(b) and a == b
+
+
+def test_gymnasium_and_sb3_checkers_pass_without_warnings(make_env):
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    env = make_env(episode_seconds=60)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env, skip_render_check=True)
+        sb3_check_env(env, warn=True)
+    ours = [str(w.message) for w in caught if "envs" in str(w.filename) or "env_checker" in str(w.filename)]
+    assert ours == []
+    obs, _ = env.reset(seed=3)
+    obs2, reward, terminated, truncated, info = env.step(0)
+    assert obs.dtype == np.float32 and obs2.dtype == np.float32 and obs2 is not obs
+    assert type(reward) is float and type(terminated) is bool and type(truncated) is bool
+    assert env.observation_space.shape == (4 + 4 + 1,)
+    assert env.action_space.n == 4
+
+
+def test_same_seed_and_actions_give_identical_trajectories_and_other_seeds_do_not(make_env):
+    env = make_env(episode_seconds=300)
+    actions = [int(a) for a in np.random.default_rng(7).integers(0, 4, 60)]
+    first = rollout(env, 11, actions)
+    second = rollout(env, 11, actions)
+    assert same(first, second)
+    other = rollout(env, 12, actions)
+    assert not same([s[0] for s in first], [s[0] for s in other])
+    # the traffic really is there: vehicles were counted and served
+    assert first[-1][4]["true_counts"].sum() > 5
+    assert sum(s[4]["served_veh"] for s in first[1:]) > 20
+
+
+def test_gym_make_by_module_name_in_a_fresh_interpreter_and_import_starts_nothing(tmp_path):
+    code = (
+        "import sys, os\n"
+        "import envs\n"
+        "assert 'libsumo' not in sys.modules and 'traci' not in sys.modules, 'import started SUMO machinery'\n"
+        "import gymnasium as gym\n"
+        f"env = gym.make('envs:ProbeCountIntersection-v0', episode_seconds=20, cache_dir={str(tmp_path)!r})\n"
+        "assert 'libsumo' not in sys.modules, 'construction must not start SUMO'\n"
+        "obs, info = env.reset(seed=0)\n"
+        "obs, r, term, trunc, info = env.step(1)\n"
+        "print(type(env.unwrapped).__name__, obs.shape)\n"
+        "env.close()\n"
+    )
+    # without `import envs` first: gym.make imports the module named before the colon
+    code2 = code.replace("import envs\n", "").replace("assert 'libsumo' not in sys.modules and 'traci' not in sys.modules, 'import started SUMO machinery'\n", "")
+    for c in (code, code2):
+        proc = subprocess.run([sys.executable, "-c", c], capture_output=True, text=True, cwd=str(__import__("pathlib").Path(__file__).parents[1]))
+        assert proc.returncode == 0, proc.stderr
+        assert "ProbeCountIntersectionEnv (9,)" in proc.stdout
+
+
+def test_signal_timing_yellow_all_red_min_and_max_green(make_env):
+    env = make_env(episode_seconds=400, delta_time=1, min_green=10, max_green=30, yellow_time=3, all_red_time=2)
+    env.reset(seed=5)
+    import traci
+
+    api = env.unwrapped.sumo_api
+    greens = env.green_states
+    states = []
+
+    class Shown(traci.StepListener):
+        def step(self, t):  # runs inside simulationStep: the state shown during that step
+            states.append(api.trafficlight.getRedYellowGreenState("C"))
+            return True
+
+    api.addStepListener(Shown())
+    rng = np.random.default_rng(1)
+    phase = 0
+    for _ in range(400):  # mostly hold the green, now and then ask for another
+        a = int(rng.integers(0, 4)) if rng.random() < 0.08 else phase
+        phase = env.step(a)[4]["phase"]
+    assert len(states) == 400
+    # run-length encode what SUMO actually showed
+    runs = []
+    for s in states:
+        if runs and runs[-1][0] == s:
+            runs[-1][1] += 1
+        else:
+            runs.append([s, 1])
+    kinds = ["green" if s in greens else "yellow" if "y" in s else "red" for s, _ in runs]
+    for (s, n), kind in zip(runs[1:-1], kinds[1:-1]):  # first and last runs are cut by the window
+        if kind == "green":
+            assert 10 <= n <= 30, (s, n)
+        elif kind == "yellow":
+            assert n == 3
+        else:
+            assert n == 2
+    # every transition is green -> yellow -> all-red -> another green, and yellow only on links losing green
+    for i in range(len(runs) - 3):
+        if kinds[i] == "green" and i + 3 < len(runs):
+            g, y, r, g2 = (runs[i + k][0] for k in range(4))
+            assert kinds[i + 1 : i + 4] == ["yellow", "red", "green"]
+            assert g2 != g
+            for c_g, c_y, c_r, c_g2 in zip(g, y, r, g2):
+                if c_g in GREEN and c_g2 not in GREEN:
+                    assert c_y == "y" and c_r == "r"
+    assert sum(k == "green" for k in kinds) >= 8
+    # some green was cut by max_green (30 s), some ended on request before it
+    lengths = [n for (s, n), k in zip(runs[1:-1], kinds[1:-1]) if k == "green"]
+    assert 30 in lengths and min(lengths) < 30
+
+
+def test_estimated_observation_depends_on_probe_events_only(make_env, monkeypatch):
+    """Replay the recorded estimator input into fresh estimators: same observations; every
+    vehicle in that input is a probe; and hiding every non-probe vehicle from the env's
+    readings leaves the estimated observation unchanged while the truth changes."""
+    kwargs = dict(episode_seconds=600, lmp=0.3, signal_control="sumo")
+    env = make_env(**kwargs)
+    env.unwrapped.record_events = True
+    actions = [0] * 120
+    traj = rollout(env, 21, actions)
+    events = env.unwrapped.probe_events
+    probes = env.unwrapped.monitor.probes
+    assert len(events) > 100
+    assert {e[0] for e in events} == {"entered", "exited"}
+    assert all(e[3] in probes for e in events)
+    # each probe enters once and exits after it entered, with that entry time
+    entered = {}
+    for e in events:
+        if e[0] == "entered":
+            assert e[3] not in entered
+            entered[e[3]] = e[2]
+        else:
+            assert entered[e[3]] == e[4] < e[2]
+    # replay: observation counts are a function of this stream alone
+    cfg = env.unwrapped.filter_config
+    ests = [StreamingEstimator(cfg, start_time=0.0) for _ in range(4)]
+    k = 0
+    jam = env.unwrapped.jam_capacities
+    for step_i, (obs, *_rest) in enumerate(traj[1:], start=1):
+        t = 5.0 * step_i
+        while k < len(events) and events[k][2] <= t:
+            e = events[k]
+            if e[0] == "entered":
+                ests[e[1]].probe_entered(e[2])
+            else:
+                ests[e[1]].probe_exited(e[2], e[4])
+            k += 1
+        for est in ests:
+            est.advance(t)
+        expected = np.clip(np.array([est.estimate() for est in ests]) / jam, 0, 3).astype(np.float32)
+        assert np.array_equal(obs[:4], expected)
+
+    # hide the non-probe vehicles from the approach readings
+    from envs import monitor as monitor_mod
+
+    original = monitor_mod.ApproachMonitor.start
+
+    def start_hiding(self, api, feed, rng):
+        original(self, api, feed, rng)
+        read = self._edge_results
+
+        def probe_only():
+            res = read()
+            out = {}
+            for edge, r in res.items():
+                r = dict(r)
+                r[monitor_mod.LAST_STEP_VEHICLE_ID_LIST] = tuple(v for v in r[monitor_mod.LAST_STEP_VEHICLE_ID_LIST] if v in self.probes)
+                out[edge] = r
+            return out
+
+        self._edge_results = probe_only
+
+    env.close()
+    env2 = make_env(**kwargs)
+    monkeypatch.setattr(monitor_mod.ApproachMonitor, "start", start_hiding)
+    hidden = rollout(env2, 21, actions)
+    for (o1, *r1), (o2, *r2) in zip(traj[1:], hidden[1:]):
+        assert np.array_equal(o1, o2)
+    truth_full = sum(s[4]["true_counts"].sum() for s in traj[1:])
+    truth_hidden = sum(s[4]["true_counts"].sum() for s in hidden[1:])
+    assert truth_hidden < 0.5 * truth_full
+
+
+def _rmse(env, seed: int) -> float:
+    env.reset(seed=seed)
+    err, n = 0.0, 0
+    while True:
+        _, _, _, truncated, info = env.step(0)
+        if info["sim_time"] >= 300:  # past the fill-up from the wrong initial estimate
+            err += float(((info["estimated_counts"] - info["true_counts"]) ** 2).sum())
+            n += 4
+        if truncated:
+            return (err / n) ** 0.5
+
+
+def test_estimation_error_in_the_env_is_lower_at_lmp_09_than_01(make_env):
+    env = make_env(episode_seconds=1500, signal_control="sumo", lmp=0.1)
+    low = [_rmse(env, s) for s in (1, 2)]
+    env.close()
+    env = make_env(episode_seconds=1500, signal_control="sumo", lmp=0.9)
+    high = [_rmse(env, s) for s in (1, 2)]
+    assert np.mean(high) < 0.7 * np.mean(low), (low, high)
+    assert np.mean(high) < 6.0
+
+
+def test_observation_modes_share_the_space_and_differ_in_counts(make_env):
+    outs = {}
+    for mode in ("estimated", "true", "probe"):
+        env = make_env(episode_seconds=300, observation=mode, signal_control="sumo")
+        traj = rollout(env, 4, [0] * 60)
+        assert all(env.observation_space.contains(s[0]) for s in traj)
+        outs[mode] = traj
+        env.close()
+    last = {m: t[-1] for m, t in outs.items()}
+    info = last["true"][4]
+    jam = 400 * 2 / 7.5
+    assert np.allclose(last["true"][0][:4], np.clip(info["true_counts"] / jam, 0, 3).astype(np.float32))
+    assert np.allclose(last["probe"][0][:4], (info["probe_counts"] / 0.3 / jam).astype(np.float32))
+    assert np.allclose(last["estimated"][0][:4], (info["estimated_counts"] / jam).clip(0, 3).astype(np.float32))
+    # infos are the same whichever mode is observed (same seed, same traffic)
+    assert np.array_equal(last["true"][4]["estimated_counts"], last["estimated"][4]["estimated_counts"])
+    assert 0.2 < info["probe_share"] < 0.4
+
+
+def test_sumo_program_mode_ignores_actions_and_reports_its_green(make_env):
+    env = make_env(episode_seconds=300, signal_control="sumo")
+    a = rollout(env, 8, [0] * 60)
+    b = rollout(env, 8, [int(x) for x in np.random.default_rng(0).integers(0, 4, 60)])
+    assert same([s[0] for s in a], [s[0] for s in b])
+    api = env.unwrapped.sumo_api
+    state = api.trafficlight.getRedYellowGreenState("C")
+    obs = b[-1][0]
+    if state in env.green_states:
+        assert obs[4 + env.green_states.index(state)] == 1.0
+    assert len({int(np.argmax(s[0][4:8])) for s in a[1:]}) == 4  # the actuated program cycles through all greens
+
+
+def test_episode_summary_matches_sumo_tripinfo_file(make_env, tmp_path):
+    tripinfo = tmp_path / "tripinfo.xml"
+    env = make_env(episode_seconds=600, signal_control="sumo", sumo_options=("--tripinfo-output", str(tripinfo)))
+    traj = rollout(env, 2, [0] * 120)
+    summary = traj[-1][4]["episode_summary"]
+    assert traj[-1][3] is True and not any(s[3] for s in traj[1:-1])
+    assert summary == env.unwrapped.episode_summary()
+    vehicles_now = env.unwrapped.sumo_api.vehicle.getIDCount()
+    env.close()
+    trips = ET.parse(tripinfo).getroot().findall("tripinfo")
+    assert summary["completed_trips"] == len(trips) > 50
+    assert summary["mean_delay_s"] == pytest.approx(np.mean([float(t.get("timeLoss")) for t in trips]), abs=0.01)
+    assert summary["mean_travel_time_s"] == pytest.approx(np.mean([float(t.get("duration")) for t in trips]), abs=0.01)
+    assert summary["vehicles_in_network"] == vehicles_now > 0
+    # every completed trip crossed a stop bar; vehicles that crossed but had not arrived are on exit edges
+    assert summary["completed_trips"] <= summary["throughput_veh"] <= summary["completed_trips"] + vehicles_now
+    queue = sum(s[4]["waiting_time_s"] for s in traj[1:]) / 600
+    assert summary["mean_queue_veh"] == pytest.approx(queue)
+    assert env.unwrapped.episode_summary() == summary  # kept after close
+
+
+def test_controller_facing_facts_of_the_default_scenario(make_env):
+    env = make_env(episode_seconds=60)
+    u = env.unwrapped
+    assert u.approach_ids == ("N2C", "E2C", "S2C", "W2C")
+    assert np.allclose(u.approach_lengths, 400.0)
+    assert np.allclose(u.jam_capacities, 800 / 7.5)
+    assert u.phase_approaches == ((0, 2), (0, 2), (1, 3), (1, 3))
+    moves = [sorted({m for _, m, _, _ in p}) for p in u.phase_movements]
+    assert moves == [["right", "through"], ["left"], ["right", "through"], ["left"]]
+    d = u.demand_veh_h
+    assert set(d) == set(u.approach_ids) and d["N2C"]["through"] == pytest.approx((520 + 220) / 2)
+    periods = u.period_demand_veh_h
+    assert periods[0]["demand"]["N2C"]["through"] > periods[0]["demand"]["E2C"]["through"]
+    assert periods[1]["demand"]["N2C"]["through"] < periods[1]["demand"]["E2C"]["through"]
+    assert periods[0]["end"] == periods[1]["begin"] == 30.0
+
+
+def test_fusion_loops_count_every_vehicle_passing_the_middle(make_env):
+    env = make_env(episode_seconds=600, rho_source="middle", signal_control="sumo")
+    env.unwrapped.record_events = True
+    traj = rollout(env, 3, [0] * 120)
+    events = env.unwrapped.probe_events
+    loops = [e for e in events if e[0] == "loop"]
+    assert loops and all(0 <= e[4] <= e[3] for e in loops)
+    for a in range(4):
+        passed = sum(e[3] for e in loops if e[1] == a)
+        entered_probes = sum(1 for e in events if e[0] == "entered" and e[1] == a)
+        probes_at_loop = sum(e[4] for e in loops if e[1] == a)
+        assert probes_at_loop <= entered_probes
+        assert passed > 0
+    total_passed = sum(e[3] for e in loops)
+    served = sum(s[4]["served_veh"] for s in traj[1:])
+    on_now = traj[-1][4]["true_counts"].sum()
+    # each vehicle that crossed a stop bar passed the middle first; those past the middle are still on
+    assert served <= total_passed <= served + on_now
