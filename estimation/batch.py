@@ -42,29 +42,35 @@ class BatchResult:
     updated: np.ndarray
     rho_h: np.ndarray
     valid: np.ndarray
+    score_from: float = -np.inf
+
+    @property
+    def scored(self) -> np.ndarray:
+        """The instants the metrics use: valid ones at or after ``score_from``."""
+        return self.valid & (self.time >= self.score_from)
 
     @property
     def estimates(self) -> np.ndarray:
-        """Number of estimation instants of each sample."""
-        return self.valid.sum(axis=1)
+        """Number of scored estimation instants of each sample."""
+        return self.scored.sum(axis=1)
 
     def rmse(self) -> np.ndarray:
         """RMSE (Eq. 18) of each sample's posterior against the truth; NaN for a sample without estimates."""
-        err2 = np.where(self.valid, (self.posterior - self.truth) ** 2, 0.0)
+        err2 = np.where(self.scored, (self.posterior - self.truth) ** 2, 0.0)
         count = self.estimates
         with np.errstate(invalid="ignore", divide="ignore"):
             return np.sqrt(err2.sum(axis=1) / count)
 
     def rrmse(self) -> np.ndarray:
         """RRMSE % (Eq. 17) = 100 RMSE / mean truth, per sample."""
-        truth_sum = np.where(self.valid, self.truth, 0.0).sum(axis=1)
+        truth_sum = np.where(self.scored, self.truth, 0.0).sum(axis=1)
         with np.errstate(invalid="ignore", divide="ignore"):
             return 100.0 * self.rmse() * self.estimates / truth_sum
 
     def summary(self) -> dict:
         """Means over samples that have at least one estimate."""
         ok = self.estimates > 0
-        intervals = self.interval[self.valid]
+        intervals = self.interval[self.scored]
         return {
             "samples": int(self.valid.shape[0]),
             "samples_with_estimates": int(ok.sum()),
@@ -73,7 +79,7 @@ class BatchResult:
             "estimates": float(np.mean(self.estimates)),
             "mean_interval_s": float(intervals.mean()) if intervals.size else None,
             "max_interval_s": float(intervals.max()) if intervals.size else None,
-            "updates_without_measurement": int((self.valid & ~self.updated).sum()),
+            "updates_without_measurement": int((self.scored & ~self.updated).sum()),
         }
 
 
@@ -91,6 +97,7 @@ def run_batch(
     rho: np.ndarray | float | None = None,
     start: float | None = None,
     end: float | None = None,
+    score_from: float | None = None,
 ) -> BatchResult:
     """Run the filter on every probe sample.
 
@@ -101,6 +108,8 @@ def run_batch(
     :param start: t_0 (default: earliest entry time); the first interval is [t_0, t_1], later
         ones (t_{k-1}, t_k], so a vehicle entering at t_0 is counted.
     :param end: last time a fixed interval may end (default: latest exit time).
+    :param score_from: the metrics use only instants at or after this time (default: all),
+        e.g. the end of a simulation's warm-up.
     """
     probes = np.atleast_2d(np.asarray(probes, dtype=bool))
     n_samples, n_veh = probes.shape
@@ -212,13 +221,16 @@ def run_batch(
             e_star = np.where(seen, last_entry, t_k)
             iv.elapsed = t_k - e_star
             hist = np.zeros(n_samples)
+            hist_sq = np.zeros(n_samples)
             cycles = np.zeros(n_samples)
             for j in range(1, config.profile_cycles + 1):
                 lo, hi = e_star - j * config.period, t_k - j * config.period
                 inside = seen & (lo >= t0)
-                hist += np.where(inside, count(ent_sorted, cum_ent, hi) - count(ent_sorted, cum_ent, lo), 0.0)
+                c_j = np.where(inside, count(ent_sorted, cum_ent, hi) - count(ent_sorted, cum_ent, lo), 0.0)
+                hist += c_j
+                hist_sq += c_j * c_j
                 cycles += inside
-            iv.hist_arrivals, iv.hist_cycles = hist, cycles
+            iv.hist_arrivals, iv.hist_cycles, iv.hist_sq = hist, cycles, hist_sq
             tt2_prev = tt2_k
         res = step(config, n_post, p_post, iv, rho_row)
         n_post = np.where(valid, res.posterior, n_post)
@@ -233,4 +245,4 @@ def run_batch(
         ent_prev, ext_prev, tt_prev = ent_k, ext_k, tt_k
 
     out["truth"] = np.where(out["valid"], trips.truth(out["time"]), 0.0)
-    return BatchResult(**out)
+    return BatchResult(**out, score_from=-np.inf if score_from is None else float(score_from))

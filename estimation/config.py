@@ -9,9 +9,9 @@ from estimation.trips import InputError
 
 MODELS = ("paper", "improved")
 RHO_SOURCES = ("fixed", "entrance", "middle", "exit")
-FEATURES = ("unbounded_rho", "binomial_q", "travel_time", "cycle_flow", "tt_noise", "fifo", "clip")
+FEATURES = ("unbounded_rho", "binomial_q", "travel_time", "cycle_flow", "tt_noise", "fifo", "dispersion", "clip")
 # the improved model's parts that help on the simulated study (docs/reproduction.md has the ablation)
-DEFAULT_FEATURES = ("unbounded_rho", "binomial_q", "fifo", "clip")
+DEFAULT_FEATURES = ("unbounded_rho", "binomial_q", "fifo", "dispersion", "clip")
 
 
 @dataclass(frozen=True)
@@ -45,7 +45,7 @@ class FilterConfig:
     rho_source: str = "fixed"
     cycle_s: float | None = None
     features: tuple[str, ...] = DEFAULT_FEATURES
-    profile_cycles: int = 10
+    profile_cycles: int = 30
 
     def __post_init__(self) -> None:
         if not isinstance(self.rho, (int, float)) or not 0.0 < float(self.rho) <= 1.0:

@@ -22,6 +22,9 @@ historic rho and the signal's cycle length. Each part can be switched off throug
   signal cycles (probe entries there, over rho K), which follows platoons from an upstream
   signal as well as a steady rate. Its variance is the Poisson variance of those non-probes
   plus that of the estimate of Lambda.
+- ``dispersion``: the fifo measurement learns how regular the arrivals are (platoons from
+  an upstream signal are far from Poisson) from the spread of those per-cycle counts, and
+  weighs the m probes seen against the profile accordingly (see :func:`fifo_measurement`).
 - ``clip``: the posterior is kept >= 0.
 """
 
@@ -31,6 +34,35 @@ import numpy as np
 
 from estimation.config import FilterConfig
 from estimation.kalman import Interval, Number, StepResult, _safe_div
+
+
+def fifo_measurement(iv: Interval, rho: Number, dispersion: bool) -> tuple[Number, Number]:
+    """The queue-order count at t_k and its variance.
+
+    X, the vehicles that entered in (e*, t_k], has mean mu and variance s2, read off the
+    same stretch of the K previous cycles: each cycle's probe count c_j has mean rho mu and
+    variance rho^2 s2 + rho (1 - rho) mu. Of X the m probes are seen (m | X ~ Bin(X, rho)),
+    and the best linear estimate is ``mu + s2 / (rho s2 + (1 - rho) mu) (m - rho mu)``:
+    ``m + (1 - rho) mu`` for Poisson arrivals (s2 = mu), ``mu`` for a platoon of fixed size
+    (s2 = 0). Without ``dispersion``, s2 = mu (Poisson) is assumed.
+    """
+    cycles = np.asarray(iv.hist_cycles, dtype=float)
+    m = np.asarray(iv.on_approach, dtype=float)
+    c_mean = _safe_div(iv.hist_arrivals, cycles)
+    mu = c_mean / rho
+    if dispersion:
+        c_var = _safe_div(np.asarray(iv.hist_sq) - cycles * c_mean * c_mean, np.maximum(cycles - 1.0, 0.0))
+        s2 = np.where(cycles > 1, np.maximum(c_var - (1.0 - rho) * c_mean, 0.0) / (rho * rho), mu)
+    else:
+        c_var = c_mean
+        s2 = mu
+    den = rho * s2 + (1.0 - rho) * mu
+    coef = _safe_div(s2, den)
+    z = mu + coef * (m - rho * mu)
+    mse = _safe_div(s2 * (1.0 - rho) * mu, den)
+    # uncertainty of mu itself: Var(c_mean) / rho^2, scaled by how much z leans on mu
+    r_mu = (1.0 - coef * rho) ** 2 * _safe_div(np.maximum(c_var, c_mean), cycles) / (rho * rho)
+    return z, mse + r_mu + 1.0
 
 
 def improved_step(config: FilterConfig, n_post: Number, p_post: Number, iv: Interval, rho: Number | None = None) -> StepResult:
@@ -60,11 +92,8 @@ def improved_step(config: FilterConfig, n_post: Number, p_post: Number, iv: Inte
     p = p_prior * (1.0 - h * gain)
 
     if "fifo" in feats:
-        cycles = np.asarray(iv.hist_cycles, dtype=float)
-        expected = _safe_div(iv.hist_arrivals, rho * cycles)  # Lambda
-        z = np.asarray(iv.on_approach, dtype=float) + (1.0 - rho) * expected
-        r_f = (1.0 - rho) * expected + (1.0 - rho) ** 2 * _safe_div(expected, rho * cycles) + 1.0
-        g_f = np.where(measured & (cycles > 0), p / (p + r_f), 0.0)
+        z, r_f = fifo_measurement(iv, rho, "dispersion" in feats)
+        g_f = np.where(measured & (np.asarray(iv.hist_cycles) > 0), p / (p + r_f), 0.0)
         n = n + g_f * (z - n)
         p = p * (1.0 - g_f)
         gain = gain + g_f  # the reported gain sums both updates' gains

@@ -47,6 +47,7 @@ class Interval:
         ``sum_j #entries in (e* - jC, t_k - jC]`` over j = 1..K whose stretch starts after t_0
         (e* the latest entry time among exited probes, C the cycle).
     :param hist_cycles: how many cycles j entered that sum.
+    :param hist_sq: the sum of the squares of those per-cycle counts (their spread).
 
     The fields after ``on_approach`` are used by the improved model only.
     """
@@ -62,6 +63,7 @@ class Interval:
     elapsed: Number = 0.0
     hist_arrivals: Number = 0.0
     hist_cycles: Number = 0.0
+    hist_sq: Number = 0.0
 
 
 @dataclass

@@ -1,7 +1,8 @@
-"""Reproduce the paper's tables: ``python -m estimation.reproduce TABLE [--json]``.
+"""Reproduce the paper's tables: ``python -m estimation.reproduce TABLE [--samples S] [--seed K] [--json] [--out DIR]``.
 
 Table I is the state equation alone (Eq. 9 and Eq. 15, no measurement update) chained
-from N+(0) = 5 on the paper's printed probe counts with rho = 0.1.
+from N+(0) = 5 on the paper's printed probe counts with rho = 0.1. Tables II to X and the
+improved model's ablation run on SUMO (estimation/study.py); ``all`` runs every one.
 """
 
 from __future__ import annotations
@@ -9,12 +10,15 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
+from pathlib import Path
 
 import numpy as np
 
 from estimation.config import FilterConfig
 from estimation.kalman import propagate
 from estimation.paper import paper_tables
+from estimation.trips import InputError
 
 
 def table1() -> dict:
@@ -45,49 +49,164 @@ def table1() -> dict:
     return {"table": "I", "caption": paper["caption"], "columns": cols, "rows": result_rows, "paper_rows": paper["rows"]}
 
 
-TABLES = {"table1": table1}
-
-
 def _fmt(v) -> str:
     if isinstance(v, float):
         return f"{v:g}"
     return str(v)
 
 
-def print_table(result: dict) -> None:
+def _key_width(result: dict) -> int:
+    """How many leading columns identify a row (the rest are values)."""
+    return 2 if result["columns"][:2] == ["lmp", "v/c"] or result["table"] == "ablation" else 1
+
+
+def side_by_side(result: dict) -> tuple[list[str], list[list[str]]]:
+    """Header and rows with each value column as 'paper / ours / improved'."""
     cols = result["columns"]
+    if result["table"] == "I":
+        compared = ("n_prior_eq9", "n_prior_eq15", "actual")
+        header = cols + [f"paper_{c}" for c in compared]
+        rows = [[_fmt(v) for v in ours] + [_fmt(paper[cols.index(c)]) for c in compared]
+                for ours, paper in zip(result["rows"], result["paper_rows"])]
+        return header, rows
+    if result.get("paper_rows") is None:
+        return cols, [[_fmt(v) for v in row] for row in result["rows"]]
+    kw = _key_width(result)
+    paper_cols = result["paper_columns"]
+    paper = {tuple(float(v) if isinstance(v, (int, float)) else v for v in row[:kw]): row for row in result["paper_rows"]}
+    values = [c for c in cols[kw:] if not c.startswith("improved_")]
+    header = cols[:kw] + [f"{c} (paper / ours / improved)" if f"improved_{c}" in cols else f"{c} (paper / ours)"
+                          for c in values]
+    rows = []
+    for row in result["rows"]:
+        prow = paper.get(tuple(float(v) if isinstance(v, (int, float)) else v for v in row[:kw]))
+        cells = [_fmt(v) for v in row[:kw]]
+        for c in values:
+            p = prow[paper_cols.index(c)] if prow is not None and c in paper_cols else None
+            cell = f"{'NaN' if p is None else _fmt(p)} / {_fmt(row[cols.index(c)])}"
+            if f"improved_{c}" in cols:
+                cell += f" / {_fmt(row[cols.index('improved_' + c)])}"
+            cells.append(cell)
+        rows.append(cells)
+    return header, rows
+
+
+def print_table(result: dict) -> None:
     print(f"Table {result['table']}: {result.get('caption', '')}")
-    header = []
-    for c in cols:
-        header.append(c)
-    paper_rows = result.get("paper_rows")
-    compare = [c for c in cols if paper_rows is not None and (c.startswith("n_prior") or c == "actual")]
-    for c in compare:
-        header.append(f"paper_{c}")
+    header, rows = side_by_side(result)
     print(" | ".join(header))
-    for i, row in enumerate(result["rows"]):
-        cells = [_fmt(v) for v in row]
-        for c in compare:
-            cells.append(_fmt(paper_rows[i][cols.index(c)]))
-        print(" | ".join(cells))
-    if compare:
-        same = all(
-            abs(float(result["rows"][i][cols.index(c)]) - float(paper_rows[i][cols.index(c)])) < 1e-9
-            for i in range(len(paper_rows)) for c in compare
-        )
+    for row in rows:
+        print(" | ".join(row))
+    if result["table"] == "I":
+        cols = result["columns"]
+        same = all(ours[cols.index(c)] == paper[cols.index(c)] for ours, paper in zip(result["rows"], result["paper_rows"])
+                   for c in ("n_prior_eq9", "n_prior_eq15", "actual"))
         print("matches the paper exactly" if same else "DIFFERS from the paper")
 
 
+def markdown_table(result: dict) -> str:
+    header, rows = side_by_side(result)
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+DISCUSSION_MARKER = "<!-- discussion: kept when the report is regenerated -->"
+STUDY_TABLES = ["table2", "table3", "table4", "table5", "table6", "table7", "table8", "table9", "table10", "ablation"]
+
+
+def write_report(results: list[dict], figures: list[str], out: Path, command: str, timings: dict) -> Path:
+    """DIR/reproduction.md with every table and figure; the text below the marker is kept."""
+    path = out / "reproduction.md"
+    kept = "\n"
+    if path.is_file() and DISCUSSION_MARKER in path.read_text():
+        kept = path.read_text().split(DISCUSSION_MARKER, 1)[1]
+    parts = ["# The paper's study reproduced on SUMO", "",
+             f"Generated by `{command}`. Each cell is *paper / ours / improved*: the paper's value, "
+             "this project's `paper` model on SUMO, and the `improved` model on the same simulated trips and the same "
+             "probe samples. Tables II to VI were empirical in the paper (Blacksburg, 74 m); here they run on a "
+             "**simulated stand-in** of that approach (74 m, 650 veh/h, 75 min). RRMSE and RMSE are means over the "
+             "probe samples, scored after the simulation's warm-up.", ""]
+    if "simulation" in timings:
+        parts += [f"Simulation: {timings['simulation']:.1f} s (0 when every scenario is cached).", ""]
+    for r in results:
+        parts += [f"## Table {r['table']}", "", r.get("caption", ""), "", markdown_table(r), "",
+                  f"({timings.get(r['table'], 0):.1f} s)", ""]
+    if figures:
+        parts += ["## Figures", ""] + [f"![{f}](figures/{f})" for f in figures] + [""]
+    parts += [DISCUSSION_MARKER]
+    out.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text("\n".join(parts) + kept)
+    tmp.replace(path)
+    return path
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:
+        raise InputError(message)
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m estimation.reproduce", description=__doc__.splitlines()[0])
-    parser.add_argument("table", choices=sorted(TABLES), help="which table to reproduce")
-    parser.add_argument("--json", action="store_true", help="print the table as JSON")
-    args = parser.parse_args(argv)
-    result = TABLES[args.table]()
-    if args.json:
-        print(json.dumps({k: result[k] for k in ("table", "columns", "rows")}))
-    else:
-        print_table(result)
+    parser = _Parser(prog="python -m estimation.reproduce", description=__doc__.splitlines()[0])
+    parser.add_argument("table", choices=["table1", *STUDY_TABLES, "all"], help="which table to reproduce")
+    parser.add_argument("--samples", type=int, default=100, help="probe samples per LMP (default 100, as the paper)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the simulations and of the probe draws")
+    parser.add_argument("--json", action="store_true", help="print each table as JSON (one object per line)")
+    parser.add_argument("--out", help="write DIR/reproduction.md and DIR/figures/*.png")
+    parser.add_argument("--cache-dir", default=None, help="simulation cache (default results/cache)")
+    parser.add_argument("--workers", type=int, default=2, help="parallel SUMO simulations (default 2)")
+    try:
+        args = parser.parse_args(argv)
+        if args.samples < 1:
+            raise InputError(f"--samples: must be >= 1, got {args.samples}")
+        if args.seed < 0:
+            raise InputError(f"--seed: must be >= 0, got {args.seed}")
+        if args.workers < 1:
+            raise InputError(f"--workers: must be >= 1, got {args.workers}")
+        if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
+            raise InputError(f"--out: {args.out} exists and is not a folder")
+    except InputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    names = ["table1", *STUDY_TABLES] if args.table == "all" else [args.table]
+    results, timings = [], {}
+    ctx = None
+    if any(n != "table1" for n in names) or args.out:
+        from estimation.study import Context
+
+        ctx = Context(samples=args.samples, seed=args.seed, cache_dir=args.cache_dir, workers=args.workers)
+        t = time.perf_counter()
+        ctx.prepare([n for n in names if n != "table1"] + (["figures"] if args.out else []))
+        timings["simulation"] = time.perf_counter() - t
+        if not args.json:
+            print(f"simulations ready in {timings['simulation']:.1f} s (cached ones are only read)\n")
+    for name in names:
+        t = time.perf_counter()
+        if name == "table1":
+            result = table1()
+        else:
+            from estimation.study import TABLES
+
+            result = TABLES[name](ctx)
+        timings[result["table"]] = time.perf_counter() - t
+        results.append(result)
+        if args.json:
+            print(json.dumps({k: result[k] for k in ("table", "columns", "rows")}))
+        else:
+            print_table(result)
+            print(f"(table {result['table']}: {timings[result['table']]:.1f} s)\n")
+    if args.out:
+        from estimation.study import figures
+
+        out = Path(args.out)
+        t = time.perf_counter()
+        written = figures(ctx, out / "figures")
+        timings["figures"] = time.perf_counter() - t
+        command = "python -m estimation.reproduce " + " ".join(sys.argv[1:] if argv is None else argv)
+        path = write_report(results, written, out, command, timings)
+        if not args.json:
+            print(f"wrote {path} and {len(written)} figures ({timings['figures']:.1f} s)")
     return 0
 
 

@@ -172,13 +172,15 @@ class StreamingEstimator:
             seen = math.isfinite(self._max_exited_entry)
             e_star = self._max_exited_entry if seen else t_k
             iv.elapsed = t_k - e_star
-            hist, cycles = 0.0, 0.0
+            hist, hist_sq, cycles = 0.0, 0.0, 0.0
             for j in range(1, cfg.profile_cycles + 1):
                 lo, hi = e_star - j * cfg.period, t_k - j * cfg.period
                 if seen and lo >= self.start_time:
-                    hist += bisect_right(self._entries, hi) - bisect_right(self._entries, lo)
+                    c_j = float(bisect_right(self._entries, hi) - bisect_right(self._entries, lo))
+                    hist += c_j
+                    hist_sq += c_j * c_j
                     cycles += 1
-            iv.hist_arrivals, iv.hist_cycles = hist, cycles
+            iv.hist_arrivals, iv.hist_cycles, iv.hist_sq = hist, cycles, hist_sq
             # later stretches start after e* - K C (e* never decreases): older entries are not needed
             if seen:
                 del self._entries[: bisect_right(self._entries, e_star - cfg.profile_cycles * cfg.period)]
