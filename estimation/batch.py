@@ -62,19 +62,22 @@ class BatchResult:
             return np.sqrt(err2.sum(axis=1) / count)
 
     def rrmse(self) -> np.ndarray:
-        """RRMSE % (Eq. 17) = 100 RMSE / mean truth, per sample."""
+        """RRMSE % (Eq. 17) = 100 RMSE / mean truth, per sample; NaN where the truth is 0 throughout."""
         truth_sum = np.where(self.scored, self.truth, 0.0).sum(axis=1)
         with np.errstate(invalid="ignore", divide="ignore"):
-            return 100.0 * self.rmse() * self.estimates / truth_sum
+            return np.where(truth_sum > 0, 100.0 * self.rmse() * self.estimates / np.where(truth_sum > 0, truth_sum, 1.0),
+                            np.nan)
 
     def summary(self) -> dict:
         """Means over samples that have at least one estimate."""
         ok = self.estimates > 0
+        rel = self.rrmse()[ok]
+        rel = rel[np.isfinite(rel)]
         intervals = self.interval[self.scored]
         return {
             "samples": int(self.valid.shape[0]),
             "samples_with_estimates": int(ok.sum()),
-            "rrmse": float(np.mean(self.rrmse()[ok])) if ok.any() else None,
+            "rrmse": float(np.mean(rel)) if rel.size else None,
             "rmse": float(np.mean(self.rmse()[ok])) if ok.any() else None,
             "estimates": float(np.mean(self.estimates)),
             "mean_interval_s": float(intervals.mean()) if intervals.size else None,

@@ -11,7 +11,7 @@ MODELS = ("paper", "improved")
 RHO_SOURCES = ("fixed", "entrance", "middle", "exit")
 FEATURES = ("unbounded_rho", "binomial_q", "travel_time", "cycle_flow", "tt_noise", "fifo", "dispersion", "clip")
 # the improved model's parts that help on the simulated study (docs/reproduction.md has the ablation)
-DEFAULT_FEATURES = ("unbounded_rho", "binomial_q", "fifo", "dispersion", "clip")
+DEFAULT_FEATURES = ("binomial_q", "fifo", "dispersion", "clip")
 
 
 @dataclass(frozen=True)

@@ -36,6 +36,9 @@ from estimation.config import FilterConfig
 from estimation.kalman import Interval, Number, StepResult, _safe_div
 
 
+DISPERSION_PRIOR_PROBES = 20.0
+
+
 def fifo_measurement(iv: Interval, rho: Number, dispersion: bool) -> tuple[Number, Number]:
     """The queue-order count at t_k and its variance.
 
@@ -44,7 +47,9 @@ def fifo_measurement(iv: Interval, rho: Number, dispersion: bool) -> tuple[Numbe
     variance rho^2 s2 + rho (1 - rho) mu. Of X the m probes are seen (m | X ~ Bin(X, rho)),
     and the best linear estimate is ``mu + s2 / (rho s2 + (1 - rho) mu) (m - rho mu)``:
     ``m + (1 - rho) mu`` for Poisson arrivals (s2 = mu), ``mu`` for a platoon of fixed size
-    (s2 = 0). Without ``dispersion``, s2 = mu (Poisson) is assumed.
+    (s2 = 0). Without ``dispersion``, s2 = mu (Poisson) is assumed; with it, s2 is
+    estimated from the spread of the c_j and shrunk toward mu with the weight of
+    :data:`DISPERSION_PRIOR_PROBES` probes.
     """
     cycles = np.asarray(iv.hist_cycles, dtype=float)
     m = np.asarray(iv.on_approach, dtype=float)
@@ -52,7 +57,10 @@ def fifo_measurement(iv: Interval, rho: Number, dispersion: bool) -> tuple[Numbe
     mu = c_mean / rho
     if dispersion:
         c_var = _safe_div(np.asarray(iv.hist_sq) - cycles * c_mean * c_mean, np.maximum(cycles - 1.0, 0.0))
-        s2 = np.where(cycles > 1, np.maximum(c_var - (1.0 - rho) * c_mean, 0.0) / (rho * rho), mu)
+        s2_seen = np.where(cycles > 1, np.maximum(c_var - (1.0 - rho) * c_mean, 0.0) / (rho * rho), mu)
+        # few probes make a noisy variance: shrink toward Poisson with the weight of 20 probes
+        w = _safe_div(iv.hist_arrivals, np.asarray(iv.hist_arrivals, dtype=float) + DISPERSION_PRIOR_PROBES)
+        s2 = w * s2_seen + (1.0 - w) * mu
     else:
         c_var = c_mean
         s2 = mu

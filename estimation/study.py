@@ -97,8 +97,10 @@ def per_lmp(result: BatchResult, lmps: tuple[float, ...], samples: int, metric: 
         elif metric == "max_interval":
             per_sample = np.where(result.scored[sl], result.interval[sl], 0.0).max(axis=1)
             out.append(float(per_sample[ok[sl]].mean()))
-        else:
-            out.append(float(np.mean(values[sl][ok[sl]])))
+        else:  # samples whose truth is 0 at every instant have no RRMSE (Eq. 17 divides by it)
+            v = values[sl][ok[sl]]
+            v = v[np.isfinite(v)]
+            out.append(float(np.mean(v)) if v.size else float("nan"))
     return out
 
 
@@ -244,6 +246,7 @@ def ablation_variants() -> list[tuple[str, str, dict]]:
     for f in default:
         variants.append((f"improved without {f}", "improved", {"features": tuple(x for x in default if x != f)}))
     variants += [
+        ("improved + unbounded_rho", "improved", {"features": default + ("unbounded_rho",)}),
         ("improved + travel_time (paper's H, R)", "improved", {"features": default + ("travel_time",)}),
         ("improved + travel_time, cycle_flow, tt_noise", "improved",
          {"features": default + ("travel_time", "cycle_flow", "tt_noise")}),
