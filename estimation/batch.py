@@ -26,7 +26,8 @@ from estimation.trips import InputError, Trips
 class BatchResult:
     """Per-sample, per-instant results; arrays of shape (S, K), ``valid`` marks real instants.
 
-    Invalid entries (a sample that ran out of probes before others) hold 0.
+    Entries where ``valid`` is False (a sample that ran out of probes before others) carry no
+    meaning: they repeat the sample's last instant with an empty interval.
     """
 
     time: np.ndarray
@@ -93,6 +94,23 @@ def draw_probes(n_vehicles: int, lmp: float, samples: int, rng: np.random.Genera
     return rng.random((samples, n_vehicles)) < lmp
 
 
+def _cumulative(values: np.ndarray, dtype=np.int32) -> np.ndarray:
+    """Row-wise cumulative sums with a leading 0 column: (S, V) -> (S, V + 1)."""
+    out = np.zeros((values.shape[0], values.shape[1] + 1), dtype=dtype)
+    np.cumsum(values, axis=1, dtype=dtype, out=out[:, 1:])
+    return out
+
+
+def _forward_fill(values: np.ndarray, have: np.ndarray, first: np.ndarray) -> np.ndarray:
+    """Along axis 1, each entry where ``have`` is False takes the last one where it is True
+    (``first`` before any)."""
+    k = values.shape[1]
+    idx = np.where(have, np.arange(1, k + 1), 0)
+    np.maximum.accumulate(idx, axis=1, out=idx)
+    padded = np.concatenate([first[:, None], values], axis=1)
+    return np.take_along_axis(padded, idx, axis=1)
+
+
 def run_batch(
     trips: Trips,
     probes: np.ndarray,
@@ -121,131 +139,164 @@ def run_batch(
     rho_row = np.full(n_samples, float(config.rho)) if rho is None else np.broadcast_to(np.asarray(rho, dtype=float), (n_samples,)).copy()
     t0 = float(trips.entry.min()) if start is None else float(start)
     t_end = float(trips.exit.max()) if end is None else float(end)
+    rows = np.arange(n_samples)
 
     # vehicles ordered by entry and by exit; cumulative probe counts along those orders
     ent_order = np.argsort(trips.entry, kind="stable")
     ext_order = np.argsort(trips.exit, kind="stable")
     ent_sorted = trips.entry[ent_order]
     ext_sorted = trips.exit[ext_order]
-    zeros = np.zeros((n_samples, 1))
-    p_ent = probes[:, ent_order]
     p_ext = probes[:, ext_order]
-    cum_ent = np.concatenate([zeros, np.cumsum(p_ent, axis=1)], axis=1)
-    cum_ext = np.concatenate([zeros, np.cumsum(p_ext, axis=1)], axis=1)
+    cum_ent = _cumulative(probes[:, ent_order])
+    cum_ext = _cumulative(p_ext)
     tt_ext = (trips.exit - trips.entry)[ext_order]
-    cum_tt = np.concatenate([zeros, np.cumsum(np.where(p_ext, tt_ext[None, :], 0.0), axis=1)], axis=1)
-    rows = np.arange(n_samples)
+    cum_tt = _cumulative(p_ext * tt_ext[None, :], dtype=float)
 
-    loop_times = None
-    if config.rho_source != "fixed":
-        loop_times = {"entrance": trips.entry, "exit": trips.exit, "middle": trips.middle}[config.rho_source]
-        if loop_times is None:
-            raise InputError(f"{trips.source}: rho source 'middle' needs the column 'middle_time'")
-        loop_order = np.argsort(loop_times, kind="stable")
-        loop_sorted = loop_times[loop_order]
-        cum_loop_probe = np.concatenate([zeros, np.cumsum(probes[:, loop_order], axis=1)], axis=1)
-
-    def count(sorted_times: np.ndarray, cum: np.ndarray, t: np.ndarray, side: str = "right") -> np.ndarray:
-        idx = np.searchsorted(sorted_times, t, side=side)
-        return cum[rows, idx]
-
-    # variable intervals: the n-th probe exit after t_{k-1}, from each row's sorted probe exits
-    n = config.sample_size
-    n_probe_exits = cum_ext[:, -1].astype(int)
+    # 1. the estimation instants t_k, shape (S, K); invalid ones repeat the last valid time
+    ent_start = cum_ent[:, np.searchsorted(ent_sorted, t0, side="left")]
+    ext_start = cum_ext[:, np.searchsorted(ext_sorted, t0, side="left")]
     if config.variable:
-        probe_exit_times = np.sort(np.where(p_ext, ext_sorted[None, :], np.inf), axis=1)
-        probe_exit_times = np.concatenate([probe_exit_times, np.full((n_samples, 1), np.inf)], axis=1)
-        k_max = int(n_probe_exits.max() // n) if n_samples else 0
+        times, valid = _variable_instants(p_ext, ext_sorted, cum_ext, ext_start, t0, config.sample_size)
     else:
         k_max = max(0, int(math.floor((t_end - t0) / float(config.interval) + 1e-9)))
+        times = np.broadcast_to(t0 + np.arange(1, k_max + 1) * float(config.interval), (n_samples, k_max)).copy()
+        valid = np.ones((n_samples, k_max), dtype=bool)
+    k_max = times.shape[1]
 
-    shape = (n_samples, k_max)
-    out = {name: np.zeros(shape) for name in ("time", "interval", "probe_arrivals", "probe_departures", "travel_time",
-                                               "prior", "posterior", "gain", "variance", "truth", "rho_h")}
-    out["updated"] = np.zeros(shape, dtype=bool)
-    out["valid"] = np.zeros(shape, dtype=bool)
+    # 2. every interval's aggregates at once, as (S, K) arrays
+    i_ent = np.searchsorted(ent_sorted, times, side="right")
+    i_ext = np.searchsorted(ext_sorted, times, side="right")
+    ent_k = np.take_along_axis(cum_ent, i_ent, axis=1)
+    ext_k = np.take_along_axis(cum_ext, i_ext, axis=1)
+    tt_k = np.take_along_axis(cum_tt, i_ext, axis=1)
+    truth = (i_ent - i_ext).astype(float)  # all vehicles: entry <= t_k < exit
+    tt_start = cum_tt[:, np.searchsorted(ext_sorted, t0, side="left")]
+    arrivals = np.diff(ent_k, axis=1, prepend=ent_start[:, None]).astype(float)
+    departures = np.diff(ext_k, axis=1, prepend=ext_start[:, None]).astype(float)
+    tt_sum = np.diff(tt_k, axis=1, prepend=tt_start[:, None])
+    t_prev = np.concatenate([np.full((n_samples, 1), t0), times[:, :-1]], axis=1)
+    dt = times - t_prev
+    fields = {"dt": dt, "arrivals": arrivals, "departures": departures, "tt_sum": tt_sum,
+              "on_approach": ((ent_k - ent_start[:, None]) - (ext_k - ext_start[:, None])).astype(float)}
+    fields["rho_h"] = _measurement_rho(trips, probes, config, times, t0, rho_row)
+    if config.model == "improved":
+        fields.update(_improved_aggregates(trips, probes, config, times, dt, t0, ent_sorted, ext_sorted, cum_ent,
+                                           cum_ext, p_ext, tt_ext, i_ent, i_ext, ent_k, ext_k, ext_start))
 
+    # 3. the filter's recursion over k, vectorized over samples
+    cols = {name: np.ascontiguousarray(value.T) for name, value in fields.items()}
+    valid_t = np.ascontiguousarray(valid.T)
+    names = ("prior", "posterior", "gain", "variance", "travel_time")
+    out_t = {name: np.zeros((k_max, n_samples)) for name in names}
+    updated_t = np.zeros((k_max, n_samples), dtype=bool)
     n_post = np.full(n_samples, float(config.n0))
     p_post = np.full(n_samples, float(config.p0))
-    rho_h = rho_row.copy()
-    # the first interval is [t_0, t_1]: events at t_0 itself count in it
-    t_prev = np.full(n_samples, t0)
-    ent_prev = count(ent_sorted, cum_ent, t_prev, side="left")
-    ext_prev = count(ext_sorted, cum_ext, t_prev, side="left")
-    tt_prev = count(ext_sorted, cum_tt, t_prev, side="left")
-    ent_start, ext_start = ent_prev.copy(), ext_prev.copy()
-    if loop_times is not None:
-        loop_all_prev = np.searchsorted(loop_sorted, t_prev, side="left")
-        loop_probe_prev = count(loop_sorted, cum_loop_probe, t_prev, side="left")
-    cycle = config.cycle_s
-    improved = config.model == "improved"
-    track_window = improved and cycle is not None
-    if improved:
-        cum_tt2 = np.concatenate([zeros, np.cumsum(np.where(p_ext, tt_ext[None, :] ** 2, 0.0), axis=1)], axis=1)
-        ent_by_ext = trips.entry[ext_order]
-        max_exited_entry = np.concatenate(
-            [np.full((n_samples, 1), -np.inf),
-             np.maximum.accumulate(np.where(p_ext & (ext_sorted >= t0)[None, :], ent_by_ext[None, :], -np.inf), axis=1)],
-            axis=1)
-        tt2_prev = count(ext_sorted, cum_tt2, t_prev)
-
     for k in range(k_max):
-        if config.variable:
-            idx = np.minimum(ext_prev.astype(int) + n - 1, probe_exit_times.shape[1] - 1)
-            t_k = probe_exit_times[rows, idx]
-            valid = np.isfinite(t_k)
-            t_k = np.where(valid, t_k, t_prev)
-        else:
-            t_k = np.full(n_samples, t0 + (k + 1) * float(config.interval))
-            valid = np.ones(n_samples, dtype=bool)
-        ent_k = count(ent_sorted, cum_ent, t_k)
-        ext_k = count(ext_sorted, cum_ext, t_k)
-        tt_k = count(ext_sorted, cum_tt, t_k)
-        arrivals = ent_k - ent_prev
-        departures = ext_k - ext_prev
-        dt = t_k - t_prev
-        if loop_times is not None:
-            loop_all = np.searchsorted(loop_sorted, t_k, side="right")
-            loop_probe = count(loop_sorted, cum_loop_probe, t_k)
-            passed = loop_all - loop_all_prev
-            rho_h = np.where(passed > 0, (loop_probe - loop_probe_prev) / np.maximum(passed, 1), rho_h)
-            loop_all_prev, loop_probe_prev = loop_all, loop_probe
-        window_flow = 0.0
-        if track_window:
-            lo = np.maximum(t_k - cycle * np.maximum(1, np.ceil(dt / cycle)), t0)
-            window_flow = _safe_div(ent_k - count(ent_sorted, cum_ent, lo) + ext_k - count(ext_sorted, cum_ext, lo), t_k - lo)
-        iv = Interval(dt=dt, arrivals=arrivals, departures=departures, tt_sum=tt_k - tt_prev, rho_h=rho_h,
-                      on_approach=(ent_k - ent_start) - (ext_k - ext_start), window_flow=window_flow)
-        if improved:
-            tt2_k = count(ext_sorted, cum_tt2, t_k)
-            last_entry = count(ext_sorted, max_exited_entry, t_k)
-            iv.tt_sq_sum = tt2_k - tt2_prev
-            seen = np.isfinite(last_entry)
-            e_star = np.where(seen, last_entry, t_k)
-            iv.elapsed = t_k - e_star
-            hist = np.zeros(n_samples)
-            hist_sq = np.zeros(n_samples)
-            cycles = np.zeros(n_samples)
-            for j in range(1, config.profile_cycles + 1):
-                lo, hi = e_star - j * config.period, t_k - j * config.period
-                inside = seen & (lo >= t0)
-                c_j = np.where(inside, count(ent_sorted, cum_ent, hi) - count(ent_sorted, cum_ent, lo), 0.0)
-                hist += c_j
-                hist_sq += c_j * c_j
-                cycles += inside
-            iv.hist_arrivals, iv.hist_cycles, iv.hist_sq = hist, cycles, hist_sq
-            tt2_prev = tt2_k
-        res = step(config, n_post, p_post, iv, rho_row)
-        n_post = np.where(valid, res.posterior, n_post)
-        p_post = np.where(valid, res.variance, p_post)
-        for name, value in (("time", t_k), ("interval", dt), ("probe_arrivals", arrivals), ("probe_departures", departures),
-                            ("travel_time", res.travel_time), ("prior", res.prior), ("posterior", res.posterior),
-                            ("gain", res.gain), ("variance", res.variance), ("rho_h", rho_h)):
-            out[name][:, k] = np.where(valid, value, 0.0)
-        out["updated"][:, k] = valid & res.updated
-        out["valid"][:, k] = valid
-        t_prev = t_k
-        ent_prev, ext_prev, tt_prev = ent_k, ext_k, tt_k
+        res = step(config, n_post, p_post, Interval(**{name: col[k] for name, col in cols.items()}), rho_row)
+        ok = valid_t[k]
+        n_post = np.where(ok, res.posterior, n_post)
+        p_post = np.where(ok, res.variance, p_post)
+        for name in names:
+            out_t[name][k] = getattr(res, name)
+        updated_t[k] = res.updated
 
-    out["truth"] = np.where(out["valid"], trips.truth(out["time"]), 0.0)
-    return BatchResult(**out, score_from=-np.inf if score_from is None else float(score_from))
+    return BatchResult(
+        time=times, interval=dt, probe_arrivals=arrivals, probe_departures=departures,
+        travel_time=out_t["travel_time"].T, prior=out_t["prior"].T, posterior=out_t["posterior"].T,
+        gain=out_t["gain"].T, variance=out_t["variance"].T, truth=truth, updated=valid & updated_t.T,
+        rho_h=fields["rho_h"], valid=valid, score_from=-np.inf if score_from is None else float(score_from))
+
+
+def _variable_instants(p_ext: np.ndarray, ext_sorted: np.ndarray, cum_ext: np.ndarray, ext_start: np.ndarray,
+                       t0: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """t_k = the n-th probe exit after t_{k-1} (ties at t_k included), per row.
+
+    From the count c of a row's probe exits up to t_{k-1}, t_k is the exit time of its
+    (c + n)-th probe exit: the first position where the row's cumulative count reaches
+    c + n (one ``searchsorted`` for all rows, their cumulative counts laid end to end with
+    offsets that keep them increasing). The count up to t_k is then read at the last
+    position with that same exit time, so that ties count in the interval.
+    """
+    n_samples, width = cum_ext.shape  # width = V + 1
+    per_row = cum_ext[:, -1].astype(np.int64)
+    k_max = int(((per_row - ext_start) // n).max()) if n_samples else 0
+    row_start = np.arange(n_samples, dtype=np.int64) * width
+    offset = np.arange(n_samples, dtype=np.int64) * (width + 1)
+    increasing = (cum_ext + offset[:, None]).ravel()
+    cum_flat = cum_ext.ravel()
+    ext_right = np.searchsorted(ext_sorted, ext_sorted, side="right")  # tie-aware count position
+    times = np.zeros((k_max, n_samples))
+    valid = np.zeros((k_max, n_samples), dtype=bool)
+    count = ext_start.astype(np.int64)
+    t_prev = np.full(n_samples, t0)
+    for k in range(k_max):
+        target = count + n
+        ok = target <= per_row
+        column = np.searchsorted(increasing, offset + np.minimum(target, per_row), side="left") - row_start
+        g = np.maximum(column - 1, 0)  # global exit position of that probe
+        t_prev = times[k] = np.where(ok, ext_sorted[g], t_prev)
+        count = np.where(ok, cum_flat[row_start + ext_right[g]], count)
+        valid[k] = ok
+    return times.T, valid.T
+
+
+def _measurement_rho(trips: Trips, probes: np.ndarray, config: FilterConfig, times: np.ndarray, t0: float,
+                     rho_row: np.ndarray) -> np.ndarray:
+    """The rho of the measurement equation per instant: fixed, or a loop's probe share (Eq. 16),
+    kept from the previous interval when nobody passed the loop."""
+    if config.rho_source == "fixed":
+        return np.broadcast_to(rho_row[:, None], times.shape).copy()
+    loop_times = {"entrance": trips.entry, "exit": trips.exit, "middle": trips.middle}[config.rho_source]
+    if loop_times is None:
+        raise InputError(f"{trips.source}: rho source 'middle' needs the column 'middle_time'")
+    order = np.argsort(loop_times, kind="stable")
+    loop_sorted = loop_times[order]
+    cum_probe = _cumulative(probes[:, order])
+    i0 = np.searchsorted(loop_sorted, t0, side="left")
+    idx = np.searchsorted(loop_sorted, times, side="right")
+    passed = np.diff(idx, axis=1, prepend=np.full((times.shape[0], 1), i0))
+    probe_k = np.take_along_axis(cum_probe, idx, axis=1)
+    probe_passed = np.diff(probe_k, axis=1, prepend=cum_probe[:, i0][:, None])
+    share = probe_passed / np.maximum(passed, 1)
+    return _forward_fill(share, passed > 0, rho_row)
+
+
+def _improved_aggregates(trips, probes, config, times, dt, t0, ent_sorted, ext_sorted, cum_ent, cum_ext, p_ext,
+                         tt_ext, i_ent, i_ext, ent_k, ext_k, ext_start) -> dict:
+    """The extra aggregates of the improved model (see :class:`estimation.kalman.Interval`)."""
+    n_samples = times.shape[0]
+    out = {}
+
+    def count(t: np.ndarray) -> np.ndarray:
+        return np.take_along_axis(cum_ent, np.searchsorted(ent_sorted, t, side="right"), axis=1)
+
+    if config.cycle_s is not None:
+        lo = np.maximum(times - config.cycle_s * np.maximum(1, np.ceil(dt / config.cycle_s)), t0)
+        ext_lo = np.take_along_axis(cum_ext, np.searchsorted(ext_sorted, lo, side="right"), axis=1)
+        out["window_flow"] = _safe_div(ent_k - count(lo) + ext_k - ext_lo, times - lo)
+    cum_tt2 = _cumulative(p_ext * (tt_ext ** 2)[None, :], dtype=float)
+    tt2_start = cum_tt2[:, np.searchsorted(ext_sorted, t0, side="left")]
+    out["tt_sq_sum"] = np.diff(np.take_along_axis(cum_tt2, i_ext, axis=1), axis=1, prepend=tt2_start[:, None])
+    ent_by_ext = trips.entry[np.argsort(trips.exit, kind="stable")]
+    latest = np.concatenate(
+        [np.full((n_samples, 1), -np.inf),
+         np.maximum.accumulate(np.where(p_ext & (ext_sorted >= t0)[None, :], ent_by_ext[None, :], -np.inf), axis=1)],
+        axis=1)
+    last_entry = np.take_along_axis(latest, i_ext, axis=1)
+    seen = np.isfinite(last_entry)
+    e_star = np.where(seen, last_entry, times)
+    out["elapsed"] = times - e_star
+    hist = np.zeros(times.shape)
+    hist_sq = np.zeros(times.shape)
+    cycles = np.zeros(times.shape)
+    for j in range(1, config.profile_cycles + 1):
+        lo, hi = e_star - j * config.period, times - j * config.period
+        inside = seen & (lo >= t0)
+        if not inside.any():
+            break
+        c_j = np.where(inside, count(hi) - count(lo), 0.0)
+        hist += c_j
+        hist_sq += c_j * c_j
+        cycles += inside
+    out.update(hist_arrivals=hist, hist_sq=hist_sq, hist_cycles=cycles)
+    return out
