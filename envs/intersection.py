@@ -160,12 +160,11 @@ class ProbeCountIntersectionEnv(gym.Env):
             tls_id = config.tls_id
         self.layout: IntersectionLayout = read_layout(self.net_file, tls_id, config.jam_spacing_m)
         self.tls_id = self.layout.tls_id
-        self.loop_file: str | None = None
-        if config.rho_source != "fixed":
-            self.loop_file = self._write_loops(config.rho_source)
+        self.loop_file = self._write_loops(None if config.rho_source == "fixed" else config.rho_source)
         self.signal = TrafficSignal(self.layout, config.signal_control, config.min_green, config.max_green,
                                     config.yellow_time, config.all_red_time)
-        self.monitor = ApproachMonitor(self.layout, config.lmp, config.rho_source if self.loop_file else None)
+        self.monitor = ApproachMonitor(self.layout, config.lmp, None if config.rho_source == "fixed" else config.rho_source,
+                                       track_teleports=config.time_to_teleport >= 0)
         self.n_approaches = len(self.layout.approaches)
         self.action_space = spaces.Discrete(self.signal.n_greens)
         low, high = self.signal.observation_bounds()
@@ -175,6 +174,8 @@ class ProbeCountIntersectionEnv(gym.Env):
         self.record_events = False  # set True before reset() to keep the probe event stream
         self._sim: SumoSimulation | None = SumoSimulation(config.backend, self)
         self._steps_per_action = int(round(config.delta_time / config.step_length))
+        self._dt = float(config.step_length)
+        self._k = 0
         self._time = float(config.begin_time)
         self._end = float(config.begin_time) + float(config.episode_seconds)
         self._feed: ProbeFeed | None = None
@@ -268,10 +269,10 @@ class ProbeCountIntersectionEnv(gym.Env):
         return list(self._feed.events) if self._feed is not None else []
 
     # -- simulation ----------------------------------------------------------------------
-    def _write_loops(self, where: str) -> str:
+    def _write_loops(self, fusion: str | None) -> str:
         import hashlib
 
-        text = loop_detectors_xml(self.layout, where)
+        text = loop_detectors_xml(self.layout, fusion)
         folder = Path(self.config.cache_dir) if self.config.cache_dir else default_cache_dir()
         folder = folder / "detectors"
         folder.mkdir(parents=True, exist_ok=True)
@@ -288,9 +289,7 @@ class ProbeCountIntersectionEnv(gym.Env):
             args = ["-c", c.sumocfg]
         else:
             args = ["-n", self.net_file, "-r", ",".join(self.route_files)]
-        additional = list(self._additional) + ([self.loop_file] if self.loop_file else [])
-        if additional:
-            args += ["--additional-files", ",".join(additional)]
+        args += ["--additional-files", ",".join(list(self._additional) + [self.loop_file])]
         args += [
             "--begin", f"{c.begin_time:g}",
             "--step-length", f"{c.step_length:g}",
@@ -320,21 +319,19 @@ class ProbeCountIntersectionEnv(gym.Env):
         begin = float(self.config.begin_time)
         estimators = [StreamingEstimator(self.filter_config, start_time=begin) for _ in range(self.n_approaches)]
         self._feed = ProbeFeed(estimators, record=self.record_events)
-        self.monitor.start(api, self._feed, self.np_random)
+        self.monitor.start(api, self._feed, self.np_random, subscribe=self.config.backend == "traci")
         self.signal.reset(api)
         self._time = begin
+        self._k = 0
         self._episode_summary = None
-        obs, info = self._observe(None)
+        obs, info = self._observe(self.monitor.measures)
         return obs, info
 
-    def _counts(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        true = self.monitor.true_counts()
-        est = np.array([e.estimate() for e in self._feed.estimators], dtype=np.float64)
-        probe = self.monitor.probe_count.astype(np.float64)
-        return true, est, probe
-
     def _observe(self, measures) -> tuple[np.ndarray, dict]:
-        true, est, probe = self._counts()
+        mon = self.monitor
+        true = mon.counts.copy()
+        est = np.array([e.estimate() for e in self._feed.estimators], dtype=np.float64)
+        probe = mon.probe_count.astype(np.float64)
         mode = self.config.observation
         if mode == "estimated":
             counts = est
@@ -347,11 +344,11 @@ class ProbeCountIntersectionEnv(gym.Env):
             "true_counts": true,
             "estimated_counts": est,
             "probe_counts": probe,
-            "probe_share": float(self.monitor.probe_share()),
-            "delay_s": float(measures.delay_s) if measures else 0.0,
-            "waiting_time_s": float(measures.waiting_s) if measures else 0.0,
-            "queue_veh": float(self.monitor.halting.sum()),
-            "served_veh": int(measures.served) if measures else 0,
+            "probe_share": mon.probe_share(),
+            "delay_s": float(measures.delay_s),
+            "waiting_time_s": float(measures.waiting_s),
+            "queue_veh": float(sum(mon.halting.tolist())),
+            "served_veh": int(measures.served),
             "phase": int(self.signal.green),
             "in_transition": bool(self.signal.in_transition),
             "sim_time": float(self._time),
@@ -369,21 +366,25 @@ class ProbeCountIntersectionEnv(gym.Env):
         if not 0 <= a < self.action_space.n:
             raise ValueError(f"action must be in [0, {self.action_space.n - 1}]; got {action!r}")
         switched = self.signal.request(a)
-        dt = float(self.config.step_length)
-        sim, monitor, signal = self._sim, self.monitor, self.signal
+        dt = self._dt
+        begin = float(self.config.begin_time)
+        sim_step, after_step, tick = self._sim.step, self.monitor.after_step, self.signal.after_step
+        k = self._k
         for _ in range(self._steps_per_action):
-            t = self._time + dt
-            sim.step(t)
-            self._time = t
-            monitor.after_step(t, dt)
-            signal.after_step(dt)
-        signal.sync()
-        self._feed.advance(self._time)
-        measures = monitor.take_measures()
+            k += 1
+            t = begin + k * dt
+            sim_step(t)
+            after_step(t, dt)
+            tick(dt)
+        self._k = k
+        self._time = t
+        self.signal.sync()
+        self._feed.advance(t)
+        measures = self.monitor.take_measures()
         obs, info = self._observe(measures)
         info["switched"] = bool(switched)
         reward = self._reward(measures, info)
-        truncated = self._time >= self._end - 1e-9
+        truncated = t >= self._end - 1e-9
         if truncated:
             self._episode_summary = self.episode_summary()
             info["episode_summary"] = dict(self._episode_summary)

@@ -1,19 +1,24 @@
 """Per-step observation of the approaches: probe events for the estimators, truth and measures.
 
-Each simulation step costs one ``getDepartedIDList`` call (probe draws for the vehicles
-that just departed, from the environment's ``np_random``), one subscription read of the
-approaches (vehicle ids, halting number and mean speed per approach edge) and, in fusion
-mode, one of the loop detectors: O(approaches) work in SUMO, never a per-vehicle getter.
+Observers are SUMO E1 induction loops the environment places on every approach lane: one
+at the upstream end (position 0, the upstream observer) and one at the stop bar (the lane
+end, the stop-bar observer); in fusion mode the loops of ``rho_source`` (a middle loop is
+added for ``middle``) also give the estimator the counts of all vehicles. A vehicle
+*enters* when it first shows on an upstream loop, or when it departs on the approach
+itself, and *crosses the stop bar* when it first shows on a stop-bar loop.
 
-The upstream observer of an approach is its upstream end and the stop-bar observer its
-stop bar: a vehicle *enters* when it first appears on the approach (including a vehicle
-that departs on it) and *crosses the stop bar* when it leaves it. The true count is the
-number of vehicles on the approach, which is exactly "entered and not yet exited".
+Each simulation step costs, whatever the traffic: ``getDepartedIDList`` and
+``getArrivedIDList``, one subscription read of the loops (their vehicle ids: zero, one or
+two per loop) and one of the approach edges (vehicle number, halting number, mean speed),
+plus one ``vehicle.getRoadID`` per departing *probe*. No getter runs over all vehicles.
+
+Probe draws come from the environment's ``np_random``, in blocks (the same draws whatever
+the block size is: they are consumed in departure order).
 
 Only probe events reach the estimators (:class:`ProbeFeed`); the set of probes and the
 entry times kept here are the probes' own reports. Non-probe vehicles only feed the truth
-and the measures that go to ``info``, and, in fusion mode, the loop detector counts (a
-real detector counts every vehicle).
+and the measures that go to ``info``, and, in fusion mode, the loop counts (a real
+detector counts every vehicle).
 """
 
 from __future__ import annotations
@@ -26,11 +31,13 @@ import numpy as np
 from envs.network import IntersectionLayout
 
 # TraCI variable ids (stable across SUMO versions; see traci/constants.py)
+LAST_STEP_VEHICLE_NUMBER = 0x10
 LAST_STEP_MEAN_SPEED = 0x11
 LAST_STEP_VEHICLE_ID_LIST = 0x12
 LAST_STEP_VEHICLE_HALTING_NUMBER = 0x14
-LAST_STEP_VEHICLE_NUMBER = 0x10
-LOOP_POSITIONS = {"entrance": "start", "middle": "middle", "exit": "end"}
+LOOP_KINDS = ("in", "out", "mid", "ent")
+FUSION_KIND = {"entrance": "ent", "middle": "mid", "exit": "out"}
+DRAW_BLOCK = 256
 
 
 @dataclass
@@ -82,22 +89,29 @@ class ProbeFeed:
             est.advance(t)
 
 
-def loop_detector_ids(layout: IntersectionLayout, where: str) -> list[list[str]]:
-    """Ids of the fusion loops, per approach and lane."""
-    return [[f"pc_{where}_{lane}" for lane in ap.lanes] for ap in layout.approaches]
+def loop_detector_ids(layout: IntersectionLayout, kind: str) -> list[list[str]]:
+    """Ids of the loops of one kind (``in``, ``out`` or ``mid``), per approach and lane."""
+    return [[f"pc_{kind}_{lane}" for lane in ap.lanes] for ap in layout.approaches]
 
 
-def loop_detectors_xml(layout: IntersectionLayout, where: str) -> str:
-    """An additional file with one E1 induction loop per approach lane at ``where``.
+def loop_detectors_xml(layout: IntersectionLayout, fusion: str | None) -> str:
+    """An additional file with E1 loops at the start and end of every approach lane.
+
+    In fusion mode a loop is added at the middle of each lane (``middle``) or 10 m past
+    its start (``entrance``: past where vehicles departing on the approach appear, so
+    that it counts them as a real loop near the entrance would); ``exit`` reuses the
+    stop-bar loops.
 
     :param layout: the intersection.
-    :param where: ``entrance``, ``middle`` or ``exit``.
+    :param fusion: ``None``, ``entrance``, ``middle`` or ``exit``.
     """
     lines = ["<additional>"]
-    for ids, ap in zip(loop_detector_ids(layout, where), layout.approaches):
-        for det, lane, length in zip(ids, ap.lanes, ap.lane_lengths):
-            pos = {"entrance": min(1.0, length / 2), "middle": length / 2, "exit": max(length - 1.0, length / 2)}[where]
-            lines.append(f'  <inductionLoop id="{det}" lane="{lane}" pos="{pos:.2f}" period="100000" file="NUL"/>')
+    kinds = ["in", "out"] + ([FUSION_KIND[fusion]] if fusion in ("entrance", "middle") else [])
+    for kind in kinds:
+        for ids, ap in zip(loop_detector_ids(layout, kind), layout.approaches):
+            for det, lane, length in zip(ids, ap.lanes, ap.lane_lengths):
+                pos = {"in": 0.0, "out": length, "mid": length / 2, "ent": min(10.0, length / 4)}[kind]
+                lines.append(f'  <inductionLoop id="{det}" lane="{lane}" pos="{pos:.2f}" period="100000" file="NUL"/>')
     lines.append("</additional>")
     return "\n".join(lines) + "\n"
 
@@ -107,131 +121,208 @@ class ApproachMonitor:
 
     :param layout: the intersection.
     :param lmp: probability that a vehicle is a probe.
-    :param loop_where: fusion loop location, or ``None``.
+    :param fusion: ``None``, or where the estimator's loop counts come from
+        (``entrance``, ``middle`` or ``exit``).
+    :param track_teleports: also watch for probes teleported off an approach.
     """
 
-    def __init__(self, layout: IntersectionLayout, lmp: float, loop_where: str | None) -> None:
+    def __init__(self, layout: IntersectionLayout, lmp: float, fusion: str | None,
+                 track_teleports: bool = False) -> None:
         self.layout = layout
         self.lmp = float(lmp)
         self.n = len(layout.approaches)
         self.edges = [ap.edge for ap in layout.approaches]
+        self.approach_of_edge = {e: i for i, e in enumerate(self.edges)}
         self.speed_limit = [ap.speed_limit for ap in layout.approaches]
-        self.loop_where = loop_where
-        self.loop_ids = loop_detector_ids(layout, loop_where) if loop_where else []
+        self.fusion = fusion
+        self.track_teleports = track_teleports
+        self.in_ids = loop_detector_ids(layout, "in")
+        self.out_ids = loop_detector_ids(layout, "out")
+        self.fusion_ids = loop_detector_ids(layout, FUSION_KIND[fusion]) if fusion in ("entrance", "middle") else []
+        # loop id -> (kind, approach): 0 upstream end, 1 stop bar, 2 fusion-only loop
+        self._loop_of: dict[str, tuple[int, int]] = {}
+        for kind, groups in ((0, self.in_ids), (1, self.out_ids), (2, self.fusion_ids)):
+            for i, ids in enumerate(groups):
+                for det in ids:
+                    self._loop_of[det] = (kind, i)
+        self._fusion_kind = {None: -1, "exit": 1}.get(fusion, 2)
         self.api: Any = None
         self.feed: ProbeFeed | None = None
         self.reset_state()
 
     def reset_state(self) -> None:
-        self.prev_ids: list[tuple] = [()] * self.n
-        self.on: list[set] = [set() for _ in range(self.n)]
+        self.counts = np.zeros(self.n, dtype=np.float64)
+        self.halting = np.zeros(self.n, dtype=np.int64)
         self.probe_entry: list[dict[str, float]] = [{} for _ in range(self.n)]
         self.probe_count = np.zeros(self.n, dtype=np.int64)
-        self.halting = np.zeros(self.n, dtype=np.int64)
         self.probes: set[str] = set()
         self.drawn = 0
         self.drawn_probes = 0
         self.measures = StepMeasures()
         self.total = StepMeasures()
         self.seconds = 0.0
-        self._loop_prev: list[set] = [set() for _ in self.loop_ids]
+        self._loop_prev = {det: () for det in self._loop_of}
+        self._draws = np.empty(0)
+        self._k = 0
 
-    def start(self, api: Any, feed: ProbeFeed, rng: np.random.Generator) -> None:
-        """Subscribe to the approaches (after every start or reload of SUMO).
+    def start(self, api: Any, feed: ProbeFeed, rng: np.random.Generator, subscribe: bool) -> None:
+        """Prepare the readers (after every start or reload of SUMO).
 
         :param api: the libsumo module or a TraCI connection.
         :param feed: where probe events go.
         :param rng: the environment's ``np_random`` (probe draws).
+        :param subscribe: read through subscriptions (TraCI: they come with the step's
+            reply) instead of direct getters (libsumo: cheaper than subscriptions there).
         """
         self.api = api
         self.feed = feed
         self.rng = rng
         self.reset_state()
-        variables = [LAST_STEP_VEHICLE_ID_LIST, LAST_STEP_VEHICLE_HALTING_NUMBER, LAST_STEP_MEAN_SPEED]
-        for edge in self.edges:
-            api.edge.subscribe(edge, variables)
-        for ids in self.loop_ids:
-            for det in ids:
-                api.inductionloop.subscribe(det, [LAST_STEP_VEHICLE_ID_LIST])
         self._departed = api.simulation.getDepartedIDList
-        self._edge_results = api.edge.getAllSubscriptionResults
-        self._loop_results = api.inductionloop.getAllSubscriptionResults
+        self._arrived = api.simulation.getArrivedIDList
+        self._teleporting = api.simulation.getStartingTeleportIDList
+        self._road = api.vehicle.getRoadID
+        dets = list(self._loop_of)
+        if subscribe:
+            for det in dets:
+                api.inductionloop.subscribe(det, [LAST_STEP_VEHICLE_ID_LIST])
+            for edge in self.edges:
+                api.edge.subscribe(edge, [LAST_STEP_VEHICLE_NUMBER, LAST_STEP_VEHICLE_HALTING_NUMBER, LAST_STEP_MEAN_SPEED])
+            loop_results = api.inductionloop.getAllSubscriptionResults
+            edge_results = api.edge.getAllSubscriptionResults
+            ids = LAST_STEP_VEHICLE_ID_LIST
+
+            def read_loops() -> list:
+                res = loop_results()
+                return [(det, res[det][ids]) for det in dets]
+
+            def read_edges() -> list:
+                res = edge_results()
+                return [(res[e][LAST_STEP_VEHICLE_NUMBER], res[e][LAST_STEP_VEHICLE_HALTING_NUMBER],
+                         res[e][LAST_STEP_MEAN_SPEED]) for e in self.edges]
+        else:
+            get_ids = api.inductionloop.getLastStepVehicleIDs
+            number = api.edge.getLastStepVehicleNumber
+            halting = api.edge.getLastStepHaltingNumber
+            speed = api.edge.getLastStepMeanSpeed
+
+            def read_loops() -> list:
+                return [(det, get_ids(det)) for det in dets]
+
+            def read_edges() -> list:
+                out = []
+                for e in self.edges:
+                    n = number(e)
+                    out.append((n, halting(e), speed(e)) if n else (0, 0, 0.0))
+                return out
+
+        self._read_loops = read_loops
+        self._read_edges = read_edges
 
     def is_probe(self, vehicle: str) -> bool:
         """Whether ``vehicle`` was drawn as a probe this episode."""
         return vehicle in self.probes
 
+    def _draw(self, n: int) -> list[bool]:
+        out = []
+        while n > 0:
+            if self._k >= len(self._draws):
+                self._draws = self.rng.random(DRAW_BLOCK) < self.lmp
+                self._k = 0
+            take = min(n, len(self._draws) - self._k)
+            out.extend(self._draws[self._k : self._k + take].tolist())
+            self._k += take
+            n -= take
+        return out
+
     def after_step(self, t: float, dt: float) -> None:
         """Read one simulation step that ended at time ``t``.
+
+        A vehicle shows on a loop for one or more consecutive steps; it passed the loop in
+        the step where it first shows.
 
         :param t: the simulation time after the step (s).
         :param dt: the step length (s).
         """
-        departed = self._departed()
-        if departed:
-            draws = self.rng.random(len(departed)) < self.lmp
-            self.drawn += len(departed)
-            for vid, is_probe in zip(departed, draws.tolist()):
-                if is_probe:
-                    self.probes.add(vid)
-                    self.drawn_probes += 1
-        results = self._edge_results()
         feed = self.feed
         probes = self.probes
+        departed = self._departed()
+        new_probes = ()
+        if departed:
+            self.drawn += len(departed)
+            new_probes = [vid for vid, p in zip(departed, self._draw(len(departed))) if p]
+            if new_probes:
+                probes.update(new_probes)
+                self.drawn_probes += len(new_probes)
         m = self.measures
-        for i, edge in enumerate(self.edges):
-            r = results[edge]
-            ids = r[LAST_STEP_VEHICLE_ID_LIST]
-            nveh = len(ids)
+        prev = self._loop_prev
+        fusion_counts = None
+        for det, ids in self._read_loops():
+            before = prev[det]
+            if ids == before:  # empty, or the same vehicles still on it
+                continue
+            prev[det] = ids
+            kind, i = self._loop_of[det]
+            for vid in ids:
+                if vid in before:
+                    continue
+                if kind == 1:  # stop bar
+                    m.served += 1
+                    if vid in probes:
+                        t_in = self.probe_entry[i].pop(vid, None)
+                        if t_in is not None:
+                            self.probe_count[i] -= 1
+                            feed.exited(i, t, t_in, vid)
+                elif kind == 0:  # upstream end
+                    if vid in probes and vid not in self.probe_entry[i]:
+                        self._enter(i, t, vid)
+                if kind == self._fusion_kind:
+                    if fusion_counts is None:
+                        fusion_counts = [[0, 0] for _ in range(self.n)]
+                    fusion_counts[i][0] += 1
+                    fusion_counts[i][1] += vid in probes
+        for vid in new_probes:  # a probe departing on an approach enters it at its departure
+            i = self.approach_of_edge.get(self._road(vid))
+            if i is not None and vid not in self.probe_entry[i]:
+                self._enter(i, t, vid)
+        if fusion_counts is not None:
+            for i, (vehicles, n_probes) in enumerate(fusion_counts):
+                if vehicles:
+                    feed.loop(i, t, vehicles, n_probes)
+        arrived = self._arrived()
+        if arrived:
+            self._forget(arrived)
+        if self.track_teleports:
+            gone = self._teleporting()
+            if gone:
+                self._forget(gone)
+        counts, halting, limits = self.counts, self.halting, self.speed_limit
+        for i, (nveh, h, v) in enumerate(self._read_edges()):
+            counts[i] = nveh
+            halting[i] = h
             if nveh:
-                halting = r[LAST_STEP_VEHICLE_HALTING_NUMBER]
-                self.halting[i] = halting
-                m.waiting_s += halting * dt
-                lost = nveh * (1.0 - r[LAST_STEP_MEAN_SPEED] / self.speed_limit[i])
+                m.waiting_s += h * dt
+                lost = nveh * (1.0 - v / limits[i])
                 if lost > 0:
                     m.delay_s += lost * dt
-            else:
-                self.halting[i] = 0
-            if ids == self.prev_ids[i]:
-                continue
-            self.prev_ids[i] = ids
-            cur = set(ids)
-            prev = self.on[i]
-            exited = prev - cur
-            entered = cur - prev
-            self.on[i] = cur
-            m.served += len(exited)
-            if exited:
-                entry = self.probe_entry[i]
-                for vid in sorted(exited & probes):
-                    t_in = entry.pop(vid, None)
-                    if t_in is not None:
-                        self.probe_count[i] -= 1
-                        feed.exited(i, t, t_in, vid)
-            if entered:
-                for vid in sorted(entered & probes):
-                    self.probe_entry[i][vid] = t
-                    self.probe_count[i] += 1
-                    feed.entered(i, t, vid)
-        if self.loop_ids:
-            self._read_loops(t)
         self.seconds += dt
 
-    def _read_loops(self, t: float) -> None:
-        # a vehicle is on a loop for one or more consecutive steps: it passed when it first shows
-        results = self._loop_results()
-        for i, ids in enumerate(self.loop_ids):
-            on = set()
-            for det in ids:
-                on.update(results[det][LAST_STEP_VEHICLE_ID_LIST])
-            new = on - self._loop_prev[i]
-            self._loop_prev[i] = on
-            if new:
-                self.feed.loop(i, t, len(new), len(new & self.probes))
+    def _enter(self, i: int, t: float, vid: str) -> None:
+        self.probe_entry[i][vid] = t
+        self.probe_count[i] += 1
+        self.feed.entered(i, t, vid)
+
+    def _forget(self, vehicles) -> None:
+        """Probes that left the network without crossing a stop bar (arrived or teleported)."""
+        for vid in vehicles:
+            if vid in self.probes:
+                for i in range(self.n):
+                    if self.probe_entry[i].pop(vid, None) is not None:
+                        self.probe_count[i] -= 1
 
     def true_counts(self) -> np.ndarray:
         """Vehicles on each approach now (a fresh array)."""
-        return np.array([len(s) for s in self.on], dtype=np.float64)
+        return self.counts.copy()
 
     def take_measures(self) -> StepMeasures:
         """The measures since the last call (and add them to the episode totals)."""

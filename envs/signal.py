@@ -74,6 +74,7 @@ class TrafficSignal:
         self.yellow_time = float(yellow_time)
         self.all_red_time = float(all_red_time)
         self.jam_capacity = np.array([a.jam_capacity for a in layout.approaches], dtype=np.float64)
+        self._jam = [float(a.jam_capacity) for a in layout.approaches]
         self._transitions = {
             (i, j): transition_states(self.greens[i], self.greens[j])
             for i in range(self.n_greens) for j in range(self.n_greens) if i != j
@@ -196,12 +197,13 @@ class TrafficSignal:
 
         :param counts: per approach, the vehicle count of the chosen observation mode.
         """
-        obs = np.zeros(self.n_observations, dtype=np.float32)
-        n = len(self.jam_capacity)
-        obs[:n] = np.clip(np.asarray(counts, dtype=np.float64) / self.jam_capacity, 0.0, OBS_COUNT_HIGH)
-        obs[n + self.green] = 1.0
-        obs[-1] = 0.0 if self.in_transition else min(1.0, self.elapsed / self.max_green)
-        return obs
+        values = [0.0] * self.n_observations
+        for i, (c, jam) in enumerate(zip(counts.tolist(), self._jam)):
+            x = c / jam
+            values[i] = 0.0 if x < 0.0 else (OBS_COUNT_HIGH if x > OBS_COUNT_HIGH else x)
+        values[len(self._jam) + self.green] = 1.0
+        values[-1] = 0.0 if self.in_transition else min(1.0, self.elapsed / self.max_green)
+        return np.array(values, dtype=np.float32)
 
     def observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper bounds of :meth:`observation`."""

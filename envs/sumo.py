@@ -110,12 +110,15 @@ class SumoSimulation:
 
                 libsumo.start([binary] + args)
                 self.api = libsumo
+                # straight to the C++ step: libsumo.simulationStep adds a Python step-listener pass
+                self._step = libsumo.simulation.step
             else:
                 import traci
 
                 self._label = f"probecount-{os.getpid()}-{next(_LABELS)}"
                 traci.start([binary] + args, label=self._label, stdout=open(os.devnull, "w"))
                 self.api = traci.getConnection(self._label)
+                self._step = self.api.simulationStep
             self._running = True
         except Exception as exc:  # noqa: BLE001 - libsumo raises its own exception classes
             self._force_close()
@@ -127,7 +130,7 @@ class SumoSimulation:
         :param time: the simulation time the step reaches (for the error message).
         """
         try:
-            self.api.simulationStep()
+            self._step()
         except Exception as exc:  # noqa: BLE001
             error = self._sumo_error(exc, f"at t={time:g} s")
             self._force_close()

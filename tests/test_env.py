@@ -91,18 +91,17 @@ def test_gym_make_by_module_name_in_a_fresh_interpreter_and_import_starts_nothin
 def test_signal_timing_yellow_all_red_min_and_max_green(make_env):
     env = make_env(episode_seconds=400, delta_time=1, min_green=10, max_green=30, yellow_time=3, all_red_time=2)
     env.reset(seed=5)
-    import traci
-
     api = env.unwrapped.sumo_api
     greens = env.green_states
     states = []
+    sim = env.unwrapped._sim
+    sumo_step = sim._step
 
-    class Shown(traci.StepListener):
-        def step(self, t):  # runs inside simulationStep: the state shown during that step
-            states.append(api.trafficlight.getRedYellowGreenState("C"))
-            return True
+    def recording_step():  # the state SUMO shows during the step about to run
+        states.append(api.trafficlight.getRedYellowGreenState("C"))
+        sumo_step()
 
-    api.addStepListener(Shown())
+    sim._step = recording_step
     rng = np.random.default_rng(1)
     phase = 0
     for _ in range(400):  # mostly hold the green, now and then ask for another
@@ -180,25 +179,19 @@ def test_estimated_observation_depends_on_probe_events_only(make_env, monkeypatc
         expected = np.clip(np.array([est.estimate() for est in ests]) / jam, 0, 3).astype(np.float32)
         assert np.array_equal(obs[:4], expected)
 
-    # hide the non-probe vehicles from the approach readings
+    # hide the non-probe vehicles from the loop readings (the observers)
     from envs import monitor as monitor_mod
 
     original = monitor_mod.ApproachMonitor.start
 
-    def start_hiding(self, api, feed, rng):
-        original(self, api, feed, rng)
-        read = self._edge_results
+    def start_hiding(self, api, feed, rng, subscribe):
+        original(self, api, feed, rng, subscribe)
+        read = self._read_loops
 
         def probe_only():
-            res = read()
-            out = {}
-            for edge, r in res.items():
-                r = dict(r)
-                r[monitor_mod.LAST_STEP_VEHICLE_ID_LIST] = tuple(v for v in r[monitor_mod.LAST_STEP_VEHICLE_ID_LIST] if v in self.probes)
-                out[edge] = r
-            return out
+            return [(det, tuple(v for v in ids if v in self.probes)) for det, ids in read()]
 
-        self._edge_results = probe_only
+        self._read_loops = probe_only
 
     env.close()
     env2 = make_env(**kwargs)
@@ -206,9 +199,9 @@ def test_estimated_observation_depends_on_probe_events_only(make_env, monkeypatc
     hidden = rollout(env2, 21, actions)
     for (o1, *r1), (o2, *r2) in zip(traj[1:], hidden[1:]):
         assert np.array_equal(o1, o2)
-    truth_full = sum(s[4]["true_counts"].sum() for s in traj[1:])
-    truth_hidden = sum(s[4]["true_counts"].sum() for s in hidden[1:])
-    assert truth_hidden < 0.5 * truth_full
+    served_full = sum(s[4]["served_veh"] for s in traj[1:])
+    served_hidden = sum(s[4]["served_veh"] for s in hidden[1:])
+    assert served_hidden < 0.5 * served_full  # the hiding did hide most vehicles
 
 
 def _rmse(env, seed: int) -> float:

@@ -1,0 +1,260 @@
+"""Throughput of ProbeCountIntersection-v0 against a bare libsumo loop and against sumo-rl.
+
+Simulated seconds per wall second, median of several runs, on two networks:
+
+* ``default``: this project's default scenario (4 approaches x 2 lanes, 400 m);
+* ``sumo-rl``: sumo-rl's own ``single-intersection`` network and routes (needs sumo-rl,
+  installed in a separate interpreter given with ``--sumo-rl-python``; without it the
+  network cannot be found and this part is skipped with a note).
+
+Figures per network:
+
+* ``bare (own program)``: a libsumo loop that only calls ``simulationStep`` on the same
+  network and routes, the network's own signal program running;
+* ``bare (replayed signal)``: the same loop replaying the signal states the environment
+  set in its run (same seed), so its traffic is exactly the environment's: the ratio to it
+  is the environment's own overhead;
+* ``env``: this environment in estimated mode with random actions (libsumo);
+* ``sumo-rl``: sumo-rl's ``SumoEnvironment`` (single agent, libsumo via
+  ``LIBSUMO_AS_TRACI=1``, its default observation/reward/info) with random actions.
+
+Random actions put more vehicles in the network than the own program does, and SUMO's
+step cost grows with vehicles, so ``env / bare (own program)`` mixes the environment's
+cost with the traffic's; ``env / bare (replayed signal)`` does not.
+
+Each measurement runs in its own subprocess (libsumo allows one simulation per process),
+the kinds interleaved round by round so that machine load hits them alike. Run:
+
+    .venv/bin/python benchmarks/env_throughput.py --runs 5 --sumo-rl-python /tmp/bench-venv/bin/python
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+# -- workers (run in subprocesses) ------------------------------------------------------
+
+def worker_bare(net: str, routes: str, seed: int, seconds: float, replay: str | None) -> dict:
+    import libsumo
+    import sumolib
+
+    args = [sumolib.checkBinary("sumo"), "-n", net, "-r", routes, "--seed", str(seed), "--no-step-log", "true",
+            "--no-warnings", "true", "--time-to-teleport", "-1", "--duration-log.disable", "true"]
+    changes: dict[float, list] = {}
+    if replay:
+        data = json.loads(Path(replay).read_text())
+        for t, tls, state in data["changes"]:
+            changes.setdefault(round(t, 3), []).append((tls, state))
+    libsumo.start(args)
+    set_state = libsumo.trafficlight.setRedYellowGreenState
+    step = libsumo.simulationStep
+    n = int(seconds)
+    t0 = time.perf_counter()
+    if changes:
+        for k in range(n):
+            for tls, state in changes.get(float(k), ()):
+                set_state(tls, state)
+            step()
+    else:
+        for _ in range(n):
+            step()
+    wall = time.perf_counter() - t0
+    vehicles = libsumo.simulation.getParameter("", "stats.vehicles.inserted")
+    libsumo.close()
+    return {"sim_seconds": n, "wall_s": wall, "inserted": int(vehicles)}
+
+
+def worker_env(kind: str, net: str | None, routes: str | None, tls: str | None, seed: int, seconds: float,
+               record: str | None, cache_dir: str | None) -> dict:
+    sys.path.insert(0, str(ROOT))
+    import numpy as np
+
+    from envs.intersection import ProbeCountIntersectionEnv
+
+    kwargs: dict = {"observation": "estimated", "episode_seconds": seconds, "cache_dir": cache_dir}
+    if kind == "sumo-rl":
+        # sumo-rl's timing: 5 s decisions, 2 s yellow and no all-red, greens of 5..50 s
+        kwargs.update(net_file=net, route_file=routes, tls_id=tls, yellow_time=2.0, all_red_time=0.0,
+                      min_green=5.0, max_green=50.0)
+    env = ProbeCountIntersectionEnv(**kwargs)
+    changes: list = []
+    signal = env.signal
+    original = signal._set
+
+    def recording_set(state: str) -> None:
+        if state != signal._state:
+            changes.append((env.sim_time, signal.tls_id, state))
+        original(state)
+
+    signal._set = recording_set
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    n = env.action_space.n
+    t0 = time.perf_counter()
+    steps = 0
+    while True:
+        *_, truncated, info = env.step(int(rng.integers(0, n)))
+        steps += 1
+        if truncated:
+            break
+    wall = time.perf_counter() - t0
+    out = {"sim_seconds": info["sim_time"] - env.config.begin_time, "wall_s": wall, "steps": steps,
+           "net": env.net_file, "routes": ",".join(env.route_files), "sumo_seed": env._sumo_seed,
+           "inserted": int(env.sumo_api.simulation.getParameter("", "stats.vehicles.inserted"))}
+    env.close()
+    if record:
+        Path(record).write_text(json.dumps({"changes": changes}))
+    return out
+
+
+SUMO_RL_WORKER = r"""
+import json, os, sys, time
+os.environ["LIBSUMO_AS_TRACI"] = "1"
+import sumo
+os.environ.setdefault("SUMO_HOME", sumo.SUMO_HOME)
+import numpy as np
+from sumo_rl import SumoEnvironment
+net, routes, seconds, seed = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+env = SumoEnvironment(net_file=net, route_file=routes, single_agent=True, use_gui=False,
+                      num_seconds=seconds, sumo_seed=seed, sumo_warnings=False)
+env.reset(seed=seed)
+env.action_space.seed(seed)
+t0 = time.perf_counter()
+done = False
+while not done:
+    obs, r, term, trunc, info = env.step(env.action_space.sample())
+    done = term or trunc
+wall = time.perf_counter() - t0
+print(json.dumps({"sim_seconds": seconds, "wall_s": wall}))
+env.close()
+"""
+
+SUMO_RL_NET = r"""
+import os, sumo
+os.environ.setdefault("SUMO_HOME", sumo.SUMO_HOME)
+import sumo_rl
+d = os.path.join(os.path.dirname(sumo_rl.__file__), "nets", "single-intersection")
+print(os.path.join(d, "single-intersection.net.xml"))
+print(os.path.join(d, "single-intersection.rou.xml"))
+"""
+
+
+# -- driver ------------------------------------------------------------------------------
+
+def run_worker(argv: list[str], python: str = sys.executable) -> dict:
+    proc = subprocess.run([python] + argv, capture_output=True, text=True, cwd=str(ROOT))
+    if proc.returncode != 0:
+        raise RuntimeError(f"worker {' '.join(argv[:3])} failed:\n{proc.stderr[-3000:]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def measure(network: str, runs: int, seconds: int, seed: int, sumo_rl_python: str | None, tmp: Path,
+            net: str | None = None, routes: str | None = None, tls: str | None = None) -> dict[str, list[float]]:
+    me = str(Path(__file__).resolve())
+    rates: dict[str, list[float]] = {"bare (own program)": [], "bare (replayed signal)": [], "env": []}
+    if sumo_rl_python and network == "sumo-rl":
+        rates["sumo-rl"] = []
+    cache = str(tmp / "cache")
+    for r in range(runs):
+        s = seed + r
+        record = str(tmp / f"replay-{network}-{r}.json")
+        env_argv = [me, "--worker", "env", "--kind", network, "--seed", str(s), "--seconds", str(seconds),
+                    "--record", record, "--cache-dir", cache]
+        if network == "sumo-rl":
+            env_argv += ["--net", net, "--routes", routes, "--tls", tls]
+        res = run_worker(env_argv)
+        rates["env"].append(res["sim_seconds"] / res["wall_s"])
+        bare = [me, "--worker", "bare", "--net", res["net"], "--routes", res["routes"], "--seed", str(res["sumo_seed"]),
+                "--seconds", str(seconds)]
+        b1 = run_worker(bare + ["--replay", record])
+        rates["bare (replayed signal)"].append(b1["sim_seconds"] / b1["wall_s"])
+        b0 = run_worker(bare)
+        rates["bare (own program)"].append(b0["sim_seconds"] / b0["wall_s"])
+        if "sumo-rl" in rates:
+            sr = subprocess.run([sumo_rl_python, "-c", SUMO_RL_WORKER, net, routes, str(seconds), str(s)],
+                                capture_output=True, text=True)
+            if sr.returncode != 0:
+                raise RuntimeError(f"sumo-rl worker failed:\n{sr.stderr[-3000:]}")
+            out = json.loads(sr.stdout.strip().splitlines()[-1])
+            rates["sumo-rl"].append(out["sim_seconds"] / out["wall_s"])
+        print(f"  run {r + 1}/{runs}: " + ", ".join(f"{k} {v[-1]:,.0f}" for k, v in rates.items()), flush=True)
+    return rates
+
+
+def report(network: str, rates: dict[str, list[float]]) -> dict:
+    med = {k: statistics.median(v) for k, v in rates.items()}
+    print(f"\n{network}: simulated seconds per wall second (median of {len(rates['env'])} runs)")
+    for k, v in med.items():
+        print(f"  {k:24s} {v:10,.0f}")
+    ratios = {
+        "env / bare (replayed signal)": med["env"] / med["bare (replayed signal)"],
+        "env / bare (own program)": med["env"] / med["bare (own program)"],
+    }
+    if "sumo-rl" in med:
+        ratios["env / sumo-rl"] = med["env"] / med["sumo-rl"]
+        ratios["sumo-rl / bare (own program)"] = med["sumo-rl"] / med["bare (own program)"]
+    for k, v in ratios.items():
+        print(f"  {k:32s} {v:6.2f}x")
+    return {"rates": med, "ratios": ratios}
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--runs", type=int, default=5, help="runs per figure (median reported)")
+    p.add_argument("--seconds", type=int, default=3600, help="simulated seconds per run")
+    p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--network", choices=["default", "sumo-rl", "both"], default="both")
+    p.add_argument("--sumo-rl-python", default=None, help="interpreter with sumo-rl installed (a separate venv)")
+    p.add_argument("--json", action="store_true", help="print the medians and ratios as JSON at the end")
+    # worker mode
+    p.add_argument("--worker", choices=["bare", "env"], help=argparse.SUPPRESS)
+    p.add_argument("--kind", default="default", help=argparse.SUPPRESS)
+    p.add_argument("--net", help=argparse.SUPPRESS)
+    p.add_argument("--routes", help=argparse.SUPPRESS)
+    p.add_argument("--tls", help=argparse.SUPPRESS)
+    p.add_argument("--record", help=argparse.SUPPRESS)
+    p.add_argument("--replay", help=argparse.SUPPRESS)
+    p.add_argument("--cache-dir", help=argparse.SUPPRESS)
+    a = p.parse_args(argv)
+    if a.worker == "bare":
+        print(json.dumps(worker_bare(a.net, a.routes, a.seed, a.seconds, a.replay)))
+        return 0
+    if a.worker == "env":
+        print(json.dumps(worker_env(a.kind, a.net, a.routes, a.tls, a.seed, a.seconds, a.record, a.cache_dir)))
+        return 0
+    if a.runs < 1 or a.seconds < 10:
+        p.error("--runs must be >= 1 and --seconds >= 10")
+    results = {}
+    with tempfile.TemporaryDirectory(prefix="env-throughput-") as tmpdir:
+        tmp = Path(tmpdir)
+        if a.network in ("default", "both"):
+            print(f"default scenario, {a.seconds} s per run")
+            results["default"] = report("default scenario", measure("default", a.runs, a.seconds, a.seed, None, tmp))
+        if a.network in ("sumo-rl", "both"):
+            if not a.sumo_rl_python:
+                print("\nsumo-rl network: skipped (give --sumo-rl-python PATH, an interpreter with sumo-rl, "
+                      "eclipse-sumo and libsumo installed in its own venv)")
+            else:
+                out = subprocess.run([a.sumo_rl_python, "-c", SUMO_RL_NET], capture_output=True, text=True, check=True)
+                net, routes = out.stdout.split()
+                print(f"\nsumo-rl single-intersection network, {a.seconds} s per run")
+                rates = measure("sumo-rl", a.runs, a.seconds, a.seed, a.sumo_rl_python, tmp, net, routes, "t")
+                results["sumo-rl"] = report("sumo-rl single-intersection", rates)
+    if a.json:
+        print(json.dumps(results, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
