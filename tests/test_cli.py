@@ -98,3 +98,13 @@ def test_reproduce_table1_json_uses_the_paper_columns():
     assert data["table"] == "I"
     assert data["columns"][-3:] == ["n_prior_eq9", "n_prior_eq15", "actual"]
     assert [r[5] for r in data["rows"]][:4] == [15, 5, 15, 15]
+
+
+def test_improved_model_from_the_command_line(trips_csv, capsys):
+    args = ["estimate", str(trips_csv), "--lmp", "0.3", "--samples", "20", "--seed", "1", "--json", "--cycle", "120"]
+    assert main(args) == 0
+    paper = json.loads(capsys.readouterr().out)
+    assert main(args + ["--model", "improved"]) == 0
+    improved = json.loads(capsys.readouterr().out)
+    assert improved["model"] == "improved" and improved["estimates"] == paper["estimates"]  # same instants
+    assert improved["rrmse"] != paper["rrmse"]
