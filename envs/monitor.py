@@ -183,38 +183,31 @@ class ApproachMonitor:
         self._teleporting = api.simulation.getStartingTeleportIDList
         self._road = api.vehicle.getRoadID
         dets = list(self._loop_of)
+        # approach edges: one subscription read (cheaper than 3 getters per edge in both backends)
+        for edge in self.edges:
+            api.edge.subscribe(edge, [LAST_STEP_VEHICLE_NUMBER, LAST_STEP_VEHICLE_HALTING_NUMBER, LAST_STEP_MEAN_SPEED])
+        edge_results = api.edge.getAllSubscriptionResults
+        edges = self.edges
+
+        def read_edges() -> list:
+            res = edge_results()
+            return [(r[LAST_STEP_VEHICLE_NUMBER], r[LAST_STEP_VEHICLE_HALTING_NUMBER], r[LAST_STEP_MEAN_SPEED])
+                    for r in map(res.__getitem__, edges)]
+
         if subscribe:
             for det in dets:
                 api.inductionloop.subscribe(det, [LAST_STEP_VEHICLE_ID_LIST])
-            for edge in self.edges:
-                api.edge.subscribe(edge, [LAST_STEP_VEHICLE_NUMBER, LAST_STEP_VEHICLE_HALTING_NUMBER, LAST_STEP_MEAN_SPEED])
             loop_results = api.inductionloop.getAllSubscriptionResults
-            edge_results = api.edge.getAllSubscriptionResults
             ids = LAST_STEP_VEHICLE_ID_LIST
 
             def read_loops() -> list:
                 res = loop_results()
                 return [(det, res[det][ids]) for det in dets]
-
-            def read_edges() -> list:
-                res = edge_results()
-                return [(res[e][LAST_STEP_VEHICLE_NUMBER], res[e][LAST_STEP_VEHICLE_HALTING_NUMBER],
-                         res[e][LAST_STEP_MEAN_SPEED]) for e in self.edges]
         else:
             get_ids = api.inductionloop.getLastStepVehicleIDs
-            number = api.edge.getLastStepVehicleNumber
-            halting = api.edge.getLastStepHaltingNumber
-            speed = api.edge.getLastStepMeanSpeed
 
             def read_loops() -> list:
                 return [(det, get_ids(det)) for det in dets]
-
-            def read_edges() -> list:
-                out = []
-                for e in self.edges:
-                    n = number(e)
-                    out.append((n, halting(e), speed(e)) if n else (0, 0, 0.0))
-                return out
 
         self._read_loops = read_loops
         self._read_edges = read_edges

@@ -71,7 +71,7 @@ def test_gym_make_by_module_name_in_a_fresh_interpreter_and_import_starts_nothin
     code = (
         "import sys, os\n"
         "import envs\n"
-        "assert 'libsumo' not in sys.modules and 'traci' not in sys.modules, 'import started SUMO machinery'\n"
+        "assert not {'libsumo', 'traci', 'highway_env', 'pygame'} & set(sys.modules), 'import loaded SUMO or rendering machinery'\n"
         "import gymnasium as gym\n"
         f"env = gym.make('envs:ProbeCountIntersection-v0', episode_seconds=20, cache_dir={str(tmp_path)!r})\n"
         "assert 'libsumo' not in sys.modules, 'construction must not start SUMO'\n"
@@ -81,7 +81,7 @@ def test_gym_make_by_module_name_in_a_fresh_interpreter_and_import_starts_nothin
         "env.close()\n"
     )
     # without `import envs` first: gym.make imports the module named before the colon
-    code2 = code.replace("import envs\n", "").replace("assert 'libsumo' not in sys.modules and 'traci' not in sys.modules, 'import started SUMO machinery'\n", "")
+    code2 = code.replace("import envs\n", "").replace("assert not {'libsumo', 'traci', 'highway_env', 'pygame'} & set(sys.modules), 'import loaded SUMO or rendering machinery'\n", "")
     for c in (code, code2):
         proc = subprocess.run([sys.executable, "-c", c], capture_output=True, text=True, cwd=str(__import__("pathlib").Path(__file__).parents[1]))
         assert proc.returncode == 0, proc.stderr
