@@ -60,7 +60,7 @@ def worker_bare(net: str, routes: str, seed: int, seconds: float, replay: str | 
     set_state = libsumo.trafficlight.setRedYellowGreenState
     step = libsumo.simulationStep
     n = int(seconds)
-    t0 = time.perf_counter()
+    c0, t0 = time.process_time(), time.perf_counter()
     if changes:
         for k in range(n):
             for tls, state in changes.get(float(k), ()):
@@ -69,10 +69,10 @@ def worker_bare(net: str, routes: str, seed: int, seconds: float, replay: str | 
     else:
         for _ in range(n):
             step()
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     vehicles = libsumo.simulation.getParameter("", "stats.vehicles.inserted")
     libsumo.close()
-    return {"sim_seconds": n, "wall_s": wall, "inserted": int(vehicles)}
+    return {"sim_seconds": n, "wall_s": wall, "cpu_s": cpu, "inserted": int(vehicles)}
 
 
 def worker_env(kind: str, net: str | None, routes: str | None, tls: str | None, seed: int, seconds: float,
@@ -101,15 +101,15 @@ def worker_env(kind: str, net: str | None, routes: str | None, tls: str | None, 
     rng = np.random.default_rng(seed)
     env.reset(seed=seed)
     n = env.action_space.n
-    t0 = time.perf_counter()
+    c0, t0 = time.process_time(), time.perf_counter()
     steps = 0
     while True:
         *_, truncated, info = env.step(int(rng.integers(0, n)))
         steps += 1
         if truncated:
             break
-    wall = time.perf_counter() - t0
-    out = {"sim_seconds": info["sim_time"] - env.config.begin_time, "wall_s": wall, "steps": steps,
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    out = {"sim_seconds": info["sim_time"] - env.config.begin_time, "wall_s": wall, "cpu_s": cpu, "steps": steps,
            "net": env.net_file, "routes": ",".join(env.route_files), "sumo_seed": env._sumo_seed,
            "inserted": int(env.sumo_api.simulation.getParameter("", "stats.vehicles.inserted"))}
     env.close()
@@ -130,13 +130,13 @@ env = SumoEnvironment(net_file=net, route_file=routes, single_agent=True, use_gu
                       num_seconds=seconds, sumo_seed=seed, sumo_warnings=False)
 env.reset(seed=seed)
 env.action_space.seed(seed)
-t0 = time.perf_counter()
+c0, t0 = time.process_time(), time.perf_counter()
 done = False
 while not done:
     obs, r, term, trunc, info = env.step(env.action_space.sample())
     done = term or trunc
-wall = time.perf_counter() - t0
-print(json.dumps({"sim_seconds": seconds, "wall_s": wall}))
+wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+print(json.dumps({"sim_seconds": seconds, "wall_s": wall, "cpu_s": cpu}))
 env.close()
 """
 
@@ -160,11 +160,18 @@ def run_worker(argv: list[str], python: str = sys.executable) -> dict:
 
 
 def measure(network: str, runs: int, seconds: int, seed: int, sumo_rl_python: str | None, tmp: Path,
-            net: str | None = None, routes: str | None = None, tls: str | None = None) -> dict[str, list[float]]:
+            net: str | None = None, routes: str | None = None, tls: str | None = None) -> dict[str, dict[str, list[float]]]:
+    """Rates (simulated s per wall s, and per CPU s) of each kind, run by run."""
     me = str(Path(__file__).resolve())
-    rates: dict[str, list[float]] = {"bare (own program)": [], "bare (replayed signal)": [], "env": []}
+    kinds = ["bare (own program)", "bare (replayed signal)", "env"]
     if sumo_rl_python and network == "sumo-rl":
-        rates["sumo-rl"] = []
+        kinds.append("sumo-rl")
+    rates: dict[str, dict[str, list[float]]] = {k: {"wall": [], "cpu": []} for k in kinds}
+
+    def add(kind: str, res: dict) -> None:
+        rates[kind]["wall"].append(res["sim_seconds"] / res["wall_s"])
+        rates[kind]["cpu"].append(res["sim_seconds"] / res["cpu_s"])
+
     cache = str(tmp / "cache")
     for r in range(runs):
         s = seed + r
@@ -174,39 +181,44 @@ def measure(network: str, runs: int, seconds: int, seed: int, sumo_rl_python: st
         if network == "sumo-rl":
             env_argv += ["--net", net, "--routes", routes, "--tls", tls]
         res = run_worker(env_argv)
-        rates["env"].append(res["sim_seconds"] / res["wall_s"])
+        add("env", res)
         bare = [me, "--worker", "bare", "--net", res["net"], "--routes", res["routes"], "--seed", str(res["sumo_seed"]),
                 "--seconds", str(seconds)]
         b1 = run_worker(bare + ["--replay", record])
-        rates["bare (replayed signal)"].append(b1["sim_seconds"] / b1["wall_s"])
-        b0 = run_worker(bare)
-        rates["bare (own program)"].append(b0["sim_seconds"] / b0["wall_s"])
+        if b1["inserted"] != res["inserted"]:
+            print(f"  warning: the replay inserted {b1['inserted']} vehicles, the env {res['inserted']}: traffic differs")
+        add("bare (replayed signal)", b1)
+        add("bare (own program)", run_worker(bare))
         if "sumo-rl" in rates:
             sr = subprocess.run([sumo_rl_python, "-c", SUMO_RL_WORKER, net, routes, str(seconds), str(s)],
                                 capture_output=True, text=True)
             if sr.returncode != 0:
                 raise RuntimeError(f"sumo-rl worker failed:\n{sr.stderr[-3000:]}")
-            out = json.loads(sr.stdout.strip().splitlines()[-1])
-            rates["sumo-rl"].append(out["sim_seconds"] / out["wall_s"])
-        print(f"  run {r + 1}/{runs}: " + ", ".join(f"{k} {v[-1]:,.0f}" for k, v in rates.items()), flush=True)
+            add("sumo-rl", json.loads(sr.stdout.strip().splitlines()[-1]))
+        print(f"  run {r + 1}/{runs} (sim s per wall s): " + ", ".join(f"{k} {v['wall'][-1]:,.0f}" for k, v in rates.items()),
+              flush=True)
     return rates
 
 
-def report(network: str, rates: dict[str, list[float]]) -> dict:
-    med = {k: statistics.median(v) for k, v in rates.items()}
-    print(f"\n{network}: simulated seconds per wall second (median of {len(rates['env'])} runs)")
-    for k, v in med.items():
-        print(f"  {k:24s} {v:10,.0f}")
-    ratios = {
-        "env / bare (replayed signal)": med["env"] / med["bare (replayed signal)"],
-        "env / bare (own program)": med["env"] / med["bare (own program)"],
-    }
-    if "sumo-rl" in med:
-        ratios["env / sumo-rl"] = med["env"] / med["sumo-rl"]
-        ratios["sumo-rl / bare (own program)"] = med["sumo-rl"] / med["bare (own program)"]
-    for k, v in ratios.items():
-        print(f"  {k:32s} {v:6.2f}x")
-    return {"rates": med, "ratios": ratios}
+def report(network: str, rates: dict[str, dict[str, list[float]]]) -> dict:
+    out: dict = {}
+    for clock in ("wall", "cpu"):
+        med = {k: statistics.median(v[clock]) for k, v in rates.items()}
+        n = len(rates["env"][clock])
+        print(f"\n{network}: simulated seconds per {clock} second (median of {n} runs)")
+        for k, v in med.items():
+            print(f"  {k:24s} {v:10,.0f}")
+        ratios = {
+            "env / bare (replayed signal)": med["env"] / med["bare (replayed signal)"],
+            "env / bare (own program)": med["env"] / med["bare (own program)"],
+        }
+        if "sumo-rl" in med:
+            ratios["env / sumo-rl"] = med["env"] / med["sumo-rl"]
+            ratios["sumo-rl / bare (own program)"] = med["sumo-rl"] / med["bare (own program)"]
+        for k, v in ratios.items():
+            print(f"  {k:32s} {v:6.2f}x")
+        out[clock] = {"rates": med, "ratios": ratios}
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -66,6 +66,7 @@ class EnvConfig:
     :param interval: ``"variable"`` (the paper's) or a fixed estimation interval in seconds.
     :param rho_source: ``"fixed"`` or where a loop detector measures rho (``entrance``, ``middle``, ``exit``).
     :param model: the estimator's model, ``"paper"`` or ``"improved"``.
+    :param cycle_s: signal cycle (s) the ``improved`` model may use; default the cycle of the network's own program.
     :param reward: ``"waiting"`` (minus waiting time accrued in the step), ``"queue"`` or ``"pressure"``.
     :param reward_scale: factor applied to the reward.
     :param delta_time: simulated seconds between decisions.
@@ -98,6 +99,7 @@ class EnvConfig:
     interval: str | float = "variable"
     rho_source: str = "fixed"
     model: str = "paper"
+    cycle_s: float | None = None
     reward: str = "waiting"
     reward_scale: float = 0.01
     delta_time: float = 5.0
@@ -137,6 +139,8 @@ class EnvConfig:
             _number("interval", self.interval, low=0.0, low_open=True)
         _choice("rho_source", self.rho_source, RHO_SOURCES)
         _choice("model", self.model, MODELS)
+        if self.cycle_s is not None:
+            _number("cycle_s", self.cycle_s, low=0.0, low_open=True)
         _choice("reward", self.reward, REWARDS)
         _number("reward_scale", self.reward_scale, low=0.0, low_open=True)
         step = _number("step_length", self.step_length, low=0.0, low_open=True)

@@ -111,7 +111,7 @@ class ProbeCountIntersectionEnv(gym.Env):
     ## Arguments
 
     See :class:`envs.config.EnvConfig`: `observation`, `lmp`, `rho`, `sample_size`,
-    `interval`, `rho_source`, `model`, `reward`, `reward_scale`, `delta_time`,
+    `interval`, `rho_source`, `model`, `cycle_s`, `reward`, `reward_scale`, `delta_time`,
     `min_green`, `max_green`, `yellow_time`, `all_red_time`, `episode_seconds`,
     `begin_time`, `net_file`, `route_file`, `sumocfg`, `tls_id`, `signal_control`,
     `backend`, `step_length`, `time_to_teleport`, `approach_length_m`, `demand_scale`,
@@ -169,7 +169,7 @@ class ProbeCountIntersectionEnv(gym.Env):
         self.action_space = spaces.Discrete(self.signal.n_greens)
         low, high = self.signal.observation_bounds()
         self.observation_space = spaces.Box(low=low, high=high, dtype=np.float32)
-        cycle = sum(p.duration for p in self.layout.program)
+        cycle = config.cycle_s if config.cycle_s is not None else sum(p.duration for p in self.layout.program)
         self.filter_config = config.filter_config(cycle_s=cycle if cycle > 0 else None)
         self.record_events = False  # set True before reset() to keep the probe event stream
         self._sim: SumoSimulation | None = SumoSimulation(config.backend, self)
@@ -374,10 +374,10 @@ class ProbeCountIntersectionEnv(gym.Env):
             k += 1
             t = begin + k * dt
             sim_step(t)
+            self._time = t
             after_step(t, dt)
             tick(dt)
         self._k = k
-        self._time = t
         self.signal.sync()
         self._feed.advance(t)
         measures = self.monitor.take_measures()
