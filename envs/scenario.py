@@ -278,9 +278,9 @@ def sumo_version() -> str:
 
 def netconvert_binary() -> str:
     """Path of netconvert (the PyPI eclipse-sumo binary, found with sumolib.checkBinary)."""
-    import sumolib
+    from envs.sumo import sumo_binary
 
-    return sumolib.checkBinary("netconvert")
+    return sumo_binary("netconvert")
 
 
 def default_cache_dir() -> Path:

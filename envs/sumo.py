@@ -28,6 +28,24 @@ class SumoError(RuntimeError):
     """SUMO failed; the message quotes what SUMO said."""
 
 
+def sumo_binary(name: str) -> str:
+    """Path of a SUMO binary, preferring the PyPI ``eclipse-sumo`` wheel's over a system SUMO.
+
+    :param name: ``sumo`` or ``netconvert``.
+    """
+    import importlib.util
+
+    import sumolib
+
+    spec = importlib.util.find_spec("sumo")  # the eclipse-sumo wheel, found without importing it
+    bindir = None
+    if spec is not None and spec.submodule_search_locations:
+        candidate = Path(list(spec.submodule_search_locations)[0]) / "bin"
+        if candidate.is_dir():
+            bindir = str(candidate)
+    return sumolib.checkBinary(name, bindir)
+
+
 def libsumo_owner() -> Any | None:
     """The live owner of this process's libsumo simulation, if any."""
     with _LOCK:
@@ -102,9 +120,7 @@ class SumoSimulation:
             if self._running:
                 self.api.load(args)
                 return
-            import sumolib
-
-            binary = sumolib.checkBinary("sumo")
+            binary = sumo_binary("sumo")
             if self.backend == "libsumo":
                 import libsumo
 

@@ -314,3 +314,34 @@ def test_fusion_loops_count_every_vehicle_passing_the_middle(make_env):
     on_now = traj[-1][4]["true_counts"].sum()
     # each vehicle that crossed a stop bar passed the middle first; those past the middle are still on
     assert served <= total_passed <= served + on_now
+
+
+@pytest.mark.parametrize("reward", ["waiting", "queue", "pressure"])
+def test_rewards_are_the_documented_measures(make_env, reward):
+    # one-second steps: the waiting accrued in a step is the halting vehicles SUMO reports after it
+    env = make_env(episode_seconds=200, reward=reward, reward_scale=0.5, signal_control="sumo", delta_time=1)
+    env.reset(seed=6)
+    api = env.unwrapped.sumo_api
+    rewards = []
+    for _ in range(200):
+        _, r, _, _, info = env.step(0)
+        if reward in ("waiting", "queue"):
+            expected = -0.5 * sum(api.edge.getLastStepHaltingNumber(e) for e in env.unwrapped.approach_ids)
+        else:
+            out = sum(api.edge.getLastStepVehicleNumber(e) for e in env.unwrapped.layout.out_edges)
+            expected = -0.5 * abs(info["true_counts"].sum() - out)
+        assert r == pytest.approx(expected)
+        rewards.append(r)
+    assert min(rewards) < 0
+
+
+def test_sumo_gets_a_seed_from_np_random_every_reset(make_env):
+    env = make_env(episode_seconds=30)
+    env.reset(seed=1)
+    first = env.unwrapped._sumo_seed
+    args = env.unwrapped._sumo_args(first)
+    assert args[args.index("--seed") + 1] == str(first)
+    env.reset()
+    second = env.unwrapped._sumo_seed
+    env.reset(seed=1)
+    assert env.unwrapped._sumo_seed == first != second
