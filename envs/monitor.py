@@ -67,24 +67,45 @@ class ProbeFeed:
         self.events: list[tuple] = []
 
     def entered(self, approach: int, t: float, vehicle: str) -> None:
-        """A probe passed the upstream observer."""
+        """A probe passed the upstream observer.
+
+        :param approach: approach index.
+        :param t: time of the event (s).
+        :param vehicle: the probe's id (recorded only, never given to the estimator).
+        """
         self.estimators[approach].probe_entered(t)
         if self.record:
             self.events.append(("entered", approach, t, vehicle))
 
     def exited(self, approach: int, t: float, entry_time: float, vehicle: str) -> None:
-        """A probe crossed the stop bar."""
+        """A probe crossed the stop bar.
+
+        :param approach: approach index.
+        :param t: time of the event (s).
+        :param entry_time: when the probe entered the approach (s).
+        :param vehicle: the probe's id (recorded only).
+        """
         self.estimators[approach].probe_exited(t, entry_time)
         if self.record:
             self.events.append(("exited", approach, t, vehicle, entry_time))
 
     def loop(self, approach: int, t: float, vehicles: int, probes: int) -> None:
-        """Fusion: the loop detector's counts (a detector sees every vehicle)."""
+        """Fusion: the loop detector's counts (a detector sees every vehicle).
+
+        :param approach: approach index.
+        :param t: time of the passages (s).
+        :param vehicles: vehicles that passed the loop at ``t``.
+        :param probes: how many of them are probes.
+        """
         self.estimators[approach].loop_passed(t, vehicles, probes)
         if self.record:
             self.events.append(("loop", approach, t, vehicles, probes))
 
     def advance(self, t: float) -> None:
+        """Every event up to ``t`` has been fed: run the updates due.
+
+        :param t: the current time (s).
+        """
         for est in self.estimators:
             est.advance(t)
 
@@ -213,7 +234,10 @@ class ApproachMonitor:
         self._read_edges = read_edges
 
     def is_probe(self, vehicle: str) -> bool:
-        """Whether ``vehicle`` was drawn as a probe this episode."""
+        """Whether ``vehicle`` was drawn as a probe this episode.
+
+        :param vehicle: a vehicle id.
+        """
         return vehicle in self.probes
 
     def _draw(self, n: int) -> list[bool]:

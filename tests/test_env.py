@@ -345,3 +345,15 @@ def test_sumo_gets_a_seed_from_np_random_every_reset(make_env):
     second = env.unwrapped._sumo_seed
     env.reset(seed=1)
     assert env.unwrapped._sumo_seed == first != second
+
+
+def test_fusion_at_the_exit_counts_exactly_the_vehicles_served(make_env):
+    env = make_env(episode_seconds=300, rho_source="exit", signal_control="sumo", lmp=0.5)
+    env.unwrapped.record_events = True
+    traj = rollout(env, 5, [0] * 60)
+    events = env.unwrapped.probe_events
+    loops = [e for e in events if e[0] == "loop"]
+    exits = [e for e in events if e[0] == "exited"]
+    assert sum(e[3] for e in loops) == sum(s[4]["served_veh"] for s in traj[1:]) > 50
+    assert sum(e[4] for e in loops) == len(exits)  # every probe crossing is a probe at that loop
+    assert {e[2] for e in loops} >= {e[2] for e in exits}
