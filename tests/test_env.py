@@ -357,3 +357,27 @@ def test_fusion_at_the_exit_counts_exactly_the_vehicles_served(make_env):
     assert sum(e[3] for e in loops) == sum(s[4]["served_veh"] for s in traj[1:]) > 50
     assert sum(e[4] for e in loops) == len(exits)  # every probe crossing is a probe at that loop
     assert {e[2] for e in loops} >= {e[2] for e in exits}
+
+
+def test_trajectories_do_not_depend_on_pythons_hash_seed(tmp_path):
+    code = (
+        "import hashlib, numpy as np\n"
+        "from envs.intersection import ProbeCountIntersectionEnv\n"
+        f"env = ProbeCountIntersectionEnv(episode_seconds=300, cache_dir={str(tmp_path)!r})\n"
+        "env.unwrapped.record_events = True\n"
+        "h = hashlib.sha256(env.reset(seed=3)[0].tobytes())\n"
+        "for i in range(60):\n"
+        "    obs, r, *_ , info = env.step(i % 4)\n"
+        "    h.update(obs.tobytes()); h.update(np.float64(r).tobytes()); h.update(info['estimated_counts'].tobytes())\n"
+        "h.update(repr(env.unwrapped.probe_events).encode())\n"
+        "print(h.hexdigest())\n"
+        "env.close()\n"
+    )
+    root = str(__import__("pathlib").Path(__file__).parents[1])
+    digests = set()
+    for hash_seed in ("1", "2"):
+        env_vars = dict(__import__("os").environ, PYTHONHASHSEED=hash_seed)
+        proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=root, env=env_vars)
+        assert proc.returncode == 0, proc.stderr
+        digests.add(proc.stdout.split()[-1])
+    assert len(digests) == 1
