@@ -8,6 +8,8 @@ Kalman-filter estimate of the vehicles on each approach from probe vehicles only
 
 import gymnasium as gym
 
+from envs.sumo import SumoError  # stdlib-only module: importing it starts nothing
+
 ENV_ID = "ProbeCountIntersection-v0"
 
 if ENV_ID not in gym.registry:
@@ -17,4 +19,4 @@ if ENV_ID not in gym.registry:
         disable_env_checker=False,
     )
 
-__all__ = ["ENV_ID"]
+__all__ = ["ENV_ID", "SumoError"]

@@ -18,7 +18,7 @@ from envs.monitor import ApproachMonitor, ProbeFeed, loop_detectors_xml
 from envs.network import IntersectionLayout, read_layout
 from envs.scenario import TLS_ID, ScenarioConfig, approach_edge, build_scenario, default_cache_dir
 from envs.signal import TrafficSignal
-from envs.sumo import SumoError, SumoSimulation
+from envs.sumo import SumoError, SumoSimulation  # noqa: F401  (SumoError: raised from step/reset)
 
 SATURATION_FLOW_VEH_H_PER_LANE = 1800.0
 
