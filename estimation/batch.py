@@ -158,7 +158,7 @@ def run_batch(
     if config.variable:
         times, valid = _variable_instants(p_ext, ext_sorted, cum_ext, ext_start, t0, config.sample_size)
     else:
-        k_max = max(0, int(math.floor((t_end - t0) / float(config.interval) + 1e-9)))
+        k_max = _fixed_count(t0, t_end, float(config.interval))
         times = np.broadcast_to(t0 + np.arange(1, k_max + 1) * float(config.interval), (n_samples, k_max)).copy()
         valid = np.ones((n_samples, k_max), dtype=bool)
     k_max = times.shape[1]
@@ -205,6 +205,17 @@ def run_batch(
         travel_time=out_t["travel_time"].T, prior=out_t["prior"].T, posterior=out_t["posterior"].T,
         gain=out_t["gain"].T, variance=out_t["variance"].T, truth=truth, updated=valid & updated_t.T,
         rho_h=fields["rho_h"], valid=valid, score_from=-np.inf if score_from is None else float(score_from))
+
+
+def _fixed_count(t0: float, t_end: float, length: float) -> int:
+    """How many instants t0 + k length (k >= 1) are <= t_end, compared exactly as the streaming
+    estimator compares them."""
+    k = max(0, int(math.floor((t_end - t0) / length)))
+    while t0 + (k + 1) * length <= t_end:
+        k += 1
+    while k > 0 and t0 + k * length > t_end:
+        k -= 1
+    return k
 
 
 def _variable_instants(p_ext: np.ndarray, ext_sorted: np.ndarray, cum_ext: np.ndarray, ext_start: np.ndarray,
