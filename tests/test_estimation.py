@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import pytest
@@ -184,7 +185,8 @@ event_streams = st.lists(
     min_size=1, max_size=120)
 
 
-@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=int(os.environ.get("HYPOTHESIS_EXAMPLES", "150")), deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow])
 @given(events=event_streams, n=st.integers(1, 8), rho=st.floats(0.05, 1.0),
        interval=st.one_of(st.just("variable"), st.floats(1.0, 400.0)),
        rho_source=st.sampled_from(["fixed", "entrance", "middle", "exit"]),
