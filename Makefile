@@ -6,12 +6,13 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
 .PHONY: install demo test bench
+BENCH_VENV := .venv-bench
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q torch==2.13.0
-	$(PY) -m pip install -q -e '.[test]'
+	$(PY) -m pip install -q -e '.[test,render]'
 	touch $(STAMP)
 
 install: $(STAMP)
@@ -21,3 +22,15 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest -q
+
+# Speed measurements (not tests): the estimator against filterpy, the env against a bare
+# libsumo loop and against sumo-rl, which gets a venv of its own so it cannot disturb .venv.
+$(BENCH_VENV)/.installed:
+	$(PYTHON) -m venv $(BENCH_VENV)
+	$(BENCH_VENV)/bin/python -m pip install -q sumo-rl==1.4.5 eclipse-sumo libsumo
+	touch $@
+
+bench: $(STAMP) $(BENCH_VENV)/.installed
+	$(PY) -m pip install -q -e '.[bench]'
+	$(PY) benchmarks/estimator.py
+	$(PY) benchmarks/env_throughput.py --network both --sumo-rl-python $(BENCH_VENV)/bin/python
