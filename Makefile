@@ -1,4 +1,5 @@
-# Quickstart targets: `make demo` runs the project's main job, `make test` the whole test suite.
+# Quickstart targets: `make demo` runs the project's main job (the comparison, python -m train.compare),
+# `make test` the whole test suite.
 # Both create .venv on first use. The CPU build of torch is installed before anything pulls torch in.
 PYTHON ?= python3
 VENV := .venv
@@ -18,7 +19,7 @@ $(STAMP): pyproject.toml
 install: $(STAMP)
 
 demo: $(STAMP)
-	$(PY) -m estimation.reproduce table1
+	$(PY) -m train.compare
 
 test: $(STAMP)
 	$(PY) -m pytest -q

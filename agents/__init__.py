@@ -1,0 +1,45 @@
+"""Traffic-signal controllers behind one interface (:class:`agents.base.Controller`).
+
+``make_controller(spec)`` builds one from a command-line name: ``fixed``, ``max-pressure``,
+``longest-queue``, ``actuated``, ``ppo:PATH`` or ``dqn:PATH``. Importing this package starts
+nothing and does not import torch (the SB3 controller imports it when it loads a model).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from agents.actuated import ActuatedController
+from agents.base import Controller, counts_from_obs, green_elapsed_s
+from agents.fixed import FixedTimeController, critical_ratios, webster_plan
+from agents.pressure import LongestQueueController, MaxPressureController, phase_weights
+
+CONTROLLERS = ("fixed", "max-pressure", "longest-queue", "actuated", "ppo:PATH", "dqn:PATH")
+
+
+def make_controller(spec: str, **kwargs: Any) -> Controller:
+    """A controller from its command-line name.
+
+    :param spec: ``fixed``, ``max-pressure``, ``longest-queue``, ``actuated``, ``ppo:PATH`` or ``dqn:PATH``.
+    :param kwargs: the controller class's arguments.
+    :raises ValueError: an unknown name, or a model that cannot be loaded.
+    """
+    simple = {"fixed": FixedTimeController, "max-pressure": MaxPressureController,
+              "longest-queue": LongestQueueController, "actuated": ActuatedController}
+    if spec in simple:
+        return simple[spec](**kwargs)
+    algo, sep, path = spec.partition(":")
+    if sep and algo in ("ppo", "dqn"):
+        if not path:
+            raise ValueError(f"controller {spec!r}: give the model's path after '{algo}:'")
+        from agents.sb3 import SB3Controller
+
+        return SB3Controller(path, algo=algo, **kwargs)
+    raise ValueError(f"controller must be one of {', '.join(CONTROLLERS)}; got {spec!r}")
+
+
+__all__ = [
+    "CONTROLLERS", "ActuatedController", "Controller", "FixedTimeController", "LongestQueueController",
+    "MaxPressureController", "counts_from_obs", "critical_ratios", "green_elapsed_s", "make_controller",
+    "phase_weights", "webster_plan",
+]

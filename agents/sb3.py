@@ -1,0 +1,132 @@
+"""PPO and DQN policies from stable-baselines3, loaded from a saved model, acting deterministically."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ALGORITHMS = ("ppo", "dqn")
+
+
+def resolve_model_path(path: str | os.PathLike) -> Path:
+    """The model file for ``path``: a ``.zip``, or a training run folder (its ``model.zip``,
+    else its latest checkpoint).
+
+    :param path: a model file or a ``train/ppo.py --out`` folder.
+    :raises ValueError: nothing loadable there.
+    """
+    p = Path(path)
+    if p.is_dir():
+        for candidate in (p / "model.zip", p / "checkpoints" / "latest.zip"):
+            if candidate.is_file():
+                return candidate
+        raise ValueError(f"{path}: no model.zip or checkpoints/latest.zip in this folder")
+    if p.is_file():
+        return p
+    if p.with_suffix(".zip").is_file():
+        return p.with_suffix(".zip")
+    raise ValueError(f"{path}: no such model file")
+
+
+def run_interface(model_path: Path) -> tuple[str, str]:
+    """The observation features and actions a model was trained with, from its run's
+    ``config.json`` (the model's folder, or the run folder above ``checkpoints/``);
+    ``("none", "phase")`` (the environment's own spaces) without one.
+
+    :param model_path: the model file.
+    """
+    import json
+
+    for folder in (model_path.parent, model_path.parent.parent):
+        cfg = folder / "config.json"
+        if cfg.is_file():
+            try:
+                ppo = json.loads(cfg.read_text())["ppo"]
+                return str(ppo.get("features", "none")), str(ppo.get("actions", "phase"))
+            except (ValueError, KeyError, TypeError, AttributeError):
+                break
+    return "none", "phase"
+
+
+class SB3Controller:
+    """A saved stable-baselines3 policy (``PPO`` or ``DQN``), deterministic actions.
+
+    The model is loaded on construction (on the CPU). If its training run used extra
+    observation features (:mod:`agents.features`, named in the run's ``config.json``), the
+    controller computes them the same way. Its observation space must match (checked at reset).
+
+    :param path: a model ``.zip`` or a training run folder.
+    :param algo: ``"ppo"`` or ``"dqn"``.
+    :param features: the observation features; ``None``: from the run's ``config.json``.
+    :param actions: the policy's actions (``"phase"`` or ``"cycle"``); ``None``: from the run's ``config.json``.
+    """
+
+    def __init__(self, path: str | os.PathLike, algo: str = "ppo", features: str | None = None,
+                 actions: str | None = None) -> None:
+        if algo not in ALGORITHMS:
+            raise ValueError(f"algo must be one of {', '.join(repr(a) for a in ALGORITHMS)}; got {algo!r}")
+        self.algo = algo
+        self.path = resolve_model_path(path)
+        self.name = f"{algo}:{path}"
+        from agents.features import ACTIONS, FEATURES
+
+        saved_features, saved_actions = run_interface(self.path)
+        self.features = saved_features if features is None else features
+        self.actions = saved_actions if actions is None else actions
+        if self.features not in FEATURES:
+            raise ValueError(f"features must be one of {', '.join(repr(f) for f in FEATURES)}; got {self.features!r}")
+        if self.actions not in ACTIONS:
+            raise ValueError(f"actions must be one of {', '.join(repr(a) for a in ACTIONS)}; got {self.actions!r}")
+        self._n_greens = 0
+        self._memory = None
+        from stable_baselines3 import DQN, PPO
+
+        cls = PPO if algo == "ppo" else DQN
+        try:
+            self.model = cls.load(str(self.path), device="cpu")
+        except Exception as exc:  # noqa: BLE001 - zip, pickle and shape errors alike
+            raise ValueError(f"{path}: cannot load a {algo.upper()} model ({type(exc).__name__}: {exc})") from None
+
+    def env_overrides(self, config: Any) -> dict[str, Any]:
+        """The agent sets the greens.
+
+        :param config: the :class:`envs.config.EnvConfig` the environment would get.
+        """
+        return {"signal_control": "agent"}
+
+    def reset(self, env: Any) -> None:
+        """Check that the policy fits the environment.
+
+        :param env: the environment, right after ``reset()``.
+        """
+        from agents.features import GreenMemory
+
+        n = int(env.action_space.n)
+        self._memory = GreenMemory(n) if self.features == "green-memory" else None
+        if self._memory is not None:  # as GreenMemory.reset: every green counts as just shown
+            self._memory.last[:] = float(env.unwrapped.sim_time)
+        self._n_greens = n
+        ours = (env.observation_space.shape[0] + (n if self._memory else 0),)
+        theirs = self.model.observation_space.shape
+        n_actions = 2 if self.actions == "cycle" else n
+        if ours != theirs or n_actions != self.model.action_space.n:
+            raise ValueError(f"{self.path}: the model was trained on observations {theirs} and "
+                             f"{self.model.action_space.n} actions; this environment gives {ours} and {n_actions}")
+
+    def act(self, obs: np.ndarray, info: dict[str, Any]) -> int:
+        """The policy's deterministic action.
+
+        :param obs: the observation.
+        :param info: the info (signal fields, for the green-memory features).
+        """
+        if self._memory is not None:
+            obs = np.concatenate([obs, self._memory.update(info)]).astype(np.float32)
+        action, _ = self.model.predict(obs, deterministic=True)
+        if self.actions == "cycle":
+            from agents.features import cycle_action
+
+            return cycle_action(int(action), info, self._n_greens)
+        return int(action)

@@ -1,0 +1,345 @@
+"""Controllers: Webster's plan, each controller running an episode and keeping to its rules,
+max pressure beating fixed time where it should, estimated-count controllers blind to the
+truth, SB3 policies loaded from a saved model."""
+
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_env_support import build_byo_network, make_env  # noqa: F401  (fixture)
+
+from agents import (ActuatedController, FixedTimeController, LongestQueueController, MaxPressureController,
+                    critical_ratios, make_controller, phase_weights, webster_plan)
+from agents.features import GreenMemory, GreenMemoryWrapper
+from train.evaluate import make_env as controller_env
+from train.evaluate import run_episode
+
+SHORT = 300.0
+
+
+def greens_shown(infos: list[dict]) -> list[tuple[int, float, float]]:
+    """(green, start, seconds) of every complete green in a run of decisions, from the infos.
+
+    A green runs from the first decision that shows it to the last one (where the switch
+    was asked for): exact when transitions end on a decision, as with the default 5 s.
+    The first and the last green of the run are left out (not seen whole).
+    """
+    segments: list[list] = []
+    for info in infos:
+        key = None if info["in_transition"] else info["phase"]
+        if segments and segments[-1][0] == key:
+            segments[-1][2] = info["sim_time"]
+        else:
+            segments.append([key, info["sim_time"], info["sim_time"]])
+    greens = [(g, a, b - a) for g, a, b in segments if g is not None]
+    return greens[1:-1]
+
+
+def rollout(env, controller, seed: int) -> list[dict]:
+    obs, info = env.reset(seed=seed)
+    controller.reset(env)
+    infos = [info]
+    done = False
+    while not done:
+        obs, _r, term, trunc, info = env.step(controller.act(obs, info))
+        infos.append(info)
+        done = term or trunc
+    return infos
+
+
+# -- Webster ---------------------------------------------------------------------------------------
+def test_webster_cycle_and_splits_follow_the_formula():
+    y, lost = [0.3, 0.2], 10.0
+    cycle, greens = webster_plan(y, lost, min_green=5, max_green=90, step=0.001)
+    c0 = (1.5 * lost + 5) / (1 - sum(y))
+    assert cycle == pytest.approx(c0, abs=0.01)
+    assert greens[0] / greens[1] == pytest.approx(0.3 / 0.2, rel=1e-3)
+    assert sum(greens) == pytest.approx(c0 - lost, abs=0.01)
+
+
+def test_webster_holds_min_green_and_gives_the_rest_to_the_others_and_rounds_to_the_step():
+    y, lost = [0.5, 0.02, 0.2], 15.0
+    cycle, greens = webster_plan(y, lost, min_green=10, max_green=60, step=5)
+    assert greens[1] == 10  # its share would be about 1 s
+    assert all(g % 5 == 0 and 10 <= g <= 60 for g in greens)
+    assert greens[0] > greens[2] > greens[1]
+    assert cycle == lost + sum(greens)
+    # unrounded, the phases off their bounds keep Webster's ratio
+    _c, exact = webster_plan(y, lost, min_green=10, max_green=60, step=1e-6)
+    assert exact[0] / exact[2] == pytest.approx(0.5 / 0.2, rel=1e-3)
+    # oversaturated demand: the cycle is the cap, not a negative or infinite number
+    cycle, greens = webster_plan([0.6, 0.5], 10, 10, 60, step=1)
+    assert cycle <= 180 and all(10 <= g <= 60 for g in greens)
+    with pytest.raises(ValueError, match="critical_ratios"):
+        webster_plan([-0.1], 10, 10, 60)
+
+
+def test_critical_ratios_of_the_default_scenario_are_its_lane_flows_over_saturation(make_env):
+    env = make_env(episode_seconds=SHORT)
+    period = env.period_demand_veh_h[0]["demand"]
+    y = critical_ratios(env, period)
+    n = period["N2C"]  # lane 0 carries through + right, lane 1 the left turn
+    assert y[0] == pytest.approx((n["through"] + n["right"]) / 1800)
+    assert y[1] == pytest.approx(n["left"] / 1800)
+    e = period["E2C"]
+    assert y[2] == pytest.approx((e["through"] + e["right"]) / 1800)
+
+
+# -- each controller runs an episode and keeps to its rules ---------------------------------------
+def test_fixed_time_shows_its_webster_greens_for_each_period(make_env):
+    controller = FixedTimeController()
+    env = make_env(episode_seconds=900)
+    infos = rollout(env, controller, seed=1)
+    assert len(controller.schedule) == 2  # one plan per demand period
+    first, second = controller.schedule[0][2], controller.schedule[1][2]
+    assert first[0] > first[2] and second[2] > second[0]  # N-S heavy first, then E-W
+    shown = greens_shown(infos)
+    assert len(shown) >= 8
+    half = env.period_demand_veh_h[0]["end"]
+    checked = 0
+    for g, start, seconds in shown:
+        if start < half <= start + seconds + 5:  # the green the plan changed in
+            continue
+        plan = first if start < half else second
+        assert seconds == pytest.approx(plan[g]), (g, start, seconds, plan)
+        checked += 1
+    assert checked >= len(shown) - 2
+    assert infos[-1]["episode_summary"]["completed_trips"] > 50
+
+
+def test_given_greens_and_their_checks(make_env):
+    env = make_env(episode_seconds=SHORT)
+    infos = rollout(env, FixedTimeController(greens=(20, 10, 15, 10)), seed=2)
+    assert {(g, s) for g, _t, s in greens_shown(infos)} <= {(0, 20), (1, 10), (2, 15), (3, 10)}
+    with pytest.raises(ValueError, match="3 durations"):
+        rollout(env, FixedTimeController(greens=(20, 10, 15)), seed=2)
+    with pytest.raises(ValueError, match="greens"):
+        FixedTimeController(greens=(20, -1))
+
+
+@pytest.mark.parametrize("cls", [MaxPressureController, LongestQueueController])
+@pytest.mark.parametrize("observation", ["estimated", "true"])
+def test_count_controllers_run_respect_min_green_and_serve_every_green(make_env, cls, observation):
+    env = make_env(episode_seconds=900, observation=observation)
+    infos = rollout(env, cls(), seed=3)
+    shown = greens_shown(infos)
+    assert shown and all(seconds >= env.timing["min_green"] for _g, _t, seconds in shown)
+    assert {g for g, _t, _s in shown} == {0, 1, 2, 3}  # the max-red guard reaches the left turns too
+    assert infos[-1]["episode_summary"]["completed_trips"] > 100
+
+
+def test_phase_weights_split_each_approach_by_its_turning_shares(make_env):
+    env = make_env(episode_seconds=SHORT)
+    w = phase_weights(env)
+    d = env.demand_veh_h["N2C"]
+    assert w[0, 0] == pytest.approx((d["through"] + d["right"]) / sum(d.values()))
+    assert w[1, 0] == pytest.approx(d["left"] / sum(d.values()))
+    assert np.allclose(w.sum(axis=0), 1.0)  # every vehicle belongs to one green here
+    assert w[2, 0] == 0 and w[0, 1] == 0
+
+
+def test_estimated_count_controllers_never_read_the_truth(make_env):
+    """Scrambling every truth field of info changes nothing a max-pressure controller does."""
+    env = make_env(episode_seconds=SHORT, observation="estimated", lmp=0.3)
+
+    def actions(scramble: bool) -> list[int]:
+        c = MaxPressureController()
+        obs, info = env.reset(seed=4)
+        c.reset(env)
+        out = []
+        rng = np.random.default_rng(0)
+        for _ in range(60):
+            seen = dict(info)
+            if scramble:
+                for key in ("true_counts", "probe_counts", "queue_veh", "delay_s", "waiting_time_s"):
+                    seen[key] = rng.random(4) * 100 if key.endswith("counts") else 1e6
+            a = c.act(obs, seen)
+            out.append(a)
+            obs, *_, info = env.step(a)
+        return out
+
+    assert actions(False) == actions(True)
+
+
+def test_actuated_runs_sumos_program_whatever_the_actions(make_env):
+    controller = ActuatedController()
+    env = make_env(episode_seconds=900, signal_control="sumo")
+    infos = rollout(env, controller, seed=5)
+    durations = [s for _g, _t, s in greens_shown(infos)]
+    assert len(set(durations)) > 2  # gap-based: the greens vary
+    assert env.sumo_api.trafficlight.getAllProgramLogics("C")[0].type == 3
+    env.close()
+    with pytest.raises(ValueError, match="signal_control"):
+        ActuatedController().reset(make_env(episode_seconds=SHORT, signal_control="agent"))
+
+
+def test_on_a_users_network_fixed_runs_its_static_program_and_actuated_an_actuated_copy(tmp_path):
+    net = build_byo_network(tmp_path / "byo", late_begin=0.0)
+    kwargs = {"net_file": net["net_file"], "route_file": net["route_file"], "tls_id": "J",
+              "episode_seconds": 600.0, "cache_dir": str(tmp_path / "cache")}
+    fixed = FixedTimeController()
+    env = controller_env(fixed, kwargs)
+    try:
+        assert env.unwrapped.config.signal_control == "sumo"
+        infos = rollout(env, fixed, seed=0)
+        api = env.unwrapped.sumo_api
+        running = {lg.programID: lg for lg in api.trafficlight.getAllProgramLogics("J")}[api.trafficlight.getProgram("J")]
+        assert running.type == 0  # static
+        planned = {p.green: p.duration for p in env.unwrapped.layout.program if p.is_green}
+        assert [ph.duration for ph in running.phases] == [p.duration for p in env.unwrapped.layout.program]
+        shown = greens_shown(infos)  # seen at 5 s decisions: within two decisions of the plan
+        assert len(shown) >= 4 and all(abs(sec - planned[g]) < 10 for g, _t, sec in shown)
+        assert len({sec for _g, _t, sec in shown}) == 1
+    finally:
+        env.close()
+    actuated = ActuatedController()
+    env = controller_env(actuated, kwargs)
+    try:
+        infos = rollout(env, actuated, seed=0)
+        api = env.unwrapped.sumo_api
+        running = api.trafficlight.getProgram("J")
+        assert {lg.programID: lg.type for lg in api.trafficlight.getAllProgramLogics("J")}[running] == 3
+        assert len({s for _g, _t, s in greens_shown(infos)}) > 1
+    finally:
+        env.close()
+
+
+def _one_lane_network(folder: Path, ns_prob: float, ew_prob: float) -> dict:
+    """Four one-lane approaches, through traffic only: approach counts are the movement queues."""
+    import sumolib
+
+    folder.mkdir(parents=True, exist_ok=True)
+    legs = {"n": (0, 270), "e": (270, 0), "s": (0, -270), "w": (-270, 0)}
+    nodes = ['<nodes>', '  <node id="J" x="0" y="0" type="traffic_light"/>']
+    edges = ["<edges>"]
+    for leg, (x, y) in legs.items():
+        nodes.append(f'  <node id="{leg}" x="{x}" y="{y}" type="priority"/>')
+        edges.append(f'  <edge id="{leg}_in" from="{leg}" to="J" numLanes="1" speed="13.89"/>')
+        edges.append(f'  <edge id="{leg}_out" from="J" to="{leg}" numLanes="1" speed="13.89"/>')
+    (folder / "n.nod.xml").write_text("\n".join(nodes + ["</nodes>"]) + "\n")
+    (folder / "n.edg.xml").write_text("\n".join(edges + ["</edges>"]) + "\n")
+    net = folder / "n.net.xml"
+    subprocess.run([sumolib.checkBinary("netconvert"), "-n", str(folder / "n.nod.xml"), "-e", str(folder / "n.edg.xml"),
+                    "--no-turnarounds", "true", "--no-left-connections", "true", "--no-warnings", "true",
+                    "-o", str(net)], check=True, capture_output=True)
+    flows = ["<routes>"]
+    for k, (a, b, p) in enumerate([("n", "s", ns_prob), ("s", "n", ns_prob), ("e", "w", ew_prob), ("w", "e", ew_prob)]):
+        flows.append(f'  <flow id="f{k}" begin="0" end="3600" from="{a}_in" to="{b}_out" probability="{p}" '
+                     f'departSpeed="max"/>')
+    routes = folder / "n.rou.xml"
+    routes.write_text("\n".join(flows + ["</routes>"]) + "\n")
+    return {"net_file": str(net), "route_file": str(routes), "tls_id": "J"}
+
+
+def test_max_pressure_on_true_counts_beats_fixed_time_on_unbalanced_demand(tmp_path):
+    """Heavy N-S, light E-W, one lane per approach: the network's equal-split plan wastes green."""
+    from train.evaluate import evaluate
+
+    net = _one_lane_network(tmp_path / "net", ns_prob=0.16, ew_prob=0.03)
+    kwargs = {**net, "episode_seconds": 900.0, "observation": "true", "cache_dir": str(tmp_path / "cache")}
+    mp = evaluate(MaxPressureController(), kwargs, episodes=2, seed=0)
+    fixed = evaluate(FixedTimeController(), kwargs, episodes=2, seed=0)
+    assert mp["mean_delay_s"] < 0.8 * fixed["mean_delay_s"], (mp["mean_delay_s"], fixed["mean_delay_s"])
+    assert mp["mean_queue_veh"] < fixed["mean_queue_veh"]
+
+
+# -- learned policies ----------------------------------------------------------------------------
+def test_green_memory_counts_seconds_since_each_green_was_shown(make_env):
+    env = GreenMemoryWrapper(make_env(episode_seconds=SHORT))
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (4 + 4 + 1 + 4,) and np.all(obs[-4:] == 0)
+    for _ in range(6):  # 30 s on green 0
+        obs, *_, info = env.step(0)
+    assert obs[-4] == 0 and np.allclose(obs[-3:], 30 / 120)
+    obs, *_, info = env.step(2)  # switch: 5 s transition
+    assert info["in_transition"] or info["phase"] == 2
+    m = GreenMemory(2, horizon_s=10)
+    m.reset({"sim_time": 0.0, "phase": 0, "in_transition": False})
+    assert np.allclose(m.update({"sim_time": 25.0, "phase": 0, "in_transition": False}), [0, 1])
+
+
+def test_cycle_actions_keep_or_advance_in_plan_order(make_env):
+    from agents.features import CycleActionWrapper, cycle_action
+
+    assert cycle_action(0, {"phase": 3}, 4) == 3 and cycle_action(1, {"phase": 3}, 4) == 0
+    env = CycleActionWrapper(make_env(episode_seconds=SHORT))
+    assert env.action_space.n == 2
+    env.reset(seed=0)
+    phases = []
+    for a in [0, 0, 1, 0, 0, 1, 0, 0, 1, 0, 0, 1, 0, 0]:
+        *_, info = env.step(a)
+        if not info["in_transition"]:
+            phases.append(info["phase"])
+    order = [p for i, p in enumerate(phases) if i == 0 or p != phases[i - 1]]
+    assert order == [0, 1, 2, 3, 0]
+
+
+def test_sb3_controller_acts_as_the_policy_did_in_its_training_wrappers(make_env, tmp_path):
+    """Features and keep/advance actions computed by the controller equal the training wrappers'."""
+    import json
+
+    from stable_baselines3 import PPO
+
+    from agents.features import wrap
+
+    env = make_env(episode_seconds=SHORT, observation="true")
+    wrapped = wrap(env, "green-memory", "cycle")
+    model = PPO("MlpPolicy", wrapped, n_steps=64, batch_size=64, seed=0, device="cpu")
+    model.learn(64)
+    run = tmp_path / "run"
+    run.mkdir()
+    model.save(run / "model.zip")
+    (run / "config.json").write_text(json.dumps({"ppo": {"features": "green-memory", "actions": "cycle"}}))
+    obs, info = wrapped.reset(seed=9)
+    expected = []
+    for _ in range(40):
+        a, _ = model.predict(obs, deterministic=True)
+        expected.append(info["phase"] if int(a) == 0 else (info["phase"] + 1) % 4)
+        obs, *_, info = wrapped.step(int(a))
+    controller = make_controller(f"ppo:{run}")
+    assert (controller.features, controller.actions) == ("green-memory", "cycle")
+    obs, info = env.reset(seed=9)
+    controller.reset(env)
+    got = []
+    for _ in range(40):
+        got.append(controller.act(obs, info))
+        obs, *_, info = env.step(got[-1])
+    assert got == expected and len(set(got)) > 1
+
+
+def test_dqn_and_ppo_load_from_a_saved_model_and_act_deterministically(make_env, tmp_path):
+    import gymnasium as gym
+    from stable_baselines3 import DQN
+
+    import envs
+
+    env = gym.make(envs.ENV_ID, episode_seconds=SHORT, observation="true", cache_dir=str(tmp_path / "c"))
+    try:
+        model = DQN("MlpPolicy", env, learning_starts=50, buffer_size=500, seed=0, device="cpu")
+        model.learn(120)
+        model.save(tmp_path / "dqn.zip")
+        controller = make_controller(f"dqn:{tmp_path / 'dqn.zip'}")
+        first = rollout(env, controller, seed=7)
+        again = rollout(env, controller, seed=7)
+        assert [i["phase"] for i in first] == [i["phase"] for i in again]
+        assert first[-1]["episode_summary"]["completed_trips"] > 0
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="no such model"):
+        make_controller(f"ppo:{tmp_path / 'missing.zip'}")
+    with pytest.raises(ValueError, match="cannot load"):
+        (tmp_path / "junk.zip").write_bytes(b"not a zip")
+        make_controller(f"ppo:{tmp_path / 'junk.zip'}")
+
+
+def test_make_controller_names():
+    assert isinstance(make_controller("fixed"), FixedTimeController)
+    assert isinstance(make_controller("longest-queue"), LongestQueueController)
+    for bad in ("webster", "ppo:", "sac:x.zip"):
+        with pytest.raises(ValueError, match="controller"):
+            make_controller(bad)
+    with pytest.raises(ValueError, match="switch_threshold"):
+        MaxPressureController(switch_threshold=-1)

@@ -1,0 +1,199 @@
+"""Training, evaluation and the comparison: deterministic evaluation on shared seeds, confidence
+intervals, a short PPO run that trains, saves, loads and evaluates, resume and Ctrl-C, the
+comparison end to end, and bad arguments (one line on stderr, exit 2, nothing written)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import signal
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from train.common import mean_ci, t_quantile
+from train.evaluate import evaluate
+
+ROOT = Path(__file__).resolve().parents[1]
+PY = sys.executable
+SHORT = {"episode_seconds": 300.0}
+TINY_PPO = ["--timesteps", "128", "--n-steps", "64", "--batch-size", "64", "--n-epochs", "2",
+            "--episode-seconds", "300", "--no-progress"]
+
+
+def run_cli(*args: str, timeout: float = 300, **kwargs) -> subprocess.CompletedProcess:
+    return subprocess.run([PY, *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout, **kwargs)
+
+
+# -- statistics --------------------------------------------------------------------------------------
+def test_t_quantiles_match_the_table_and_the_interval_is_mean_plus_minus_t_s_over_root_n():
+    # two-sided 95% critical values from any t table
+    for df, value in ((1, 12.706), (4, 2.776), (9, 2.262), (30, 2.042)):
+        assert t_quantile(0.975, df) == pytest.approx(value, abs=1e-3)
+    xs = [3.0, 5.0, 4.0, 8.0, 6.0]
+    m, lo, hi = mean_ci(xs)
+    half = t_quantile(0.975, 4) * statistics.stdev(xs) / math.sqrt(5)
+    assert m == pytest.approx(5.2) and lo == pytest.approx(m - half) and hi == pytest.approx(m + half)
+    assert math.isnan(mean_ci([1.0])[1])  # one episode: no interval
+
+
+# -- evaluation ------------------------------------------------------------------------------------
+def test_evaluation_is_deterministic_and_every_controller_meets_the_same_traffic(tmp_path):
+    kwargs = {**SHORT, "cache_dir": str(tmp_path)}
+    a = evaluate("max-pressure", kwargs, episodes=2, seed=40)
+    b = evaluate("max-pressure", kwargs, episodes=2, seed=40)
+    assert a == b
+    other = evaluate("max-pressure", kwargs, episodes=2, seed=41)
+    assert other["per_episode"]["mean_delay_s"] != a["per_episode"]["mean_delay_s"]
+    fixed = evaluate("fixed", kwargs, episodes=2, seed=40)
+    due = [c + u for c, u in zip(a["per_episode"]["completed_trips"], a["per_episode"]["unfinished_veh"])]
+    assert due == [c + u for c, u in zip(fixed["per_episode"]["completed_trips"], fixed["per_episode"]["unfinished_veh"])]
+    assert fixed["per_episode"]["mean_delay_s"] != a["per_episode"]["mean_delay_s"]
+    for r in (a, fixed):
+        assert r["mean_delay_s_ci_low"] <= r["mean_delay_s"] <= r["mean_delay_s_ci_high"]
+        # delay over every vehicle due is at least the delay of the completed ones minus their departure delays
+        assert r["mean_delay_s"] > 0 and r["episodes"] == 2 and r["seeds"] == [40, 41]
+
+
+def test_evaluate_cli_json_has_the_documented_keys_and_matches_the_library(tmp_path):
+    proc = run_cli("train/evaluate.py", "--controller", "actuated", "--episodes", "2", "--seed", "3",
+                   "--episode-seconds", "300", "--json")
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout)
+    for key in ("mean_delay_s", "mean_travel_time_s", "mean_queue_veh", "throughput_veh", "unfinished_veh"):
+        assert isinstance(out[key], float) and out[f"{key}_ci_low"] <= out[key] <= out[f"{key}_ci_high"]
+    assert out["episodes"] == 2
+    again = evaluate("actuated", {"observation": "estimated", "lmp": 0.3, **SHORT}, episodes=2, seed=3)
+    assert out["per_episode"]["mean_delay_s"] == again["per_episode"]["mean_delay_s"]
+
+
+# -- PPO ---------------------------------------------------------------------------------------------
+def test_short_ppo_run_trains_saves_loads_evaluates_and_resumes_the_step_count(tmp_path):
+    out = tmp_path / "run"
+    proc = run_cli("train/ppo.py", "--observation", "true", "--n-envs", "2", "--out", str(out), "--seed", "3",
+                   "--eval-episodes", "2", "--checkpoint-every", "64", *TINY_PPO)
+    assert proc.returncode == 0, proc.stderr
+    for name in ("model.zip", "config.json", "eval.json", "checkpoints/latest.json"):
+        assert (out / name).is_file(), name
+    assert list((out / "tb").rglob("events.out.tfevents.*"))
+    config = json.loads((out / "config.json").read_text())
+    assert config["ppo"]["timesteps"] == 128 and config["ppo"]["env_kwargs"]["observation"] == "true"
+    latest = json.loads((out / "checkpoints" / "latest.json").read_text())
+    assert latest["steps"] == 128
+    # the saved model loads and evaluates to exactly what the run reported
+    report = json.loads((out / "eval.json").read_text())
+    again = evaluate(f"ppo:{out}", config["ppo"]["env_kwargs"], episodes=2, seed=config["ppo"]["eval_seed"])
+    assert again["per_episode"]["mean_delay_s"] == report["ppo"]["per_episode"]["mean_delay_s"]
+    assert report["fixed"]["episodes"] == 2
+    # resume continues the step count
+    proc = run_cli("train/ppo.py", "--resume", str(out), "--timesteps", "256")
+    assert proc.returncode == 0, proc.stderr
+    assert "resuming from" in proc.stdout and "at step 128" in proc.stdout
+    from stable_baselines3 import PPO
+
+    assert PPO.load(out / "model.zip", device="cpu").num_timesteps == 256
+    assert json.loads((out / "checkpoints" / "latest.json").read_text())["steps"] == 256
+    assert json.loads((out / "config.json").read_text())["ppo"]["timesteps"] == 256
+
+
+def test_ctrl_c_saves_a_checkpoint_and_the_run_resumes_from_it(tmp_path):
+    out = tmp_path / "run"
+    args = [PY, "train/ppo.py", "--observation", "estimated", "--n-envs", "2", "--out", str(out),
+            "--timesteps", "100000", "--n-steps", "64", "--batch-size", "64", "--n-epochs", "1",
+            "--checkpoint-every", "100000", "--episode-seconds", "300", "--no-progress", "--eval-episodes", "0"]
+    proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    tb = out / "tb"
+    deadline = time.time() + 120
+    while time.time() < deadline and not list(tb.rglob("events.out.tfevents.*")):
+        time.sleep(0.5)
+    time.sleep(4)  # a few updates in
+    os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole process group
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stderr
+    assert "interrupted at step" in stdout and "--resume" in stderr
+    latest = json.loads((out / "checkpoints" / "latest.json").read_text())
+    assert 0 < latest["steps"] < 100000
+    proc = run_cli("train/ppo.py", "--resume", str(out), "--timesteps", str(latest["steps"] + 128))
+    assert proc.returncode == 0, proc.stderr
+    assert f"at step {latest['steps']}" in proc.stdout
+
+
+# -- the comparison ----------------------------------------------------------------------------------
+def test_comparison_runs_end_to_end_with_tiny_settings(tmp_path):
+    out, runs = tmp_path / "results", tmp_path / "runs"
+    args = ["-m", "train.compare", "--quick", "--timesteps", "128", "--episodes", "2", "--episode-seconds", "300",
+            "--lmps", "0.3,0.9", "--out", str(out), "--runs", str(runs)]
+    proc = run_cli(*args, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    rows = list(csv.DictReader((out / "comparison.csv").open()))
+    labels = {(r["controller"], r["observation"], r["estimator"], r["lmp"]) for r in rows}
+    assert ("fixed", "-", "-", "") in labels and ("actuated", "-", "-", "") in labels
+    assert ("max-pressure", "true", "-", "") in labels and ("ppo", "true", "-", "") in labels
+    for lmp in ("0.3000", "0.9000"):
+        for who in (("max-pressure", "estimated", "paper"), ("max-pressure", "estimated", "improved"),
+                    ("ppo", "estimated", "paper")):
+            assert (*who, lmp) in labels
+    assert len(rows) == 3 + 2 * 2 + 1 + 2
+    for r in rows:
+        assert float(r["mean_delay_s_ci_low"]) <= float(r["mean_delay_s"]) <= float(r["mean_delay_s_ci_high"])
+        assert r["episodes"] == "2"
+    report = (out / "comparison.md").read_text()
+    assert report.count("\n| ") >= len(rows) + 2 and "## Goals, measured" in report
+    for fig in ("comparison_delay_vs_lmp.png", "comparison_counts.png"):
+        assert (out / "figures" / fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # a second run reuses the trained policies and gives the same table
+    again = run_cli(*args, timeout=600)
+    assert again.returncode == 0 and again.stdout.count("reusing") == 3
+    assert list(csv.DictReader((out / "comparison.csv").open())) == rows
+
+
+# -- bad arguments -----------------------------------------------------------------------------------
+BAD = [
+    ("train/evaluate.py", ["--controller", "webster"], "controller"),
+    ("train/evaluate.py", ["--controller", "fixed", "--lmp", "1.5"], "--lmp"),
+    ("train/evaluate.py", ["--controller", "fixed", "--episodes", "0"], "--episodes"),
+    ("train/evaluate.py", ["--controller", "fixed", "--observation", "perfect"], "--observation"),
+    ("train/evaluate.py", ["--controller", "ppo:/no/such/model.zip"], "no such model"),
+    ("train/evaluate.py", ["--controller", "max-pressure", "--greens", "30,10"], "--greens"),
+    ("train/evaluate.py", ["--controller", "fixed", "--net-file", "/no/such.net.xml", "--route-file", "/no/r.xml"],
+     "net_file"),
+    ("train/evaluate.py", ["--controller", "fixed", "--delta-time", "-5"], "--delta-time"),
+    ("train/ppo.py", ["--observation", "perfect"], "--observation"),
+    ("train/ppo.py", ["--n-envs", "0"], "--n-envs"),
+    ("train/ppo.py", ["--n-steps", "100", "--batch-size", "64"], "batch_size"),
+    ("train/ppo.py", ["--resume", "/no/such/run"], "--resume"),
+    ("train/ppo.py", ["--timesteps", "ten"], "--timesteps"),
+    ("train/compare.py", ["--lmps", "0.3,1.5"], "--lmps"),
+    ("train/compare.py", ["--episodes", "0"], "--episodes"),
+    ("train/compare.py", ["--bogus"], "unrecognized"),
+]
+
+
+@pytest.mark.parametrize("script,args,word", BAD, ids=[f"{s.split('/')[-1]}:{' '.join(a)}" for s, a, _ in BAD])
+def test_bad_arguments_exit_2_with_one_line_and_write_nothing(tmp_path, script, args, word):
+    out = tmp_path / "out"
+    extra = ["--out", str(out)] if script != "train/evaluate.py" and "--resume" not in args else []
+    proc = run_cli(script, *args, *extra, timeout=120)
+    assert proc.returncode == 2, (proc.stdout, proc.stderr)
+    assert proc.stdout == ""
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and word in lines[0], proc.stderr
+    assert not out.exists()
+
+
+def test_resume_refuses_other_options_and_out_refuses_an_existing_run(tmp_path):
+    run = tmp_path / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "checkpoints" / "latest.json").write_text(json.dumps({"steps": 1, "model": "ckpt_1.zip"}))
+    (run / "config.json").write_text(json.dumps({"ppo": {"env_kwargs": {}}}))
+    proc = run_cli("train/ppo.py", "--resume", str(run), "--lmp", "0.5")
+    assert proc.returncode == 2 and "only --timesteps" in proc.stderr and proc.stdout == ""
+    proc = run_cli("train/ppo.py", "--out", str(run))
+    assert proc.returncode == 2 and "already there" in proc.stderr and proc.stdout == ""
