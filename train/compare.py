@@ -11,10 +11,11 @@ python -m train.compare [--quick] [--out results] [--runs runs/compare] [--times
 2. Evaluates on the same K held-out traffic seeds (``S .. S+K-1``, never used in
    training): fixed time (Webster), SUMO's actuated program, max pressure on the true
    counts and on the estimated counts at each LMP (the ``paper`` estimator, and the
-   ``improved`` one unless ``--no-improved``), PPO on true counts and PPO on estimated
-   counts at each LMP.
-3. Records one episode of estimated against true counts at three LMPs (under the actuated
-   program, so the traffic is the same).
+   ``improved`` one unless ``--no-improved``), PPO on true counts, PPO on estimated
+   counts at each LMP, and the PPO policy trained on true counts run on the estimated
+   counts at each LMP (the estimates' effect without the training's).
+3. Records one episode of estimated (both models) against true counts at three LMPs
+   (under the actuated program, so the traffic is the same).
 4. Writes ``OUT/comparison.md`` (the table with 95% confidence intervals, the goals
    measured), ``OUT/comparison.csv`` and ``OUT/figures/comparison_delay_vs_lmp.png``,
    ``OUT/figures/comparison_counts.png``.
@@ -69,7 +70,7 @@ class CompareConfig:
     """
 
     lmps: tuple[float, ...] = DEFAULT_LMPS
-    timesteps: int = 60_000
+    timesteps: int = 80_000
     episodes: int = 10
     seed: int = 10_000
     train_seed: int = 0
@@ -156,23 +157,28 @@ def evaluation_jobs(cfg: CompareConfig, policies: dict[str, dict[str, Any]]) -> 
     """
     base = {"episodes": cfg.episodes, "seed": cfg.seed}
     jobs = [
-        {"label": "fixed", "controller": "fixed", "observation": "-", "estimator": "-", "lmp": None,
+        {"label": "fixed", "name": "fixed", "controller": "fixed", "observation": "-", "estimator": "-", "lmp": None,
          "env_kwargs": _env(cfg, observation="true")},
-        {"label": "actuated", "controller": "actuated", "observation": "-", "estimator": "-", "lmp": None,
-         "env_kwargs": _env(cfg, observation="true")},
-        {"label": "max-pressure-true", "controller": "max-pressure", "observation": "true", "estimator": "-",
+        {"label": "actuated", "name": "actuated", "controller": "actuated", "observation": "-", "estimator": "-",
          "lmp": None, "env_kwargs": _env(cfg, observation="true")},
+        {"label": "max-pressure-true", "name": "max-pressure", "controller": "max-pressure", "observation": "true",
+         "estimator": "-", "lmp": None, "env_kwargs": _env(cfg, observation="true")},
     ]
     models = ("paper", "improved") if cfg.improved else ("paper",)
     for model in models:
         for lmp in cfg.lmps:
-            jobs.append({"label": f"max-pressure-{model}-lmp{lmp:g}", "controller": "max-pressure",
-                         "observation": "estimated", "estimator": model, "lmp": lmp,
+            jobs.append({"label": f"max-pressure-{model}-lmp{lmp:g}", "name": "max-pressure",
+                         "controller": "max-pressure", "observation": "estimated", "estimator": model, "lmp": lmp,
                          "env_kwargs": _env(cfg, observation="estimated", lmp=lmp, model=model)})
     for run in ppo_runs(cfg):
-        jobs.append({"label": run["label"], "controller": f"ppo:{policies[run['label']]['path']}",
+        jobs.append({"label": run["label"], "name": "ppo", "controller": f"ppo:{policies[run['label']]['path']}",
                      "observation": run["observation"], "estimator": "paper" if run["lmp"] else "-",
                      "lmp": run["lmp"], "env_kwargs": run["env_kwargs"]})
+    # the policy trained on true counts, run on estimated counts: the estimates' effect alone
+    for lmp in cfg.lmps:
+        jobs.append({"label": f"ppo-trained-true-lmp{lmp:g}", "name": "ppo-trained-true",
+                     "controller": f"ppo:{policies['ppo-true']['path']}", "observation": "estimated",
+                     "estimator": "paper", "lmp": lmp, "env_kwargs": _env(cfg, observation="estimated", lmp=lmp)})
     return [{**base, **j} for j in jobs]
 
 
@@ -273,8 +279,7 @@ def write_csv(path: Path, results: list[dict[str, Any]]) -> None:
         w = csv.writer(f)
         w.writerow(CSV_COLUMNS)
         for r in results:
-            row = {**r, "controller": r["label"].split("-lmp")[0] if r["label"].startswith("ppo") else r["controller"]}
-            row["controller"] = "ppo" if r["label"].startswith("ppo") else r["controller"]
+            row = {**r, "controller": r["name"]}
             w.writerow(["" if row.get(c) is None else (f"{row[c]:.4f}" if isinstance(row.get(c), float) else row[c])
                         for c in CSV_COLUMNS])
     os.replace(tmp, path)
@@ -299,7 +304,8 @@ def plot(out: Path, cfg: CompareConfig, results: list[dict[str, Any]], trace: di
     fig, ax = plt.subplots(figsize=(7.5, 4.8))
     series = [("max-pressure-paper", "max pressure, estimated (paper KF)", "tab:blue", "max-pressure-true"),
               ("max-pressure-improved", "max pressure, estimated (improved KF)", "tab:cyan", None),
-              ("ppo-estimated", "PPO, estimated (paper KF)", "tab:red", "ppo-true")]
+              ("ppo-estimated", "PPO, estimated (paper KF)", "tab:red", "ppo-true"),
+              ("ppo-trained-true", "PPO trained on true counts, run on estimated (paper KF)", "tab:orange", None)]
     for prefix, name, color, true_label in series:
         rows = [(lmp, _row(results, f"{prefix}-lmp{lmp:g}")) for lmp in lmps]
         rows = [(lmp, r) for lmp, r in rows if r]
@@ -402,7 +408,7 @@ def write_report(path: Path, cfg: CompareConfig, results: list[dict[str, Any]], 
               "travel time, completed trips (s) | queue (veh) | throughput (veh) | still waiting at the end (veh) |",
               "|---|---|---|---|---|---|---|---|---|---|"]
     for r in results:
-        name = "ppo" if r["label"].startswith("ppo") else r["controller"]
+        name = {"ppo-trained-true": "ppo trained on true counts"}.get(r["name"], r["name"])
         lmp = "-" if r["lmp"] is None else f"{r['lmp']:g}"
         lines.append(f"| {name} | {r['observation']} | {r['estimator']} | {lmp} | {_fmt(r, 'mean_delay_s')} | "
                      f"{_fmt(r, 'mean_delay_completed_s')} | {_fmt(r, 'mean_travel_time_s')} | {_fmt(r, 'mean_queue_veh')} | {_fmt(r, 'throughput_veh', 0)} | "
@@ -521,7 +527,7 @@ def main(argv: list[str] | None = None) -> int:
     runs_dir = Path(args.runs) if args.runs else ROOT / "runs" / "compare"
     command = "python -m train.compare" + "".join(f" {a}" for a in (sys.argv[1:] if argv is None else argv))
     try:
-        data = run(cfg, out, runs_dir, command, args.quick)
+        data = run(cfg, out, runs_dir, command, args.quick, log=lambda *a: print(*a, flush=True))
     except KeyboardInterrupt:
         print("interrupted; trained policies are kept in " + str(runs_dir), file=sys.stderr)
         return 130

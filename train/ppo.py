@@ -9,9 +9,14 @@ python train/ppo.py --resume DIR [--timesteps N]
 
 Writes into ``DIR``: ``config.json`` (the run's exact configuration), ``tb/`` (TensorBoard
 logs), ``checkpoints/`` (every ``--checkpoint-every`` steps, the last one also as
-``latest.zip`` with ``latest.json``), and at the end ``model.zip`` and ``eval.json`` (the
-policy and the fixed-time plan on held-out traffic seeds ``S .. S+K-1``, which training
-never uses: training episodes are seeded from ``--seed``).
+``latest.zip`` with ``latest.json``), and at the end ``model.zip`` (with ``vecnormalize.pkl``,
+the reward normaliser's statistics), ``summary.json`` (steps, wall time) and ``eval.json``
+(the policy and the fixed-time plan on held-out traffic seeds ``S .. S+K-1``, which
+training never uses: training episodes are seeded from ``--seed``).
+
+The defaults (``python train/ppo.py``: estimated counts at LMP 0.3, 100,000 steps, two
+workers) train a policy better than fixed time in about four minutes on two cores; see
+docs/comparison.md for the measurement.
 
 ``--resume DIR`` continues the run in ``DIR`` from its last checkpoint with the saved
 configuration (only ``--timesteps`` may be given, to change the total), the step count
