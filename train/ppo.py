@@ -140,8 +140,7 @@ class PPOConfig:
 def _env_factory(env_kwargs: dict[str, Any], features: str, actions: str, in_worker: bool):
     def make():
         if in_worker:
-            # Ctrl-C reaches the whole process group: the main process saves a checkpoint
-            # and closes the workers, which must not die first
+            # Ctrl-C is the main process's to handle (see make_vec_env)
             signal.signal(signal.SIGINT, signal.SIG_IGN)
             from train.common import set_single_thread
 
@@ -166,8 +165,16 @@ def make_vec_env(cfg: PPOConfig) -> Any:
     if cfg.n_envs == 1:
         venv = DummyVecEnv([_env_factory(cfg.env_kwargs, cfg.features, cfg.actions, in_worker=False)])
     else:
-        venv = SubprocVecEnv([_env_factory(cfg.env_kwargs, cfg.features, cfg.actions, in_worker=True) for _ in range(cfg.n_envs)],
-                             start_method="forkserver")
+        # Ctrl-C reaches the whole process group. The workers (and the forkserver they come
+        # from) start with SIGINT blocked, a mask they keep across fork and exec, so that
+        # neither Python nor SUMO's own handler ever sees it: the main process alone
+        # handles it, saves a checkpoint and closes them.
+        previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            venv = SubprocVecEnv([_env_factory(cfg.env_kwargs, cfg.features, cfg.actions, in_worker=True)
+                                  for _ in range(cfg.n_envs)], start_method="forkserver")
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
     venv = VecMonitor(venv)
     venv.seed(cfg.seed)
     return venv
@@ -227,11 +234,37 @@ class Checkpoints:
         return info
 
 
-def _checkpoint_callback(checkpoints: Checkpoints, every: int, venv: Any):
+class StopRequest:
+    """Ctrl-C during training: the first SIGINT asks training to stop at the next step (so
+    that no pipe to a worker is left half-read), a second one stops at once."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous: Any = None
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def __enter__(self) -> StopRequest:
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+            self._previous = None
+
+
+def _checkpoint_callback(checkpoints: Checkpoints, every: int, venv: Any, stop: StopRequest):
     from stable_baselines3.common.callbacks import BaseCallback
 
     class PeriodicCheckpoint(BaseCallback):
-        """Save a checkpoint each time ``every`` more steps have been taken."""
+        """Save a checkpoint each time ``every`` more steps have been taken; end training on a stop request."""
 
         def __init__(self) -> None:
             super().__init__()
@@ -244,7 +277,7 @@ def _checkpoint_callback(checkpoints: Checkpoints, every: int, venv: Any):
             if self.model.num_timesteps >= self.next_at:
                 checkpoints.save(self.model, venv)
                 self.next_at = (self.model.num_timesteps // every + 1) * every
-            return True
+            return not stop.requested
 
     return PeriodicCheckpoint()
 
@@ -301,10 +334,15 @@ def train(cfg: PPOConfig, out: Path, resume: bool = False, progress_bar: bool = 
     from train.common import set_single_thread
 
     set_single_thread()
+    out = Path(out)
+    with StopRequest() as stop:
+        return _train(cfg, out, resume, progress_bar, log, stop)
+
+
+def _train(cfg: PPOConfig, out: Path, resume: bool, progress_bar: bool, log: Any, stop: StopRequest) -> dict[str, Any]:
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
 
-    out = Path(out)
     checkpoints = Checkpoints(out)
     venv = make_vec_env(cfg)
     latest = checkpoints.latest() if resume else None
@@ -330,16 +368,20 @@ def train(cfg: PPOConfig, out: Path, resume: bool = False, progress_bar: bool = 
     remaining = max(0, cfg.timesteps - int(model.num_timesteps))
     t0 = time.perf_counter()
     steps0 = int(model.num_timesteps)
-    callback = _checkpoint_callback(checkpoints, cfg.checkpoint_every, venv)
+    callback = _checkpoint_callback(checkpoints, cfg.checkpoint_every, venv, stop)
     try:
-        if remaining > 0:
+        if remaining > 0 and not stop.requested:
             model.learn(total_timesteps=remaining, reset_num_timesteps=False, callback=callback,
                         tb_log_name="PPO", progress_bar=progress_bar)
-    except KeyboardInterrupt:
+    except KeyboardInterrupt:  # a second Ctrl-C: the workers may be mid-message, leave them to exit
+        path = checkpoints.save(model, venv)
+        log(f"interrupted at step {model.num_timesteps}: checkpoint {path}")
+        raise
+    if stop.requested:
         path = checkpoints.save(model, venv)
         log(f"interrupted at step {model.num_timesteps}: checkpoint {path}")
         venv.close()
-        raise
+        raise KeyboardInterrupt
     train_s = time.perf_counter() - t0
     checkpoints.save(model, venv)
     model.save(str(out / "model.zip"))
@@ -466,7 +508,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         summary = train(cfg, out, resume=bool(args.resume), progress_bar=not args.no_progress)
     except KeyboardInterrupt:
-        print(f"stopped; continue with: python train/ppo.py --resume {out}", file=sys.stderr)
+        if Checkpoints(out).latest() is not None:
+            print(f"stopped; continue with: python train/ppo.py --resume {out}", file=sys.stderr)
+        else:
+            print("stopped before the first training step; nothing to resume", file=sys.stderr)
         return 130
     print(f"trained to step {summary['timesteps']} in {summary['train_wall_s']:.0f} s "
           f"({summary['steps_per_s']:.0f} steps/s); model {out / 'model.zip'}", flush=True)
