@@ -27,6 +27,16 @@ TINY_PPO = ["--timesteps", "128", "--n-steps", "64", "--batch-size", "64", "--n-
             "--episode-seconds", "300", "--no-progress"]
 
 
+def finish(proc: subprocess.Popen, timeout: float) -> tuple[str, str]:
+    """Wait for a process started in its own session; kill its whole group if it hangs."""
+    try:
+        return proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        raise
+
+
 def run_cli(*args: str, timeout: float = 300, **kwargs) -> subprocess.CompletedProcess:
     return subprocess.run([PY, *args], cwd=ROOT, capture_output=True, text=True, timeout=timeout, **kwargs)
 
@@ -115,7 +125,7 @@ def test_ctrl_c_saves_a_checkpoint_and_the_run_resumes_from_it(tmp_path):
         time.sleep(0.5)
     time.sleep(4)  # a few updates in
     os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole process group
-    stdout, stderr = proc.communicate(timeout=120)
+    stdout, stderr = finish(proc, 120)
     assert proc.returncode == 130, stderr
     assert "interrupted at step" in stdout and "--resume" in stderr
     latest = json.loads((out / "checkpoints" / "latest.json").read_text())
@@ -123,6 +133,13 @@ def test_ctrl_c_saves_a_checkpoint_and_the_run_resumes_from_it(tmp_path):
     proc = run_cli("train/ppo.py", "--resume", str(out), "--timesteps", str(latest["steps"] + 128))
     assert proc.returncode == 0, proc.stderr
     assert f"at step {latest['steps']}" in proc.stdout
+    # Ctrl-C while the SUMO workers start: a clean exit too, nothing to save yet
+    early = subprocess.Popen([*args[:7], str(tmp_path / "early"), *args[8:]], cwd=ROOT, stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True, start_new_session=True)
+    time.sleep(1.5)
+    os.killpg(early.pid, signal.SIGINT)
+    _out, err = finish(early, 120)
+    assert early.returncode == 130 and "Traceback" not in err, err
 
 
 # -- the comparison ----------------------------------------------------------------------------------

@@ -165,16 +165,8 @@ def make_vec_env(cfg: PPOConfig) -> Any:
     if cfg.n_envs == 1:
         venv = DummyVecEnv([_env_factory(cfg.env_kwargs, cfg.features, cfg.actions, in_worker=False)])
     else:
-        # Ctrl-C reaches the whole process group. The workers (and the forkserver they come
-        # from) start with SIGINT blocked, a mask they keep across fork and exec, so that
-        # neither Python nor SUMO's own handler ever sees it: the main process alone
-        # handles it, saves a checkpoint and closes them.
-        previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-        try:
-            venv = SubprocVecEnv([_env_factory(cfg.env_kwargs, cfg.features, cfg.actions, in_worker=True)
-                                  for _ in range(cfg.n_envs)], start_method="forkserver")
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+        venv = SubprocVecEnv([_env_factory(cfg.env_kwargs, cfg.features, cfg.actions, in_worker=True)
+                              for _ in range(cfg.n_envs)], start_method="forkserver")
     venv = VecMonitor(venv)
     venv.seed(cfg.seed)
     return venv
@@ -344,7 +336,13 @@ def _train(cfg: PPOConfig, out: Path, resume: bool, progress_bar: bool, log: Any
     from stable_baselines3.common.vec_env import VecNormalize
 
     checkpoints = Checkpoints(out)
-    venv = make_vec_env(cfg)
+    try:
+        venv = make_vec_env(cfg)
+    except (EOFError, ConnectionError) as exc:
+        # Ctrl-C while the workers start reaches them before they ignore it: nothing trained yet
+        if stop.requested:
+            raise KeyboardInterrupt from None
+        raise RuntimeError(f"a SUMO worker process died while starting ({type(exc).__name__})") from exc
     latest = checkpoints.latest() if resume else None
     if resume and latest is None:
         venv.close()
