@@ -148,9 +148,8 @@ class SumoSimulation:
         try:
             self._step()
         except Exception as exc:  # noqa: BLE001
-            error = self._sumo_error(exc, f"at t={time:g} s")
-            self._force_close()
-            raise error from None
+            self._force_close()  # first: a TraCI SUMO writes its error log while it exits
+            raise self._sumo_error(exc, f"at t={time:g} s") from None
 
     def wrap_error(self, exc: BaseException, time: float) -> SumoError:
         """Turn an exception raised by a TraCI call into a :class:`SumoError` and close SUMO.
@@ -158,16 +157,24 @@ class SumoSimulation:
         :param exc: the exception raised.
         :param time: the simulation time.
         """
-        error = self._sumo_error(exc, f"at t={time:g} s")
-        self._force_close()
-        return error
+        self._force_close()  # first: a TraCI SUMO writes its error log while it exits
+        return self._sumo_error(exc, f"at t={time:g} s")
 
     def _force_close(self) -> None:
-        if self._running or self.api is not None:
+        api = self.api
+        if api is not None:
             try:
-                self.api.close()
+                api.close()
             except Exception:  # noqa: BLE001 - already gone
                 pass
+            # a TraCI connection closed by SUMO skips its wait: reap the process so that its
+            # error log is complete before anyone reads it
+            process = getattr(api, "_process", None)
+            if process is not None:
+                try:
+                    process.wait(timeout=30)
+                except Exception:  # noqa: BLE001 - hung: kill it
+                    process.kill()
         self._running = False
         self.api = None
 
