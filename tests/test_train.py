@@ -120,10 +120,10 @@ def test_ctrl_c_saves_a_checkpoint_and_the_run_resumes_from_it(tmp_path):
     proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True)
     tb = out / "tb"
-    deadline = time.time() + 120
-    while time.time() < deadline and not list(tb.rglob("events.out.tfevents.*")):
+    deadline = time.time() + 180
+    # a few updates in: the TensorBoard file grows with each logged update (a fixed sleep raced on a loaded machine)
+    while time.time() < deadline and sum(f.stat().st_size for f in tb.rglob("events.out.tfevents.*")) < 2000:
         time.sleep(0.5)
-    time.sleep(4)  # a few updates in
     os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole process group
     stdout, stderr = finish(proc, 120)
     assert proc.returncode == 130, stderr
@@ -136,7 +136,8 @@ def test_ctrl_c_saves_a_checkpoint_and_the_run_resumes_from_it(tmp_path):
     # Ctrl-C while the SUMO workers start: a clean exit too, nothing to save yet
     early = subprocess.Popen([*args[:7], str(tmp_path / "early"), *args[8:]], cwd=ROOT, stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True, start_new_session=True)
-    time.sleep(1.5)
+    assert early.stdout.readline().startswith("PPO on")  # printed just before the workers start
+    time.sleep(0.5)
     os.killpg(early.pid, signal.SIGINT)
     _out, err = finish(early, 120)
     assert early.returncode == 130 and "Traceback" not in err, err
