@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from estimation.config import FilterConfig
-from estimation.kalman import Interval, _safe_div, step
+from estimation.kalman import Interval, Plan, _safe_div, apply_plan, plan
 from estimation.trips import InputError, Trips
 
 
@@ -156,7 +156,7 @@ def run_batch(
     ent_start = cum_ent[:, np.searchsorted(ent_sorted, t0, side="left")]
     ext_start = cum_ext[:, np.searchsorted(ext_sorted, t0, side="left")]
     if config.variable:
-        times, valid = _variable_instants(p_ext, ext_sorted, cum_ext, ext_start, t0, config.sample_size)
+        times, valid = _variable_instants(p_ext, ext_sorted, ext_start, t0, config.sample_size)
     else:
         k_max = _fixed_count(t0, t_end, float(config.interval))
         times = np.broadcast_to(t0 + np.arange(1, k_max + 1) * float(config.interval), (n_samples, k_max)).copy()
@@ -183,27 +183,33 @@ def run_batch(
         fields.update(_improved_aggregates(trips, probes, config, times, dt, t0, ent_sorted, ext_sorted, cum_ent,
                                            cum_ext, p_ext, tt_ext, i_ent, i_ext, ent_k, ext_k, ext_start))
 
-    # 3. the filter's recursion over k, vectorized over samples
-    cols = {name: np.ascontiguousarray(value.T) for name, value in fields.items()}
+    # 3. every interval's state-independent part at once, then the recursion over k
+    pl = plan(config, Interval(**fields), rho_row[:, None])
+    shape = times.shape
+
+    def by_k(x) -> np.ndarray:  # (S, K) or a scalar -> contiguous (K, S)
+        return np.ascontiguousarray(np.broadcast_to(x, shape).T)
+
+    drift, q = by_k(pl.drift), by_k(pl.q)
+    updates = [tuple(by_k(x) for x in u) for u in pl.updates]
     valid_t = np.ascontiguousarray(valid.T)
-    names = ("prior", "posterior", "gain", "variance", "travel_time")
-    out_t = {name: np.zeros((k_max, n_samples)) for name in names}
-    updated_t = np.zeros((k_max, n_samples), dtype=bool)
+    out_t = {name: np.zeros((k_max, n_samples)) for name in ("prior", "posterior", "gain", "variance")}
     n_post = np.full(n_samples, float(config.n0))
     p_post = np.full(n_samples, float(config.p0))
     for k in range(k_max):
-        res = step(config, n_post, p_post, Interval(**{name: col[k] for name, col in cols.items()}), rho_row)
+        step_k = Plan(drift[k], q[k], tuple((h[k], z[k], r[k]) for h, z, r in updates), 0.0, False, pl.clip)
+        prior, posterior, gain, variance = apply_plan(step_k, n_post, p_post)
         ok = valid_t[k]
-        n_post = np.where(ok, res.posterior, n_post)
-        p_post = np.where(ok, res.variance, p_post)
-        for name in names:
-            out_t[name][k] = getattr(res, name)
-        updated_t[k] = res.updated
+        n_post = np.where(ok, posterior, n_post)
+        p_post = np.where(ok, variance, p_post)
+        out_t["prior"][k], out_t["posterior"][k], out_t["gain"][k], out_t["variance"][k] = prior, posterior, gain, variance
+    travel_time = np.broadcast_to(pl.travel_time, shape).astype(float)
+    updated_all = np.broadcast_to(pl.measured, shape)
 
     return BatchResult(
         time=times, interval=dt, probe_arrivals=arrivals, probe_departures=departures,
-        travel_time=out_t["travel_time"].T, prior=out_t["prior"].T, posterior=out_t["posterior"].T,
-        gain=out_t["gain"].T, variance=out_t["variance"].T, truth=truth, updated=valid & updated_t.T,
+        travel_time=travel_time, prior=out_t["prior"].T, posterior=out_t["posterior"].T,
+        gain=out_t["gain"].T, variance=out_t["variance"].T, truth=truth, updated=valid & updated_all,
         rho_h=fields["rho_h"], valid=valid, score_from=-np.inf if score_from is None else float(score_from))
 
 
@@ -218,35 +224,37 @@ def _fixed_count(t0: float, t_end: float, length: float) -> int:
     return k
 
 
-def _variable_instants(p_ext: np.ndarray, ext_sorted: np.ndarray, cum_ext: np.ndarray, ext_start: np.ndarray,
+def _variable_instants(p_ext: np.ndarray, ext_sorted: np.ndarray, ext_start: np.ndarray,
                        t0: float, n: int) -> tuple[np.ndarray, np.ndarray]:
     """t_k = the n-th probe exit after t_{k-1} (ties at t_k included), per row.
 
-    From the count c of a row's probe exits up to t_{k-1}, t_k is the exit time of its
-    (c + n)-th probe exit: the first position where the row's cumulative count reaches
-    c + n (one ``searchsorted`` for all rows, their cumulative counts laid end to end with
-    offsets that keep them increasing). The count up to t_k is then read at the last
-    position with that same exit time, so that ties count in the interval.
+    All rows' probe exits are laid end to end in one array, each row's in exit order. If
+    ``i`` is the index of a row's first probe exit after t_{k-1}, t_k is the exit time at
+    ``i + n - 1`` and the next interval starts one past the last probe exiting at that same
+    time (``tie_end``), so that ties count in the interval. Each step of the loop over k is
+    then two gathers for all rows.
     """
-    n_samples, width = cum_ext.shape  # width = V + 1
-    per_row = cum_ext[:, -1].astype(np.int64)
-    k_max = int(((per_row - ext_start) // n).max()) if n_samples else 0
-    row_start = np.arange(n_samples, dtype=np.int64) * width
-    offset = np.arange(n_samples, dtype=np.int64) * (width + 1)
-    increasing = (cum_ext + offset[:, None]).ravel()
-    cum_flat = cum_ext.ravel()
-    ext_right = np.searchsorted(ext_sorted, ext_sorted, side="right")  # tie-aware count position
+    n_samples = p_ext.shape[0]
+    row_of, column = np.nonzero(p_ext)  # row-major: each row's probes in exit order
+    exit_time = ext_sorted[column]
+    m = len(column)
+    row_start = np.searchsorted(row_of, np.arange(n_samples), side="left")
+    row_end = np.searchsorted(row_of, np.arange(n_samples), side="right")
+    new_group = np.ones(m + 1, dtype=bool)  # a new (row, exit time) group starts here
+    new_group[1:m] = (exit_time[1:] != exit_time[:-1]) | (row_of[1:] != row_of[:-1])
+    group_start = np.flatnonzero(new_group)
+    tie_end = group_start[np.cumsum(new_group[:m])]  # one past the end of each one's group
+    first = row_start + ext_start.astype(np.int64)
+    k_max = int(((row_end - first) // n).max()) if n_samples else 0
     times = np.zeros((k_max, n_samples))
     valid = np.zeros((k_max, n_samples), dtype=bool)
-    count = ext_start.astype(np.int64)
     t_prev = np.full(n_samples, t0)
     for k in range(k_max):
-        target = count + n
-        ok = target <= per_row
-        column = np.searchsorted(increasing, offset + np.minimum(target, per_row), side="left") - row_start
-        g = np.maximum(column - 1, 0)  # global exit position of that probe
-        t_prev = times[k] = np.where(ok, ext_sorted[g], t_prev)
-        count = np.where(ok, cum_flat[row_start + ext_right[g]], count)
+        last = first + (n - 1)
+        ok = last < row_end
+        g = np.minimum(last, m - 1)
+        t_prev = times[k] = np.where(ok, exit_time[g], t_prev)
+        first = np.where(ok, tie_end[g], first)
         valid[k] = ok
     return times.T, valid.T
 

@@ -33,7 +33,7 @@ from __future__ import annotations
 import numpy as np
 
 from estimation.config import FilterConfig
-from estimation.kalman import Interval, Number, StepResult, _safe_div
+from estimation.kalman import Interval, Number, Plan, StepResult, _safe_div, apply_plan
 
 
 DISPERSION_PRIOR_PROBES = 20.0
@@ -73,16 +73,15 @@ def fifo_measurement(iv: Interval, rho: Number, dispersion: bool) -> tuple[Numbe
     return z, mse + r_mu + 1.0
 
 
-def improved_step(config: FilterConfig, n_post: Number, p_post: Number, iv: Interval, rho: Number | None = None) -> StepResult:
-    """One prediction and the updates of the improved filter (floats or arrays)."""
+def improved_plan(config: FilterConfig, iv: Interval, rho: Number | None = None) -> Plan:
+    """The state-independent part of one interval of the improved filter (floats or arrays)."""
     feats = config.features
     rho = float(config.rho) if rho is None else np.asarray(rho, dtype=float)
     arrivals = np.asarray(iv.arrivals, dtype=float)
     departures = np.asarray(iv.departures, dtype=float)
     state_rho = rho if "unbounded_rho" in feats else np.maximum(rho, config.rho_min)
-    prior = n_post + (arrivals - departures) / state_rho
+    drift = (arrivals - departures) / state_rho
     q = config.q + ((arrivals + departures) * (1.0 - rho) / (rho * rho) if "binomial_q" in feats else 0.0)
-    p_prior = p_post + q
     measured = departures > 0
 
     # travel-time measurement (Eq. 7), H from the flow over whole cycles
@@ -95,16 +94,14 @@ def improved_step(config: FilterConfig, n_post: Number, p_post: Number, iv: Inte
     if "tt_noise" in feats:
         spread = _safe_div(np.asarray(iv.tt_sq_sum) - departures * tt * tt, np.maximum(departures - 1.0, 0.0))
         r_tt = np.maximum(config.r, _safe_div(np.maximum(spread, 0.0), departures))
-    gain = p_prior * h / (h * h * p_prior + r_tt)
-    n = prior + gain * (tt - h * prior)
-    p = p_prior * (1.0 - h * gain)
-
-    if "fifo" in feats:
+    updates = [(h, tt, r_tt)]
+    if "fifo" in feats:  # a direct count measurement: H = 1 where it applies
         z, r_f = fifo_measurement(iv, rho, "dispersion" in feats)
-        g_f = np.where(measured & (np.asarray(iv.hist_cycles) > 0), p / (p + r_f), 0.0)
-        n = n + g_f * (z - n)
-        p = p * (1.0 - g_f)
-        gain = gain + g_f  # the reported gain sums both updates' gains
-    if "clip" in feats:
-        n = np.maximum(n, 0.0)
-    return StepResult(prior, n, gain, p, tt, measured)
+        updates.append((np.where(measured & (np.asarray(iv.hist_cycles) > 0), 1.0, 0.0), z, r_f))
+    return Plan(drift, q, tuple(updates), tt, measured, clip="clip" in feats)
+
+
+def improved_step(config: FilterConfig, n_post: Number, p_post: Number, iv: Interval, rho: Number | None = None) -> StepResult:
+    """One prediction and the updates of the improved filter (floats or arrays)."""
+    pl = improved_plan(config, iv, rho)
+    return StepResult(*apply_plan(pl, n_post, p_post), pl.travel_time, pl.measured)

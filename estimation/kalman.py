@@ -16,6 +16,11 @@ Paper model (Aljamal, Abdelghaffar and Rakha 2020):
 
 An interval without a probe exit has no measurement: ``H = 0`` there, so ``G = 0`` and
 the posterior is the prior (flagged ``updated = False``).
+
+Each model splits a step in two: a :class:`Plan` of everything that does not depend on the
+filter's state (the drift of the state equation, Q, and the measurements with their H and
+R), then :func:`apply_plan`, the recursion. The batch estimator plans all instants of all
+samples at once and runs only the recursion instant by instant.
 """
 
 from __future__ import annotations
@@ -91,27 +96,73 @@ def _safe_div(num: Number, den: Number) -> Number:
     return np.where(positive, np.asarray(num, dtype=float) / np.where(positive, den, 1.0), 0.0)
 
 
-def paper_step(config: FilterConfig, n_post: Number, p_post: Number, iv: Interval, rho: Number | None = None) -> StepResult:
-    """One prediction and update of the paper's filter.
+@dataclass
+class Plan:
+    """The state-independent part of one interval (floats or arrays of one shape).
+
+    :param drift: what the state equation adds to N+, e.g. ``(A - Dp) / max(rho, rho_min)``.
+    :param q: the process noise added to P.
+    :param updates: scalar measurements ``(H, z, R)`` applied in turn; ``H = 0`` skips one.
+    :param travel_time: the measured mean travel time (0 without a measurement).
+    :param measured: whether a probe exited in the interval.
+    :param clip: keep the posterior >= 0.
+    """
+
+    drift: Number
+    q: Number
+    updates: tuple[tuple[Number, Number, Number], ...]
+    travel_time: Number
+    measured: Number
+    clip: bool = False
+
+
+def apply_plan(plan: Plan, n_post: Number, p_post: Number) -> tuple[Number, Number, Number, Number]:
+    """The recursion of one interval: prior, then each update (Eq. 12-14) in turn.
+
+    :return: prior, posterior, gain (summed over the updates), variance.
+    """
+    prior = n_post + plan.drift
+    n, p = prior, p_post + plan.q
+    gain = 0.0
+    for h, z, r in plan.updates:
+        g = p * h / (h * h * p + r)
+        n = n + g * (z - h * n)
+        p = p * (1.0 - h * g)
+        gain = gain + g
+    if plan.clip:
+        n = np.maximum(n, 0.0)
+    return prior, n, gain, p
+
+
+def paper_plan(config: FilterConfig, iv: Interval, rho: Number | None = None) -> Plan:
+    """The paper's filter: Eq. 15's drift, Q, and the travel-time measurement of Eq. 8/16.
 
     :param rho: per-sample filter rho (arrays of samples at different LMPs); default ``config.rho``.
     """
-    prior = propagate(config, n_post, iv.arrivals, iv.departures, rho)
-    p_prior = p_post + config.q
+    drift = propagate(config, 0.0, iv.arrivals, iv.departures, rho)
     measured = np.asarray(iv.departures) > 0
     flow = _safe_div(np.asarray(iv.arrivals) + np.asarray(iv.departures), iv.dt)
     h = np.where(measured, _safe_div(2.0 * np.asarray(iv.rho_h, dtype=float), flow), 0.0)
     tt = np.where(measured, _safe_div(iv.tt_sum, iv.departures), 0.0)
-    gain = p_prior * h / (h * h * p_prior + config.r)
-    posterior = prior + gain * (tt - h * prior)
-    variance = p_prior * (1.0 - h * gain)
-    return StepResult(prior, posterior, gain, variance, tt, measured)
+    return Plan(drift, config.q, ((h, tt, config.r),), tt, measured)
+
+
+def plan(config: FilterConfig, iv: Interval, rho: Number | None = None) -> Plan:
+    """The :class:`Plan` of the configured model."""
+    if config.model == "paper":
+        return paper_plan(config, iv, rho)
+    from estimation.improved import improved_plan
+
+    return improved_plan(config, iv, rho)
+
+
+def paper_step(config: FilterConfig, n_post: Number, p_post: Number, iv: Interval, rho: Number | None = None) -> StepResult:
+    """One prediction and update of the paper's filter."""
+    pl = paper_plan(config, iv, rho)
+    return StepResult(*apply_plan(pl, n_post, p_post), pl.travel_time, pl.measured)
 
 
 def step(config: FilterConfig, n_post: Number, p_post: Number, iv: Interval, rho: Number | None = None) -> StepResult:
     """One interval of the configured model."""
-    if config.model == "paper":
-        return paper_step(config, n_post, p_post, iv, rho)
-    from estimation.improved import improved_step
-
-    return improved_step(config, n_post, p_post, iv, rho)
+    pl = plan(config, iv, rho)
+    return StepResult(*apply_plan(pl, n_post, p_post), pl.travel_time, pl.measured)
