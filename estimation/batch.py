@@ -234,14 +234,15 @@ def _variable_instants(p_ext: np.ndarray, ext_sorted: np.ndarray, ext_start: np.
     time (``tie_end``), so that ties count in the interval. Each step of the loop over k is
     then two gathers for all rows.
     """
-    n_samples = p_ext.shape[0]
-    row_of, column = np.nonzero(p_ext)  # row-major: each row's probes in exit order
-    exit_time = ext_sorted[column]
-    m = len(column)
-    row_start = np.searchsorted(row_of, np.arange(n_samples), side="left")
-    row_end = np.searchsorted(row_of, np.arange(n_samples), side="right")
+    n_samples, width = p_ext.shape
+    flat = np.flatnonzero(p_ext)  # row-major: each row's probes in exit order
+    exit_time = ext_sorted[flat % width]
+    m = len(flat)
+    row_end = np.cumsum(p_ext.sum(axis=1))
+    row_start = row_end - p_ext.sum(axis=1)
     new_group = np.ones(m + 1, dtype=bool)  # a new (row, exit time) group starts here
-    new_group[1:m] = (exit_time[1:] != exit_time[:-1]) | (row_of[1:] != row_of[:-1])
+    new_group[1:m] = exit_time[1:] != exit_time[:-1]
+    new_group[row_start] = True
     group_start = np.flatnonzero(new_group)
     tie_end = group_start[np.cumsum(new_group[:m])]  # one past the end of each one's group
     first = row_start + ext_start.astype(np.int64)
