@@ -164,6 +164,7 @@ def test_comparison_runs_end_to_end_with_tiny_settings(tmp_path):
         assert r["episodes"] == "2"
     report = (out / "comparison.md").read_text()
     assert report.count("\n| ") >= len(rows) + 2 and "## Goals, measured" in report
+    assert "PPO trained on true counts and fed the estimated counts at LMP 0.3" in report
     for fig in ("comparison_delay_vs_lmp.png", "comparison_counts.png"):
         assert (out / "figures" / fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # a second run reuses the trained policies and gives the same table

@@ -245,6 +245,12 @@ def goals(cfg: CompareConfig, results: list[dict[str, Any]]) -> list[dict[str, A
         out.append({"goal": "PPO on estimated counts at LMP 0.3 within 10% of PPO on true counts",
                     "measured": f"{100 * gap:+.1f}% ({est03['mean_delay_s']:.1f} s vs {ppo_true['mean_delay_s']:.1f} s)",
                     "met": gap <= 0.10})
+    deployed03 = _row(results, "ppo-trained-true-lmp0.3")
+    if ppo_true and deployed03:  # the other recipe: train on true counts in simulation, deploy on the estimates
+        gap = deployed03["mean_delay_s"] / ppo_true["mean_delay_s"] - 1.0
+        out.append({"goal": "the same, for PPO trained on true counts and fed the estimated counts at LMP 0.3",
+                    "measured": f"{100 * gap:+.1f}% ({deployed03['mean_delay_s']:.1f} s vs "
+                                f"{ppo_true['mean_delay_s']:.1f} s)", "met": gap <= 0.10})
     mp_true = _row(results, "max-pressure-true")
     mp = [(lmp, _row(results, f"max-pressure-paper-lmp{lmp:g}")) for lmp in sorted(cfg.lmps, reverse=True)]
     mp = [(lmp, r) for lmp, r in mp if r]
