@@ -348,7 +348,7 @@ def test_make_controller_names():
 def test_importing_the_controllers_and_commands_starts_nothing():
     import sys
 
-    code = ("import sys, agents, agents.features, agents.sb3, train.ppo, train.evaluate, train.compare\n"
+    code = ("import sys, agents, agents.features, agents.sb3, train.ppo, train.evaluate, train.compare, train.trace\n"
             "print(sorted(m for m in ('libsumo', 'traci', 'torch', 'stable_baselines3') if m in sys.modules))")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
                           cwd=Path(__file__).resolve().parents[1])

@@ -192,13 +192,15 @@ BAD = [
     ("train/compare.py", ["--lmps", "0.3,1.5"], "--lmps"),
     ("train/compare.py", ["--episodes", "0"], "--episodes"),
     ("train/compare.py", ["--bogus"], "unrecognized"),
+    ("train/trace.py", ["--controller", "webster"], "controller"),
+    ("train/trace.py", ["--controller", "actuated", "--approach", "4", "--episode-seconds", "30"], "--approach"),
 ]
 
 
 @pytest.mark.parametrize("script,args,word", BAD, ids=[f"{s.split('/')[-1]}:{' '.join(a)}" for s, a, _ in BAD])
 def test_bad_arguments_exit_2_with_one_line_and_write_nothing(tmp_path, script, args, word):
     out = tmp_path / "out"
-    extra = ["--out", str(out)] if script != "train/evaluate.py" and "--resume" not in args else []
+    extra = ["--out", str(out)] if script not in ("train/evaluate.py", "train/trace.py") and "--resume" not in args else []
     proc = run_cli(script, *args, *extra, timeout=120)
     assert proc.returncode == 2, (proc.stdout, proc.stderr)
     assert proc.stdout == ""
@@ -216,3 +218,31 @@ def test_resume_refuses_other_options_and_out_refuses_an_existing_run(tmp_path):
     assert proc.returncode == 2 and "only --timesteps" in proc.stderr and proc.stdout == ""
     proc = run_cli("train/ppo.py", "--out", str(run))
     assert proc.returncode == 2 and "already there" in proc.stderr and proc.stdout == ""
+
+
+def test_trace_lists_every_estimation_instant_of_the_approach_next_to_the_truth():
+    proc = run_cli("train/trace.py", "--controller", "actuated", "--lmp", "0.9", "--approach", "2",
+                   "--episode-seconds", "600", "--seed", "3", "--json")
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout)
+    rows = result["rows"]
+    assert result["approach"] == 2 and len(rows) > 10
+    times = [r["time_s"] for r in rows]
+    assert all(b > a for a, b in zip(times, times[1:]))
+    assert all(r["interval_s"] == pytest.approx(b - a) for r, a, b in zip(rows[1:], times, times[1:]))
+    assert all(r["probe_departures"] >= 5 for r in rows)  # variable interval: n = 5 probe exits (ties add)
+    # the paper's state equation links the rows: prior_k = posterior_{k-1} + (A - Dp) / max(rho, rho_min)
+    previous = [5.0] + [r["posterior"] for r in rows[:-1]]  # N+(0) = 5
+    for r, before in zip(rows, previous):
+        assert r["prior"] == pytest.approx(before + (r["probe_arrivals"] - r["probe_departures"]) / 0.9)
+    truth = [r["true_count"] for r in rows if r["true_count"] is not None]
+    assert len(truth) >= len(rows) - 1 and all(t >= 0 and t == int(t) for t in truth) and max(truth) > 0
+
+
+def test_out_of_order_share_counts_overtaking_exits_and_not_ties():
+    from train.trace import out_of_order_share
+
+    assert out_of_order_share([]) is None
+    assert out_of_order_share([(10.0, 1.0), (12.0, 2.0), (14.0, 3.0)]) == 0.0
+    assert out_of_order_share([(10.0, 2.0), (12.0, 1.0), (14.0, 3.0), (16.0, 2.5)]) == 0.5
+    assert out_of_order_share([(10.0, 2.0), (10.0, 1.0)]) == 0.0  # same second: no order between them

@@ -262,21 +262,31 @@ def _greens(text: str | None) -> tuple[float, ...] | None:
     return values
 
 
+def controller_and_env_kwargs(args: argparse.Namespace, **controller_kwargs: Any) -> tuple[Any, dict[str, Any]]:
+    """The controller and the environment's arguments of a command line, checked.
+
+    :param args: parsed arguments with ``controller``, ``observation``, ``lmp`` and the scenario options.
+    :param controller_kwargs: passed to :func:`agents.make_controller`.
+    :raises UsageError: a bad scenario, network or controller.
+    """
+    env_kwargs = {"observation": args.observation, "lmp": args.lmp, **scenario_kwargs(args)}
+    check_env_kwargs(env_kwargs)
+    check_layout(env_kwargs)
+    from agents import make_controller
+
+    try:
+        return make_controller(args.controller, **controller_kwargs), env_kwargs
+    except ValueError as exc:
+        raise UsageError(f"--controller: {exc}") from None
+
+
 def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
-        env_kwargs = {"observation": args.observation, "lmp": args.lmp, **scenario_kwargs(args)}
-        check_env_kwargs(env_kwargs)
-        check_layout(env_kwargs)
         greens = _greens(args.greens)
         if greens is not None and args.controller != "fixed":
             raise UsageError("--greens: only for --controller fixed")
-        from agents import make_controller
-
-        try:
-            controller = make_controller(args.controller, **({"greens": greens} if greens else {}))
-        except ValueError as exc:
-            raise UsageError(f"--controller: {exc}") from None
+        controller, env_kwargs = controller_and_env_kwargs(args, **({"greens": greens} if greens else {}))
     except UsageError as exc:
         return fail(str(exc))
     from train.common import set_single_thread

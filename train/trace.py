@@ -1,0 +1,139 @@
+"""One episode's estimation instants on one approach: what the filter did, next to the truth.
+
+```
+python train/trace.py --controller max-pressure|fixed|longest-queue|actuated|ppo:PATH|dqn:PATH
+       [--observation estimated] [--lmp P] [--seed S] [--approach A] [--json]
+       [scenario options: --net-file --route-file --tls-id --begin-time --episode-seconds
+       --delta-time --sample-size --rho-source --model]
+```
+
+Runs one episode (reset seed S) with the controller and prints, for every estimation instant
+t_k of approach A's streaming estimator: the interval, the probe arrivals A and departures
+Dp in it, the prior and posterior counts, the gain, the variance, and the true count at the
+first decision at or after t_k (at most ``--delta-time`` later); and the share of the
+approach's probe exits that left out of queue order, which the ``improved`` model's FIFO
+measurement assumes never happens. It is the tool for asking
+why a controller on estimated counts did what it did, e.g. which update left an estimate
+far from the truth and how long it stayed there.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+if __package__ in (None, ""):  # run as `python train/trace.py`
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from train.common import OBSERVATION_CHOICES, OneLineParser, UsageError, add_scenario_options, fail, lmp_value
+
+COLUMNS = ("time_s", "interval_s", "probe_arrivals", "probe_departures", "prior", "posterior", "gain", "variance",
+           "true_count")
+
+
+def trace(controller: Any, env_kwargs: dict[str, Any], seed: int, approach: int) -> dict[str, Any]:
+    """One episode; the estimation instants of ``approach`` with the true count at each.
+
+    :param controller: a controller, or its command-line name.
+    :param env_kwargs: :class:`envs.config.EnvConfig` fields.
+    :param seed: the reset seed.
+    :param approach: the approach index.
+    :raises ValueError: ``approach`` is not an approach of the scenario.
+    """
+    import numpy as np
+
+    from agents import make_controller
+    from train.evaluate import make_env, run_episode
+
+    if isinstance(controller, str):
+        controller = make_controller(controller)
+    env = make_env(controller, env_kwargs)
+    try:
+        n = env.unwrapped.n_approaches
+        if not 0 <= approach < n:
+            raise ValueError(f"--approach: the scenario has approaches 0..{n - 1}, got {approach}")
+        env.unwrapped.record_events = True
+        episode = run_episode(env, controller, seed, trace=True)
+        records = env.unwrapped.estimators[approach].records
+        exits = [(e[2], e[4]) for e in env.unwrapped.probe_events if e[0] == "exited" and e[1] == approach]
+    finally:
+        env.close()
+    times = np.asarray(episode["time"])
+    true = np.asarray(episode["true_counts"])[:, approach]
+    rows = []
+    for rec in records:
+        i = int(np.searchsorted(times, rec.time, side="left"))
+        rows.append({"time_s": rec.time, "interval_s": rec.interval, "probe_arrivals": rec.probe_arrivals,
+                     "probe_departures": rec.probe_departures, "prior": rec.prior, "posterior": rec.posterior,
+                     "gain": rec.gain, "variance": rec.variance,
+                     "true_count": float(true[i]) if i < len(true) else None})
+    return {"approach": approach, "seed": seed, "mean_delay_s": episode["mean_delay_s"],
+            "probe_exits": len(exits), "out_of_order_exit_share": out_of_order_share(exits), "rows": rows}
+
+
+def out_of_order_share(exits: list[tuple[float, float]]) -> float | None:
+    """The share of probe exits that overtook: left while a probe that entered earlier was
+    still on the approach (queue order broken), i.e. entered before the latest entry among
+    the probes that left at an earlier time.
+
+    :param exits: ``(exit time, entry time)`` per probe, in exit order.
+    """
+    if not exits:
+        return None
+    latest_before, latest, last_t, overtaking = -float("inf"), -float("inf"), None, 0
+    for t, entry in exits:
+        if t != last_t:
+            latest_before, last_t = latest, t
+        overtaking += entry < latest_before
+        latest = max(latest, entry)
+    return overtaking / len(exits)
+
+
+def build_parser() -> OneLineParser:
+    parser = OneLineParser(prog="python train/trace.py", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--controller", required=True,
+                        help="fixed, max-pressure, longest-queue, actuated, ppo:PATH or dqn:PATH")
+    parser.add_argument("--observation", choices=OBSERVATION_CHOICES, default="estimated",
+                        help="counts the controller sees (default estimated)")
+    parser.add_argument("--lmp", type=lmp_value, default=0.3, help="probe share (default 0.3)")
+    parser.add_argument("--seed", type=int, default=10_000, help="the episode's reset seed (default 10000)")
+    parser.add_argument("--approach", type=int, default=0, help="approach index (default 0)")
+    parser.add_argument("--json", action="store_true", help="print the instants as JSON")
+    add_scenario_options(parser)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        from train.evaluate import controller_and_env_kwargs
+
+        controller, env_kwargs = controller_and_env_kwargs(args)
+    except UsageError as exc:
+        return fail(str(exc))
+    from train.common import set_single_thread
+
+    set_single_thread()
+    try:
+        result = trace(controller, env_kwargs, args.seed, args.approach)
+    except ValueError as exc:
+        return fail(str(exc))
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    print(f"{args.controller}, LMP {args.lmp:g}, seed {args.seed}, approach {args.approach}: "
+          f"{len(result['rows'])} estimation instants; episode mean delay {result['mean_delay_s']:.1f} s")
+    share = result["out_of_order_exit_share"]
+    print(f"{result['probe_exits']} probe exits, "
+          f"{'-' if share is None else f'{100 * share:.1f}%'} of them out of queue order (overtaking an earlier entry)")
+    print("  ".join(f"{c:>16s}" for c in COLUMNS))
+    for row in result["rows"]:
+        cells = [f"{row[c]:16.2f}" if isinstance(row[c], float) else f"{row[c]!s:>16s}" for c in COLUMNS]
+        print("  ".join(cells))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
