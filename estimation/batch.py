@@ -310,4 +310,93 @@ def _improved_aggregates(trips, probes, config, times, dt, t0, ent_sorted, ext_s
         hist_sq += c_j * c_j
         cycles += inside
     out.update(hist_arrivals=hist, hist_sq=hist_sq, hist_cycles=cycles)
+    if "queue" in config.features and config.cycle_s is not None and config.green_s is not None \
+            and trips.middle is not None:
+        out.update(_queue_aggregates(trips, config, times, t0, ext_sorted, p_ext, i_ext))
     return out
+
+
+def _queue_aggregates(trips, config, times, t0, ext_sorted, p_ext, i_ext) -> dict:
+    """The ``queue`` measurement's aggregates (see estimation/improved.py and :class:`Interval`).
+
+    Every probe's flags are fixed when it leaves (a free-flow time from the probes that left before
+    and with it, its green and slot); the instants gather running minima and maxima along the exit
+    order, and the previous greens' queued probes are found by one sorted search per cycle j.
+    """
+    from estimation.improved import QUEUE_DELAY_HEADWAYS, QUEUE_LATE_SLOTS, queue_share, queue_slot
+
+    n_samples, n_veh = p_ext.shape
+    cyc, g0, green, h = float(config.cycle_s), float(config.green_start_s), float(config.green_s), float(config.sat_headway_s)
+    order = np.argsort(trips.exit, kind="stable")
+    ent = trips.entry[order]
+    mid = trips.middle[order]
+    c_v = np.floor((ext_sorted - g0) / cyc)
+    off_v = ext_sorted - g0 - c_v * cyc
+    in_green = off_v < green
+    slot_v = queue_slot(off_v, h)
+    seen = p_ext & (ext_sorted >= t0)[None, :]
+    free_flow = np.minimum.accumulate(np.where(seen, 2.0 * (mid - ent)[None, :], np.inf), axis=1)
+    queued = seen & in_green[None, :] & ((ext_sorted - ent)[None, :] - free_flow > QUEUE_DELAY_HEADWAYS * h)
+    late = queued & (off_v >= green - (QUEUE_LATE_SLOTS + 1) * h)[None, :]
+    pad = np.full((n_samples, 1), -1.0)
+    slots_run = np.concatenate([np.zeros((n_samples, 1)), np.maximum.accumulate(
+        np.where(seen & in_green[None, :], slot_v[None, :] + 1.0, 0.0), axis=1)], axis=1)
+    n_slots = np.take_along_axis(slots_run, i_ext, axis=1)
+    last = np.concatenate([pad, np.maximum.accumulate(np.where(seen, np.arange(n_veh, dtype=float)[None, :], -1.0),
+                                                      axis=1)], axis=1)
+    last_k = np.take_along_axis(last, i_ext, axis=1).astype(np.int64)
+    has_last = last_k >= 0
+    li = np.maximum(last_k, 0)
+    c_t = np.floor((times - g0) / cyc)
+    off_t = times - g0 - c_t * cyc
+    now = has_last & np.take_along_axis(queued, li, axis=1) & (c_v[li] == c_t) & (off_t < green)
+    left = np.maximum(n_slots - 1.0 - queue_slot(off_t, h), 0.0)
+
+    # queued probes grouped by (sample, green), sorted by entry within a group
+    c_min = float(c_v.min()) if n_veh else 0.0
+    n_greens = int(c_v.max() - c_min) + 1 if n_veh else 1
+    # exact integer keys: (group, rank of the entry time among all entry times)
+    uniq = np.unique(trips.entry)
+    span = np.int64(uniq.shape[0] + 1)
+    rows, cols = np.nonzero(queued)
+    group = rows * n_greens + (c_v[cols] - c_min).astype(np.int64)
+    key = group * span + np.searchsorted(uniq, ent[cols], side="right")
+    sort = np.argsort(key, kind="stable")
+    key, group, q_ent, q_slot = key[sort], group[sort], ent[cols][sort], slot_v[cols][sort]
+    late_any = np.zeros(n_samples * n_greens, dtype=bool)
+    late_r, late_c = np.nonzero(late)
+    late_any[late_r * n_greens + (c_v[late_c] - c_min).astype(np.int64)] = True
+    sample = np.arange(n_samples)[:, None]
+
+    hist = np.zeros(times.shape)
+    hist_sq = np.zeros(times.shape)
+    cycles = np.zeros(times.shape)
+    greens = np.zeros(times.shape)
+    late_n = np.zeros(times.shape)
+    n_keys = key.shape[0]
+    for j in range(2, config.profile_cycles + 2):
+        u = times - j * cyc
+        inside = now & (u >= t0)
+        if not inside.any():
+            break
+        c_g = c_t + 1 - j
+        in_range = (c_g >= c_min) & (c_g < c_min + n_greens)
+        g_id = sample * n_greens + np.clip(c_g - c_min, 0, n_greens - 1).astype(np.int64)
+        q_key = g_id * span + np.searchsorted(uniq, u, side="right")
+        pos = np.searchsorted(key, q_key, side="right")
+        prev, nxt = np.clip(pos - 1, 0, max(n_keys - 1, 0)), np.clip(pos, 0, max(n_keys - 1, 0))
+        if n_keys:
+            has_prev = (pos >= 1) & (group[prev] == g_id)
+            has_next = (pos < n_keys) & (group[nxt] == g_id)
+            z = queue_share(u, q_ent[prev], q_slot[prev], has_prev, q_ent[nxt], q_slot[nxt], has_next, n_slots, h)
+        else:
+            has_prev = has_next = np.zeros(times.shape, dtype=bool)
+            z = np.zeros(times.shape)
+        use = inside & in_range & (has_prev | has_next)
+        hist += np.where(use, z, 0.0)
+        hist_sq += np.where(use, z * z, 0.0)
+        cycles += use
+        greens += inside
+        late_n += inside & in_range & late_any[g_id]
+    return {"queue_now": now.astype(float), "queue_left": left, "queue_hist": hist, "queue_sq": hist_sq,
+            "queue_cycles": cycles, "queue_greens": greens, "queue_late": late_n}

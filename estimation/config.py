@@ -9,9 +9,9 @@ from estimation.trips import InputError
 
 MODELS = ("paper", "improved")
 RHO_SOURCES = ("fixed", "entrance", "middle", "exit")
-FEATURES = ("unbounded_rho", "binomial_q", "travel_time", "cycle_flow", "tt_noise", "fifo", "dispersion", "clip")
+FEATURES = ("unbounded_rho", "binomial_q", "travel_time", "cycle_flow", "tt_noise", "fifo", "dispersion", "clip", "queue")
 # the improved model's parts that help on the simulated study (docs/reproduction.md has the ablation)
-DEFAULT_FEATURES = ("binomial_q", "fifo", "dispersion", "clip")
+DEFAULT_FEATURES = ("binomial_q", "fifo", "dispersion", "queue", "clip")
 
 
 @dataclass(frozen=True)
@@ -31,6 +31,10 @@ class FilterConfig:
     :param cycle_s: signal cycle length (s), known to a controller; used by ``improved``.
     :param features: the parts of the ``improved`` model that are on (see estimation/improved.py).
     :param profile_cycles: the improved model's arrival history, in signal cycles.
+    :param green_s: the part of each cycle in which the stop bar discharges (green plus yellow, s), known to a
+        controller; with ``green_start_s`` it enables the improved model's ``queue`` measurement.
+    :param green_start_s: the time of one green onset in the trips' clock (s); onsets repeat every ``cycle_s``.
+    :param sat_headway_s: the saturation headway of the stop bar (s): 2.0 s is the paper's 1800 veh/h/lane.
     """
 
     rho: float
@@ -46,6 +50,9 @@ class FilterConfig:
     cycle_s: float | None = None
     features: tuple[str, ...] = DEFAULT_FEATURES
     profile_cycles: int = 30
+    green_s: float | None = None
+    green_start_s: float = 0.0
+    sat_headway_s: float = 2.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.rho, (int, float)) or not 0.0 < float(self.rho) <= 1.0:
@@ -74,6 +81,18 @@ class FilterConfig:
             raise InputError(f"rho_source must be one of {', '.join(RHO_SOURCES)}, got {self.rho_source!r}")
         if self.cycle_s is not None and (not math.isfinite(self.cycle_s) or self.cycle_s <= 0):
             raise InputError(f"cycle_s must be a positive number of seconds, got {self.cycle_s!r}")
+
+        for name in ("green_start_s", "sat_headway_s"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise InputError(f"{name} must be a finite number, got {value!r}")
+        if self.sat_headway_s <= 0:
+            raise InputError(f"sat_headway_s must be > 0, got {self.sat_headway_s!r}")
+        if self.green_s is not None:
+            if isinstance(self.green_s, bool) or not isinstance(self.green_s, (int, float)) or not math.isfinite(self.green_s):
+                raise InputError(f"green_s must be a number of seconds, got {self.green_s!r}")
+            if not 0 < self.green_s <= self.period:
+                raise InputError(f"green_s must be in (0, cycle], got {self.green_s!r}")
 
         unknown = [f for f in self.features if f not in FEATURES]
         if unknown or isinstance(self.features, str):

@@ -25,6 +25,21 @@ historic rho and the signal's cycle length. Each part can be switched off throug
 - ``dispersion``: the fifo measurement learns how regular the arrivals are (platoons from
   an upstream signal are far from Poisson) from the spread of those per-cycle counts, and
   weighs the m probes seen against the profile accordingly (see :func:`fifo_measurement`).
+- ``queue``: a third measurement from the probes' places in the queue, for a controller that knows
+  its green times (``green_s``, ``green_start_s``) and its saturation headway h. A probe that was
+  queued at the green onset (it entered earlier than the onset by more than the free-flow time,
+  twice the fastest probe's time to the middle observer) leaves in discharge slot
+  ``i = round((x - g) / h) - 1`` of that green: i vehicles left before it. If the green discharges
+  at saturation to its end, the vehicles on the approach when a queued probe leaves at t_k are
+  the slots of this green still to come, ``n - 1 - i(t_k)`` (n, the slots of a green, is learned
+  as the largest slot a probe has used), plus Z, the vehicles that entered by t_k and leave in the
+  next green. Z is read off the same phase of the previous cycles j >= 2 (whose greens are over):
+  in the green after the one on at t_k - jC, the queued probes that entered just before and just
+  after t_k - jC bracket the count by their slots (vehicles cannot enter closer than h apart).
+  Its variance is the spread of those Z_j. It is used only where the previous greens look saturated
+  to their end: at least half as many of them as expected had a queued probe leave in their last
+  five slots. At 10 % LMP a probe's slot counts the nine non-probes ahead of it, where the probe
+  counts of the ``fifo`` measurement only estimate them.
 - ``clip``: the posterior is kept >= 0.
 """
 
@@ -73,6 +88,57 @@ def fifo_measurement(iv: Interval, rho: Number, dispersion: bool) -> tuple[Numbe
     return z, mse + r_mu + 1.0
 
 
+QUEUE_DELAY_HEADWAYS = 2.5  # a probe slower than free flow by 2.5 h left in the queue's saturated discharge
+QUEUE_MIN_FULL = 0.5  # the queue measurement needs at least half the late-slot evidence a saturated green gives
+QUEUE_LATE_SLOTS = 5  # a green is seen saturated to its end when a queued probe leaves in one of its last 5 slots
+
+
+def queue_slot(offset: Number, headway: float) -> Number:
+    """The discharge slot of a stop-bar crossing ``offset`` seconds after the green onset: how many
+    vehicles crossed before it if the queue discharged at saturation (the first slot, 0, is early)."""
+    return np.maximum(np.floor(np.asarray(offset, dtype=float) / headway + 0.5) - 1.0, 0.0)
+
+
+def queue_share(u: Number, e_prev: Number, s_prev: Number, has_prev: Number, e_next: Number, s_next: Number,
+                has_next: Number, slots: Number, headway: float) -> Number:
+    """Z: the vehicles of one green's queue that had entered by ``u``, from its queued probes.
+
+    ``e_prev``/``s_prev``: the entry time and slot of the last queued probe of that green that entered
+    by u; ``e_next``/``s_next``: the first that entered after u. Vehicles enter at least ``headway``
+    apart, so Z >= s_next - (e_next - u) / h and Z <= s_prev + 1 + (u - e_prev) / h; with both probes
+    Z is the middle of the bounds, with one only its bound (capped by the green's ``slots``).
+    """
+    back = np.asarray(s_next, dtype=float) - (np.asarray(e_next, dtype=float) - u) / headway
+    fwd = np.asarray(s_prev, dtype=float) + 1.0 + (u - np.asarray(e_prev, dtype=float)) / headway
+    lower = np.maximum(np.asarray(s_prev, dtype=float) + 1.0, back)
+    upper = np.minimum(np.asarray(s_next, dtype=float), fwd)
+    both = 0.5 * (lower + upper)
+    return np.where(np.asarray(has_prev, dtype=bool),
+                    np.where(np.asarray(has_next, dtype=bool), both, np.minimum(slots, fwd)),
+                    np.maximum(back, 0.0))
+
+
+def queue_measurement(iv: Interval, rho: Number) -> tuple[Number, Number, Number]:
+    """The queue-position count at t_k, its variance, and where it applies (see the module's ``queue``)."""
+    cycles = np.asarray(iv.queue_cycles, dtype=float)
+    mean = _safe_div(iv.queue_hist, cycles)
+    var = np.where(cycles > 1, _safe_div(np.asarray(iv.queue_sq) - cycles * mean * mean, cycles - 1.0), mean)
+    var = np.maximum(var, 0.0)
+    z = np.asarray(iv.queue_left, dtype=float) + mean
+    r = var * (1.0 + _safe_div(1.0, cycles)) + 1.0
+    # how many of the previous greens look saturated to their end, against what saturation would show
+    p_late = 1.0 - (1.0 - rho) ** QUEUE_LATE_SLOTS
+    expected = np.asarray(iv.queue_greens, dtype=float) * p_late
+    seen_full = _safe_div(iv.queue_late, expected)
+    # a green that was not saturated to its end leaves fewer vehicles than its slots: count that in the
+    # variance, forgiving one standard deviation of the late count's sampling noise
+    noise = np.sqrt(_safe_div(1.0 - p_late, expected))
+    full = np.minimum(seen_full + noise, 1.0)
+    r = r + (1.0 - full) * np.asarray(iv.queue_left, dtype=float) ** 2
+    ok = (np.asarray(iv.queue_now) > 0) & (cycles >= 1) & (seen_full >= QUEUE_MIN_FULL) & (expected > 0)
+    return z, r, ok
+
+
 def improved_step(config: FilterConfig, n_post: Number, p_post: Number, iv: Interval, rho: Number | None = None) -> StepResult:
     """One prediction and the updates of the improved filter (floats or arrays)."""
     feats = config.features
@@ -105,6 +171,12 @@ def improved_step(config: FilterConfig, n_post: Number, p_post: Number, iv: Inte
         n = n + g_f * (z - n)
         p = p * (1.0 - g_f)
         gain = gain + g_f  # the reported gain sums both updates' gains
+    if "queue" in feats:
+        z, r_q, ok = queue_measurement(iv, rho)
+        g_q = np.where(measured & ok, p / (p + r_q), 0.0)
+        n = n + g_q * (z - n)
+        p = p * (1.0 - g_q)
+        gain = gain + g_q
     if "clip" in feats:
         n = np.maximum(n, 0.0)
     return StepResult(prior, n, gain, p, tt, measured)

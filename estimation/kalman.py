@@ -48,6 +48,15 @@ class Interval:
         (e* the latest entry time among exited probes, C the cycle).
     :param hist_cycles: how many cycles j entered that sum.
     :param hist_sq: the sum of the squares of those per-cycle counts (their spread).
+    :param queue_now: 1 where the ``queue`` measurement applies at t_k (the last probe to leave was queued
+        and left in the green that is on at t_k), else 0.
+    :param queue_left: the discharge slots of that green still to come after t_k (its queue still to leave).
+    :param queue_hist: the sum over the previous cycles j of Z_j, the vehicles that had entered by t_k - jC
+        and left in the green after the one on at t_k - jC, read off the queued probes' discharge slots.
+    :param queue_sq: the sum of the squares of the Z_j.
+    :param queue_cycles: how many cycles gave a Z_j.
+    :param queue_greens: how many previous greens were looked at.
+    :param queue_late: how many of those greens had a queued probe leave in their last five slots.
 
     The fields after ``on_approach`` are used by the improved model only.
     """
@@ -64,6 +73,13 @@ class Interval:
     hist_arrivals: Number = 0.0
     hist_cycles: Number = 0.0
     hist_sq: Number = 0.0
+    queue_now: Number = 0.0
+    queue_left: Number = 0.0
+    queue_hist: Number = 0.0
+    queue_sq: Number = 0.0
+    queue_cycles: Number = 0.0
+    queue_greens: Number = 0.0
+    queue_late: Number = 0.0
 
 
 @dataclass

@@ -11,7 +11,7 @@ first interval is [t_0, t_1]: events at ``start_time`` itself count.
 from __future__ import annotations
 
 import math
-from bisect import bisect_right
+from bisect import bisect_right, insort
 from collections import deque
 from dataclasses import dataclass
 
@@ -69,6 +69,14 @@ class StreamingEstimator:
         self._tt_sq_at_boundary = 0.0
         self._max_exited_entry = -math.inf
         self._k = 0
+        # the queue measurement: queued probes of the last greens, by green, as sorted (entry, slot)
+        self._queue = (self._improved and "queue" in config.features and config.cycle_s is not None
+                       and config.green_s is not None)
+        self._q_free = math.inf  # free-flow time: twice the fastest probe time to the middle observer
+        self._q_slots = 0.0  # slots of a green: the largest slot a probe used, plus one
+        self._q_last: tuple[float, bool] | None = None  # the last probe to leave: its green, queued or not
+        self._q_greens: dict[float, list[tuple[float, float]]] = {}
+        self._q_late: set[float] = set()
 
     # -- events ---------------------------------------------------------------------------
     def _check_time(self, t: float) -> None:
@@ -90,10 +98,14 @@ class StreamingEstimator:
         if self._improved:
             self._entries.append(t)
 
-    def probe_exited(self, t: float, entry_time: float) -> None:
-        """A probe crossed the stop bar at time ``t``, having entered at ``entry_time``."""
+    def probe_exited(self, t: float, entry_time: float, middle_time: float | None = None) -> None:
+        """A probe crossed the stop bar at time ``t``, having entered at ``entry_time``; ``middle_time``, when
+        the approach reports it, is when it passed the middle observer (the improved ``queue`` measurement
+        needs it to tell queued probes)."""
         t = float(t)
         self._check_time(t)
+        if self._queue:
+            self._queue_exit(t, float(entry_time), middle_time)
         self._departures += 1
         self.probes_on_approach -= 1
         self._tt_total += t - float(entry_time)
@@ -104,6 +116,59 @@ class StreamingEstimator:
             self._window.append(t)
         if self.config.variable and self._pending is None and self._departures >= self.config.sample_size:
             self._pending = t
+
+    def _queue_exit(self, t: float, entry: float, middle: float | None) -> None:
+        from estimation.improved import QUEUE_DELAY_HEADWAYS, QUEUE_LATE_SLOTS, queue_slot
+
+        cfg = self.config
+        cyc, h = float(cfg.cycle_s), float(cfg.sat_headway_s)
+        if middle is not None:
+            self._q_free = min(self._q_free, 2.0 * (float(middle) - entry))
+        c = math.floor((t - cfg.green_start_s) / cyc)
+        off = t - cfg.green_start_s - c * cyc
+        in_green = off < cfg.green_s
+        queued = in_green and (t - entry) - self._q_free > QUEUE_DELAY_HEADWAYS * h
+        slot = float(queue_slot(off, h))
+        if in_green:
+            self._q_slots = max(self._q_slots, slot + 1.0)
+        if queued:
+            insort(self._q_greens.setdefault(c, []), (entry, slot))
+            if off >= cfg.green_s - (QUEUE_LATE_SLOTS + 1) * h:
+                self._q_late.add(c)
+        self._q_last = (c, queued)
+
+    def _queue_fields(self, iv: Interval, t_k: float) -> None:
+        from estimation.improved import queue_share, queue_slot
+
+        cfg = self.config
+        cyc, h = float(cfg.cycle_s), float(cfg.sat_headway_s)
+        c_t = math.floor((t_k - cfg.green_start_s) / cyc)
+        off_t = t_k - cfg.green_start_s - c_t * cyc
+        now = self._q_last is not None and self._q_last[1] and self._q_last[0] == c_t and off_t < cfg.green_s
+        iv.queue_now = 1.0 if now else 0.0
+        iv.queue_left = max(self._q_slots - 1.0 - float(queue_slot(off_t, h)), 0.0)
+        hist, hist_sq, cycles, greens, late = 0.0, 0.0, 0.0, 0.0, 0.0
+        for j in range(2, cfg.profile_cycles + 2):
+            u = t_k - j * cyc
+            if not (now and u >= self.start_time):
+                break
+            green = self._q_greens.get(c_t + 1 - j, [])
+            pos = bisect_right(green, (u, math.inf))
+            has_prev, has_next = pos >= 1, pos < len(green)
+            if has_prev or has_next:
+                e_p, s_p = green[pos - 1] if has_prev else (0.0, 0.0)
+                e_n, s_n = green[pos] if has_next else (0.0, 0.0)
+                z = float(queue_share(u, e_p, s_p, has_prev, e_n, s_n, has_next, self._q_slots, h))
+                hist += z
+                hist_sq += z * z
+                cycles += 1.0
+            greens += 1.0
+            late += 1.0 if (c_t + 1 - j) in self._q_late else 0.0
+        iv.queue_hist, iv.queue_sq, iv.queue_cycles, iv.queue_greens, iv.queue_late = hist, hist_sq, cycles, greens, late
+        # greens before c_t - K are never looked at again
+        for c in [c for c in self._q_greens if c < c_t - cfg.profile_cycles - 1]:
+            del self._q_greens[c]
+        self._q_late = {c for c in self._q_late if c >= c_t - cfg.profile_cycles - 1}
 
     def loop_passed(self, t: float, vehicles: int, probes: int) -> None:
         """Fusion mode: ``vehicles`` vehicles, ``probes`` of them probes, passed the loop at ``t``."""
@@ -185,6 +250,8 @@ class StreamingEstimator:
             if seen:
                 del self._entries[: bisect_right(self._entries, e_star - cfg.profile_cycles * cfg.period)]
             self._tt_sq_at_boundary = self._tt_sq_total
+        if self._queue:
+            self._queue_fields(iv, t_k)
         res = step(cfg, self.n_post, self.p_post, iv)
         self.n_post = float(res.posterior)
         self.p_post = float(res.variance)

@@ -80,8 +80,11 @@ class Context:
 
 def run(ctx: Context, scenario: Scenario, probes: np.ndarray, rho: np.ndarray, model: str = "paper",
         **options) -> BatchResult:
-    """Both models on one scenario; scored after the warm-up, cycle known to ``improved``."""
-    cfg = FilterConfig(rho=0.5, model=model, cycle_s=scenario.timing.cycle_s, **options)
+    """Both models on one scenario; scored after the warm-up; the signal plan (cycle, green and yellow
+    times, the green onset) is known to ``improved``, as to the controller."""
+    timing = scenario.timing
+    options = {"green_s": timing.green_s + timing.yellow_s, "green_start_s": timing.green_start_s, **options}
+    cfg = FilterConfig(rho=0.5, model=model, cycle_s=timing.cycle_s, **options)
     return run_batch(ctx.trips(scenario), probes, cfg, rho=rho, score_from=0.0)
 
 

@@ -77,7 +77,7 @@ def feed_streaming(trips: Trips, probe: np.ndarray, cfg: FilterConfig, t0: float
             if kind == "in":
                 est.probe_entered(t)
             elif kind == "out":
-                est.probe_exited(t, trips.entry[i])
+                est.probe_exited(t, trips.entry[i], None if trips.middle is None else trips.middle[i])
             else:
                 est.loop_passed(t, 1, int(probe[i]))
         est.advance(t)
@@ -90,7 +90,8 @@ def feed_streaming(trips: Trips, probe: np.ndarray, cfg: FilterConfig, t0: float
 @pytest.mark.parametrize("rho_source", ["fixed", "entrance", "middle", "exit"])
 def test_streaming_and_batch_give_identical_estimates(approach, interval, rho_source, model):
     probe = draw_probes(len(approach), 0.3, 1, np.random.default_rng(7))[0]
-    cfg = FilterConfig(rho=0.3, sample_size=5, interval=interval, rho_source=rho_source, model=model, cycle_s=120.0)
+    cfg = FilterConfig(rho=0.3, sample_size=5, interval=interval, rho_source=rho_source, model=model, cycle_s=120.0,
+                       green_s=57.0)
     t0, t_end = float(approach.entry.min()), float(approach.exit.max())
     batch = run_batch(approach, probe, cfg)
     stream = feed_streaming(approach, probe, cfg, t0, t_end)
@@ -100,6 +101,47 @@ def test_streaming_and_batch_give_identical_estimates(approach, interval, rho_so
         ours = np.array([getattr(r, name) for r in stream.records])
         np.testing.assert_allclose(ours, getattr(batch, name)[0, :k], rtol=0, atol=1e-9, err_msg=name)
     assert [r.updated for r in stream.records] == batch.updated[0, :k].tolist()
+
+
+@pytest.mark.parametrize("lmp", [0.1, 0.3, 0.9])
+@pytest.mark.parametrize("interval", ["variable", 15.0])
+def test_the_queue_measurement_is_the_same_streaming_and_batch_and_is_used(approach, lmp, interval):
+    probe = draw_probes(len(approach), lmp, 1, np.random.default_rng(11))[0]
+    cfg = FilterConfig(rho=lmp, sample_size=5, interval=interval, model="improved", cycle_s=120.0, green_s=57.0)
+    assert "queue" in cfg.features
+    t0, t_end = float(approach.entry.min()), float(approach.exit.max())
+    batch = run_batch(approach, probe, cfg)
+    stream = feed_streaming(approach, probe, cfg, t0, t_end)
+    k = int(batch.estimates[0])
+    assert k == len(stream.records) and k > 5
+    for name in ("posterior", "gain", "variance"):
+        ours = np.array([getattr(r, name) for r in stream.records])
+        np.testing.assert_allclose(ours, getattr(batch, name)[0, :k], rtol=0, atol=1e-9, err_msg=name)
+    without = run_batch(approach, probe, FilterConfig(rho=lmp, sample_size=5, interval=interval, model="improved",
+                                                      cycle_s=120.0, green_s=57.0,
+                                                      features=tuple(f for f in cfg.features if f != "queue")))
+    assert np.abs(without.posterior[0, :k] - batch.posterior[0, :k]).max() > 0.1  # the measurement is used
+    # without middle times (no free-flow time) or without the green times it is off
+    bare = Trips(vehicle_id=approach.vehicle_id, entry=approach.entry, exit=approach.exit)
+    np.testing.assert_array_equal(run_batch(bare, probe, cfg).posterior, without.posterior)
+    no_green = run_batch(approach, probe, FilterConfig(rho=lmp, sample_size=5, interval=interval, model="improved",
+                                                       cycle_s=120.0))
+    np.testing.assert_array_equal(no_green.posterior, without.posterior)
+
+
+def test_queue_share_counts_a_saturated_platoon_from_probe_slots():
+    from estimation.improved import queue_share, queue_slot
+
+    # vehicle v of a platoon enters at 10 + 2 v and leaves in slot v of the green (slot 0 at 1 s after the
+    # onset, slot v at 2 v + 1 s); the probes are vehicles 3 (entry 16) and 9 (entry 28)
+    assert queue_slot(np.array([1.0, 3.0, 7.0, 19.0]), 2.0).tolist() == [0.0, 1.0, 3.0, 9.0]
+    for u in (9.0, 15.0, 17.0, 21.0, 27.0, 29.0, 33.0):
+        truth = 0 if u < 10 else math.floor((u - 10) / 2) + 1  # vehicles entered by u
+        has_prev, has_next = u >= 16.0, u < 28.0
+        e_p, s_p = (28.0, 9.0) if u >= 28.0 else (16.0, 3.0)
+        e_n, s_n = (16.0, 3.0) if u < 16.0 else (28.0, 9.0)
+        z = float(queue_share(u, e_p, s_p, has_prev, e_n, s_n, has_next, 29.0, 2.0))
+        assert abs(z - truth) <= 0.5, (u, z, truth)
 
 
 def test_streaming_estimate_between_updates_is_the_propagated_prior():
@@ -201,7 +243,7 @@ def test_random_event_streams_give_finite_outputs_and_p_never_increases(events, 
     probe = np.array([e[2] for e in events])
     trips = Trips(vehicle_id=np.arange(len(events)).astype(str), entry=entry, exit=exit_, middle=middle)
     cfg = FilterConfig(rho=rho, sample_size=n, interval=interval, rho_source=rho_source, model=model,
-                       cycle_s=120.0 if model == "improved" else None)
+                       cycle_s=120.0 if model == "improved" else None, green_s=60.0 if model == "improved" else None)
     res = run_batch(trips, probe, cfg)
     k = int(res.estimates[0])
     for name in ("prior", "posterior", "gain", "variance", "travel_time", "truth"):
