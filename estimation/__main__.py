@@ -48,6 +48,10 @@ def build_parser() -> argparse.ArgumentParser:
     est.add_argument("--interval", type=_interval, default="variable", help="'variable' or a fixed length in seconds")
     est.add_argument("--rho-source", choices=RHO_SOURCES, default="fixed", help="fixed rho or a loop detector (Eq. 16)")
     est.add_argument("--cycle", type=float, default=None, help="signal cycle length (s), used by --model improved")
+    est.add_argument("--green", type=float, default=None,
+                     help="seconds of each cycle in which the stop bar discharges (green plus yellow); with --cycle "
+                          "it enables the improved model's queue measurement (needs middle_time)")
+    est.add_argument("--green-start", type=float, default=0.0, help="time of one green onset (s, default 0)")
     est.add_argument("--lmp", type=float, help="draw probe samples at this LMP, ignoring is_probe")
     est.add_argument("--samples", type=int, default=1, help="number of probe samples with --lmp (default 1)")
     est.add_argument("--seed", type=int, default=0, help="seed of the probe draws (default 0)")
@@ -87,7 +91,8 @@ def run(args: argparse.Namespace) -> dict:
     if args.rho_source == "middle" and trips.middle is None:
         raise InputError(f"{args.trips}:1: missing column 'middle_time' (needed by --rho-source middle)")
     config = FilterConfig(rho=rho, model=args.model, sample_size=n, interval=args.interval,
-                          rho_source=args.rho_source, cycle_s=args.cycle)
+                          rho_source=args.rho_source, cycle_s=args.cycle, green_s=args.green,
+                          green_start_s=args.green_start)
     result = run_batch(trips, probes, config)
     summary = result.summary()
     if summary["samples_with_estimates"] == 0:

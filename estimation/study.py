@@ -257,6 +257,8 @@ def ablation_variants() -> list[tuple[str, str, dict]]:
         ("paper + binomial_q", "improved", {"features": ("travel_time", "binomial_q")}),
         ("paper + binomial_q, cycle_flow, tt_noise", "improved", {"features": ("travel_time", "binomial_q", "cycle_flow", "tt_noise")}),
         ("fifo measurement with Q = 0", "improved", {"features": ("fifo", "clip")}),
+        ("improved, saturation headway 1.9 s", "improved", {"sat_headway_s": 1.9}),
+        ("improved, saturation headway 2.1 s", "improved", {"sat_headway_s": 2.1}),
     ]
     return variants
 
