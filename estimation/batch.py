@@ -366,37 +366,36 @@ def _queue_aggregates(trips, config, times, t0, ext_sorted, p_ext, i_ext) -> dic
     late_any = np.zeros(n_samples * n_greens, dtype=bool)
     late_r, late_c = np.nonzero(late)
     late_any[late_r * n_greens + (c_v[late_c] - c_min).astype(np.int64)] = True
-    sample = np.arange(n_samples)[:, None]
 
-    hist = np.zeros(times.shape)
-    hist_sq = np.zeros(times.shape)
-    cycles = np.zeros(times.shape)
-    greens = np.zeros(times.shape)
-    late_n = np.zeros(times.shape)
+    # the history sums only where the measurement applies: a shrinking flat subset of the instants
+    sel = np.flatnonzero(now.ravel())
+    t_sel, c_sel = times.ravel()[sel], c_t.ravel()[sel]
+    smp_sel, slots_sel = sel // times.shape[1], n_slots.ravel()[sel]
+    acc = np.zeros((5, sel.shape[0]))  # hist, hist_sq, cycles, greens, late
     n_keys = key.shape[0]
     for j in range(2, config.profile_cycles + 2):
-        u = times - j * cyc
-        inside = now & (u >= t0)
-        if not inside.any():
+        live = np.flatnonzero(t_sel - j * cyc >= t0)
+        if not live.size:
             break
-        c_g = c_t + 1 - j
+        u = t_sel[live] - j * cyc
+        c_g = c_sel[live] + 1 - j
         in_range = (c_g >= c_min) & (c_g < c_min + n_greens)
-        g_id = sample * n_greens + np.clip(c_g - c_min, 0, n_greens - 1).astype(np.int64)
-        q_key = g_id * span + np.searchsorted(uniq, u, side="right")
-        pos = np.searchsorted(key, q_key, side="right")
-        prev, nxt = np.clip(pos - 1, 0, max(n_keys - 1, 0)), np.clip(pos, 0, max(n_keys - 1, 0))
-        if n_keys:
-            has_prev = (pos >= 1) & (group[prev] == g_id)
-            has_next = (pos < n_keys) & (group[nxt] == g_id)
-            z = queue_share(u, q_ent[prev], q_slot[prev], has_prev, q_ent[nxt], q_slot[nxt], has_next, n_slots, h)
-        else:
-            has_prev = has_next = np.zeros(times.shape, dtype=bool)
-            z = np.zeros(times.shape)
-        use = inside & in_range & (has_prev | has_next)
-        hist += np.where(use, z, 0.0)
-        hist_sq += np.where(use, z * z, 0.0)
-        cycles += use
-        greens += inside
-        late_n += inside & in_range & late_any[g_id]
+        g_id = smp_sel[live] * n_greens + np.clip(c_g - c_min, 0, n_greens - 1).astype(np.int64)
+        acc[3, live] += 1.0
+        acc[4, live] += in_range & late_any[g_id]
+        if not n_keys:
+            continue
+        pos = np.searchsorted(key, g_id * span + np.searchsorted(uniq, u, side="right"), side="right")
+        prev, nxt = np.clip(pos - 1, 0, n_keys - 1), np.clip(pos, 0, n_keys - 1)
+        has_prev = (pos >= 1) & (group[prev] == g_id)
+        has_next = (pos < n_keys) & (group[nxt] == g_id)
+        z = queue_share(u, q_ent[prev], q_slot[prev], has_prev, q_ent[nxt], q_slot[nxt], has_next, slots_sel[live], h)
+        use = in_range & (has_prev | has_next)
+        acc[0, live] += np.where(use, z, 0.0)
+        acc[1, live] += np.where(use, z * z, 0.0)
+        acc[2, live] += use
+    hist, hist_sq, cycles, greens, late_n = (np.zeros(times.shape) for _ in range(5))
+    for out, row in zip((hist, hist_sq, cycles, greens, late_n), acc):
+        out.ravel()[sel] = row
     return {"queue_now": now.astype(float), "queue_left": left, "queue_hist": hist, "queue_sq": hist_sq,
             "queue_cycles": cycles, "queue_greens": greens, "queue_late": late_n}
