@@ -323,7 +323,8 @@ def _queue_aggregates(trips, config, times, t0, ext_sorted, p_ext, i_ext) -> dic
     and with it, its green and slot); the instants gather running minima and maxima along the exit
     order, and the previous greens' queued probes are found by one sorted search per cycle j.
     """
-    from estimation.improved import QUEUE_DELAY_HEADWAYS, QUEUE_LATE_SLOTS, queue_share, queue_slot
+    from estimation.improved import (QUEUE_DELAY_HEADWAYS, QUEUE_LATE_SLOTS, QUEUE_PAIR_FROM_HEADWAYS,
+                                     QUEUE_PAIR_HEADWAYS, queue_share, queue_slot)
 
     n_samples, n_veh = p_ext.shape
     cyc, g0, green, h = float(config.cycle_s), float(config.green_start_s), float(config.green_s), float(config.sat_headway_s)
@@ -333,24 +334,38 @@ def _queue_aggregates(trips, config, times, t0, ext_sorted, p_ext, i_ext) -> dic
     c_v = np.floor((ext_sorted - g0) / cyc)
     off_v = ext_sorted - g0 - c_v * cyc
     in_green = off_v < green
-    slot_v = queue_slot(off_v, h)
     seen = p_ext & (ext_sorted >= t0)[None, :]
     free_flow = np.minimum.accumulate(np.where(seen, 2.0 * (mid - ent)[None, :], np.inf), axis=1)
     queued = seen & in_green[None, :] & ((ext_sorted - ent)[None, :] - free_flow > QUEUE_DELAY_HEADWAYS * h)
-    late = queued & (off_v >= green - (QUEUE_LATE_SLOTS + 1) * h)[None, :]
     pad = np.full((n_samples, 1), -1.0)
-    slots_run = np.concatenate([np.zeros((n_samples, 1)), np.maximum.accumulate(
-        np.where(seen & in_green[None, :], slot_v[None, :] + 1.0, 0.0), axis=1)], axis=1)
-    n_slots = np.take_along_axis(slots_run, i_ext, axis=1)
     last = np.concatenate([pad, np.maximum.accumulate(np.where(seen, np.arange(n_veh, dtype=float)[None, :], -1.0),
                                                       axis=1)], axis=1)
+    # the headway: the prior h, or learned from consecutive queued probes leaving in one green
+    h_num = np.zeros((n_samples, n_veh + 1))
+    h_den = np.zeros((n_samples, n_veh + 1))
+    if "learn_headway" in config.features:
+        prev = last[:, :n_veh].astype(np.int64)
+        pv = np.maximum(prev, 0)
+        dx = ext_sorted[None, :] - ext_sorted[pv]
+        pair = queued & (prev >= 0) & np.take_along_axis(queued, pv, axis=1) & (c_v[pv] == c_v[None, :]) \
+            & (off_v[pv] >= QUEUE_PAIR_FROM_HEADWAYS * h) & (dx > 0) & (dx <= QUEUE_PAIR_HEADWAYS * h)
+        np.cumsum(np.where(pair, dx, 0.0), axis=1, out=h_num[:, 1:])
+        np.cumsum(np.where(pair, np.floor(dx / h + 0.5), 0.0), axis=1, out=h_den[:, 1:])
+    h_run = np.where(h_den > 0, h_num / np.where(h_den > 0, h_den, 1.0), h)
+    h_v = h_run[:, 1:]
+    slot_v = queue_slot(off_v[None, :], h_v)
+    late = queued & (off_v[None, :] >= green - (QUEUE_LATE_SLOTS + 1) * h_v)
+    slots_run = np.concatenate([np.zeros((n_samples, 1)), np.maximum.accumulate(
+        np.where(seen & in_green[None, :], slot_v + 1.0, 0.0), axis=1)], axis=1)
+    n_slots = np.take_along_axis(slots_run, i_ext, axis=1)
+    h_k = np.take_along_axis(h_run, i_ext, axis=1)
     last_k = np.take_along_axis(last, i_ext, axis=1).astype(np.int64)
     has_last = last_k >= 0
     li = np.maximum(last_k, 0)
     c_t = np.floor((times - g0) / cyc)
     off_t = times - g0 - c_t * cyc
     now = has_last & np.take_along_axis(queued, li, axis=1) & (c_v[li] == c_t) & (off_t < green)
-    left = np.maximum(n_slots - 1.0 - queue_slot(off_t, h), 0.0)
+    left = np.maximum(n_slots - 1.0 - queue_slot(off_t, h_k), 0.0)
 
     # queued probes grouped by (sample, green), sorted by entry within a group
     c_min = float(c_v.min()) if n_veh else 0.0
@@ -362,14 +377,14 @@ def _queue_aggregates(trips, config, times, t0, ext_sorted, p_ext, i_ext) -> dic
     group = rows * n_greens + (c_v[cols] - c_min).astype(np.int64)
     key = group * span + np.searchsorted(uniq, ent[cols], side="right")
     sort = np.argsort(key, kind="stable")
-    key, group, q_ent, q_slot = key[sort], group[sort], ent[cols][sort], slot_v[cols][sort]
+    key, group, q_ent, q_slot = key[sort], group[sort], ent[cols][sort], slot_v[rows, cols][sort]
     late_any = np.zeros(n_samples * n_greens, dtype=bool)
     late_r, late_c = np.nonzero(late)
     late_any[late_r * n_greens + (c_v[late_c] - c_min).astype(np.int64)] = True
 
     # the history sums only where the measurement applies: a shrinking flat subset of the instants
     sel = np.flatnonzero(now.ravel())
-    t_sel, c_sel = times.ravel()[sel], c_t.ravel()[sel]
+    t_sel, c_sel, h_sel = times.ravel()[sel], c_t.ravel()[sel], h_k.ravel()[sel]
     smp_sel, slots_sel = sel // times.shape[1], n_slots.ravel()[sel]
     acc = np.zeros((5, sel.shape[0]))  # hist, hist_sq, cycles, greens, late
     n_keys = key.shape[0]
@@ -389,7 +404,7 @@ def _queue_aggregates(trips, config, times, t0, ext_sorted, p_ext, i_ext) -> dic
         prev, nxt = np.clip(pos - 1, 0, n_keys - 1), np.clip(pos, 0, n_keys - 1)
         has_prev = (pos >= 1) & (group[prev] == g_id)
         has_next = (pos < n_keys) & (group[nxt] == g_id)
-        z = queue_share(u, q_ent[prev], q_slot[prev], has_prev, q_ent[nxt], q_slot[nxt], has_next, slots_sel[live], h)
+        z = queue_share(u, q_ent[prev], q_slot[prev], has_prev, q_ent[nxt], q_slot[nxt], has_next, slots_sel[live], h_sel[live])
         use = in_range & (has_prev | has_next)
         acc[0, live] += np.where(use, z, 0.0)
         acc[1, live] += np.where(use, z * z, 0.0)

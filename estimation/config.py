@@ -9,9 +9,9 @@ from estimation.trips import InputError
 
 MODELS = ("paper", "improved")
 RHO_SOURCES = ("fixed", "entrance", "middle", "exit")
-FEATURES = ("unbounded_rho", "binomial_q", "travel_time", "cycle_flow", "tt_noise", "fifo", "dispersion", "clip", "queue")
+FEATURES = ("unbounded_rho", "binomial_q", "travel_time", "cycle_flow", "tt_noise", "fifo", "dispersion", "clip", "queue", "learn_headway")
 # the improved model's parts that help on the simulated study (docs/reproduction.md has the ablation)
-DEFAULT_FEATURES = ("binomial_q", "fifo", "dispersion", "queue", "clip")
+DEFAULT_FEATURES = ("binomial_q", "fifo", "dispersion", "queue", "learn_headway", "clip")
 
 
 @dataclass(frozen=True)
@@ -34,7 +34,8 @@ class FilterConfig:
     :param green_s: the part of each cycle in which the stop bar discharges (green plus yellow, s), known to a
         controller; with ``green_start_s`` it enables the improved model's ``queue`` measurement.
     :param green_start_s: the time of one green onset in the trips' clock (s); onsets repeat every ``cycle_s``.
-    :param sat_headway_s: the saturation headway of the stop bar (s): 2.0 s is the paper's 1800 veh/h/lane.
+    :param sat_headway_s: the saturation headway of the stop bar (s): 2.0 s is the paper's 1800 veh/h/lane; with
+        ``learn_headway`` only the prior the probes refine.
     """
 
     rho: float

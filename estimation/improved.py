@@ -40,6 +40,10 @@ historic rho and the signal's cycle length. Each part can be switched off throug
   to their end: at least half as many of them as expected had a queued probe leave in their last
   five slots. At 10 % LMP a probe's slot counts the nine non-probes ahead of it, where the probe
   counts of the ``fifo`` measurement only estimate them.
+- ``learn_headway``: the ``queue`` measurement's headway is learned instead of taken as given:
+  two consecutive probes that both left queued in one green, dx apart with dx <= 4.5 h, had
+  round(dx / h) - 1 vehicles between them (h the configured prior), so the headway is the sum of
+  their dx over the sum of round(dx / h), over the pairs seen so far (the prior before any).
 - ``clip``: the posterior is kept >= 0.
 """
 
@@ -90,6 +94,8 @@ def fifo_measurement(iv: Interval, rho: Number, dispersion: bool) -> tuple[Numbe
 
 QUEUE_DELAY_HEADWAYS = 2.5  # a probe slower than free flow by 2.5 h left in the queue's saturated discharge
 QUEUE_MIN_FULL = 0.5  # the queue measurement needs at least half the late-slot evidence a saturated green gives
+QUEUE_PAIR_HEADWAYS = 4.5  # learn_headway: probe pairs at most 4 vehicles apart (round(dx / h) counts them)
+QUEUE_PAIR_FROM_HEADWAYS = 2.0  # ... whose first probe left 2 h or more after the onset (not in the start-up)
 QUEUE_LATE_SLOTS = 5  # a green is seen saturated to its end when a queued probe leaves in one of its last 5 slots
 
 

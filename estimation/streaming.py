@@ -77,6 +77,9 @@ class StreamingEstimator:
         self._q_last: tuple[float, bool] | None = None  # the last probe to leave: its green, queued or not
         self._q_greens: dict[float, list[tuple[float, float]]] = {}
         self._q_late: set[float] = set()
+        self._q_prev: tuple[float, float, float, bool] | None = None  # last probe to leave: exit, green, offset, queued
+        self._q_num = 0.0  # learn_headway: summed exit gaps of queued pairs, and the vehicles they span
+        self._q_den = 0.0
 
     # -- events ---------------------------------------------------------------------------
     def _check_time(self, t: float) -> None:
@@ -117,17 +120,29 @@ class StreamingEstimator:
         if self.config.variable and self._pending is None and self._departures >= self.config.sample_size:
             self._pending = t
 
+    def _headway(self) -> float:
+        return self._q_num / self._q_den if self._q_den > 0 else float(self.config.sat_headway_s)
+
     def _queue_exit(self, t: float, entry: float, middle: float | None) -> None:
-        from estimation.improved import QUEUE_DELAY_HEADWAYS, QUEUE_LATE_SLOTS, queue_slot
+        from estimation.improved import (QUEUE_DELAY_HEADWAYS, QUEUE_LATE_SLOTS, QUEUE_PAIR_FROM_HEADWAYS,
+                                         QUEUE_PAIR_HEADWAYS, queue_slot)
 
         cfg = self.config
-        cyc, h = float(cfg.cycle_s), float(cfg.sat_headway_s)
+        cyc, h0 = float(cfg.cycle_s), float(cfg.sat_headway_s)
         if middle is not None:
             self._q_free = min(self._q_free, 2.0 * (float(middle) - entry))
         c = math.floor((t - cfg.green_start_s) / cyc)
         off = t - cfg.green_start_s - c * cyc
         in_green = off < cfg.green_s
-        queued = in_green and (t - entry) - self._q_free > QUEUE_DELAY_HEADWAYS * h
+        queued = in_green and (t - entry) - self._q_free > QUEUE_DELAY_HEADWAYS * h0
+        if "learn_headway" in cfg.features and queued and self._q_prev is not None:
+            x_p, c_p, off_p, queued_p = self._q_prev
+            dx = t - x_p
+            if queued_p and c_p == c and off_p >= QUEUE_PAIR_FROM_HEADWAYS * h0 and 0 < dx <= QUEUE_PAIR_HEADWAYS * h0:
+                self._q_num += dx
+                self._q_den += math.floor(dx / h0 + 0.5)
+        self._q_prev = (t, c, off, queued)
+        h = self._headway()
         slot = float(queue_slot(off, h))
         if in_green:
             self._q_slots = max(self._q_slots, slot + 1.0)
@@ -141,7 +156,7 @@ class StreamingEstimator:
         from estimation.improved import queue_share, queue_slot
 
         cfg = self.config
-        cyc, h = float(cfg.cycle_s), float(cfg.sat_headway_s)
+        cyc, h = float(cfg.cycle_s), self._headway()
         c_t = math.floor((t_k - cfg.green_start_s) / cyc)
         off_t = t_k - cfg.green_start_s - c_t * cyc
         now = self._q_last is not None and self._q_last[1] and self._q_last[0] == c_t and off_t < cfg.green_s

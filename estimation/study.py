@@ -257,9 +257,12 @@ def ablation_variants() -> list[tuple[str, str, dict]]:
         ("paper + binomial_q", "improved", {"features": ("travel_time", "binomial_q")}),
         ("paper + binomial_q, cycle_flow, tt_noise", "improved", {"features": ("travel_time", "binomial_q", "cycle_flow", "tt_noise")}),
         ("fifo measurement with Q = 0", "improved", {"features": ("fifo", "clip")}),
-        ("improved, saturation headway 1.9 s", "improved", {"sat_headway_s": 1.9}),
-        ("improved, saturation headway 2.1 s", "improved", {"sat_headway_s": 2.1}),
     ]
+    fixed_h = tuple(x for x in default if x != "learn_headway")
+    for h in (1.8, 2.2):
+        variants.append((f"improved, headway prior {h:g} s (learned)", "improved", {"sat_headway_s": h}))
+    for h in (1.9, 2.1):
+        variants.append((f"improved, fixed headway {h:g} s", "improved", {"sat_headway_s": h, "features": fixed_h}))
     return variants
 
 

@@ -129,6 +129,22 @@ def test_the_queue_measurement_is_the_same_streaming_and_batch_and_is_used(appro
     np.testing.assert_array_equal(no_green.posterior, without.posterior)
 
 
+def test_learn_headway_finds_the_discharge_headway_and_streaming_equals_batch():
+    trips = synthetic_approach(seed=2, headway_s=3.5, discharge_s=2.2, step=0.1)  # oversaturated, h = 2.2 s
+    probe = draw_probes(len(trips), 0.3, 1, np.random.default_rng(4))[0]
+    cfg = FilterConfig(rho=0.3, sample_size=5, model="improved", cycle_s=120.0, green_s=57.0, sat_headway_s=2.0)
+    assert "learn_headway" in cfg.features
+    batch = run_batch(trips, probe, cfg)
+    stream = feed_streaming(trips, probe, cfg, float(trips.entry.min()), float(trips.exit.max()))
+    assert stream._headway() == pytest.approx(2.2, abs=0.03)
+    k = int(batch.estimates[0])
+    assert k == len(stream.records) and k > 10
+    np.testing.assert_allclose([r.posterior for r in stream.records], batch.posterior[0, :k], rtol=0, atol=1e-9)
+    fixed = run_batch(trips, probe, FilterConfig(rho=0.3, sample_size=5, model="improved", cycle_s=120.0, green_s=57.0,
+                                                 features=tuple(f for f in cfg.features if f != "learn_headway")))
+    assert np.abs(fixed.posterior[0, :k] - batch.posterior[0, :k]).max() > 0.1
+
+
 def test_queue_share_counts_a_saturated_platoon_from_probe_slots():
     from estimation.improved import queue_share, queue_slot
 
