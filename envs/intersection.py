@@ -84,7 +84,9 @@ class ProbeCountIntersectionEnv(gym.Env):
     | A+G | seconds the current green has been shown / `max_green`, clipped to [0, 1] (0 during a transition) |
 
     The counts are, with `observation=`: `"estimated"` the KF estimate (probe events only
-    reach it); `"true"` the ground truth; `"probe"` probes on the approach / rho.
+    reach it), clamped at 0 here and in `info["estimated_counts"]` (the paper's filter does
+    not clip and can dip below zero); `"true"` the ground truth; `"probe"` probes on the
+    approach / rho.
 
     ## Rewards
 
@@ -330,7 +332,9 @@ class ProbeCountIntersectionEnv(gym.Env):
     def _observe(self, measures) -> tuple[np.ndarray, dict]:
         mon = self.monitor
         true = mon.counts.copy()
-        est = np.array([e.estimate() for e in self._feed.estimators], dtype=np.float64)
+        # the paper's filter can dip below zero (it does not clip, by design); a count can't:
+        # the observation and info["estimated_counts"] get max(estimate, 0)
+        est = np.array([max(e.estimate(), 0.0) for e in self._feed.estimators], dtype=np.float64)
         probe = mon.probe_count.astype(np.float64)
         mode = self.config.observation
         if mode == "estimated":

@@ -245,6 +245,19 @@ def test_observation_modes_share_the_space_and_differ_in_counts(make_env):
     assert 0.2 < info["probe_share"] < 0.4
 
 
+def test_a_negative_filter_estimate_is_reported_and_observed_as_zero(make_env):
+    """The paper's filter does not clip and can dip below zero; the env reports a count >= 0."""
+    env = make_env(episode_seconds=60, observation="estimated", signal_control="sumo")
+    env.reset(seed=2)
+    u = env.unwrapped
+    u.estimators[0].estimate = lambda: -1.5  # what the filter can give after probes left faster than seen
+    obs, _, _, _, info = env.step(0)
+    assert u.estimators[0].estimate() == -1.5  # the filter's own value is untouched
+    assert info["estimated_counts"][0] == 0.0 and obs[0] == 0.0
+    assert (info["estimated_counts"] >= 0).all()
+    assert info["estimated_counts"][1] == max(u.estimators[1].estimate(), 0.0)
+
+
 def test_sumo_program_mode_ignores_actions_and_reports_its_green(make_env):
     env = make_env(episode_seconds=300, signal_control="sumo")
     a = rollout(env, 8, [0] * 60)
