@@ -331,7 +331,7 @@ class ProbeCountIntersectionEnv(gym.Env):
 
     def _observe(self, measures) -> tuple[np.ndarray, dict]:
         mon = self.monitor
-        true = mon.counts.copy()
+        true = mon.counts
         # the paper's filter can dip below zero (it does not clip, by design); a count can't:
         # the observation and info["estimated_counts"] get max(estimate, 0)
         est = np.array([max(e.estimate(), 0.0) for e in self._feed.estimators], dtype=np.float64)
@@ -351,7 +351,7 @@ class ProbeCountIntersectionEnv(gym.Env):
             "probe_share": mon.probe_share(),
             "delay_s": float(measures.delay_s),
             "waiting_time_s": float(measures.waiting_s),
-            "queue_veh": float(sum(mon.halting.tolist())),
+            "queue_veh": mon.queue(),
             "served_veh": int(measures.served),
             "phase": int(self.signal.green),
             "in_transition": bool(self.signal.in_transition),
@@ -372,12 +372,15 @@ class ProbeCountIntersectionEnv(gym.Env):
         switched = self.signal.request(a)
         dt = self._dt
         begin = float(self.config.begin_time)
-        sim_step, after_step, tick = self._sim.step, self.monitor.after_step, self.signal.after_step
+        sim_step, after_step, tick = self._sim.raw_step, self.monitor.after_step, self.signal.after_step
         k = self._k
         for _ in range(self._steps_per_action):
             k += 1
             t = begin + k * dt
-            sim_step(t)
+            try:
+                sim_step()
+            except Exception as exc:  # noqa: BLE001 - libsumo raises its own exception classes
+                raise self._sim.wrap_error(exc, t) from None
             self._time = t
             after_step(t, dt)
             tick(dt)

@@ -8,9 +8,13 @@ added for ``middle``) also give the estimator the counts of all vehicles. A vehi
 itself, and *crosses the stop bar* when it first shows on a stop-bar loop.
 
 Each simulation step costs, whatever the traffic: ``getDepartedIDList`` and
-``getArrivedIDList``, one subscription read of the loops (their vehicle ids: zero, one or
-two per loop) and one of the approach edges (vehicle number, halting number, mean speed),
-plus one ``vehicle.getRoadID`` per departing *probe*. No getter runs over all vehicles.
+``getArrivedIDList``, the loops' vehicle ids (zero, one or two per loop) and the approach
+edges' vehicle number, halting number and mean speed, plus one ``vehicle.getRoadID`` per
+departing *probe*. With libsumo these are getters (one per loop; one per approach edge, three
+for an edge with vehicles on it), which cost less than subscriptions there; with TraCI, one
+subscription read of the loops and one of the edges (they come with the step's reply). No
+getter runs over all vehicles. The loop readings are compared with the last step's as a
+whole first: a step in which no loop changed costs no more Python than that comparison.
 
 Probe draws come from the environment's ``np_random``, in blocks (the same draws whatever
 the block size is: they are consumed in departure order).
@@ -172,8 +176,7 @@ class ApproachMonitor:
         self.reset_state()
 
     def reset_state(self) -> None:
-        self.counts = np.zeros(self.n, dtype=np.float64)
-        self.halting = np.zeros(self.n, dtype=np.int64)
+        self._edge_rows: list = [(0, 0, 0.0)] * self.n  # the last step's (vehicles, halting, mean speed)
         self.probe_entry: list[dict[str, float]] = [{} for _ in range(self.n)]
         self.probe_count = np.zeros(self.n, dtype=np.int64)
         self.probes: set[str] = set()
@@ -182,7 +185,7 @@ class ApproachMonitor:
         self.measures = StepMeasures()
         self.total = StepMeasures()
         self.seconds = 0.0
-        self._loop_prev = {det: () for det in self._loop_of}
+        self._loop_prev: list = [()] * len(self._loop_of)  # the last step's vehicle ids, per loop
         self._draws = np.empty(0)
         self._k = 0
 
@@ -204,16 +207,28 @@ class ApproachMonitor:
         self._teleporting = api.simulation.getStartingTeleportIDList
         self._road = api.vehicle.getRoadID
         dets = list(self._loop_of)
-        # approach edges: one subscription read (cheaper than 3 getters per edge in both backends)
-        for edge in self.edges:
-            api.edge.subscribe(edge, [LAST_STEP_VEHICLE_NUMBER, LAST_STEP_VEHICLE_HALTING_NUMBER, LAST_STEP_MEAN_SPEED])
-        edge_results = api.edge.getAllSubscriptionResults
+        self._loop_meta = [self._loop_of[det] for det in dets]
         edges = self.edges
+        if subscribe:
+            for edge in edges:
+                api.edge.subscribe(edge, [LAST_STEP_VEHICLE_NUMBER, LAST_STEP_VEHICLE_HALTING_NUMBER,
+                                          LAST_STEP_MEAN_SPEED])
+            edge_results = api.edge.getAllSubscriptionResults
 
-        def read_edges() -> list:
-            res = edge_results()
-            return [(r[LAST_STEP_VEHICLE_NUMBER], r[LAST_STEP_VEHICLE_HALTING_NUMBER], r[LAST_STEP_MEAN_SPEED])
-                    for r in map(res.__getitem__, edges)]
+            def read_edges() -> list:
+                res = edge_results()
+                return [(r[LAST_STEP_VEHICLE_NUMBER], r[LAST_STEP_VEHICLE_HALTING_NUMBER], r[LAST_STEP_MEAN_SPEED])
+                        for r in map(res.__getitem__, edges)]
+        else:
+            # libsumo: getters, and the halting number and mean speed only of an edge with vehicles
+            # (a subscription costs SUMO more every step than these calls, and its dicts cost more)
+            number = api.edge.getLastStepVehicleNumber
+            halting = api.edge.getLastStepHaltingNumber
+            speed = api.edge.getLastStepMeanSpeed
+            empty = (0, 0, 0.0)
+
+            def read_edges() -> list:
+                return [(n, halting(e), speed(e)) if n else empty for e, n in zip(edges, map(number, edges))]
 
         if subscribe:
             for det in dets:
@@ -223,13 +238,14 @@ class ApproachMonitor:
 
             def read_loops() -> list:
                 res = loop_results()
-                return [(det, res[det][ids]) for det in dets]
+                return [res[det][ids] for det in dets]
         else:
             get_ids = api.inductionloop.getLastStepVehicleIDs
 
             def read_loops() -> list:
-                return [(det, get_ids(det)) for det in dets]
+                return list(map(get_ids, dets))
 
+        # both return one entry per loop, in the order of _loop_meta
         self._read_loops = read_loops
         self._read_edges = read_edges
 
@@ -274,30 +290,33 @@ class ApproachMonitor:
         m = self.measures
         prev = self._loop_prev
         fusion_counts = None
-        for det, ids in self._read_loops():
-            before = prev[det]
-            if ids == before:  # empty, or the same vehicles still on it
-                continue
-            prev[det] = ids
-            kind, i = self._loop_of[det]
-            for vid in ids:
-                if vid in before:
+        now = self._read_loops()
+        if now != prev:  # else: every loop empty, or showing the vehicles it showed the step before
+            self._loop_prev = now
+            loop_meta, fusion_kind, probe_entry = self._loop_meta, self._fusion_kind, self.probe_entry
+            for j, ids in enumerate(now):
+                before = prev[j]
+                if ids == before:
                     continue
-                if kind == 1:  # stop bar
-                    m.served += 1
-                    if vid in probes:
-                        t_in = self.probe_entry[i].pop(vid, None)
-                        if t_in is not None:
-                            self.probe_count[i] -= 1
-                            feed.exited(i, t, t_in, vid)
-                elif kind == 0:  # upstream end
-                    if vid in probes and vid not in self.probe_entry[i]:
-                        self._enter(i, t, vid)
-                if kind == self._fusion_kind:
-                    if fusion_counts is None:
-                        fusion_counts = [[0, 0] for _ in range(self.n)]
-                    fusion_counts[i][0] += 1
-                    fusion_counts[i][1] += vid in probes
+                kind, i = loop_meta[j]
+                for vid in ids:
+                    if vid in before:
+                        continue
+                    if kind == 1:  # stop bar
+                        m.served += 1
+                        if vid in probes:
+                            t_in = probe_entry[i].pop(vid, None)
+                            if t_in is not None:
+                                self.probe_count[i] -= 1
+                                feed.exited(i, t, t_in, vid)
+                    elif kind == 0:  # upstream end
+                        if vid in probes and vid not in probe_entry[i]:
+                            self._enter(i, t, vid)
+                    if kind == fusion_kind:
+                        if fusion_counts is None:
+                            fusion_counts = [[0, 0] for _ in range(self.n)]
+                        fusion_counts[i][0] += 1
+                        fusion_counts[i][1] += vid in probes
         for vid in new_probes:  # a probe departing on an approach enters it at its departure
             i = self.approach_of_edge.get(self._road(vid))
             if i is not None and vid not in self.probe_entry[i]:
@@ -313,15 +332,16 @@ class ApproachMonitor:
             gone = self._teleporting()
             if gone:
                 self._forget(gone)
-        counts, halting, limits = self.counts, self.halting, self.speed_limit
-        for i, (nveh, h, v) in enumerate(self._read_edges()):
-            counts[i] = nveh
-            halting[i] = h
+        rows = self._read_edges()
+        self._edge_rows = rows
+        waiting, delay = m.waiting_s, m.delay_s
+        for (nveh, h, v), limit in zip(rows, self.speed_limit):
             if nveh:
-                m.waiting_s += h * dt
-                lost = nveh * (1.0 - v / limits[i])
+                waiting += h * dt
+                lost = nveh * (1.0 - v / limit)
                 if lost > 0:
-                    m.delay_s += lost * dt
+                    delay += lost * dt
+        m.waiting_s, m.delay_s = waiting, delay
         self.seconds += dt
 
     def _enter(self, i: int, t: float, vid: str) -> None:
@@ -337,9 +357,23 @@ class ApproachMonitor:
                     if self.probe_entry[i].pop(vid, None) is not None:
                         self.probe_count[i] -= 1
 
+    @property
+    def counts(self) -> np.ndarray:
+        """Vehicles on each approach after the last step (a fresh array)."""
+        return np.array([r[0] for r in self._edge_rows], dtype=np.float64)
+
+    @property
+    def halting(self) -> np.ndarray:
+        """Halting vehicles on each approach after the last step (a fresh array)."""
+        return np.array([r[1] for r in self._edge_rows], dtype=np.int64)
+
+    def queue(self) -> float:
+        """Halting vehicles on the approaches after the last step."""
+        return float(sum(r[1] for r in self._edge_rows))
+
     def true_counts(self) -> np.ndarray:
         """Vehicles on each approach now (a fresh array)."""
-        return self.counts.copy()
+        return self.counts
 
     def take_measures(self) -> StepMeasures:
         """The measures since the last call (and add them to the episode totals)."""

@@ -126,8 +126,9 @@ class SumoSimulation:
 
                 libsumo.start([binary] + args)
                 self.api = libsumo
-                # straight to the C++ step: libsumo.simulationStep adds a Python step-listener pass
-                self._step = libsumo.simulation.step
+                # straight to the C++ step: libsumo's simulationStep (which it also installs as
+                # simulation.step) adds a Python step-listener pass; the env adds no listeners
+                self._step = getattr(libsumo, "_libsumo_step", libsumo.simulation.step)
             else:
                 import traci
 
@@ -139,6 +140,12 @@ class SumoSimulation:
         except Exception as exc:  # noqa: BLE001 - libsumo raises its own exception classes
             self._force_close()
             raise self._sumo_error(exc, "to start") from None
+
+    @property
+    def raw_step(self) -> Any:
+        """The backend's step function, without error handling: on an exception, raise
+        :meth:`wrap_error` (what :meth:`step` does)."""
+        return self._step
 
     def step(self, time: float) -> None:
         """Advance one step.

@@ -189,7 +189,7 @@ def test_estimated_observation_depends_on_probe_events_only(make_env, monkeypatc
         read = self._read_loops
 
         def probe_only():
-            return [(det, tuple(v for v in ids if v in self.probes)) for det, ids in read()]
+            return [tuple(v for v in ids if v in self.probes) for ids in read()]
 
         self._read_loops = probe_only
 
