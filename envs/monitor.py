@@ -141,6 +141,16 @@ def loop_detectors_xml(layout: IntersectionLayout, fusion: str | None) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _getter(api: Any, domain: str, name: str) -> Any:
+    """``api.<domain>.<name>``; with libsumo, the SWIG function it wraps if there is one.
+
+    libsumo's domain classes wrap each C++ getter in a Python function that only passes its
+    argument on; calling the SWIG function saves that Python frame on every call.
+    """
+    raw = getattr(getattr(api, "_libsumo", None), f"{domain}_{name}", None)
+    return raw if callable(raw) else getattr(getattr(api, domain), name)
+
+
 class ApproachMonitor:
     """Reads the approaches every step and keeps truth, probe state and measures.
 
@@ -202,8 +212,8 @@ class ApproachMonitor:
         self.feed = feed
         self.rng = rng
         self.reset_state()
-        self._departed = api.simulation.getDepartedIDList
-        self._arrived = api.simulation.getArrivedIDList
+        self._departed = _getter(api, "simulation", "getDepartedIDList")
+        self._arrived = _getter(api, "simulation", "getArrivedIDList")
         self._teleporting = api.simulation.getStartingTeleportIDList
         self._road = api.vehicle.getRoadID
         dets = list(self._loop_of)
@@ -222,9 +232,9 @@ class ApproachMonitor:
         else:
             # libsumo: getters, and the halting number and mean speed only of an edge with vehicles
             # (a subscription costs SUMO more every step than these calls, and its dicts cost more)
-            number = api.edge.getLastStepVehicleNumber
-            halting = api.edge.getLastStepHaltingNumber
-            speed = api.edge.getLastStepMeanSpeed
+            number = _getter(api, "edge", "getLastStepVehicleNumber")
+            halting = _getter(api, "edge", "getLastStepHaltingNumber")
+            speed = _getter(api, "edge", "getLastStepMeanSpeed")
             empty = (0, 0, 0.0)
 
             def read_edges() -> list:
@@ -240,7 +250,7 @@ class ApproachMonitor:
                 res = loop_results()
                 return [res[det][ids] for det in dets]
         else:
-            get_ids = api.inductionloop.getLastStepVehicleIDs
+            get_ids = _getter(api, "inductionloop", "getLastStepVehicleIDs")
 
             def read_loops() -> list:
                 return list(map(get_ids, dets))
