@@ -17,9 +17,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from estimation.checks import InputError
 from estimation.config import FilterConfig
-from estimation.kalman import Interval, Plan, _safe_div, apply_plan, plan
-from estimation.trips import InputError, Trips
+from estimation.counting import cumulative, forward_fill
+from estimation.kalman import Interval, Plan, apply_plan
+from estimation.models import get_model
+from estimation.trips import Trips
 
 
 @dataclass
@@ -94,21 +97,50 @@ def draw_probes(n_vehicles: int, lmp: float, samples: int, rng: np.random.Genera
     return rng.random((samples, n_vehicles)) < lmp
 
 
-def _cumulative(values: np.ndarray, dtype=np.int32) -> np.ndarray:
-    """Row-wise cumulative sums with a leading 0 column: (S, V) -> (S, V + 1)."""
-    out = np.zeros((values.shape[0], values.shape[1] + 1), dtype=dtype)
-    np.cumsum(values, axis=1, dtype=dtype, out=out[:, 1:])
-    return out
+@dataclass
+class BatchData:
+    """What a batch run has computed before the models' fields: the vehicles sorted by entry and by
+    exit time, each sample's cumulative probe counts along those orders, and the instants.
 
+    Shapes: S samples, V vehicles, K instants. ``*_sorted`` (V,), ``cum_*`` (S, V + 1), the rest (S, K)
+    unless said.
 
-def _forward_fill(values: np.ndarray, have: np.ndarray, first: np.ndarray) -> np.ndarray:
-    """Along axis 1, each entry where ``have`` is False takes the last one where it is True
-    (``first`` before any)."""
-    k = values.shape[1]
-    idx = np.where(have, np.arange(1, k + 1), 0)
-    np.maximum.accumulate(idx, axis=1, out=idx)
-    padded = np.concatenate([first[:, None], values], axis=1)
-    return np.take_along_axis(padded, idx, axis=1)
+    :param trips: the approach's vehicles.
+    :param config: the filter configuration.
+    :param t0: t_0.
+    :param times: the instants t_k.
+    :param dt: t_k - t_{k-1}.
+    :param ent_sorted: entry times, sorted.
+    :param ext_sorted: exit times, sorted.
+    :param p_ext: the probe flags in exit order (S, V).
+    :param tt_ext: travel times in exit order (V,).
+    :param cum_ent: probes entered up to each vehicle in entry order.
+    :param cum_ext: probes exited up to each vehicle in exit order.
+    :param ent_start: probes entered before t_0 (S,).
+    :param ext_start: probes exited before t_0 (S,).
+    :param i_ent: vehicles entered by t_k (the gather index into ``cum_ent``).
+    :param i_ext: vehicles exited by t_k (the gather index into ``cum_ext``).
+    :param ent_k: probes entered by t_k.
+    :param ext_k: probes exited by t_k.
+    """
+
+    trips: Trips
+    config: FilterConfig
+    t0: float
+    times: np.ndarray
+    dt: np.ndarray
+    ent_sorted: np.ndarray
+    ext_sorted: np.ndarray
+    p_ext: np.ndarray
+    tt_ext: np.ndarray
+    cum_ent: np.ndarray
+    cum_ext: np.ndarray
+    ent_start: np.ndarray
+    ext_start: np.ndarray
+    i_ent: np.ndarray
+    i_ext: np.ndarray
+    ent_k: np.ndarray
+    ext_k: np.ndarray
 
 
 def run_batch(
@@ -139,7 +171,6 @@ def run_batch(
     rho_row = np.full(n_samples, float(config.rho)) if rho is None else np.broadcast_to(np.asarray(rho, dtype=float), (n_samples,)).copy()
     t0 = float(trips.entry.min()) if start is None else float(start)
     t_end = float(trips.exit.max()) if end is None else float(end)
-    rows = np.arange(n_samples)
 
     # vehicles ordered by entry and by exit; cumulative probe counts along those orders
     ent_order = np.argsort(trips.entry, kind="stable")
@@ -147,10 +178,10 @@ def run_batch(
     ent_sorted = trips.entry[ent_order]
     ext_sorted = trips.exit[ext_order]
     p_ext = probes[:, ext_order]
-    cum_ent = _cumulative(probes[:, ent_order])
-    cum_ext = _cumulative(p_ext)
+    cum_ent = cumulative(probes[:, ent_order])
+    cum_ext = cumulative(p_ext)
     tt_ext = (trips.exit - trips.entry)[ext_order]
-    cum_tt = _cumulative(p_ext * tt_ext[None, :], dtype=float)
+    cum_tt = cumulative(p_ext * tt_ext[None, :], dtype=float)
 
     # 1. the estimation instants t_k, shape (S, K); invalid ones repeat the last valid time
     ent_start = cum_ent[:, np.searchsorted(ent_sorted, t0, side="left")]
@@ -176,15 +207,16 @@ def run_batch(
     tt_sum = np.diff(tt_k, axis=1, prepend=tt_start[:, None])
     t_prev = np.concatenate([np.full((n_samples, 1), t0), times[:, :-1]], axis=1)
     dt = times - t_prev
-    fields = {"dt": dt, "arrivals": arrivals, "departures": departures, "tt_sum": tt_sum,
-              "on_approach": ((ent_k - ent_start[:, None]) - (ext_k - ext_start[:, None])).astype(float)}
-    fields["rho_h"] = _measurement_rho(trips, probes, config, times, t0, rho_row)
-    if config.model == "improved":
-        fields.update(_improved_aggregates(trips, probes, config, times, dt, t0, ent_sorted, ext_sorted, cum_ent,
-                                           cum_ext, p_ext, tt_ext, i_ent, i_ext, ent_k, ext_k, ext_start))
+    base = Interval(dt=dt, arrivals=arrivals, departures=departures, tt_sum=tt_sum,
+                    rho_h=measurement_rho(trips, probes, config, times, t0, rho_row))
+    data = BatchData(trips=trips, config=config, t0=t0, times=times, dt=dt, ent_sorted=ent_sorted,
+                     ext_sorted=ext_sorted, p_ext=p_ext, tt_ext=tt_ext, cum_ent=cum_ent, cum_ext=cum_ext,
+                     ent_start=ent_start, ext_start=ext_start, i_ent=i_ent, i_ext=i_ext, ent_k=ent_k, ext_k=ext_k)
+    model = get_model(config.model)
+    iv = model.batch_interval(data, base)
 
     # 3. every interval's state-independent part at once, then the recursion over k
-    pl = plan(config, Interval(**fields), rho_row[:, None])
+    pl = model.plan(config, iv, rho_row[:, None])
     shape = times.shape
 
     def by_k(x) -> np.ndarray:  # (S, K) or a scalar -> contiguous (K, S)
@@ -210,7 +242,7 @@ def run_batch(
         time=times, interval=dt, probe_arrivals=arrivals, probe_departures=departures,
         travel_time=travel_time, prior=out_t["prior"].T, posterior=out_t["posterior"].T,
         gain=out_t["gain"].T, variance=out_t["variance"].T, truth=truth, updated=valid & updated_all,
-        rho_h=fields["rho_h"], valid=valid, score_from=-np.inf if score_from is None else float(score_from))
+        rho_h=base.rho_h, valid=valid, score_from=-np.inf if score_from is None else float(score_from))
 
 
 def _fixed_count(t0: float, t_end: float, length: float) -> int:
@@ -260,7 +292,7 @@ def _variable_instants(p_ext: np.ndarray, ext_sorted: np.ndarray, ext_start: np.
     return times.T, valid.T
 
 
-def _measurement_rho(trips: Trips, probes: np.ndarray, config: FilterConfig, times: np.ndarray, t0: float,
+def measurement_rho(trips: Trips, probes: np.ndarray, config: FilterConfig, times: np.ndarray, t0: float,
                      rho_row: np.ndarray) -> np.ndarray:
     """The rho of the measurement equation per instant: fixed, or a loop's probe share (Eq. 16),
     kept from the previous interval when nobody passed the loop."""
@@ -271,155 +303,11 @@ def _measurement_rho(trips: Trips, probes: np.ndarray, config: FilterConfig, tim
         raise InputError(f"{trips.source}: rho source 'middle' needs the column 'middle_time'")
     order = np.argsort(loop_times, kind="stable")
     loop_sorted = loop_times[order]
-    cum_probe = _cumulative(probes[:, order])
+    cum_probe = cumulative(probes[:, order])
     i0 = np.searchsorted(loop_sorted, t0, side="left")
     idx = np.searchsorted(loop_sorted, times, side="right")
     passed = np.diff(idx, axis=1, prepend=np.full((times.shape[0], 1), i0))
     probe_k = np.take_along_axis(cum_probe, idx, axis=1)
     probe_passed = np.diff(probe_k, axis=1, prepend=cum_probe[:, i0][:, None])
     share = probe_passed / np.maximum(passed, 1)
-    return _forward_fill(share, passed > 0, rho_row)
-
-
-def _improved_aggregates(trips, probes, config, times, dt, t0, ent_sorted, ext_sorted, cum_ent, cum_ext, p_ext,
-                         tt_ext, i_ent, i_ext, ent_k, ext_k, ext_start) -> dict:
-    """The extra aggregates of the improved model (see :class:`estimation.kalman.Interval`)."""
-    n_samples = times.shape[0]
-    out = {}
-
-    def count(t: np.ndarray) -> np.ndarray:
-        return np.take_along_axis(cum_ent, np.searchsorted(ent_sorted, t, side="right"), axis=1)
-
-    if config.cycle_s is not None:
-        lo = np.maximum(times - config.cycle_s * np.maximum(1, np.ceil(dt / config.cycle_s)), t0)
-        ext_lo = np.take_along_axis(cum_ext, np.searchsorted(ext_sorted, lo, side="right"), axis=1)
-        out["window_flow"] = _safe_div(ent_k - count(lo) + ext_k - ext_lo, times - lo)
-    cum_tt2 = _cumulative(p_ext * (tt_ext ** 2)[None, :], dtype=float)
-    tt2_start = cum_tt2[:, np.searchsorted(ext_sorted, t0, side="left")]
-    out["tt_sq_sum"] = np.diff(np.take_along_axis(cum_tt2, i_ext, axis=1), axis=1, prepend=tt2_start[:, None])
-    ent_by_ext = trips.entry[np.argsort(trips.exit, kind="stable")]
-    latest = np.concatenate(
-        [np.full((n_samples, 1), -np.inf),
-         np.maximum.accumulate(np.where(p_ext & (ext_sorted >= t0)[None, :], ent_by_ext[None, :], -np.inf), axis=1)],
-        axis=1)
-    last_entry = np.take_along_axis(latest, i_ext, axis=1)
-    seen = np.isfinite(last_entry)
-    e_star = np.where(seen, last_entry, times)
-    out["elapsed"] = times - e_star
-    hist = np.zeros(times.shape)
-    hist_sq = np.zeros(times.shape)
-    cycles = np.zeros(times.shape)
-    for j in range(1, config.profile_cycles + 1):
-        lo, hi = e_star - j * config.period, times - j * config.period
-        inside = seen & (lo >= t0)
-        if not inside.any():
-            break
-        c_j = np.where(inside, count(hi) - count(lo), 0.0)
-        hist += c_j
-        hist_sq += c_j * c_j
-        cycles += inside
-    out.update(hist_arrivals=hist, hist_sq=hist_sq, hist_cycles=cycles)
-    if "queue" in config.features and config.cycle_s is not None and config.green_s is not None \
-            and trips.middle is not None:
-        out.update(_queue_aggregates(trips, config, times, t0, ext_sorted, p_ext, i_ext))
-    return out
-
-
-def _queue_aggregates(trips, config, times, t0, ext_sorted, p_ext, i_ext) -> dict:
-    """The ``queue`` measurement's aggregates (see estimation/improved.py and :class:`Interval`).
-
-    Every probe's flags are fixed when it leaves (a free-flow time from the probes that left before
-    and with it, its green and slot); the instants gather running minima and maxima along the exit
-    order, and the previous greens' queued probes are found by one sorted search per cycle j.
-    """
-    from estimation.improved import (QUEUE_DELAY_HEADWAYS, QUEUE_LATE_SLOTS, QUEUE_PAIR_FROM_HEADWAYS,
-                                     QUEUE_PAIR_HEADWAYS, queue_share, queue_slot)
-
-    n_samples, n_veh = p_ext.shape
-    cyc, g0, green, h = float(config.cycle_s), float(config.green_start_s), float(config.green_s), float(config.sat_headway_s)
-    order = np.argsort(trips.exit, kind="stable")
-    ent = trips.entry[order]
-    mid = trips.middle[order]
-    c_v = np.floor((ext_sorted - g0) / cyc)
-    off_v = ext_sorted - g0 - c_v * cyc
-    in_green = off_v < green
-    seen = p_ext & (ext_sorted >= t0)[None, :]
-    free_flow = np.minimum.accumulate(np.where(seen, 2.0 * (mid - ent)[None, :], np.inf), axis=1)
-    queued = seen & in_green[None, :] & ((ext_sorted - ent)[None, :] - free_flow > QUEUE_DELAY_HEADWAYS * h)
-    pad = np.full((n_samples, 1), -1.0)
-    last = np.concatenate([pad, np.maximum.accumulate(np.where(seen, np.arange(n_veh, dtype=float)[None, :], -1.0),
-                                                      axis=1)], axis=1)
-    # the headway: the prior h, or learned from consecutive queued probes leaving in one green
-    h_num = np.zeros((n_samples, n_veh + 1))
-    h_den = np.zeros((n_samples, n_veh + 1))
-    if "learn_headway" in config.features:
-        prev = last[:, :n_veh].astype(np.int64)
-        pv = np.maximum(prev, 0)
-        dx = ext_sorted[None, :] - ext_sorted[pv]
-        pair = queued & (prev >= 0) & np.take_along_axis(queued, pv, axis=1) & (c_v[pv] == c_v[None, :]) \
-            & (off_v[pv] >= QUEUE_PAIR_FROM_HEADWAYS * h) & (dx > 0) & (dx <= QUEUE_PAIR_HEADWAYS * h)
-        np.cumsum(np.where(pair, dx, 0.0), axis=1, out=h_num[:, 1:])
-        np.cumsum(np.where(pair, np.floor(dx / h + 0.5), 0.0), axis=1, out=h_den[:, 1:])
-    h_run = np.where(h_den > 0, h_num / np.where(h_den > 0, h_den, 1.0), h)
-    h_v = h_run[:, 1:]
-    slot_v = queue_slot(off_v[None, :], h_v)
-    late = queued & (off_v[None, :] >= green - (QUEUE_LATE_SLOTS + 1) * h_v)
-    slots_run = np.concatenate([np.zeros((n_samples, 1)), np.maximum.accumulate(
-        np.where(seen & in_green[None, :], slot_v + 1.0, 0.0), axis=1)], axis=1)
-    n_slots = np.take_along_axis(slots_run, i_ext, axis=1)
-    h_k = np.take_along_axis(h_run, i_ext, axis=1)
-    last_k = np.take_along_axis(last, i_ext, axis=1).astype(np.int64)
-    has_last = last_k >= 0
-    li = np.maximum(last_k, 0)
-    c_t = np.floor((times - g0) / cyc)
-    off_t = times - g0 - c_t * cyc
-    now = has_last & np.take_along_axis(queued, li, axis=1) & (c_v[li] == c_t) & (off_t < green)
-    left = np.maximum(n_slots - 1.0 - queue_slot(off_t, h_k), 0.0)
-
-    # queued probes grouped by (sample, green), sorted by entry within a group
-    c_min = float(c_v.min()) if n_veh else 0.0
-    n_greens = int(c_v.max() - c_min) + 1 if n_veh else 1
-    # exact integer keys: (group, rank of the entry time among all entry times)
-    uniq = np.unique(trips.entry)
-    span = np.int64(uniq.shape[0] + 1)
-    rows, cols = np.nonzero(queued)
-    group = rows * n_greens + (c_v[cols] - c_min).astype(np.int64)
-    key = group * span + np.searchsorted(uniq, ent[cols], side="right")
-    sort = np.argsort(key, kind="stable")
-    key, group, q_ent, q_slot = key[sort], group[sort], ent[cols][sort], slot_v[rows, cols][sort]
-    late_any = np.zeros(n_samples * n_greens, dtype=bool)
-    late_r, late_c = np.nonzero(late)
-    late_any[late_r * n_greens + (c_v[late_c] - c_min).astype(np.int64)] = True
-
-    # the history sums only where the measurement applies: a shrinking flat subset of the instants
-    sel = np.flatnonzero(now.ravel())
-    t_sel, c_sel, h_sel = times.ravel()[sel], c_t.ravel()[sel], h_k.ravel()[sel]
-    smp_sel, slots_sel = sel // times.shape[1], n_slots.ravel()[sel]
-    acc = np.zeros((5, sel.shape[0]))  # hist, hist_sq, cycles, greens, late
-    n_keys = key.shape[0]
-    for j in range(2, config.profile_cycles + 2):
-        live = np.flatnonzero(t_sel - j * cyc >= t0)
-        if not live.size:
-            break
-        u = t_sel[live] - j * cyc
-        c_g = c_sel[live] + 1 - j
-        in_range = (c_g >= c_min) & (c_g < c_min + n_greens)
-        g_id = smp_sel[live] * n_greens + np.clip(c_g - c_min, 0, n_greens - 1).astype(np.int64)
-        acc[3, live] += 1.0
-        acc[4, live] += in_range & late_any[g_id]
-        if not n_keys:
-            continue
-        pos = np.searchsorted(key, g_id * span + np.searchsorted(uniq, u, side="right"), side="right")
-        prev, nxt = np.clip(pos - 1, 0, n_keys - 1), np.clip(pos, 0, n_keys - 1)
-        has_prev = (pos >= 1) & (group[prev] == g_id)
-        has_next = (pos < n_keys) & (group[nxt] == g_id)
-        z = queue_share(u, q_ent[prev], q_slot[prev], has_prev, q_ent[nxt], q_slot[nxt], has_next, slots_sel[live], h_sel[live])
-        use = in_range & (has_prev | has_next)
-        acc[0, live] += np.where(use, z, 0.0)
-        acc[1, live] += np.where(use, z * z, 0.0)
-        acc[2, live] += use
-    hist, hist_sq, cycles, greens, late_n = (np.zeros(times.shape) for _ in range(5))
-    for out, row in zip((hist, hist_sq, cycles, greens, late_n), acc):
-        out.ravel()[sel] = row
-    return {"queue_now": now.astype(float), "queue_left": left, "queue_hist": hist, "queue_sq": hist_sq,
-            "queue_cycles": cycles, "queue_greens": greens, "queue_late": late_n}
+    return forward_fill(share, passed > 0, rho_row)

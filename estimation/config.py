@@ -1,17 +1,15 @@
-"""Filter configuration: a frozen dataclass validated on construction."""
+"""Filter configuration: a frozen dataclass validated on construction (the paper's numbers are its defaults)."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
-from estimation.trips import InputError
+from estimation.checks import InputError, choice, number
+from estimation.improved import DEFAULT_FEATURES, FEATURES
+from estimation.models import MODELS as MODEL_REGISTRY
 
-MODELS = ("paper", "improved")
+MODELS = tuple(MODEL_REGISTRY)
 RHO_SOURCES = ("fixed", "entrance", "middle", "exit")
-FEATURES = ("unbounded_rho", "binomial_q", "travel_time", "cycle_flow", "tt_noise", "fifo", "dispersion", "clip", "queue", "learn_headway")
-# the improved model's parts that help on the simulated study (docs/reproduction.md has the ablation)
-DEFAULT_FEATURES = ("binomial_q", "fifo", "dispersion", "queue", "learn_headway", "clip")
 
 
 @dataclass(frozen=True)
@@ -29,7 +27,7 @@ class FilterConfig:
     :param rho_min: lower bound on rho in the state equation (Eq. 15).
     :param rho_source: ``"fixed"`` or the loop detector location of Eq. 16 fusion.
     :param cycle_s: signal cycle length (s), known to a controller; used by ``improved``.
-    :param features: the parts of the ``improved`` model that are on (see estimation/improved.py).
+    :param features: the parts of the ``improved`` model that are on (see :mod:`estimation.improved`).
     :param profile_cycles: the improved model's arrival history, in signal cycles.
     :param green_s: the part of each cycle in which the stop bar discharges (green plus yellow, s), known to a
         controller; with ``green_start_s`` it enables the improved model's ``queue`` measurement.
@@ -56,51 +54,30 @@ class FilterConfig:
     sat_headway_s: float = 2.0
 
     def __post_init__(self) -> None:
-        if not isinstance(self.rho, (int, float)) or not 0.0 < float(self.rho) <= 1.0:
-            raise InputError(f"rho must be in (0, 1], got {self.rho!r}")
-        if self.model not in MODELS:
-            raise InputError(f"model must be one of {', '.join(MODELS)}, got {self.model!r}")
-        if not isinstance(self.sample_size, int) or isinstance(self.sample_size, bool) or self.sample_size < 1:
-            raise InputError(f"sample_size must be an integer >= 1, got {self.sample_size!r}")
+        number("rho", self.rho, 0.0, 1.0, low_open=True)
+        choice("model", self.model, MODELS)
+        number("sample_size", self.sample_size, 1, integer=True)
         if self.interval != "variable":
-            if isinstance(self.interval, bool) or not isinstance(self.interval, (int, float)):
+            if isinstance(self.interval, str):
                 raise InputError(f"interval must be 'variable' or a number of seconds, got {self.interval!r}")
-            if not math.isfinite(self.interval) or self.interval <= 0:
-                raise InputError(f"interval must be a positive number of seconds, got {self.interval!r}")
-            object.__setattr__(self, "interval", float(self.interval))
-        for name in ("n0", "p0", "r", "q", "rho_min"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise InputError(f"{name} must be a finite number, got {value!r}")
-        if self.p0 < 0 or self.q < 0:
-            raise InputError("p0 and q must be >= 0")
-        if self.r <= 0:
-            raise InputError(f"r must be > 0, got {self.r!r}")
-        if not 0.0 <= self.rho_min <= 1.0:
-            raise InputError(f"rho_min must be in [0, 1], got {self.rho_min!r}")
-        if self.rho_source not in RHO_SOURCES:
-            raise InputError(f"rho_source must be one of {', '.join(RHO_SOURCES)}, got {self.rho_source!r}")
-        if self.cycle_s is not None and (not math.isfinite(self.cycle_s) or self.cycle_s <= 0):
-            raise InputError(f"cycle_s must be a positive number of seconds, got {self.cycle_s!r}")
-
-        for name in ("green_start_s", "sat_headway_s"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise InputError(f"{name} must be a finite number, got {value!r}")
-        if self.sat_headway_s <= 0:
-            raise InputError(f"sat_headway_s must be > 0, got {self.sat_headway_s!r}")
+            object.__setattr__(self, "interval", number("interval", self.interval, 0.0, low_open=True))
+        for name in ("n0", "p0", "q", "rho_min", "green_start_s"):
+            number(name, getattr(self, name))
+        number("p0", self.p0, 0.0)
+        number("q", self.q, 0.0)
+        number("r", self.r, 0.0, low_open=True)
+        number("rho_min", self.rho_min, 0.0, 1.0)
+        choice("rho_source", self.rho_source, RHO_SOURCES)
+        if self.cycle_s is not None:
+            number("cycle_s", self.cycle_s, 0.0, low_open=True)
+        number("sat_headway_s", self.sat_headway_s, 0.0, low_open=True)
         if self.green_s is not None:
-            if isinstance(self.green_s, bool) or not isinstance(self.green_s, (int, float)) or not math.isfinite(self.green_s):
-                raise InputError(f"green_s must be a number of seconds, got {self.green_s!r}")
-            if not 0 < self.green_s <= self.period:
-                raise InputError(f"green_s must be in (0, cycle], got {self.green_s!r}")
-
+            number("green_s", self.green_s, 0.0, self.period, low_open=True)
         unknown = [f for f in self.features if f not in FEATURES]
         if unknown or isinstance(self.features, str):
             raise InputError(f"features must be a tuple of {', '.join(FEATURES)}, got {self.features!r}")
         object.__setattr__(self, "features", tuple(self.features))
-        if isinstance(self.profile_cycles, bool) or not isinstance(self.profile_cycles, int) or self.profile_cycles < 1:
-            raise InputError(f"profile_cycles must be an integer >= 1, got {self.profile_cycles!r}")
+        number("profile_cycles", self.profile_cycles, 1, integer=True)
 
     @property
     def period(self) -> float:

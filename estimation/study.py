@@ -18,8 +18,9 @@ from pathlib import Path
 import numpy as np
 
 from estimation.batch import BatchResult, draw_probes, run_batch
-from estimation.config import DEFAULT_FEATURES, FilterConfig
-from estimation.paper import paper_tables
+from estimation.config import FilterConfig
+from estimation.improved import DEFAULT_FEATURES
+from estimation.tables import paper_tables
 from estimation.sim import PAPER_LENGTHS_M, Scenario, empirical_standin, simulate_many, vc_scenario
 from estimation.trips import Trips
 

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from estimation.batch import draw_probes, run_batch
 from estimation.config import FilterConfig
-from estimation.paper import paper_tables
+from estimation.tables import paper_tables
 from estimation.reproduce import table1
 from estimation.streaming import StreamingEstimator
 from estimation.trips import InputError, Trips
@@ -136,7 +136,7 @@ def test_learn_headway_finds_the_discharge_headway_and_streaming_equals_batch():
     assert "learn_headway" in cfg.features
     batch = run_batch(trips, probe, cfg)
     stream = feed_streaming(trips, probe, cfg, float(trips.entry.min()), float(trips.exit.max()))
-    assert stream._headway() == pytest.approx(2.2, abs=0.03)
+    assert stream.state.headway == pytest.approx(2.2, abs=0.03)
     k = int(batch.estimates[0])
     assert k == len(stream.records) and k > 10
     np.testing.assert_allclose([r.posterior for r in stream.records], batch.posterior[0, :k], rtol=0, atol=1e-9)
@@ -146,7 +146,7 @@ def test_learn_headway_finds_the_discharge_headway_and_streaming_equals_batch():
 
 
 def test_queue_share_counts_a_saturated_platoon_from_probe_slots():
-    from estimation.improved import queue_share, queue_slot
+    from estimation.improved.measurements import queue_share, queue_slot
 
     # vehicle v of a platoon enters at 10 + 2 v and leaves in slot v of the green (slot 0 at 1 s after the
     # onset, slot v at 2 v + 1 s); the probes are vehicles 3 (entry 16) and 9 (entry 28)
