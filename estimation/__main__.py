@@ -1,7 +1,10 @@
-"""``python -m estimation estimate TRIPS.csv [options]``: run the estimator on a trips CSV.
+"""``python -m estimation estimate TRIPS.csv --rho R | --lmp P [options]``: run the estimator on a trips CSV.
 
-Bad input gets one line on stderr naming the file, line and column, and exit status 2;
-no output file is written unless the run succeeds.
+The filter's rho is the LMP the user assumes (``--rho``), as for a probe-only user, who cannot
+know the realized probe share without counting every vehicle; with ``--lmp`` the probes are
+drawn at that LMP and rho defaults to it. Bad input gets one line on stderr naming the file,
+line and column, and exit status 2; no output file is written unless the run succeeds. The
+estimates CSV writes every number so that it reads back to the same float.
 """
 
 from __future__ import annotations
@@ -9,71 +12,69 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Sequence
 
 import numpy as np
 
-from estimation.batch import draw_probes, run_batch
+from estimation.batch import BatchResult, draw_probes, run_batch
+from estimation.checks import InputError
+from estimation.cli import Parser, lmp_arg, number_arg, positive_int, run_command, subparsers
 from estimation.config import MODELS, RHO_SOURCES, FilterConfig
-from estimation.trips import InputError, read_trips_csv, write_atomic_csv
+from estimation.files import write_csv
+from estimation.trips import read_trips_csv
 
 OUT_COLUMNS = ["time", "interval", "probe_arrivals", "probe_departures", "travel_time", "prior", "posterior",
                "gain", "variance", "truth", "updated"]
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # one line, exit 2 (argparse prints usage otherwise)
-        raise InputError(message)
 
 
 def _interval(text: str) -> str | float:
     if text == "variable":
         return text
     try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--interval: expected 'variable' or seconds, got {text!r}") from None
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"--interval: must be a positive number of seconds, got {text!r}")
-    return value
+        return number_arg("--interval", 0.0, low_open=True)(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"--interval: must be 'variable' or a positive number of seconds, "
+                                         f"got {text!r}") from None
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="python -m estimation", description="Probe-vehicle Kalman-filter vehicle-count estimation.")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    parser = Parser(prog="python -m estimation", description="Probe-vehicle Kalman-filter vehicle-count estimation.")
+    sub = subparsers(parser, dest="command", required=True)
     est = sub.add_parser("estimate", help="estimate the vehicle count on one approach from a trips CSV")
     est.add_argument("trips", metavar="TRIPS.csv", help="columns vehicle_id,entry_time,exit_time[,is_probe][,middle_time]")
     est.add_argument("--model", choices=MODELS, default="paper", help="the paper's filter or the improved one")
-    est.add_argument("--rho", type=float, help="the filter's rho (default: --lmp if sampling, else the file's probe share)")
-    est.add_argument("--sample-size", type=int, default=None, help="n, probes per variable interval (default 5)")
+    est.add_argument("--rho", type=lmp_arg("--rho"),
+                     help="the LMP the filter assumes (required with the file's is_probe column; default --lmp)")
+    est.add_argument("--sample-size", type=positive_int("--sample-size"), default=5,
+                     help="n, probes per variable interval (default 5)")
     est.add_argument("--interval", type=_interval, default="variable", help="'variable' or a fixed length in seconds")
     est.add_argument("--rho-source", choices=RHO_SOURCES, default="fixed", help="fixed rho or a loop detector (Eq. 16)")
-    est.add_argument("--cycle", type=float, default=None, help="signal cycle length (s), used by --model improved")
-    est.add_argument("--green", type=float, default=None,
+    est.add_argument("--cycle", type=number_arg("--cycle", 0.0, low_open=True), default=None,
+                     help="signal cycle length (s), used by --model improved")
+    est.add_argument("--green", type=number_arg("--green", 0.0, low_open=True), default=None,
                      help="seconds of each cycle in which the stop bar discharges (green plus yellow); with --cycle "
                           "it enables the improved model's queue measurement (needs middle_time)")
-    est.add_argument("--green-start", type=float, default=0.0, help="time of one green onset (s, default 0)")
-    est.add_argument("--lmp", type=float, help="draw probe samples at this LMP, ignoring is_probe")
-    est.add_argument("--samples", type=int, default=1, help="number of probe samples with --lmp (default 1)")
+    est.add_argument("--green-start", type=number_arg("--green-start"), default=0.0,
+                     help="time of one green onset (s, default 0)")
+    est.add_argument("--lmp", type=lmp_arg(), help="draw probe samples at this LMP, ignoring is_probe")
+    est.add_argument("--samples", type=positive_int("--samples"), default=1,
+                     help="number of probe samples with --lmp (default 1)")
     est.add_argument("--seed", type=int, default=0, help="seed of the probe draws (default 0)")
     est.add_argument("--out", help="write one row per estimation instant (single probe set only)")
     est.add_argument("--json", action="store_true", help="print a JSON summary")
     return parser
 
 
-def run(args: argparse.Namespace) -> dict:
-    n = 5 if args.sample_size is None else args.sample_size
-    if n < 1:
-        raise InputError(f"--sample-size: must be >= 1, got {n}")
-    if args.lmp is not None and not 0.0 < args.lmp <= 1.0:
-        raise InputError(f"--lmp: must be in (0, 1], got {args.lmp:g}")
-    if args.samples < 1:
-        raise InputError(f"--samples: must be >= 1, got {args.samples}")
-    if args.rho is not None and not 0.0 < args.rho <= 1.0:
-        raise InputError(f"--rho: must be in (0, 1], got {args.rho:g}")
+def run(args: argparse.Namespace) -> tuple[dict, BatchResult]:
+    """The estimate command's work; returns its summary and the batch result."""
+    n = args.sample_size
     if args.lmp is None and args.samples != 1:
         raise InputError("--samples: needs --lmp (the file's is_probe column is one probe set)")
     if args.out and args.samples != 1:
         raise InputError("--out: writes one probe set's estimates; use --samples 1")
+    if args.lmp is None and args.rho is None:
+        raise InputError("--rho: give the LMP the filter assumes (the file's realized probe share needs every "
+                         "vehicle, which a probe-only user does not have), or draw probes with --lmp")
     trips = read_trips_csv(args.trips)
     if args.lmp is not None:
         probes = draw_probes(len(trips), args.lmp, args.samples, np.random.default_rng(args.seed))
@@ -82,9 +83,8 @@ def run(args: argparse.Namespace) -> dict:
         if trips.is_probe is None:
             raise InputError(f"{args.trips}:1: missing column 'is_probe' (or draw probes with --lmp)")
         probes = trips.is_probe[None, :]
-        share = float(trips.is_probe.mean())
-        rho = share if args.rho is None else args.rho
-        if share == 0.0:
+        rho = args.rho
+        if not trips.is_probe.any():
             raise InputError(f"{args.trips}: column 'is_probe': no probe vehicles in the file")
         if args.interval == "variable" and trips.is_probe.sum() < n:
             raise InputError(f"{args.trips}: column 'is_probe': {int(trips.is_probe.sum())} probes, fewer than the sample size {n}")
@@ -99,25 +99,26 @@ def run(args: argparse.Namespace) -> dict:
         raise InputError(f"{args.trips}: no probe sample has {n} probe exits: nothing to estimate")
     summary.update({"model": args.model, "rho": rho, "sample_size": n, "interval": args.interval,
                     "rho_source": args.rho_source, "lmp": args.lmp, "vehicles": len(trips)})
+    return summary, result
+
+
+def estimate_rows(result: BatchResult) -> list[list]:
+    """One row per estimation instant of the first probe set, floats written as ``repr`` (read back exactly)."""
+    rows = []
+    for k in np.flatnonzero(result.valid[0]):
+        rows.append([repr(float(result.time[0, k])), repr(float(result.interval[0, k])),
+                     int(result.probe_arrivals[0, k]), int(result.probe_departures[0, k]),
+                     repr(float(result.travel_time[0, k])), repr(float(result.prior[0, k])),
+                     repr(float(result.posterior[0, k])), repr(float(result.gain[0, k])),
+                     repr(float(result.variance[0, k])), int(result.truth[0, k]), int(result.updated[0, k])])
+    return rows
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    args = build_parser().parse_args(argv)
+    summary, result = run(args)
     if args.out:
-        valid = result.valid[0]
-        rows = []
-        for k in np.flatnonzero(valid):
-            rows.append([f"{result.time[0, k]:.3f}", f"{result.interval[0, k]:.3f}", int(result.probe_arrivals[0, k]),
-                         int(result.probe_departures[0, k]), f"{result.travel_time[0, k]:.6g}",
-                         f"{result.prior[0, k]:.6g}", f"{result.posterior[0, k]:.6g}", f"{result.gain[0, k]:.6g}",
-                         f"{result.variance[0, k]:.6g}", int(result.truth[0, k]), int(result.updated[0, k])])
-        write_atomic_csv(args.out, OUT_COLUMNS, rows)
-    return summary
-
-
-def main(argv: list[str] | None = None) -> int:
-    try:
-        args = build_parser().parse_args(argv)
-        summary = run(args)
-    except InputError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        write_csv(args.out, OUT_COLUMNS, estimate_rows(result))
     if args.json:
         print(json.dumps(summary))
     else:
@@ -126,6 +127,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"RRMSE {summary['rrmse']:.1f} %, RMSE {summary['rmse']:.2f} veh, {summary['estimates']:.1f} estimates, "
               f"mean interval {summary['mean_interval_s']:.1f} s, max {summary['max_interval_s']:.1f} s")
     return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m estimation``; returns the exit status."""
+    return run_command(_main, argv)
 
 
 if __name__ == "__main__":

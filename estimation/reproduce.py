@@ -7,18 +7,20 @@ improved model's ablation run on SUMO (estimation/study.py); ``all`` runs every 
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
+from estimation.checks import InputError
+from estimation.cli import Parser, number_arg, positive_int, run_command
 from estimation.config import FilterConfig
+from estimation.files import write_text
 from estimation.kalman import propagate
-from estimation.paper import paper_tables
-from estimation.trips import InputError
+from estimation.tables import paper_tables
 
 
 def table1() -> dict:
@@ -135,40 +137,24 @@ def write_report(results: list[dict], figures: list[str], out: Path, command: st
     if figures:
         parts += ["## Figures", ""] + [f"![{f}](figures/{f})" for f in figures] + [""]
     parts += [DISCUSSION_MARKER]
-    out.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text("\n".join(parts) + kept)
-    tmp.replace(path)
+    write_text(path, "\n".join(parts) + kept)
     return path
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:
-        raise InputError(message)
-
-
-def main(argv: list[str] | None = None) -> int:
-    parser = _Parser(prog="python -m estimation.reproduce", description=__doc__.splitlines()[0])
+def _main(argv: Sequence[str] | None) -> int:
+    parser = Parser(prog="python -m estimation.reproduce", description=__doc__.splitlines()[0])
     parser.add_argument("table", choices=["table1", *STUDY_TABLES, "all"], help="which table to reproduce")
-    parser.add_argument("--samples", type=int, default=100, help="probe samples per LMP (default 100, as the paper)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of the simulations and of the probe draws")
+    parser.add_argument("--samples", type=positive_int("--samples"), default=100,
+                        help="probe samples per LMP (default 100, as the paper)")
+    parser.add_argument("--seed", type=number_arg("--seed", 0, integer=True), default=0,
+                        help="seed of the simulations and of the probe draws")
     parser.add_argument("--json", action="store_true", help="print each table as JSON (one object per line)")
     parser.add_argument("--out", help="write DIR/reproduction.md and DIR/figures/*.png")
     parser.add_argument("--cache-dir", default=None, help="simulation cache (default results/cache)")
-    parser.add_argument("--workers", type=int, default=2, help="parallel SUMO simulations (default 2)")
-    try:
-        args = parser.parse_args(argv)
-        if args.samples < 1:
-            raise InputError(f"--samples: must be >= 1, got {args.samples}")
-        if args.seed < 0:
-            raise InputError(f"--seed: must be >= 0, got {args.seed}")
-        if args.workers < 1:
-            raise InputError(f"--workers: must be >= 1, got {args.workers}")
-        if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
-            raise InputError(f"--out: {args.out} exists and is not a folder")
-    except InputError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    parser.add_argument("--workers", type=positive_int("--workers"), default=2, help="parallel SUMO simulations (default 2)")
+    args = parser.parse_args(argv)
+    if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
+        raise InputError(f"--out: {args.out} exists and is not a folder")
     names = ["table1", *STUDY_TABLES] if args.table == "all" else [args.table]
     results, timings = [], {}
     ctx = None
@@ -208,6 +194,11 @@ def main(argv: list[str] | None = None) -> int:
         if not args.json:
             print(f"wrote {path} and {len(written)} figures ({timings['figures']:.1f} s)")
     return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m estimation.reproduce``; returns the exit status."""
+    return run_command(_main, argv)
 
 
 if __name__ == "__main__":

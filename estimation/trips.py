@@ -13,18 +13,16 @@ from __future__ import annotations
 import csv
 import math
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from estimation.checks import InputError
+from estimation.files import write_csv
+
 REQUIRED_COLUMNS = ("vehicle_id", "entry_time", "exit_time")
 OPTIONAL_COLUMNS = ("is_probe", "middle_time")
-
-
-class InputError(ValueError):
-    """Bad user input; its message is one line naming what is wrong and where."""
 
 
 @dataclass(frozen=True)
@@ -106,44 +104,49 @@ def read_trips_csv(path: str | os.PathLike) -> Trips:
     probe: list[bool] = []
     middle: list[float] = []
     seen: dict[str, int] = {}
-    with open(path, newline="") as handle:
-        reader = csv.reader(handle)
-        try:
-            header = [h.strip() for h in next(reader)]
-        except StopIteration:
-            raise InputError(f"{path}:1: empty file, expected a header with {', '.join(REQUIRED_COLUMNS)}") from None
-        for column in REQUIRED_COLUMNS:
-            if column not in header:
-                raise InputError(f"{path}:1: missing column {column!r} (header: {','.join(header)})")
-        index = {name: header.index(name) for name in header}
-        has_probe = "is_probe" in index
-        has_middle = "middle_time" in index
-        for line, row in enumerate(reader, start=2):
-            if not row or all(not cell.strip() for cell in row):
-                continue
-            if len(row) != len(header):
-                raise InputError(f"{path}:{line}: expected {len(header)} columns, found {len(row)}")
-            vid = row[index["vehicle_id"]].strip()
-            if vid in seen:
-                raise InputError(f"{path}:{line}: column 'vehicle_id': duplicate vehicle id {vid!r} (first on line {seen[vid]})")
-            seen[vid] = line
-            t_in = _parse_float(row[index["entry_time"]], path, line, "entry_time")
-            t_out = _parse_float(row[index["exit_time"]], path, line, "exit_time")
-            if t_out < t_in:
-                raise InputError(f"{path}:{line}: column 'exit_time': exit {t_out:g} is before entry {t_in:g}")
-            if has_probe:
-                flag = row[index["is_probe"]].strip()
-                if flag not in ("0", "1"):
-                    raise InputError(f"{path}:{line}: column 'is_probe': expected 0 or 1, found {flag!r}")
-                probe.append(flag == "1")
-            if has_middle:
-                t_mid = _parse_float(row[index["middle_time"]], path, line, "middle_time")
-                if not t_in <= t_mid <= t_out:
-                    raise InputError(f"{path}:{line}: column 'middle_time': {t_mid:g} is not between entry and exit")
-                middle.append(t_mid)
-            ids.append(vid)
-            entry.append(t_in)
-            exit_.append(t_out)
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as handle:  # a BOM is allowed
+            reader = csv.reader(handle)
+            try:
+                header = [h.strip() for h in next(reader)]
+            except StopIteration:
+                raise InputError(f"{path}:1: empty file, expected a header with {', '.join(REQUIRED_COLUMNS)}") from None
+            for column in REQUIRED_COLUMNS:
+                if column not in header:
+                    raise InputError(f"{path}:1: missing column {column!r} (header: {','.join(header)})")
+            index = {name: header.index(name) for name in header}
+            has_probe = "is_probe" in index
+            has_middle = "middle_time" in index
+            for line, row in enumerate(reader, start=2):
+                if not row or all(not cell.strip() for cell in row):
+                    continue
+                if len(row) != len(header):
+                    raise InputError(f"{path}:{line}: expected {len(header)} columns, found {len(row)}")
+                vid = row[index["vehicle_id"]].strip()
+                if vid in seen:
+                    raise InputError(f"{path}:{line}: column 'vehicle_id': duplicate vehicle id {vid!r} (first on line {seen[vid]})")
+                seen[vid] = line
+                t_in = _parse_float(row[index["entry_time"]], path, line, "entry_time")
+                t_out = _parse_float(row[index["exit_time"]], path, line, "exit_time")
+                if t_out < t_in:
+                    raise InputError(f"{path}:{line}: column 'exit_time': exit {t_out:g} is before entry {t_in:g}")
+                if has_probe:
+                    flag = row[index["is_probe"]].strip()
+                    if flag not in ("0", "1"):
+                        raise InputError(f"{path}:{line}: column 'is_probe': expected 0 or 1, found {flag!r}")
+                    probe.append(flag == "1")
+                if has_middle:
+                    t_mid = _parse_float(row[index["middle_time"]], path, line, "middle_time")
+                    if not t_in <= t_mid <= t_out:
+                        raise InputError(f"{path}:{line}: column 'middle_time': {t_mid:g} is not between entry and exit")
+                    middle.append(t_mid)
+                ids.append(vid)
+                entry.append(t_in)
+                exit_.append(t_out)
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not UTF-8 text; expected a CSV file") from None
+    except csv.Error as exc:
+        raise InputError(f"{path}:{reader.line_num}: not a CSV file ({exc})") from None
     if not ids:
         raise InputError(f"{path}:2: no trips in the file")
     return Trips(
@@ -157,7 +160,7 @@ def read_trips_csv(path: str | os.PathLike) -> Trips:
 
 
 def write_trips_csv(trips: Trips, path: str | os.PathLike, precision: int = 3) -> None:
-    """Write trips atomically (a temporary file renamed into place: no partial output)."""
+    """Write trips atomically (no partial output), times rounded to ``precision`` decimals."""
     path = Path(path)
     header = list(REQUIRED_COLUMNS)
     if trips.is_probe is not None:
@@ -173,21 +176,4 @@ def write_trips_csv(trips: Trips, path: str | os.PathLike, precision: int = 3) -
         if trips.middle is not None:
             row.append(fmt.format(trips.middle[i]))
         rows.append(row)
-    write_atomic_csv(path, header, rows)
-
-
-def write_atomic_csv(path: str | os.PathLike, header: list[str], rows: list[list]) -> None:
-    """Write a CSV through a temporary file in the same folder, renamed when complete."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", newline="") as handle:
-            writer = csv.writer(handle)
-            writer.writerow(header)
-            writer.writerows(rows)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_csv(path, header, rows)

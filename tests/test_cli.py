@@ -12,7 +12,9 @@ import numpy as np
 import pytest
 
 from estimation.__main__ import OUT_COLUMNS, main
-from estimation.trips import write_trips_csv
+from estimation.batch import run_batch
+from estimation.config import FilterConfig
+from estimation.trips import read_trips_csv, write_trips_csv
 from tests.conftest import synthetic_approach
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -30,20 +32,35 @@ def write(path: Path, text: str) -> Path:
     return path
 
 
-def test_out_has_one_row_per_estimation_instant(trips_csv, tmp_path, capsys):
+def test_out_has_one_row_per_estimation_instant_and_reads_back_exactly(trips_csv, tmp_path, capsys):
     out = tmp_path / "est.csv"
-    assert main(["estimate", str(trips_csv), "--out", str(out), "--json"]) == 0
+    assert main(["estimate", str(trips_csv), "--rho", "0.3", "--out", str(out), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
     for key in ("rrmse", "rmse", "estimates", "mean_interval_s", "max_interval_s"):
         assert isinstance(summary[key], float)
+    assert summary["rho"] == 0.3
     rows = list(csv.DictReader(out.open()))
     assert list(rows[0]) == OUT_COLUMNS
     assert len(rows) == summary["estimates"] > 5
     times = [float(r["time"]) for r in rows]
     assert times == sorted(times)
     assert all(r["updated"] == "1" for r in rows)  # variable intervals always measure
-    # the default rho is the file's probe share
-    assert summary["rho"] == pytest.approx(np.mean([1.0 if x else 0.0 for x in synthetic_approach(vehicles=400).is_probe]))
+    # every number reads back to the float the filter computed (a user can check the filter against theirs)
+    trips = read_trips_csv(trips_csv)
+    result = run_batch(trips, trips.is_probe, FilterConfig(rho=0.3))
+    k = np.flatnonzero(result.valid[0])
+    for column in ("time", "interval", "travel_time", "prior", "posterior", "gain", "variance"):
+        expected = getattr(result, column)[0, k]
+        assert [float(r[column]) for r in rows] == expected.tolist(), column
+    assert any(len(r["posterior"]) > 10 for r in rows)  # not rounded to a few digits
+
+
+def test_rho_is_required_without_lmp(trips_csv):
+    proc = subprocess.run([sys.executable, "-m", "estimation", "estimate", str(trips_csv)], capture_output=True,
+                          text=True, cwd=ROOT)
+    assert proc.returncode == 2 and proc.stdout == ""
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "--rho" in lines[0] and "--lmp" in lines[0]
 
 
 def test_monte_carlo_summary_is_the_mean_over_samples(trips_csv, capsys):
@@ -64,21 +81,27 @@ BAD_INPUTS = [
     (HEADER + "a,1,5,1\nb,x,6,1\n", [], ":3: column 'entry_time': not a number"),
     (HEADER + "a,1,5,1\nb,7,6,1\n", [], ":3: column 'exit_time': exit 6 is before entry 7"),
     (HEADER + "a,1,5,1\na,2,6,1\n", [], ":3: column 'vehicle_id': duplicate vehicle id 'a'"),
-    (HEADER + "a,1,5,1\nb,2,6,1\n", ["--lmp", "1.5"], "--lmp: must be in (0, 1]"),
-    (HEADER + "a,1,5,1\nb,2,6,1\n", ["--lmp", "0"], "--lmp: must be in (0, 1]"),
-    (HEADER + "a,1,5,1\nb,2,6,1\n", ["--sample-size", "0"], "--sample-size: must be >= 1"),
-    (HEADER + "a,1,5,1\nb,2,6,1\n", ["--interval", "-20"], "--interval: must be a positive number"),
+    (HEADER + "a,1,5,1\nb,2,6,1\n", ["--lmp", "1.5"], "--lmp: must be a number in (0, 1]"),
+    (HEADER + "a,1,5,1\nb,2,6,1\n", ["--lmp", "0"], "--lmp: must be a number in (0, 1]"),
+    (HEADER + "a,1,5,1\nb,2,6,1\n", ["--rho", "2"], "--rho: must be a number in (0, 1]"),
+    (HEADER + "a,1,5,1\nb,2,6,1\n", ["--sample-size", "0"], "--sample-size: must be an integer >= 1"),
+    (HEADER + "a,1,5,1\nb,2,6,1\n", ["--interval", "-20"], "--interval: must be 'variable' or a positive number"),
     (HEADER + "a,1,5,1\nb,2,6,1\n", [], "2 probes, fewer than the sample size 5"),
     (HEADER + "a,1,5,1\nb,2,6,2\n", [], ":3: column 'is_probe': expected 0 or 1"),
+    (b"\x89PNG\r\n\x1a\n\xff\xfe\x00binary", [], "not UTF-8 text"),
+    ("vehicle_id,entry_time,exit_time\n\"" + "x" * 200_000 + "\",1,5\n", [], ":2: not a CSV file"),
 ]
 
 
 @pytest.mark.parametrize("text,extra,message", BAD_INPUTS)
 def test_bad_input_is_one_line_exit_2_and_no_output(tmp_path, text, extra, message):
     path = tmp_path / "in.csv"
-    if text is not None:
+    if isinstance(text, bytes):
+        path.write_bytes(text)
+    elif text is not None:
         write(path, text)
     out = tmp_path / "est.csv"
+    extra = extra if "--lmp" in extra or "--rho" in extra else [*extra, "--rho", "0.3"]
     proc = subprocess.run([sys.executable, "-m", "estimation", "estimate", str(path), "--out", str(out), *extra],
                           capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 2

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from estimation.paper import paper_tables
+from estimation.tables import paper_tables
 from estimation.reproduce import DISCUSSION_MARKER, STUDY_TABLES, main, write_report
 from estimation.study import TABLES, Context, per_lmp, run
 from estimation.sim import vc_scenario
@@ -96,7 +96,7 @@ def test_figures_are_written(ctx, tmp_path):
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-@pytest.mark.parametrize("args,message", [(["table9", "--samples", "0"], "--samples: must be >= 1"),
+@pytest.mark.parametrize("args,message", [(["table9", "--samples", "0"], "--samples: must be an integer >= 1"),
                                           (["table99"], "invalid choice")])
 def test_bad_arguments_are_one_line_and_exit_2(args, message):
     proc = subprocess.run([sys.executable, "-m", "estimation.reproduce", *args], capture_output=True, text=True,

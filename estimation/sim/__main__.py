@@ -24,8 +24,10 @@ import argparse
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 
-from estimation.trips import InputError
+from estimation.checks import InputError
+from estimation.cli import Parser, run_command, subparsers
 
 
 def _calibrate(args: argparse.Namespace) -> int:
@@ -100,12 +102,11 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point; returns the exit status."""
+def _main(argv: Sequence[str] | None) -> int:
     from estimation.sim.run import DEFAULT_CACHE_DIR, DEFAULT_DURATION_S, DEFAULT_WARMUP_S
 
-    parser = argparse.ArgumentParser(prog="python -m estimation.sim", description="SUMO simulation of the test approach")
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = Parser(prog="python -m estimation.sim", description="SUMO simulation of the test approach")
+    sub = subparsers(parser, dest="command", required=True)
 
     p = sub.add_parser("calibrate", help="measure saturation flow and capacity against the paper's")
     p.add_argument("--duration", type=float, default=3600.0, help="measured window in s (default 3600)")
@@ -144,9 +145,13 @@ def main(argv: list[str] | None = None) -> int:
         args.offset = DEFAULT_OFFSET_S
     try:
         return int(args.func(args))
-    except (InputError, RuntimeError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+    except RuntimeError as exc:  # SUMO or netconvert failed
+        raise InputError(str(exc)) from None
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m estimation.sim``; returns the exit status."""
+    return run_command(_main, argv)
 
 
 if __name__ == "__main__":

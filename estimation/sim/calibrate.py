@@ -23,7 +23,8 @@ import numpy as np
 
 from estimation.sim.network import CAPACITY_VEH_H, SATURATION_FLOW_VEH_H, SPEED_LIMIT_MS
 from estimation.sim.run import Scenario, simulate_scenario, vc_scenario
-from estimation.trips import InputError, Trips
+from estimation.checks import InputError
+from estimation.trips import Trips
 
 QUEUE_SKIP = 4  # headways counted from the 5th queued vehicle
 

@@ -8,7 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from estimation.sim.network import ROUTE_EDGES, VehicleType
-from estimation.trips import InputError
+from estimation.checks import number
 
 
 def poisson_departures(flow_veh_h: float, horizon_s: float, seed: int) -> np.ndarray:
@@ -17,10 +17,8 @@ def poisson_departures(flow_veh_h: float, horizon_s: float, seed: int) -> np.nda
     Exponential headways drawn with ``numpy.random.default_rng(seed)``: the same seed gives
     the same times. The first headway is drawn too, so the first vehicle does not leave at 0.
     """
-    if not isinstance(flow_veh_h, (int, float)) or isinstance(flow_veh_h, bool) or not math.isfinite(flow_veh_h) or flow_veh_h <= 0:
-        raise InputError(f"flow must be a positive number of veh/h, got {flow_veh_h!r}")
-    if not math.isfinite(horizon_s) or horizon_s <= 0:
-        raise InputError(f"horizon must be a positive number of seconds, got {horizon_s!r}")
+    number("flow (veh/h)", flow_veh_h, 0.0, low_open=True)
+    number("horizon (s)", horizon_s, 0.0, low_open=True)
     rng = np.random.default_rng(seed)
     mean_headway = 3600.0 / float(flow_veh_h)
     expected = horizon_s / mean_headway

@@ -51,7 +51,7 @@ import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from estimation.trips import InputError
+from estimation.checks import InputError, number
 
 SPEED_LIMIT_KMH = 40.0
 SPEED_LIMIT_MS = SPEED_LIMIT_KMH / 3.6
@@ -256,16 +256,12 @@ def detectors_xml(length_m: float) -> str:
 
 def check_length(length_m: float) -> float:
     """Validate an approach length (m)."""
-    if isinstance(length_m, bool) or not isinstance(length_m, (int, float)) or not 10.0 <= float(length_m) <= 5000.0:
-        raise InputError(f"approach length must be a number of metres in [10, 5000], got {length_m!r}")
-    return float(length_m)
+    return number("approach length (m)", length_m, 10.0, 5000.0)
 
 
 def check_offset(offset_s: float) -> float:
     """Validate a signal offset (s)."""
-    if isinstance(offset_s, bool) or not isinstance(offset_s, (int, float)) or not 0.0 <= float(offset_s) < CYCLE_S:
-        raise InputError(f"signal offset must be a number of seconds in [0, {CYCLE_S:g}), got {offset_s!r}")
-    return float(offset_s)
+    return number("signal offset (s)", offset_s, 0.0, CYCLE_S, high_open=True)
 
 
 def build_network(

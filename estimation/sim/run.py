@@ -53,7 +53,9 @@ from estimation.sim.network import (
     SignalTiming,
     sumo_version,
 )
-from estimation.trips import InputError, Trips, read_trips_csv, write_trips_csv
+from estimation.checks import InputError, number
+from estimation.files import write_text
+from estimation.trips import Trips, read_trips_csv, write_trips_csv
 
 CODE_VERSION = 2  # 2: the warm-up vehicles are kept
 DEFAULT_DURATION_S = 7200.0
@@ -66,14 +68,6 @@ DEFAULT_CACHE_DIR = "results/cache"  # relative to the working directory
 EMPIRICAL_LENGTH_M = 74.0
 EMPIRICAL_FLOW_VEH_H = 650.0
 EMPIRICAL_DURATION_S = 75 * 60.0
-
-
-def _positive(name: str, value: object, allow_zero: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise InputError(f"{name} must be a finite number, got {value!r}")
-    if value < 0 or (value == 0 and not allow_zero):
-        raise InputError(f"{name} must be {'>= 0' if allow_zero else '> 0'}, got {value!r}")
-    return float(value)
 
 
 @dataclass(frozen=True)
@@ -108,22 +102,18 @@ class Scenario:
     def __post_init__(self) -> None:
         object.__setattr__(self, "length_m", check_length(self.length_m))
         object.__setattr__(self, "offset_s", check_offset(self.offset_s))
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise InputError(f"seed must be an integer >= 0, got {self.seed!r}")
-        object.__setattr__(self, "duration_s", _positive("duration_s", self.duration_s))
-        object.__setattr__(self, "warmup_s", _positive("warmup_s", self.warmup_s, allow_zero=True))
-        step = _positive("step_s", self.step_s)
-        if step > 1.0:
-            raise InputError(f"step_s must be at most 1 s, got {step:g}")
-        object.__setattr__(self, "step_s", step)
+        number("seed", self.seed, 0, integer=True)
+        object.__setattr__(self, "duration_s", number("duration_s", self.duration_s, 0.0, low_open=True))
+        object.__setattr__(self, "warmup_s", number("warmup_s", self.warmup_s, 0.0))
+        object.__setattr__(self, "step_s", number("step_s", self.step_s, 0.0, 1.0, low_open=True))
         if not isinstance(self.upstream_signal, bool):
             raise InputError(f"upstream_signal must be True or False, got {self.upstream_signal!r}")
         if not isinstance(self.vtype, VehicleType):
             raise InputError(f"vtype must be a VehicleType, got {type(self.vtype).__name__}")
         if self.departures is None:
-            object.__setattr__(self, "flow_veh_h", _positive("flow_veh_h", self.flow_veh_h))
+            object.__setattr__(self, "flow_veh_h", number("flow_veh_h", self.flow_veh_h, 0.0, low_open=True))
         else:
-            times = tuple(sorted(_positive("departure time", t, allow_zero=True) for t in self.departures))
+            times = tuple(sorted(number("departure time", t, 0.0) for t in self.departures))
             if not times:
                 raise InputError("departures must not be empty")
             object.__setattr__(self, "departures", times)
@@ -165,9 +155,7 @@ class Scenario:
 
 def vc_scenario(length_m: float, vc: float, seed: int, **kwargs: object) -> Scenario:
     """A scenario at demand ``vc`` times the paper's capacity of 855 veh/h."""
-    vc = _positive("v/c", vc)
-    if vc > 2.0:
-        raise InputError(f"v/c must be in (0, 2], got {vc:g}")
+    vc = number("v/c", vc, 0.0, 2.0, low_open=True)
     flow = round(vc * CAPACITY_VEH_H, 6)  # 0.3 * 855 is 256.49999999999997: keep keys and labels clean
     return Scenario(length_m=length_m, flow_veh_h=flow, seed=seed, **kwargs)  # type: ignore[arg-type]
 
@@ -205,8 +193,7 @@ def simulate_many(
     Missing scenarios run ``workers`` at a time, each in a fresh worker process (libsumo runs
     one simulation per process); a scenario listed twice is simulated once.
     """
-    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
-        raise InputError(f"workers must be an integer >= 1, got {workers!r}")
+    number("workers", workers, 1, integer=True)
     scenarios = list(scenarios)
     for s in scenarios:
         if not isinstance(s, Scenario):
@@ -273,7 +260,7 @@ def _run_in_workers(scenarios: list[Scenario], cache_dir: str | os.PathLike | No
             future.result()  # re-raises the first failure
 
 
-def _simulate_to_csv(scenario: Scenario, cache_dir: str) -> str:
+def simulate_to_csv(scenario: Scenario, cache_dir: str) -> str:
     """Worker: run SUMO for one scenario and write its trips CSV and metadata JSON."""
     started = time.perf_counter()
     net = build_network(scenario.length_m, cache_dir, scenario.offset_s, scenario.upstream_signal)
@@ -310,9 +297,7 @@ def _simulate_to_csv(scenario: Scenario, cache_dir: str) -> str:
     if len(trips) == 0:
         raise RuntimeError(f"scenario {scenario.label()}: no vehicle crossed the approach in the window")
     write_trips_csv(trips, path)  # atomic
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(meta, indent=1, sort_keys=True))
-    os.replace(tmp, meta_path(scenario, cache_dir))
+    write_text(meta_path(scenario, cache_dir), json.dumps(meta, indent=1, sort_keys=True))
     return str(path)
 
 

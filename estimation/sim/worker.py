@@ -12,15 +12,15 @@ import sys
 
 def main(argv: list[str]) -> int:
     """Run the scenario given as JSON; print the CSV path. Errors: one line on stderr, exit 1."""
-    from estimation.sim.run import Scenario, _simulate_to_csv
-    from estimation.trips import InputError
+    from estimation.sim.run import Scenario, simulate_to_csv
+    from estimation.checks import InputError
 
     if len(argv) != 2:
         print("usage: python -m estimation.sim.worker SCENARIO_JSON CACHE_DIR", file=sys.stderr)
         return 2
     try:
         scenario = Scenario.from_dict(json.loads(argv[0]))
-        print(_simulate_to_csv(scenario, argv[1]))
+        print(simulate_to_csv(scenario, argv[1]))
     except (InputError, RuntimeError, ValueError, TypeError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
