@@ -14,7 +14,11 @@ from agents.base import Controller, counts_from_obs, green_elapsed_s
 from agents.fixed import FixedTimeController, critical_ratios, webster_plan
 from agents.pressure import LongestQueueController, MaxPressureController, phase_weights
 
-CONTROLLERS = ("fixed", "max-pressure", "longest-queue", "actuated", "ppo:PATH", "dqn:PATH")
+# the one registry of rule-based controllers: name -> class (learned ones are "ppo:PATH" and "dqn:PATH")
+CONTROLLER_CLASSES: dict[str, type] = {"fixed": FixedTimeController, "max-pressure": MaxPressureController,
+                                       "longest-queue": LongestQueueController, "actuated": ActuatedController}
+LEARNED = ("ppo", "dqn")
+CONTROLLERS = (*CONTROLLER_CLASSES, *(f"{algo}:PATH" for algo in LEARNED))
 
 
 def make_controller(spec: str, **kwargs: Any) -> Controller:
@@ -24,12 +28,10 @@ def make_controller(spec: str, **kwargs: Any) -> Controller:
     :param kwargs: the controller class's arguments.
     :raises ValueError: an unknown name, or a model that cannot be loaded.
     """
-    simple = {"fixed": FixedTimeController, "max-pressure": MaxPressureController,
-              "longest-queue": LongestQueueController, "actuated": ActuatedController}
-    if spec in simple:
-        return simple[spec](**kwargs)
+    if spec in CONTROLLER_CLASSES:
+        return CONTROLLER_CLASSES[spec](**kwargs)
     algo, sep, path = spec.partition(":")
-    if sep and algo in ("ppo", "dqn"):
+    if sep and algo in LEARNED:
         if not path:
             raise ValueError(f"controller {spec!r}: give the model's path after '{algo}:'")
         from agents.sb3 import SB3Controller
@@ -39,7 +41,7 @@ def make_controller(spec: str, **kwargs: Any) -> Controller:
 
 
 __all__ = [
-    "CONTROLLERS", "ActuatedController", "Controller", "FixedTimeController", "LongestQueueController",
+    "CONTROLLERS", "CONTROLLER_CLASSES", "ActuatedController", "Controller", "FixedTimeController", "LongestQueueController",
     "MaxPressureController", "counts_from_obs", "critical_ratios", "green_elapsed_s", "make_controller",
     "phase_weights", "webster_plan",
 ]

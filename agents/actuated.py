@@ -1,11 +1,10 @@
 """SUMO's gap-based actuated control: the practitioner's baseline.
 
-The environment runs the network's own program with ``signal_control="sumo"`` (actions are
-ignored). The default scenario's program already is SUMO's actuated controller (``type=
-"actuated"``, gap-based extension between each green's ``minDur`` and ``maxDur``). A
-user's network usually ships a static program; at every reset this controller then
-installs an actuated copy of it through TraCI (same phases, greens between the
-environment's ``min_green`` and ``max_green``), for which SUMO places its own detectors.
+The environment runs a SUMO program with ``signal_control="sumo"`` (actions are ignored):
+the network's phases as SUMO's actuated controller (``sumo_program="actuated"``: gap-based
+extension of each green between the environment's ``min_green`` and ``max_green``, with
+detectors SUMO places itself). The default scenario's own program already is one, and is
+left as it is.
 """
 
 from __future__ import annotations
@@ -14,8 +13,6 @@ from typing import Any
 
 import numpy as np
 
-from agents.fixed import ACTUATED, _install_program
-
 
 class ActuatedController:
     """SUMO's actuated program (the network's, or an actuated copy of its static one)."""
@@ -23,22 +20,21 @@ class ActuatedController:
     name = "actuated"
 
     def env_overrides(self, config: Any) -> dict[str, Any]:
-        """SUMO runs the signal.
+        """SUMO runs the signal, as an actuated program.
 
         :param config: the :class:`envs.config.EnvConfig` the environment would get.
         """
-        return {"signal_control": "sumo"}
+        return {"signal_control": "sumo", "sumo_program": "actuated"}
 
     def reset(self, env: Any) -> None:
-        """Make sure the running program is an actuated one.
+        """Check that the environment runs an actuated SUMO program.
 
         :param env: the environment, right after ``reset()``.
         """
-        u = env.unwrapped
-        if u.config.signal_control != "sumo":
-            raise ValueError("the actuated controller needs an environment with signal_control='sumo'")
-        timing = u.timing
-        _install_program(u, ACTUATED, timing["min_green"], timing["max_green"])
+        config = env.unwrapped.config
+        if config.signal_control != "sumo" or config.sumo_program != "actuated":
+            raise ValueError("the actuated controller needs an environment with signal_control='sumo' and "
+                             "sumo_program='actuated' (its env_overrides)")
 
     def act(self, obs: np.ndarray, info: dict[str, Any]) -> int:
         """Ignored by the environment in ``sumo`` mode; returns the green shown.

@@ -23,7 +23,6 @@ import numpy as np
 
 from agents.base import green_elapsed_s
 
-STATIC, ACTUATED = 0, 3  # SUMO's tlLogic type codes (TraCI)
 MAX_CYCLE_S = 180.0
 Y_CAP = 0.95  # Webster's formula diverges as Y -> 1: beyond this the cycle is MAX_CYCLE_S
 
@@ -131,16 +130,16 @@ class FixedTimeController:
         self._n = 0
 
     def env_overrides(self, config: Any) -> dict[str, Any]:
-        """A user's network without given greens runs its own program (``signal_control="sumo"``).
+        """A user's network without given greens runs its own program's phases as a static program.
 
         :param config: the :class:`envs.config.EnvConfig` the environment would get.
         """
         if self.greens is None and not config.default_scenario:
-            return {"signal_control": "sumo"}
+            return {"signal_control": "sumo", "sumo_program": "static"}
         return {"signal_control": "agent"}
 
     def reset(self, env: Any) -> None:
-        """Compute the plan (or make sure the network's program is a static one).
+        """Compute the plan (nothing to compute when the network's program runs).
 
         :param env: the environment, right after ``reset()``.
         """
@@ -149,8 +148,7 @@ class FixedTimeController:
         self._max_green = float(timing["max_green"])
         self._n = len(u.green_states)
         self.uses_network_program = u.config.signal_control == "sumo"
-        if self.uses_network_program:
-            _install_program(u, STATIC)
+        if self.uses_network_program:  # the env runs the network's phases as a static program
             self.schedule = []
             return
         if self.greens is not None:
@@ -196,47 +194,3 @@ class FixedTimeController:
         if green_elapsed_s(obs, self._max_green) >= greens[g] - 1e-3 * self._max_green:
             return (g + 1) % self._n
         return g
-
-
-def _install_program(u: Any, kind: int, min_green: float | None = None, max_green: float | None = None) -> None:
-    """Make the signal run its network program as a ``kind`` (static or actuated) logic.
-
-    The phases are the network program's own; only the type changes (an actuated copy
-    gets ``minDur``/``maxDur`` on its green phases). Nothing changes if the running program
-    already is of that type.
-
-    :param u: the unwrapped environment (running, in ``signal_control="sumo"`` mode).
-    :param kind: :data:`STATIC` or :data:`ACTUATED`.
-    :param min_green: actuated copy: ``minDur`` of the green phases (s).
-    :param max_green: actuated copy: ``maxDur`` of the green phases (s).
-    """
-    api = u.sumo_api
-    tls = u.tls_id
-    current = api.trafficlight.getProgram(tls)
-    logics = {lg.programID: lg for lg in api.trafficlight.getAllProgramLogics(tls)}
-    logic = logics.get(current)
-    if logic is None or logic.type == kind:
-        return
-    module = _traci_module(api)
-    greens = set(u.green_states)
-    phases = []
-    for ph in logic.phases:
-        if kind == ACTUATED and ph.state in greens:
-            lo = float(min_green) if min_green is not None else ph.duration
-            hi = float(max_green) if max_green is not None else ph.duration
-            phases.append(module.trafficlight.Phase(max(lo, min(ph.duration, hi)), ph.state, lo, hi))
-        else:
-            phases.append(module.trafficlight.Phase(ph.duration, ph.state, ph.duration, ph.duration))
-    api.trafficlight.setProgramLogic(tls, module.trafficlight.Logic(
-        f"{current}-{'actuated' if kind == ACTUATED else 'static'}", kind, 0, phases))
-
-
-def _traci_module(api: Any) -> Any:
-    """The module whose ``trafficlight.Phase``/``Logic`` classes fit ``api`` (libsumo or traci)."""
-    import sys
-
-    if getattr(api, "__name__", "") == "libsumo":
-        return api
-    import traci
-
-    return sys.modules.get("traci", traci)

@@ -76,7 +76,6 @@ def worker_bare(net: str, routes: str, seed: int, seconds: float, replay: str | 
 
 def worker_env(kind: str, net: str | None, routes: str | None, tls: str | None, seed: int, seconds: float,
                record: str | None, cache_dir: str | None) -> dict:
-    sys.path.insert(0, str(ROOT))
     import numpy as np
 
     from envs.intersection import ProbeCountIntersectionEnv
@@ -89,14 +88,7 @@ def worker_env(kind: str, net: str | None, routes: str | None, tls: str | None, 
     env = ProbeCountIntersectionEnv(**kwargs)
     changes: list = []
     signal = env.signal
-    original = signal._set
-
-    def recording_set(state: str) -> None:
-        if state != signal._state:
-            changes.append((env.sim_time, signal.tls_id, state))
-        original(state)
-
-    signal._set = recording_set
+    signal.on_change = lambda state: changes.append((env.sim_time, signal.tls_id, state))
     rng = np.random.default_rng(seed)
     env.reset(seed=seed)
     n = env.action_space.n
@@ -109,7 +101,7 @@ def worker_env(kind: str, net: str | None, routes: str | None, tls: str | None, 
             break
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     out = {"sim_seconds": info["sim_time"] - env.config.begin_time, "wall_s": wall, "cpu_s": cpu, "steps": steps,
-           "net": env.net_file, "routes": ",".join(env.route_files), "sumo_seed": env._sumo_seed,
+           "net": env.net_file, "routes": ",".join(env.route_files), "sumo_seed": env.sumo_seed,
            "inserted": int(env.sumo_api.simulation.getParameter("", "stats.vehicles.inserted"))}
     env.close()
     if record:

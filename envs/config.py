@@ -7,36 +7,19 @@ the network is read (still before SUMO starts), in :func:`envs.network.read_layo
 
 from __future__ import annotations
 
-import math
 import os
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Any
+
+from estimation.checks import InputError, choice, number
+from estimation.config import FilterConfig
 
 OBSERVATIONS = ("estimated", "true", "probe")
 REWARDS = ("waiting", "queue", "pressure")
-BACKENDS = ("libsumo", "traci")
+BACKENDS = ("auto", "libsumo", "traci")
 SIGNAL_CONTROLS = ("agent", "sumo")
-RHO_SOURCES = ("fixed", "entrance", "middle", "exit")
-MODELS = ("paper", "improved")
+SUMO_PROGRAMS = ("network", "static", "actuated")
 RENDER_MODES = ("rgb_array",)
-
-
-def _choice(name: str, value: object, choices: tuple[str, ...]) -> None:
-    if value not in choices:
-        raise ValueError(f"{name} must be one of {', '.join(repr(c) for c in choices)}; got {value!r}")
-
-
-def _number(name: str, value: object, low: float | None = None, high: float | None = None,
-            low_open: bool = False, allow_inf: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{name} must be a number; got {value!r}")
-    v = float(value)
-    if math.isnan(v) or (math.isinf(v) and not allow_inf):
-        raise ValueError(f"{name} must be a finite number; got {value!r}")
-    if low is not None and (v < low or (low_open and v <= low)):
-        raise ValueError(f"{name} must be {'>' if low_open else '>='} {low:g}; got {value!r}")
-    if high is not None and v > high:
-        raise ValueError(f"{name} must be <= {high:g}; got {value!r}")
-    return v
 
 
 def _files(name: str, value: str | os.PathLike | tuple | list | None) -> tuple[str, ...]:
@@ -50,7 +33,7 @@ def _files(name: str, value: str | os.PathLike | tuple | list | None) -> tuple[s
             if not part:
                 continue
             if not os.path.isfile(part):
-                raise ValueError(f"{name}: no such file: {part}")
+                raise InputError(f"{name}: no such file: {part}")
             out.append(os.path.abspath(part))
     return tuple(out)
 
@@ -61,13 +44,11 @@ class EnvConfig:
 
     :param observation: ``"estimated"`` (KF estimate from probes), ``"true"`` or ``"probe"``.
     :param lmp: level of market penetration: each vehicle is a probe with this probability, in (0, 1].
-    :param rho: the historic LMP the filter assumes (default ``lmp``), in (0, 1].
-    :param sample_size: n, probes per variable estimation interval.
-    :param interval: ``"variable"`` (the paper's) or a fixed estimation interval in seconds.
-    :param rho_source: ``"fixed"`` or where a loop detector measures rho (``entrance``, ``middle``, ``exit``).
-    :param model: the estimator's model, ``"paper"`` or ``"improved"``.
-    :param cycle_s: signal cycle (s) the ``improved`` model may use; default the cycle of the network's own program.
-    :param reward: ``"waiting"`` (minus waiting time accrued in the step), ``"queue"`` or ``"pressure"``.
+    :param estimator: the estimator's :class:`estimation.config.FilterConfig` (model, rho, n, interval,
+        rho source ...), or a dict of its fields (``rho`` defaults to ``lmp``); ``None``: the paper's filter
+        with ``rho = lmp``. A ``cycle_s`` left ``None`` is taken from the network's own program.
+    :param reward: ``"waiting"`` (minus waiting time accrued in the step by every vehicle due at the
+        intersection), ``"queue"`` or ``"pressure"``.
     :param reward_scale: factor applied to the reward.
     :param delta_time: simulated seconds between decisions.
     :param min_green: shortest green (s) before the agent may switch.
@@ -80,8 +61,12 @@ class EnvConfig:
     :param route_file: route file(s) for ``net_file`` (a path, comma-separated paths or a sequence).
     :param sumocfg: a SUMO configuration naming the network and routes (instead of the two above).
     :param tls_id: the signal to control; default the network's only one (``"C"`` in the default scenario).
-    :param signal_control: ``"agent"`` (actions set the greens) or ``"sumo"`` (the network's own program runs, actions are ignored).
-    :param backend: ``"libsumo"`` (fast, one simulation per process) or ``"traci"`` (several per process).
+    :param signal_control: ``"agent"`` (actions set the greens) or ``"sumo"`` (a SUMO program runs, actions are ignored).
+    :param sumo_program: with ``signal_control="sumo"``: ``"network"`` (the network's own program as it is),
+        ``"static"`` (its phases as a fixed-time program) or ``"actuated"`` (its phases as SUMO's gap-based
+        actuated program, greens between ``min_green`` and ``max_green``).
+    :param backend: ``"auto"`` (libsumo, or TraCI when another environment of this process already runs the
+        process's one libsumo simulation), ``"libsumo"`` (fast; refused while another one runs) or ``"traci"``.
     :param step_length: SUMO's step length (s); ``delta_time`` must be a multiple of it.
     :param time_to_teleport: SUMO's ``--time-to-teleport`` (s); negative disables teleports.
     :param approach_length_m: default scenario: approach length (m).
@@ -94,12 +79,7 @@ class EnvConfig:
 
     observation: str = "estimated"
     lmp: float = 0.3
-    rho: float | None = None
-    sample_size: int = 5
-    interval: str | float = "variable"
-    rho_source: str = "fixed"
-    model: str = "paper"
-    cycle_s: float | None = None
+    estimator: FilterConfig | None = None
     reward: str = "waiting"
     reward_scale: float = 0.01
     delta_time: float = 5.0
@@ -114,7 +94,8 @@ class EnvConfig:
     sumocfg: str | None = None
     tls_id: str | None = None
     signal_control: str = "agent"
-    backend: str = "libsumo"
+    sumo_program: str = "network"
+    backend: str = "auto"
     step_length: float = 1.0
     time_to_teleport: float = -1.0
     approach_length_m: float = 400.0
@@ -125,86 +106,102 @@ class EnvConfig:
     sumo_options: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
-        _choice("observation", self.observation, OBSERVATIONS)
-        lmp = _number("lmp", self.lmp)
-        if not 0.0 < lmp <= 1.0:
-            raise ValueError(f"lmp must be in (0, 1]; got {self.lmp!r}")
-        if self.rho is not None:
-            rho = _number("rho", self.rho)
-            if not 0.0 < rho <= 1.0:
-                raise ValueError(f"rho must be in (0, 1]; got {self.rho!r}")
-        if isinstance(self.sample_size, bool) or not isinstance(self.sample_size, int) or self.sample_size < 1:
-            raise ValueError(f"sample_size must be an integer >= 1; got {self.sample_size!r}")
-        if self.interval != "variable":
-            _number("interval", self.interval, low=0.0, low_open=True)
-        _choice("rho_source", self.rho_source, RHO_SOURCES)
-        _choice("model", self.model, MODELS)
-        if self.cycle_s is not None:
-            _number("cycle_s", self.cycle_s, low=0.0, low_open=True)
-        _choice("reward", self.reward, REWARDS)
-        _number("reward_scale", self.reward_scale, low=0.0, low_open=True)
-        step = _number("step_length", self.step_length, low=0.0, low_open=True)
-        if step > 10.0:
-            raise ValueError(f"step_length must be <= 10 s; got {self.step_length!r}")
+        choice("observation", self.observation, OBSERVATIONS)
+        number("lmp", self.lmp, 0.0, 1.0, low_open=True)
+        if isinstance(self.estimator, dict):
+            try:
+                object.__setattr__(self, "estimator", FilterConfig(**{"rho": self.lmp, **self.estimator}))
+            except TypeError as exc:  # an unknown field
+                raise InputError(f"estimator: {exc}") from None
+        elif self.estimator is not None and not isinstance(self.estimator, FilterConfig):
+            raise InputError(f"estimator must be a FilterConfig, a dict of its fields or None; got {self.estimator!r}")
+        choice("reward", self.reward, REWARDS)
+        number("reward_scale", self.reward_scale, 0.0, low_open=True)
+        step = number("step_length", self.step_length, 0.0, 10.0, low_open=True)
         for name in ("delta_time", "min_green", "max_green", "yellow_time", "all_red_time", "episode_seconds"):
             low_open = name in ("delta_time", "yellow_time", "max_green", "episode_seconds")
-            value = _number(name, getattr(self, name), low=0.0, low_open=low_open)
+            value = number(name, getattr(self, name), 0.0, low_open=low_open)
             if abs(round(value / step) * step - value) > 1e-9:
-                raise ValueError(f"{name} must be a multiple of step_length ({step:g} s); got {value!r}")
+                raise InputError(f"{name} must be a multiple of step_length ({step:g} s); got {value!r}")
         if self.max_green < self.min_green:
-            raise ValueError(f"max_green ({self.max_green!r}) must be >= min_green ({self.min_green!r})")
+            raise InputError(f"max_green ({self.max_green!r}) must be >= min_green ({self.min_green!r})")
         if self.episode_seconds < self.delta_time:
-            raise ValueError(f"episode_seconds ({self.episode_seconds!r}) must be >= delta_time ({self.delta_time!r})")
-        _number("begin_time", self.begin_time, low=0.0)
-        _choice("signal_control", self.signal_control, SIGNAL_CONTROLS)
-        _choice("backend", self.backend, BACKENDS)
-        _number("time_to_teleport", self.time_to_teleport, allow_inf=False)
-        _number("approach_length_m", self.approach_length_m, low=20.0, high=5000.0)
-        _number("demand_scale", self.demand_scale, low=0.0, low_open=True, high=5.0)
-        _number("jam_spacing_m", self.jam_spacing_m, low=1.0, high=50.0)
+            raise InputError(f"episode_seconds ({self.episode_seconds!r}) must be >= delta_time ({self.delta_time!r})")
+        number("begin_time", self.begin_time, 0.0)
+        choice("signal_control", self.signal_control, SIGNAL_CONTROLS)
+        choice("sumo_program", self.sumo_program, SUMO_PROGRAMS)
+        choice("backend", self.backend, BACKENDS)
+        number("time_to_teleport", self.time_to_teleport)
+        number("approach_length_m", self.approach_length_m, 20.0, 5000.0)
+        number("demand_scale", self.demand_scale, 0.0, 5.0, low_open=True)
+        number("jam_spacing_m", self.jam_spacing_m, 1.0, 50.0)
         if self.render_mode is not None:
-            _choice("render_mode", self.render_mode, RENDER_MODES)
+            choice("render_mode", self.render_mode, RENDER_MODES)
         if isinstance(self.sumo_options, str):
             object.__setattr__(self, "sumo_options", tuple(self.sumo_options.split()))
         object.__setattr__(self, "sumo_options", tuple(str(o) for o in self.sumo_options))
         # bring your own scenario: files must exist; normalised to absolute paths
         if self.sumocfg is not None:
             if self.net_file is not None or self.route_file is not None:
-                raise ValueError("sumocfg: give either sumocfg or net_file/route_file, not both")
+                raise InputError("sumocfg: give either sumocfg or net_file/route_file, not both")
             object.__setattr__(self, "sumocfg", _files("sumocfg", self.sumocfg)[0])
         else:
             if (self.net_file is None) != (self.route_file is None):
                 missing = "route_file" if self.route_file is None else "net_file"
-                raise ValueError(f"{missing}: bring-your-own scenarios need both net_file and route_file (or a sumocfg)")
+                raise InputError(f"{missing}: bring-your-own scenarios need both net_file and route_file (or a sumocfg)")
             if self.net_file is not None:
                 nets = _files("net_file", self.net_file)
                 if len(nets) != 1:
-                    raise ValueError(f"net_file must name one file; got {self.net_file!r}")
+                    raise InputError(f"net_file must name one file; got {self.net_file!r}")
                 object.__setattr__(self, "net_file", nets[0])
                 routes = _files("route_file", self.route_file)
                 if not routes:
-                    raise ValueError("route_file: no route file given")
+                    raise InputError("route_file: no route file given")
                 object.__setattr__(self, "route_file", routes)
         if self.tls_id is not None and not isinstance(self.tls_id, str):
-            raise ValueError(f"tls_id must be a string; got {self.tls_id!r}")
-        # the filter's own checks, early (InputError is a ValueError)
-        self.filter_config()
+            raise InputError(f"tls_id must be a string; got {self.tls_id!r}")
 
     @property
-    def filter_rho(self) -> float:
-        """The rho the filter assumes: ``rho`` if given, else ``lmp``."""
-        return float(self.lmp if self.rho is None else self.rho)
+    def filter_config(self) -> FilterConfig:
+        """The estimator's configuration: ``estimator``, or the paper's filter with ``rho = lmp``."""
+        return self.estimator if self.estimator is not None else FilterConfig(rho=float(self.lmp))
 
     @property
     def default_scenario(self) -> bool:
         return self.net_file is None and self.sumocfg is None
 
-    def filter_config(self, cycle_s: float | None = None):
-        """The estimator's :class:`estimation.config.FilterConfig`.
+    def at_lmp(self, lmp: float) -> EnvConfig:
+        """This configuration at another LMP, the filter's rho following it (the historic LMP is known).
 
-        :param cycle_s: the signal cycle (s), used by the ``improved`` model.
+        :param lmp: the new LMP.
         """
-        from estimation.config import FilterConfig
+        estimator = None if self.estimator is None else replace(self.estimator, rho=lmp)
+        return replace(self, lmp=lmp, estimator=estimator)
 
-        return FilterConfig(rho=self.filter_rho, model=self.model, sample_size=self.sample_size,
-                            interval=self.interval, rho_source=self.rho_source, cycle_s=cycle_s)
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able data (the inverse of :meth:`from_dict`); ``estimator`` as a dict of its fields."""
+        data = {f.name: getattr(self, f.name) for f in fields(self)}
+        data["estimator"] = None if self.estimator is None else asdict(self.estimator)
+        for key in ("route_file", "sumo_options"):
+            if isinstance(data[key], tuple):
+                data[key] = list(data[key])
+        return data
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> EnvConfig:
+        """The configuration :meth:`to_dict` wrote.
+
+        :raises InputError: an unknown or a bad field.
+        """
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise InputError(f"unknown environment argument {unknown[0]!r}")
+        data = dict(data)
+        est = data.get("estimator")
+        if isinstance(est, dict) and "features" in est:
+            est = {**est, "features": tuple(est["features"])}
+        data["estimator"] = est
+        if isinstance(data.get("sumo_options"), list):
+            data["sumo_options"] = tuple(data["sumo_options"])
+        return cls(**data)

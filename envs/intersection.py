@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import os
 import xml.etree.ElementTree as ET
-from dataclasses import asdict, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +19,7 @@ from envs.network import IntersectionLayout, read_layout
 from envs.scenario import TLS_ID, ScenarioConfig, approach_edge, build_scenario, default_cache_dir
 from envs.signal import TrafficSignal
 from envs.sumo import SumoError, SumoSimulation  # noqa: F401  (SumoError: raised from step/reset)
+from estimation.files import write_text
 
 SATURATION_FLOW_VEH_H_PER_LANE = 1800.0
 
@@ -90,12 +91,13 @@ class ProbeCountIntersectionEnv(gym.Env):
 
     ## Rewards
 
-    `reward="waiting"` (default): minus the vehicle-seconds of waiting (speed < 0.1 m/s)
-    accrued on the approaches during the step, i.e. minus the increase of the accumulated
-    waiting time. `"queue"`: minus the halting vehicles at the end of the step.
-    `"pressure"`: minus |vehicles on the approaches - vehicles on the exit edges|. All
-    are multiplied by `reward_scale` (default 0.01) and computed from the simulation's
-    truth (a training signal, not an observation).
+    `reward="waiting"` (default): minus the vehicle-seconds of waiting accrued during the step
+    by every vehicle due at the intersection: halting (speed < 0.1 m/s) on an approach or on
+    an edge upstream of one (`layout.upstream_edges`: back through unsignalized junctions, up
+    to 2 km), or waiting to be inserted onto one. `"queue"`: minus those waiting vehicles at
+    the end of the step. `"pressure"`: minus |vehicles on the approaches - vehicles on the
+    exit edges|. All are multiplied by `reward_scale` (default 0.01) and computed from the
+    simulation's truth (a training signal, not an observation).
 
     ## Starting State
 
@@ -107,17 +109,31 @@ class ProbeCountIntersectionEnv(gym.Env):
 
     No termination. Truncation after `episode_seconds` simulated seconds; the last step's
     `info["episode_summary"]` (also `env.unwrapped.episode_summary()`) holds mean delay
-    (SUMO timeLoss of completed trips), travel time, waiting time, queue, throughput and
-    the vehicles still in the network.
+    (of completed trips, and of every vehicle due including the unfinished ones), travel
+    time, waiting time, queue, throughput and the vehicles still in the network.
 
     ## Arguments
 
-    See :class:`envs.config.EnvConfig`: `observation`, `lmp`, `rho`, `sample_size`,
-    `interval`, `rho_source`, `model`, `cycle_s`, `reward`, `reward_scale`, `delta_time`,
-    `min_green`, `max_green`, `yellow_time`, `all_red_time`, `episode_seconds`,
-    `begin_time`, `net_file`, `route_file`, `sumocfg`, `tls_id`, `signal_control`,
-    `backend`, `step_length`, `time_to_teleport`, `approach_length_m`, `demand_scale`,
-    `jam_spacing_m`, `cache_dir`, `render_mode`, `sumo_options`.
+    | argument | default | meaning |
+    |---|---|---|
+    | `observation` | `"estimated"` | counts observed: `"estimated"`, `"true"` or `"probe"` |
+    | `lmp` | `0.3` | probability that a vehicle is a probe |
+    | `estimator` | `None` | the filter's `FilterConfig` (or a dict of its fields); `None`: the paper's filter, rho = `lmp` |
+    | `reward`, `reward_scale` | `"waiting"`, `0.01` | see Rewards |
+    | `delta_time` | `5` | simulated seconds per step |
+    | `min_green`, `max_green` | `10`, `60` | green limits (s) |
+    | `yellow_time`, `all_red_time` | `3`, `2` | inserted between greens (s) |
+    | `episode_seconds`, `begin_time` | `3600`, `0` | episode length and start (s) |
+    | `net_file`, `route_file`, `sumocfg`, `tls_id` | `None` | bring your own scenario |
+    | `signal_control` | `"agent"` | `"agent"` or `"sumo"` (a SUMO program runs, actions ignored) |
+    | `sumo_program` | `"network"` | in `"sumo"` mode: the network's program, or its phases as `"static"` or `"actuated"` |
+    | `backend` | `"auto"` | `"auto"`, `"libsumo"` or `"traci"` |
+    | `step_length`, `time_to_teleport` | `1`, `-1` | SUMO's |
+    | `approach_length_m`, `demand_scale` | `400`, `1` | default scenario |
+    | `jam_spacing_m` | `7.5` | space per vehicle at jam density (m) |
+    | `cache_dir`, `render_mode`, `sumo_options` | `None`, `None`, `()` | generated files, `"rgb_array"`, extra SUMO options |
+
+    All are fields of :class:`envs.config.EnvConfig`, checked before SUMO starts.
 
     ```python
     import gymnasium as gym
@@ -125,8 +141,17 @@ class ProbeCountIntersectionEnv(gym.Env):
     env = gym.make("ProbeCountIntersection-v0", lmp=0.3, observation="estimated")
     ```
 
-    libsumo (the default backend) runs one simulation per process: use SubprocVecEnv for
-    several environments, or `backend="traci"`.
+    libsumo (the default backend, `"auto"`) runs one simulation per process: use SubprocVecEnv
+    for several environments at libsumo's speed; a second environment running in the same
+    process uses TraCI.
+
+    ## Version History
+
+    * v0 (0.2.0): the estimator's arguments in one `estimator` (a `FilterConfig`); the
+      waiting and queue rewards count every vehicle due at the intersection, not only those
+      on the approaches; `backend="auto"`; `sumo_program`; `episode_summary` reports the delay
+      of unfinished vehicles.
+    * v0 (0.1.0): initial version.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
@@ -162,17 +187,21 @@ class ProbeCountIntersectionEnv(gym.Env):
             tls_id = config.tls_id
         self.layout: IntersectionLayout = read_layout(self.net_file, tls_id, config.jam_spacing_m)
         self.tls_id = self.layout.tls_id
-        self.loop_file = self._write_loops(None if config.rho_source == "fixed" else config.rho_source)
+        filter_config = config.filter_config
+        if filter_config.cycle_s is None:  # the cycle a controller knows: its network program's
+            cycle = sum(p.duration for p in self.layout.program)
+            filter_config = replace(filter_config, cycle_s=cycle if cycle > 0 else None)
+        self.filter_config = filter_config
+        fusion = None if filter_config.rho_source == "fixed" else filter_config.rho_source
+        self.loop_file = self._write_loops(fusion)
         self.signal = TrafficSignal(self.layout, config.signal_control, config.min_green, config.max_green,
-                                    config.yellow_time, config.all_red_time)
-        self.monitor = ApproachMonitor(self.layout, config.lmp, None if config.rho_source == "fixed" else config.rho_source,
-                                       track_teleports=config.time_to_teleport >= 0)
+                                    config.yellow_time, config.all_red_time, program=config.sumo_program)
+        self.monitor = ApproachMonitor(self.layout, config.lmp, fusion, track_teleports=config.time_to_teleport >= 0,
+                                       due_edges=self.layout.upstream_edges if config.reward != "pressure" else None)
         self.n_approaches = len(self.layout.approaches)
         self.action_space = spaces.Discrete(self.signal.n_greens)
         low, high = self.signal.observation_bounds()
         self.observation_space = spaces.Box(low=low, high=high, dtype=np.float32)
-        cycle = config.cycle_s if config.cycle_s is not None else sum(p.duration for p in self.layout.program)
-        self.filter_config = config.filter_config(cycle_s=cycle if cycle > 0 else None)
         self.record_events = False  # set True before reset() to keep the probe event stream
         self._sim: SumoSimulation | None = SumoSimulation(config.backend, self)
         self._steps_per_action = int(round(config.delta_time / config.step_length))
@@ -182,7 +211,8 @@ class ProbeCountIntersectionEnv(gym.Env):
         self._end = float(config.begin_time) + float(config.episode_seconds)
         self._feed: ProbeFeed | None = None
         self._episode_summary: dict | None = None
-        self._sumo_seed: int | None = None
+        self.sumo_seed: int | None = None  # SUMO's --seed of the current episode, drawn from np_random
+        self.sumo_args: list[str] = []  # the options SUMO was last started (or reloaded) with
         self._renderer = None
         self._closed = False
 
@@ -257,6 +287,12 @@ class ProbeCountIntersectionEnv(gym.Env):
         return self._sim.api if self._sim is not None else None
 
     @property
+    def backend(self) -> str | None:
+        """The backend SUMO runs on once started, ``"libsumo"`` or ``"traci"`` (with ``backend="auto"``,
+        TraCI when another environment of this process was running libsumo)."""
+        return self._sim.backend if self._sim is not None else None
+
+    @property
     def sim_time(self) -> float:
         return self._time
 
@@ -280,9 +316,7 @@ class ProbeCountIntersectionEnv(gym.Env):
         folder.mkdir(parents=True, exist_ok=True)
         path = folder / f"loops-{hashlib.sha256(text.encode()).hexdigest()[:16]}.add.xml"
         if not path.is_file():
-            tmp = folder / f".{path.name}.{os.getpid()}"
-            tmp.write_text(text)
-            os.replace(tmp, path)
+            write_text(path, text)
         return str(path)
 
     def _sumo_args(self, seed: int) -> list[str]:
@@ -313,15 +347,16 @@ class ProbeCountIntersectionEnv(gym.Env):
         super().reset(seed=seed)
         if self._closed or self._sim is None:
             raise RuntimeError("the environment is closed")
-        self._sumo_seed = int(self.np_random.integers(0, 2**31 - 1))
-        self._sim.start(self._sumo_args(self._sumo_seed))
+        self.sumo_seed = int(self.np_random.integers(0, 2**31 - 1))
+        self.sumo_args = self._sumo_args(self.sumo_seed)
+        self._sim.start(self.sumo_args)
         api = self._sim.api
         from estimation.streaming import StreamingEstimator
 
         begin = float(self.config.begin_time)
         estimators = [StreamingEstimator(self.filter_config, start_time=begin) for _ in range(self.n_approaches)]
         self._feed = ProbeFeed(estimators, record=self.record_events)
-        self.monitor.start(api, self._feed, self.np_random, subscribe=self.config.backend == "traci")
+        self.monitor.start(api, self._feed, self.np_random, subscribe=self._sim.backend == "traci")
         self.signal.reset(api)
         self._time = begin
         self._k = 0
@@ -342,7 +377,7 @@ class ProbeCountIntersectionEnv(gym.Env):
         elif mode == "true":
             counts = true
         else:
-            counts = probe / self.config.filter_rho
+            counts = probe / float(self.filter_config.rho)
         obs = self.signal.observation(counts)
         info = {
             "true_counts": true,
@@ -400,9 +435,9 @@ class ProbeCountIntersectionEnv(gym.Env):
     def _reward(self, measures, info: dict) -> float:
         kind = self.config.reward
         if kind == "waiting":
-            value = -measures.waiting_s
+            value = -measures.due_waiting_s
         elif kind == "queue":
-            value = -info["queue_veh"]
+            value = -measures.due_queue
         else:
             value = -abs(float(info["true_counts"].sum()) - self.monitor.out_counts())
         return float(self.config.reward_scale * value)
@@ -410,14 +445,16 @@ class ProbeCountIntersectionEnv(gym.Env):
     def episode_summary(self) -> dict[str, float]:
         """Measures of the episode so far (the last episode's after it ended or after close()).
 
-        Keys: ``mean_delay_s`` (SUMO timeLoss, mean over completed trips),
-        ``mean_travel_time_s``, ``mean_waiting_time_s``, ``mean_depart_delay_s``,
-        ``completed_trips``, ``mean_queue_veh`` (halting vehicles on the approaches,
-        time-averaged), ``throughput_veh`` (vehicles that crossed a stop bar),
-        ``total_delay_s`` and ``total_waiting_s`` (vehicle-seconds on the approaches, every
-        vehicle including those still there), ``vehicles_in_network``,
-        ``vehicles_waiting_to_depart``, ``probe_share``, ``sim_seconds``. Means over no
-        completed trip are NaN.
+        Keys: ``mean_delay_s`` (SUMO timeLoss, mean over completed trips), ``mean_travel_time_s``,
+        ``mean_waiting_time_s``, ``mean_depart_delay_s``, ``completed_trips``; ``mean_delay_all_s``, the
+        mean delay of every vehicle due in the episode (a completed trip's timeLoss plus its departure
+        delay; a vehicle still in the network its time loss and departure delay so far; a vehicle not
+        yet inserted its departure delay so far), with ``unfinished_veh`` and ``unfinished_delay_s``,
+        those unfinished vehicles and their summed delay; ``mean_queue_veh`` (halting vehicles on the
+        approaches, time-averaged), ``throughput_veh`` (vehicles that crossed a stop bar),
+        ``total_delay_s`` and ``total_waiting_s`` (vehicle-seconds on the approaches, every vehicle
+        including those still there), ``vehicles_in_network``, ``vehicles_waiting_to_depart``,
+        ``probe_share``, ``sim_seconds``. Means over no vehicle are NaN.
         """
         if self._sim is None or not self._sim.running:
             if self._episode_summary is not None:
@@ -433,6 +470,17 @@ class ProbeCountIntersectionEnv(gym.Env):
         def mean(key: str) -> float:
             return param(key) if completed else math.nan
 
+        # the vehicles not finished: one pass over them, once per summary (not per step)
+        unfinished_delay, unfinished = 0.0, 0
+        for vid in api.vehicle.getIDList():
+            unfinished_delay += float(api.vehicle.getTimeLoss(vid)) + float(api.vehicle.getDepartDelay(vid))
+            unfinished += 1
+        for vid in api.simulation.getPendingVehicles():
+            unfinished_delay += max(0.0, float(api.vehicle.getDepartDelay(vid)))
+            unfinished += 1
+        completed_delay = completed * (mean("device.tripinfo.timeLoss") + mean("device.tripinfo.departDelay")) \
+            if completed else 0.0
+        due = completed + unfinished
         total = self.monitor.total
         pending = self.monitor.measures
         seconds = self.monitor.seconds
@@ -443,6 +491,9 @@ class ProbeCountIntersectionEnv(gym.Env):
             "mean_waiting_time_s": mean("device.tripinfo.waitingTime"),
             "mean_depart_delay_s": mean("device.tripinfo.departDelay"),
             "completed_trips": completed,
+            "mean_delay_all_s": (completed_delay + unfinished_delay) / due if due else math.nan,
+            "unfinished_veh": unfinished,
+            "unfinished_delay_s": unfinished_delay,
             "mean_queue_veh": waiting / seconds if seconds > 0 else 0.0,
             "throughput_veh": int(total.served + pending.served),
             "total_delay_s": float(total.delay_s + pending.delay_s),
@@ -478,16 +529,3 @@ class ProbeCountIntersectionEnv(gym.Env):
         if self._sim is not None:
             self._sim.close()
         self._closed = True
-
-    def describe(self) -> dict[str, Any]:
-        """The scenario facts a controller or a report needs, as plain data."""
-        return {
-            "tls_id": self.tls_id,
-            "net_file": self.net_file,
-            "route_files": list(self.route_files),
-            "approaches": [asdict(a) for a in self.layout.approaches],
-            "green_states": list(self.green_states),
-            "phase_approaches": [list(p) for p in self.phase_approaches],
-            "demand_veh_h": self.demand_veh_h,
-            "timing": self.timing,
-        }

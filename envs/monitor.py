@@ -48,14 +48,19 @@ DRAW_BLOCK = 256
 class StepMeasures:
     """Measures accumulated over one decision interval (all approaches together).
 
-    :param delay_s: vehicle-seconds of delay, sum of (1 - v / v_limit) * dt.
-    :param waiting_s: vehicle-seconds spent halting (speed < 0.1 m/s).
+    :param delay_s: vehicle-seconds of delay on the approaches, sum of (1 - v / v_limit) * dt.
+    :param waiting_s: vehicle-seconds spent halting (speed < 0.1 m/s) on the approaches.
     :param served: vehicles that crossed a stop bar.
+    :param due_waiting_s: vehicle-seconds spent waiting by every vehicle due at the intersection: halting
+        on the approaches or on the edges upstream of them, or not yet inserted into the network.
+    :param due_queue: those waiting vehicles after the last step.
     """
 
     delay_s: float = 0.0
     waiting_s: float = 0.0
     served: int = 0
+    due_waiting_s: float = 0.0
+    due_queue: int = 0
 
 
 class ProbeFeed:
@@ -159,10 +164,12 @@ class ApproachMonitor:
     :param fusion: ``None``, or where the estimator's loop counts come from
         (``entrance``, ``middle`` or ``exit``).
     :param track_teleports: also watch for probes teleported off an approach.
+    :param due_edges: the edges upstream of the approaches, whose halting vehicles and the vehicles not yet
+        inserted onto them also count in :attr:`StepMeasures.due_waiting_s`; ``None``: not measured.
     """
 
     def __init__(self, layout: IntersectionLayout, lmp: float, fusion: str | None,
-                 track_teleports: bool = False) -> None:
+                 track_teleports: bool = False, due_edges: tuple[str, ...] | None = None) -> None:
         self.layout = layout
         self.lmp = float(lmp)
         self.n = len(layout.approaches)
@@ -181,6 +188,9 @@ class ApproachMonitor:
                 for det in ids:
                     self._loop_of[det] = (kind, i)
         self._fusion_kind = {None: -1, "exit": 1}.get(fusion, 2)
+        self.due = due_edges is not None
+        self.upstream = tuple(due_edges or ())
+        self._due_first_edges = set(self.edges) | set(self.upstream)
         self.api: Any = None
         self.feed: ProbeFeed | None = None
         self.reset_state()
@@ -198,6 +208,7 @@ class ApproachMonitor:
         self._loop_prev: list = [()] * len(self._loop_of)  # the last step's vehicle ids, per loop
         self._draws = np.empty(0)
         self._k = 0
+        self._pending_due: dict[str, bool] = {}  # vehicles waiting to be inserted: due at the intersection?
 
     def start(self, api: Any, feed: ProbeFeed, rng: np.random.Generator, subscribe: bool) -> None:
         """Prepare the readers (after every start or reload of SUMO).
@@ -258,6 +269,23 @@ class ApproachMonitor:
         # both return one entry per loop, in the order of _loop_meta
         self._read_loops = read_loops
         self._read_edges = read_edges
+        self._pending = api.simulation.getPendingVehicles
+        self._first_edge = lambda vid: api.vehicle.getRoute(vid)[0]
+        upstream = self.upstream
+        if subscribe and upstream:
+            for edge in upstream:
+                api.edge.subscribe(edge, [LAST_STEP_VEHICLE_HALTING_NUMBER])
+
+            def read_upstream_halting() -> int:
+                res = edge_results()
+                return sum(res[e][LAST_STEP_VEHICLE_HALTING_NUMBER] for e in upstream)
+        else:
+            up_halting = _getter(api, "edge", "getLastStepHaltingNumber")
+
+            def read_upstream_halting() -> int:
+                return sum(map(up_halting, upstream))
+
+        self._read_upstream_halting = read_upstream_halting
 
     def is_probe(self, vehicle: str) -> bool:
         """Whether ``vehicle`` was drawn as a probe this episode.
@@ -352,7 +380,26 @@ class ApproachMonitor:
                 if lost > 0:
                     delay += lost * dt
         m.waiting_s, m.delay_s = waiting, delay
+        if self.due:
+            m.due_queue = sum(r[1] for r in rows) + self._read_upstream_halting() + self._pending_due_count()
+            m.due_waiting_s += m.due_queue * dt
         self.seconds += dt
+
+    def _pending_due_count(self) -> int:
+        """Vehicles waiting to be inserted on an approach or an edge upstream of one."""
+        pending = self._pending()
+        if not pending:
+            if self._pending_due:
+                self._pending_due.clear()
+            return 0
+        known = self._pending_due
+        for vid in pending:
+            if vid not in known:
+                known[vid] = self._first_edge(vid) in self._due_first_edges
+        if len(known) > 2 * len(pending) + 64:  # forget the vehicles inserted since
+            now = set(pending)
+            self._pending_due = known = {v: d for v, d in known.items() if v in now}
+        return sum(1 for vid in pending if known[vid])
 
     def _enter(self, i: int, t: float, vid: str) -> None:
         self.probe_entry[i][vid] = t
@@ -372,18 +419,9 @@ class ApproachMonitor:
         """Vehicles on each approach after the last step (a fresh array)."""
         return np.array([r[0] for r in self._edge_rows], dtype=np.float64)
 
-    @property
-    def halting(self) -> np.ndarray:
-        """Halting vehicles on each approach after the last step (a fresh array)."""
-        return np.array([r[1] for r in self._edge_rows], dtype=np.int64)
-
     def queue(self) -> float:
         """Halting vehicles on the approaches after the last step."""
         return float(sum(r[1] for r in self._edge_rows))
-
-    def true_counts(self) -> np.ndarray:
-        """Vehicles on each approach now (a fresh array)."""
-        return self.counts
 
     def take_measures(self) -> StepMeasures:
         """The measures since the last call (and add them to the episode totals)."""
@@ -391,6 +429,7 @@ class ApproachMonitor:
         self.total.delay_s += m.delay_s
         self.total.waiting_s += m.waiting_s
         self.total.served += m.served
+        self.total.due_waiting_s += m.due_waiting_s
         self.measures = StepMeasures()
         return m
 

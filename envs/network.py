@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 GREEN = "Gg"
+UPSTREAM_WALK_M = 2000.0  # how far upstream of its approach a vehicle counts as due at the intersection
 DIRECTION_NAMES = {"s": "through", "l": "left", "L": "left", "r": "right", "R": "right", "t": "uturn"}
 
 
@@ -81,6 +82,9 @@ class IntersectionLayout:
     :param program_id: id of the network's own program the green phases were read from.
     :param program: that program's phases.
     :param out_edges: ids of the edges leaving the intersection through controlled links.
+    :param upstream_edges: ids of the vehicle edges that lead onto the approaches without passing another
+        signal (walked upstream from each approach up to :data:`UPSTREAM_WALK_M` of road or the network's
+        edge), where vehicles due at the intersection wait when an approach is full.
     """
 
     tls_id: str
@@ -90,6 +94,7 @@ class IntersectionLayout:
     program_id: str
     program: tuple[ProgramPhase, ...]
     out_edges: tuple[str, ...]
+    upstream_edges: tuple[str, ...] = ()
 
     @property
     def n_links(self) -> int:
@@ -240,4 +245,30 @@ def read_layout(net_file: str | Path, tls_id: str | None, jam_spacing_m: float =
         program_id=str(program_id),
         program=tuple(program),
         out_edges=tuple(out_edges),
+        upstream_edges=_upstream_edges(net, [ap.edge for ap in approaches]),
     )
+
+
+def _upstream_edges(net, approach_edges: list[str]) -> tuple[str, ...]:
+    """The vehicle edges upstream of the approaches, walked back through junctions without a signal
+    for at most :data:`UPSTREAM_WALK_M` of road (the approaches themselves not included)."""
+    own = set(approach_edges)
+    best: dict[str, float] = {}  # edge id -> road between the edge's end and the stop bar (m)
+    frontier = [(net.getEdge(e), 0.0) for e in approach_edges]
+    while frontier:
+        edge, behind = frontier.pop()
+        node = edge.getFromNode()
+        if node.getType() in ("traffic_light", "traffic_light_unregulated", "traffic_light_right_on_red"):
+            continue
+        reach = behind + float(edge.getLength())
+        if reach >= UPSTREAM_WALK_M:
+            continue
+        for up in node.getIncoming():
+            eid = up.getID()
+            if eid in own or up.getFunction() in ("internal", "crossing", "walkingarea") \
+                    or not any(_is_vehicle_lane(ln) for ln in up.getLanes()):
+                continue
+            if eid not in best or reach < best[eid]:
+                best[eid] = reach
+                frontier.append((up, reach))
+    return tuple(sorted(best))

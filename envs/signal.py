@@ -1,10 +1,12 @@
-"""The traffic signal: green phases, automatic yellow and all-red, min/max green, observation and reward.
+"""The traffic signal: green phases, automatic yellow and all-red, min/max green, SUMO program control
+and the observation vector.
 
 The environment owns the simulation and the clock; a :class:`TrafficSignal` owns what the
-controller sees and does at the intersection (the split of sumo-rl). In ``agent`` mode it
-sets the signal state with ``trafficlight.setRedYellowGreenState`` only when it changes;
-in ``sumo`` mode the network's own program runs and the signal only reads which green is
-shown.
+controller sees and does at the intersection (the split of sumo-rl), and every call that
+changes the signal in SUMO. In ``agent`` mode it sets the signal state with
+``trafficlight.setRedYellowGreenState`` only when it changes; in ``sumo`` mode a SUMO program
+runs (the network's own, or its phases as a static or an actuated program: :meth:`TrafficSignal.use_program`)
+and the signal only reads which green is shown.
 
 Timing, in ``agent`` mode: the agent asks for a green at each decision. A different green
 is granted once the current one has lasted ``min_green`` seconds (otherwise the request is
@@ -16,13 +18,14 @@ transition are ignored.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
 from envs.network import GREEN, IntersectionLayout
 
 OBS_COUNT_HIGH = 3.0  # counts are normalised by jam capacity and clipped to [0, 3]
+STATIC, ACTUATED = 0, 3  # SUMO's tlLogic type codes
 
 
 def transition_states(current: str, target: str) -> tuple[str, str] | None:
@@ -60,13 +63,20 @@ class TrafficSignal:
     :param max_green: longest green (s).
     :param yellow_time: yellow after a green (s).
     :param all_red_time: all-red after the yellow (s).
+    :param program: ``sumo`` mode: ``"network"`` (the network's program as it is), ``"static"`` or
+        ``"actuated"`` (its phases as that kind of program, installed at every reset).
+
+    ``on_change``, if set, is called with every state the signal sets in ``agent`` mode (a benchmark
+    replays them).
     """
 
     def __init__(self, layout: IntersectionLayout, control: str, min_green: float, max_green: float,
-                 yellow_time: float, all_red_time: float) -> None:
+                 yellow_time: float, all_red_time: float, program: str = "network") -> None:
         self.layout = layout
         self.tls_id = layout.tls_id
         self.control = control
+        self.program = program
+        self.on_change: Callable[[str], None] | None = None
         self.greens = tuple(layout.green_states)
         self.n_greens = len(self.greens)
         self.min_green = float(min_green)
@@ -86,7 +96,6 @@ class TrafficSignal:
         self._t_transition = 0.0
         self._stage = ""
         self._state = ""
-        self._sumo_phase = -1
         self._program_matches = True
 
     @property
@@ -105,17 +114,45 @@ class TrafficSignal:
         self._t_transition = 0.0
         self._stage = ""
         self._state = ""
-        self._sumo_phase = -1
         if self.control == "agent":
             self._set(self.greens[0])
         else:
             self._program_matches = api.trafficlight.getProgram(self.tls_id) == self.layout.program_id
+            if self.program != "network":
+                self.use_program(ACTUATED if self.program == "actuated" else STATIC)
             self._read_sumo()
 
     def _set(self, state: str) -> None:
         if state != self._state:
+            if self.on_change is not None:
+                self.on_change(state)
             self.api.trafficlight.setRedYellowGreenState(self.tls_id, state)
             self._state = state
+
+    def use_program(self, kind: int) -> None:
+        """Run the network program's phases as a ``kind`` (:data:`STATIC` or :data:`ACTUATED`) program.
+
+        Only the type changes: an actuated copy gets ``minDur``/``maxDur`` of ``min_green``/``max_green``
+        on its green phases. Nothing changes if the running program already is of that type.
+
+        :param kind: :data:`STATIC` or :data:`ACTUATED`.
+        """
+        api, tls = self.api, self.tls_id
+        current = api.trafficlight.getProgram(tls)
+        logic = {lg.programID: lg for lg in api.trafficlight.getAllProgramLogics(tls)}.get(current)
+        if logic is None or logic.type == kind:
+            return
+        module = _traci_module(api)
+        greens = set(self.greens)
+        phases = []
+        for ph in logic.phases:
+            if kind == ACTUATED and ph.state in greens:
+                lo, hi = self.min_green, self.max_green
+                phases.append(module.trafficlight.Phase(max(lo, min(ph.duration, hi)), ph.state, lo, hi))
+            else:
+                phases.append(module.trafficlight.Phase(ph.duration, ph.state, ph.duration, ph.duration))
+        api.trafficlight.setProgramLogic(tls, module.trafficlight.Logic(
+            f"{current}-{'actuated' if kind == ACTUATED else 'static'}", kind, 0, phases))
 
     def request(self, action: int) -> bool:
         """The agent asks for green ``action``; returns whether a switch started.
@@ -211,3 +248,12 @@ class TrafficSignal:
         high = np.ones(self.n_observations, dtype=np.float32)
         high[: len(self.jam_capacity)] = OBS_COUNT_HIGH
         return low, high
+
+
+def _traci_module(api: Any) -> Any:
+    """The module whose ``trafficlight.Phase``/``Logic`` classes fit ``api`` (libsumo or traci)."""
+    if getattr(api, "__name__", "") == "libsumo":
+        return api
+    import traci
+
+    return traci

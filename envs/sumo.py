@@ -1,12 +1,16 @@
 """Starting, reloading and closing one SUMO simulation through libsumo or TraCI.
 
 libsumo runs one simulation per process, and a second ``libsumo.start`` silently replaces
-the first. :class:`SumoSimulation` therefore lets only one live libsumo simulation exist
-per process: creating a second one raises a ``RuntimeError`` that points to
-``SubprocVecEnv`` or ``backend="traci"``. TraCI simulations use labelled connections, so
-several can live in one process. Resets reload the simulation (``load``) instead of
-restarting SUMO. SUMO's errors become :class:`SumoError` with SUMO's own message.
-Nothing happens at import time: libsumo and traci are imported when a simulation starts.
+the first. :class:`SumoSimulation` therefore lets only one *running* libsumo simulation exist
+per process. Creating a simulation object reserves nothing; :meth:`SumoSimulation.start`
+takes the process's libsumo slot, and closing (or a SUMO error) frees it. With
+``backend="auto"`` a start that finds the slot taken by another running simulation uses
+TraCI instead (the same trajectories, slower); with ``backend="libsumo"`` it raises a
+``RuntimeError`` that points to ``SubprocVecEnv`` or ``backend="traci"``. TraCI simulations
+use labelled connections, so several can live in one process. Resets reload the simulation
+(``load``) instead of restarting SUMO. SUMO's errors become :class:`SumoError` with SUMO's
+own message. Nothing happens at import time: libsumo and traci are imported when a
+simulation starts.
 """
 
 from __future__ import annotations
@@ -47,45 +51,50 @@ def sumo_binary(name: str) -> str:
 
 
 def libsumo_owner() -> Any | None:
-    """The live owner of this process's libsumo simulation, if any."""
+    """The owner (e.g. the environment) of the simulation running this process's libsumo, if any."""
     with _LOCK:
-        owner = _LIBSUMO_OWNER() if _LIBSUMO_OWNER is not None else None
-        return owner
+        sim = _LIBSUMO_OWNER() if _LIBSUMO_OWNER is not None else None
+    return sim._owner_ref() if sim is not None else None
 
 
 class SumoSimulation:
     """One SUMO simulation, started on first :meth:`start` and reloaded by later ones.
 
-    :param backend: ``"libsumo"`` or ``"traci"``.
-    :param owner: the object the libsumo slot is reserved for (weakly referenced).
+    :param backend: ``"auto"``, ``"libsumo"`` or ``"traci"`` (see the module docstring).
+    :param owner: the object the libsumo slot is held for (weakly referenced), e.g. the environment.
     """
 
     def __init__(self, backend: str, owner: object) -> None:
-        global _LIBSUMO_OWNER
-        self.backend = backend
+        self.requested = backend
+        self.backend: str | None = None  # the backend in use once started: "libsumo" or "traci"
         self._label: str | None = None
         self.api: Any = None  # the libsumo module or a traci Connection
         self._running = False
         self._closed = False
         fd, self._error_log = tempfile.mkstemp(prefix="probecount-sumo-", suffix=".err")
         os.close(fd)
-        if backend == "libsumo":
-            with _LOCK:
-                current = _LIBSUMO_OWNER() if _LIBSUMO_OWNER is not None else None
-                if current is not None and current is not owner:
-                    os.unlink(self._error_log)
-                    raise RuntimeError(
-                        "another libsumo environment is alive in this process, and libsumo runs one "
-                        "simulation per process (a second start would silently replace the first). "
-                        "Close the first (env.close()), run each environment in its own process "
-                        "(stable_baselines3 SubprocVecEnv), or pass backend=\"traci\"."
-                    )
-                _LIBSUMO_OWNER = weakref.ref(owner)
         self._owner_ref = weakref.ref(owner)
-        self._finalizer = weakref.finalize(self, SumoSimulation._cleanup, backend, self._error_log)
+        self._finalizer = weakref.finalize(self, SumoSimulation._cleanup, self._error_log)
+
+    def _take_libsumo(self) -> bool:
+        """Take the process's libsumo slot if it is free; whether this simulation holds it."""
+        global _LIBSUMO_OWNER
+        with _LOCK:
+            current = _LIBSUMO_OWNER() if _LIBSUMO_OWNER is not None else None
+            if current is not None and current is not self:
+                return False
+            _LIBSUMO_OWNER = weakref.ref(self)
+            return True
+
+    def _free_libsumo(self) -> None:
+        global _LIBSUMO_OWNER
+        with _LOCK:
+            current = _LIBSUMO_OWNER() if _LIBSUMO_OWNER is not None else None
+            if current is None or current is self:
+                _LIBSUMO_OWNER = None
 
     @staticmethod
-    def _cleanup(backend: str, error_log: str) -> None:
+    def _cleanup(error_log: str) -> None:
         try:
             os.unlink(error_log)
         except OSError:
@@ -111,11 +120,14 @@ class SumoSimulation:
         """Start SUMO with ``args`` (options without the binary), or reload it if running.
 
         :param args: SUMO command-line options.
+        :raises RuntimeError: ``backend="libsumo"`` while another simulation of this process runs libsumo.
         """
         if self._closed:
             raise RuntimeError("the simulation was closed")
         Path(self._error_log).write_text("")
         args = list(args) + ["--error-log", self._error_log]
+        if not self._running:
+            self.backend = self._choose_backend()
         try:
             if self._running:
                 self.api.load(args)
@@ -141,22 +153,23 @@ class SumoSimulation:
             self._force_close()
             raise self._sumo_error(exc, "to start") from None
 
+    def _choose_backend(self) -> str:
+        if self.requested == "traci":
+            return "traci"
+        if self._take_libsumo():
+            return "libsumo"
+        if self.requested == "auto":
+            return "traci"
+        raise RuntimeError(
+            "another environment of this process is running a libsumo simulation, and libsumo runs one "
+            "simulation per process (a second start would silently replace the first). Close the first "
+            "(env.close()), run each environment in its own process (stable_baselines3 SubprocVecEnv), "
+            "or pass backend=\"traci\" (or \"auto\", which falls back to TraCI).")
+
     @property
     def raw_step(self) -> Any:
-        """The backend's step function, without error handling: on an exception, raise
-        :meth:`wrap_error` (what :meth:`step` does)."""
+        """The backend's step function, without error handling: on an exception, raise :meth:`wrap_error`."""
         return self._step
-
-    def step(self, time: float) -> None:
-        """Advance one step.
-
-        :param time: the simulation time the step reaches (for the error message).
-        """
-        try:
-            self._step()
-        except Exception as exc:  # noqa: BLE001
-            self._force_close()  # first: a TraCI SUMO writes its error log while it exits
-            raise self._sumo_error(exc, f"at t={time:g} s") from None
 
     def wrap_error(self, exc: BaseException, time: float) -> SumoError:
         """Turn an exception raised by a TraCI call into a :class:`SumoError` and close SUMO.
@@ -184,17 +197,13 @@ class SumoSimulation:
                     process.kill()
         self._running = False
         self.api = None
+        if self.backend == "libsumo":
+            self._free_libsumo()
 
     def close(self) -> None:
         """Close SUMO and free the libsumo slot. Idempotent."""
-        global _LIBSUMO_OWNER
         if self._closed:
             return
         self._force_close()
         self._closed = True
-        if self.backend == "libsumo":
-            with _LOCK:
-                current = _LIBSUMO_OWNER() if _LIBSUMO_OWNER is not None else None
-                if current is None or current is self._owner_ref():
-                    _LIBSUMO_OWNER = None
         self._finalizer()

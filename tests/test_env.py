@@ -10,7 +10,6 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
-from test_env_support import make_env  # noqa: F401  (fixture)
 
 from envs.network import GREEN
 from estimation.streaming import StreamingEstimator
@@ -90,24 +89,19 @@ def test_gym_make_by_module_name_in_a_fresh_interpreter_and_import_starts_nothin
 
 def test_signal_timing_yellow_all_red_min_and_max_green(make_env):
     env = make_env(episode_seconds=400, delta_time=1, min_green=10, max_green=30, yellow_time=3, all_red_time=2)
+    u = env.unwrapped
+    changes = []  # (time, state): the state SUMO shows from that time on
+    u.signal.on_change = lambda state: changes.append((u.sim_time, state))
     env.reset(seed=5)
-    api = env.unwrapped.sumo_api
     greens = env.green_states
-    states = []
-    sim = env.unwrapped._sim
-    sumo_step = sim._step
-
-    def recording_step():  # the state SUMO shows during the step about to run
-        states.append(api.trafficlight.getRedYellowGreenState("C"))
-        sumo_step()
-
-    sim._step = recording_step
     rng = np.random.default_rng(1)
     phase = 0
     for _ in range(400):  # mostly hold the green, now and then ask for another
         a = int(rng.integers(0, 4)) if rng.random() < 0.08 else phase
         phase = env.step(a)[4]["phase"]
-    assert len(states) == 400
+        assert u.sumo_api.trafficlight.getRedYellowGreenState("C") == changes[-1][1]  # what SUMO shows now
+    times = [t for t, _ in changes]
+    states = [changes[int(np.searchsorted(times, k, side="right")) - 1][1] for k in range(400)]  # during step k
     # run-length encode what SUMO actually showed
     runs = []
     for s in states:
@@ -310,7 +304,7 @@ def test_controller_facing_facts_of_the_default_scenario(make_env):
 
 
 def test_fusion_loops_count_every_vehicle_passing_the_middle(make_env):
-    env = make_env(episode_seconds=600, rho_source="middle", signal_control="sumo")
+    env = make_env(episode_seconds=600, estimator={"rho_source": "middle"}, signal_control="sumo")
     env.unwrapped.record_events = True
     traj = rollout(env, 3, [0] * 120)
     events = env.unwrapped.probe_events
@@ -329,17 +323,27 @@ def test_fusion_loops_count_every_vehicle_passing_the_middle(make_env):
     assert served <= total_passed <= served + on_now
 
 
+def waiting_due(env) -> int:
+    """Vehicles due at the intersection that wait: halting on an approach or upstream of one, or not inserted."""
+    u = env.unwrapped
+    api = u.sumo_api
+    edges = list(u.approach_ids) + list(u.layout.upstream_edges)
+    pending = [v for v in api.simulation.getPendingVehicles() if api.vehicle.getRoute(v)[0] in edges]
+    return sum(api.edge.getLastStepHaltingNumber(e) for e in edges) + len(pending)
+
+
 @pytest.mark.parametrize("reward", ["waiting", "queue", "pressure"])
 def test_rewards_are_the_documented_measures(make_env, reward):
-    # one-second steps: the waiting accrued in a step is the halting vehicles SUMO reports after it
+    # one-second steps: the waiting accrued in a step is the waiting vehicles SUMO reports after it
     env = make_env(episode_seconds=200, reward=reward, reward_scale=0.5, signal_control="sumo", delta_time=1)
     env.reset(seed=6)
+    assert env.unwrapped.layout.upstream_edges == ("EF", "NF", "SF", "WF")  # the feeders
     api = env.unwrapped.sumo_api
     rewards = []
     for _ in range(200):
         _, r, _, _, info = env.step(0)
         if reward in ("waiting", "queue"):
-            expected = -0.5 * sum(api.edge.getLastStepHaltingNumber(e) for e in env.unwrapped.approach_ids)
+            expected = -0.5 * waiting_due(env)
         else:
             out = sum(api.edge.getLastStepVehicleNumber(e) for e in env.unwrapped.layout.out_edges)
             expected = -0.5 * abs(info["true_counts"].sum() - out)
@@ -348,20 +352,36 @@ def test_rewards_are_the_documented_measures(make_env, reward):
     assert min(rewards) < 0
 
 
+def test_the_waiting_reward_counts_vehicles_backed_up_onto_the_feeders_and_not_yet_inserted(make_env):
+    """Starve the E-W approaches: their queues fill the approach, then the feeder, then the insertion
+    backlog; the reward keeps counting all of them, where the approach edges alone stop at their capacity."""
+    env = make_env(episode_seconds=1200, demand_scale=2.5, min_green=10, max_green=1200, delta_time=1)
+    env.reset(seed=1)
+    u = env.unwrapped
+    api = u.sumo_api
+    beyond = []  # waiting vehicles due at the intersection but not on an approach edge
+    for _ in range(1200):
+        _, r, _, _, info = env.step(0)  # N-S through only
+        due = waiting_due(env)
+        assert r == pytest.approx(-0.01 * due)
+        beyond.append(due - sum(api.edge.getLastStepHaltingNumber(e) for e in u.approach_ids))
+    assert len(api.simulation.getPendingVehicles()) > 10 and max(beyond) > 30, max(beyond)
+
+
 def test_sumo_gets_a_seed_from_np_random_every_reset(make_env):
     env = make_env(episode_seconds=30)
     env.reset(seed=1)
-    first = env.unwrapped._sumo_seed
-    args = env.unwrapped._sumo_args(first)
+    first = env.unwrapped.sumo_seed
+    args = env.unwrapped.sumo_args
     assert args[args.index("--seed") + 1] == str(first)
     env.reset()
-    second = env.unwrapped._sumo_seed
+    second = env.unwrapped.sumo_seed
     env.reset(seed=1)
-    assert env.unwrapped._sumo_seed == first != second
+    assert env.unwrapped.sumo_seed == first != second
 
 
 def test_fusion_at_the_exit_counts_exactly_the_vehicles_served(make_env):
-    env = make_env(episode_seconds=300, rho_source="exit", signal_control="sumo", lmp=0.5)
+    env = make_env(episode_seconds=300, estimator={"rho_source": "exit"}, signal_control="sumo", lmp=0.5)
     env.unwrapped.record_events = True
     traj = rollout(env, 5, [0] * 60)
     events = env.unwrapped.probe_events

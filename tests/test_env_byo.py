@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_env_support import byo, make_env  # noqa: F401  (fixtures)
 
 from envs.network import GREEN
 
@@ -69,7 +68,7 @@ def test_sumocfg_gives_the_same_episode_as_net_and_route_files(make_env, byo):
 
 def test_byo_with_sumo_program_and_fusion_loops_runs(make_env, byo):
     env = make_env(net_file=byo["net_file"], route_file=byo["route_file"], tls_id="J", begin_time=300,
-                   episode_seconds=300, signal_control="sumo", rho_source="entrance", lmp=0.5)
+                   episode_seconds=300, signal_control="sumo", estimator={"rho_source": "entrance"}, lmp=0.5)
     env.unwrapped.record_events = True
     env.reset(seed=2)
     for _ in range(60):

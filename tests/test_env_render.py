@@ -6,7 +6,6 @@ import sys
 
 import numpy as np
 import pytest
-from test_env_support import make_env  # noqa: F401  (fixture)
 
 from envs.render import PROBE_COLOR, SIGNAL_COLORS, VEHICLE_COLOR
 

@@ -7,7 +7,6 @@ import os
 
 import numpy as np
 import pytest
-from test_env_support import byo, make_env  # noqa: F401  (fixtures)
 
 from envs import sumo as sumo_mod
 from envs.intersection import ProbeCountIntersectionEnv
@@ -28,13 +27,16 @@ def no_sumo_start(monkeypatch):
         (dict(observation="counts"), ["observation", "'estimated'", "'true'", "'probe'"]),
         (dict(lmp=0.0), ["lmp", "(0, 1]"]),
         (dict(lmp=1.5), ["lmp", "(0, 1]"]),
-        (dict(rho=-0.1), ["rho", "(0, 1]"]),
+        (dict(estimator={"rho": -0.1}), ["rho", "(0, 1]"]),
         (dict(reward="speed"), ["reward", "'waiting'", "'queue'", "'pressure'"]),
-        (dict(backend="gui"), ["backend", "'libsumo'", "'traci'"]),
+        (dict(backend="gui"), ["backend", "'auto'", "'libsumo'", "'traci'"]),
         (dict(signal_control="fixed"), ["signal_control", "'agent'", "'sumo'"]),
-        (dict(rho_source="upstream"), ["rho_source", "'entrance'", "'middle'", "'exit'"]),
-        (dict(model="ekf"), ["model", "'paper'", "'improved'"]),
-        (dict(sample_size=0), ["sample_size"]),
+        (dict(estimator={"rho_source": "upstream"}), ["rho_source", "'entrance'", "'middle'", "'exit'"]),
+        (dict(estimator={"model": "ekf"}), ["model", "'paper'", "'improved'"]),
+        (dict(estimator={"sample_size": 0}), ["sample_size"]),
+        (dict(estimator={"sampel_size": 5}), ["estimator", "sampel_size"]),
+        (dict(estimator="improved"), ["estimator", "FilterConfig"]),
+        (dict(sumo_program="fixed"), ["sumo_program", "'static'", "'actuated'"]),
         (dict(delta_time=2.5, step_length=1.0), ["delta_time", "step_length"]),
         (dict(min_green=30, max_green=20), ["max_green", "min_green"]),
         (dict(render_mode="human"), ["render_mode", "'rgb_array'"]),
@@ -60,16 +62,29 @@ def test_missing_route_file_and_unknown_tls_in_byo_network(byo, no_sumo_start):
         ProbeCountIntersectionEnv(net_file=byo["net_file"], route_file=byo["route_file"], tls_id="C")
 
 
-def test_second_live_libsumo_env_raises_and_closing_frees_the_slot(make_env):
-    first = make_env(episode_seconds=30)
+def test_a_second_running_libsumo_env_is_refused_at_reset_and_closing_frees_the_slot(make_env):
+    first = make_env(episode_seconds=30, backend="libsumo")
+    waiting = make_env(episode_seconds=30, backend="libsumo")  # constructing starts and reserves nothing
+    assert sumo_mod.libsumo_owner() is None
     first.reset(seed=0)
+    assert sumo_mod.libsumo_owner() is first
     with pytest.raises(RuntimeError, match=r"SubprocVecEnv.*backend=\"traci\""):
-        make_env(episode_seconds=30)
+        waiting.reset(seed=0)
     first.step(0)  # the first one is untouched
     first.close()
-    second = make_env(episode_seconds=30)
-    second.reset(seed=0)
-    assert second.step(0)[4]["sim_time"] == 5.0
+    assert sumo_mod.libsumo_owner() is None
+    waiting.reset(seed=0)
+    assert waiting.step(0)[4]["sim_time"] == 5.0
+
+
+def test_auto_backend_runs_a_second_env_on_traci_with_the_same_trajectory(make_env):
+    actions = [0, 1, 2, 3, 0, 2] * 4
+    first = make_env(episode_seconds=120)
+    second = make_env(episode_seconds=120)
+    a = [first.reset(seed=4)[0]] + [first.step(x)[0] for x in actions]
+    b = [second.reset(seed=4)[0]] + [second.step(x)[0] for x in actions]  # first still running
+    assert (first.unwrapped.backend, second.unwrapped.backend) == ("libsumo", "traci")
+    assert all(np.array_equal(x, y) for x, y in zip(a, b))
 
 
 def test_traci_envs_live_side_by_side_and_match_libsumo(make_env):
