@@ -9,13 +9,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_env_support import build_byo_network, make_env  # noqa: F401  (fixture)
 
 from agents import (ActuatedController, FixedTimeController, LongestQueueController, MaxPressureController,
                     critical_ratios, make_controller, phase_weights, webster_plan)
 from agents.features import GreenMemory, GreenMemoryWrapper
-from train.evaluate import make_env as controller_env
-from train.evaluate import run_episode
+from envs.config import EnvConfig
+from train.rollouts import make_env as controller_env
+from train.rollouts import run_episode
 
 SHORT = 300.0
 
@@ -166,7 +166,7 @@ def test_estimated_count_controllers_never_read_the_truth(make_env):
 
 def test_actuated_runs_sumos_program_whatever_the_actions(make_env):
     controller = ActuatedController()
-    env = make_env(episode_seconds=900, signal_control="sumo")
+    env = make_env(episode_seconds=900, **controller.env_overrides(None))
     infos = rollout(env, controller, seed=5)
     durations = [s for _g, _t, s in greens_shown(infos)]
     assert len(set(durations)) > 2  # gap-based: the greens vary
@@ -176,10 +176,10 @@ def test_actuated_runs_sumos_program_whatever_the_actions(make_env):
         ActuatedController().reset(make_env(episode_seconds=SHORT, signal_control="agent"))
 
 
-def test_on_a_users_network_fixed_runs_its_static_program_and_actuated_an_actuated_copy(tmp_path):
-    net = build_byo_network(tmp_path / "byo", late_begin=0.0)
-    kwargs = {"net_file": net["net_file"], "route_file": net["route_file"], "tls_id": "J",
-              "episode_seconds": 600.0, "cache_dir": str(tmp_path / "cache")}
+def test_on_a_users_network_fixed_runs_its_static_program_and_actuated_an_actuated_copy(tmp_path, byo_network):
+    net = byo_network(tmp_path / "byo", late_begin=0.0)
+    kwargs = EnvConfig(net_file=net["net_file"], route_file=net["route_file"], tls_id="J", episode_seconds=600.0,
+                       cache_dir=str(tmp_path / "cache"))
     fixed = FixedTimeController()
     env = controller_env(fixed, kwargs)
     try:
@@ -236,10 +236,10 @@ def _one_lane_network(folder: Path, ns_prob: float, ew_prob: float) -> dict:
 
 def test_max_pressure_on_true_counts_beats_fixed_time_on_unbalanced_demand(tmp_path):
     """Heavy N-S, light E-W, one lane per approach: the network's equal-split plan wastes green."""
-    from train.evaluate import evaluate
+    from train.rollouts import evaluate
 
     net = _one_lane_network(tmp_path / "net", ns_prob=0.16, ew_prob=0.03)
-    kwargs = {**net, "episode_seconds": 900.0, "observation": "true", "cache_dir": str(tmp_path / "cache")}
+    kwargs = EnvConfig(**net, episode_seconds=900.0, observation="true", cache_dir=str(tmp_path / "cache"))
     mp = evaluate(MaxPressureController(), kwargs, episodes=2, seed=0)
     fixed = evaluate(FixedTimeController(), kwargs, episodes=2, seed=0)
     assert mp["mean_delay_s"] < 0.8 * fixed["mean_delay_s"], (mp["mean_delay_s"], fixed["mean_delay_s"])
@@ -348,7 +348,8 @@ def test_make_controller_names():
 def test_importing_the_controllers_and_commands_starts_nothing():
     import sys
 
-    code = ("import sys, agents, agents.features, agents.sb3, train.ppo, train.evaluate, train.compare, train.trace\n"
+    code = ("import sys, agents, agents.features, agents.sb3, train.ppo, train.evaluate, train.compare, train.trace, "
+            "train.rollouts, train.training, train.report\n"
             "print(sorted(m for m in ('libsumo', 'traci', 'torch', 'stable_baselines3') if m in sys.modules))")
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
                           cwd=Path(__file__).resolve().parents[1])

@@ -15,15 +15,14 @@ from estimation.__main__ import OUT_COLUMNS, main
 from estimation.batch import run_batch
 from estimation.config import FilterConfig
 from estimation.trips import read_trips_csv, write_trips_csv
-from tests.conftest import synthetic_approach
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture()
-def trips_csv(tmp_path: Path) -> Path:
+def trips_csv(tmp_path: Path, synthetic) -> Path:
     path = tmp_path / "trips.csv"
-    write_trips_csv(synthetic_approach(vehicles=400), path)
+    write_trips_csv(synthetic(vehicles=400), path)
     return path
 
 

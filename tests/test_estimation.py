@@ -16,7 +16,6 @@ from estimation.tables import paper_tables
 from estimation.reproduce import table1
 from estimation.streaming import StreamingEstimator
 from estimation.trips import InputError, Trips
-from tests.conftest import synthetic_approach
 
 
 def test_table1_equals_the_paper_exactly():
@@ -129,8 +128,8 @@ def test_the_queue_measurement_is_the_same_streaming_and_batch_and_is_used(appro
     np.testing.assert_array_equal(no_green.posterior, without.posterior)
 
 
-def test_learn_headway_finds_the_discharge_headway_and_streaming_equals_batch():
-    trips = synthetic_approach(seed=2, headway_s=3.5, discharge_s=2.2, step=0.1)  # oversaturated, h = 2.2 s
+def test_learn_headway_finds_the_discharge_headway_and_streaming_equals_batch(synthetic):
+    trips = synthetic(seed=2, headway_s=3.5, discharge_s=2.2, step=0.1)  # oversaturated, h = 2.2 s
     probe = draw_probes(len(trips), 0.3, 1, np.random.default_rng(4))[0]
     cfg = FilterConfig(rho=0.3, sample_size=5, model="improved", cycle_s=120.0, green_s=57.0, sat_headway_s=2.0)
     assert "learn_headway" in cfg.features

@@ -17,8 +17,10 @@ from pathlib import Path
 
 import pytest
 
-from train.common import mean_ci, t_quantile
-from train.evaluate import evaluate
+from envs.config import EnvConfig
+from train.config import SEED_SPACE, PPOConfig, training_seed
+from train.rollouts import evaluate
+from train.stats import mean_ci, t_quantile
 
 ROOT = Path(__file__).resolve().parents[1]
 PY = sys.executable
@@ -55,7 +57,7 @@ def test_t_quantiles_match_the_table_and_the_interval_is_mean_plus_minus_t_s_ove
 
 # -- evaluation ------------------------------------------------------------------------------------
 def test_evaluation_is_deterministic_and_every_controller_meets_the_same_traffic(tmp_path):
-    kwargs = {**SHORT, "cache_dir": str(tmp_path)}
+    kwargs = EnvConfig(**SHORT, cache_dir=str(tmp_path))
     a = evaluate("max-pressure", kwargs, episodes=2, seed=40)
     b = evaluate("max-pressure", kwargs, episodes=2, seed=40)
     assert a == b
@@ -72,14 +74,15 @@ def test_evaluation_is_deterministic_and_every_controller_meets_the_same_traffic
 
 
 def test_evaluate_cli_json_has_the_documented_keys_and_matches_the_library(tmp_path):
-    proc = run_cli("train/evaluate.py", "--controller", "actuated", "--episodes", "2", "--seed", "3",
+    proc = run_cli("-m", "train.evaluate", "--controller", "actuated", "--episodes", "2", "--seed", "3",
                    "--episode-seconds", "300", "--json")
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout)
     for key in ("mean_delay_s", "mean_travel_time_s", "mean_queue_veh", "throughput_veh", "unfinished_veh"):
         assert isinstance(out[key], float) and out[f"{key}_ci_low"] <= out[key] <= out[f"{key}_ci_high"]
     assert out["episodes"] == 2
-    again = evaluate("actuated", {"observation": "estimated", "lmp": 0.3, **SHORT}, episodes=2, seed=3)
+    again = evaluate("actuated", EnvConfig(observation="estimated", lmp=0.3, **SHORT), episodes=2, seed=3)
+    assert EnvConfig.from_dict(out["env"]) == EnvConfig(observation="estimated", lmp=0.3, **SHORT)
     assert out["per_episode"]["mean_delay_s"] == again["per_episode"]["mean_delay_s"]
 
 
@@ -93,16 +96,21 @@ def test_short_ppo_run_trains_saves_loads_evaluates_and_resumes_the_step_count(t
         assert (out / name).is_file(), name
     assert list((out / "tb").rglob("events.out.tfevents.*"))
     config = json.loads((out / "config.json").read_text())
-    assert config["ppo"]["timesteps"] == 128 and config["ppo"]["env_kwargs"]["observation"] == "true"
+    assert config["ppo"]["timesteps"] == 128 and config["ppo"]["env"]["observation"] == "true"
+    saved = PPOConfig.from_json(config["ppo"])
+    assert saved.env.observation == "true" and saved.env.episode_seconds == 300.0
     latest = json.loads((out / "checkpoints" / "latest.json").read_text())
     assert latest["steps"] == 128
     # the saved model loads and evaluates to exactly what the run reported
     report = json.loads((out / "eval.json").read_text())
-    again = evaluate(f"ppo:{out}", config["ppo"]["env_kwargs"], episodes=2, seed=config["ppo"]["eval_seed"])
+    again = evaluate(f"ppo:{out}", saved.env, episodes=2, seed=saved.eval_seed)
     assert again["per_episode"]["mean_delay_s"] == report["ppo"]["per_episode"]["mean_delay_s"]
     assert report["fixed"]["episodes"] == 2
+    # the training environments reset with seeds no evaluation ever uses
+    first_seeds = json.loads((out / "summary.json").read_text())["reset_seeds"]
+    assert len(first_seeds) == 2 and min(first_seeds) >= SEED_SPACE
     # resume continues the step count
-    proc = run_cli("train/ppo.py", "--resume", str(out), "--timesteps", "256")
+    proc = run_cli("-m", "train.ppo", "--resume", str(out), "--timesteps", "256")
     assert proc.returncode == 0, proc.stderr
     assert "resuming from" in proc.stdout and "at step 128" in proc.stdout
     from stable_baselines3 import PPO
@@ -110,6 +118,23 @@ def test_short_ppo_run_trains_saves_loads_evaluates_and_resumes_the_step_count(t
     assert PPO.load(out / "model.zip", device="cpu").num_timesteps == 256
     assert json.loads((out / "checkpoints" / "latest.json").read_text())["steps"] == 256
     assert json.loads((out / "config.json").read_text())["ppo"]["timesteps"] == 256
+    resumed_seeds = json.loads((out / "summary.json").read_text())["reset_seeds"]
+    assert min(resumed_seeds) >= SEED_SPACE and not set(resumed_seeds) & set(first_seeds)  # new traffic
+
+
+def test_training_seeds_are_disjoint_from_evaluation_seeds_by_construction():
+    seen = set()
+    for seed in (0, 3, 9_999, 10_000, SEED_SPACE - 1):
+        for steps in (0, 128, 10_000, 10_000 + 1, 80_000):  # fresh and resumed runs
+            first = training_seed(seed, steps)
+            assert SEED_SPACE <= first < 2**64 - 64  # and worker i's first + i too
+            seen.add(first)
+    assert len(seen) == 25
+    from estimation.checks import InputError
+
+    for bad in (SEED_SPACE, SEED_SPACE - 2, -1):  # an evaluation seed range reaching 2^32 (5 episodes), or < 0
+        with pytest.raises(InputError, match="eval_seed"):
+            PPOConfig(eval_seed=bad)
 
 
 def test_ctrl_c_saves_a_checkpoint_and_the_run_resumes_from_it(tmp_path):
@@ -184,24 +209,27 @@ BAD = [
     ("train/evaluate.py", ["--controller", "fixed", "--net-file", "/no/such.net.xml", "--route-file", "/no/r.xml"],
      "net_file"),
     ("train/evaluate.py", ["--controller", "fixed", "--delta-time", "-5"], "--delta-time"),
+    ("train/evaluate.py", ["--controller", "fixed", "--seed", str(2**32 - 2), "--episodes", "5"], "--seed"),
+    ("-m train.evaluate", ["--controller", "fixed", "--model", "kalman"], "--model"),
     ("train/ppo.py", ["--observation", "perfect"], "--observation"),
     ("train/ppo.py", ["--n-envs", "0"], "--n-envs"),
     ("train/ppo.py", ["--n-steps", "100", "--batch-size", "64"], "batch_size"),
     ("train/ppo.py", ["--resume", "/no/such/run"], "--resume"),
     ("train/ppo.py", ["--timesteps", "ten"], "--timesteps"),
-    ("train/compare.py", ["--lmps", "0.3,1.5"], "--lmps"),
-    ("train/compare.py", ["--episodes", "0"], "--episodes"),
-    ("train/compare.py", ["--bogus"], "unrecognized"),
+    ("-m train.ppo", ["--eval-seed", str(2**32)], "--eval-seed"),
+    ("-m train.compare", ["--lmps", "0.3,1.5"], "--lmps"),
+    ("-m train.compare", ["--episodes", "0"], "--episodes"),
+    ("-m train.compare", ["--bogus"], "unrecognized"),
     ("train/trace.py", ["--controller", "webster"], "controller"),
     ("train/trace.py", ["--controller", "actuated", "--approach", "4", "--episode-seconds", "30"], "--approach"),
 ]
 
 
-@pytest.mark.parametrize("script,args,word", BAD, ids=[f"{s.split('/')[-1]}:{' '.join(a)}" for s, a, _ in BAD])
+@pytest.mark.parametrize("script,args,word", BAD, ids=[f"{s.split('/')[-1].split('.')[-1]}:{' '.join(a)}" for s, a, _ in BAD])
 def test_bad_arguments_exit_2_with_one_line_and_write_nothing(tmp_path, script, args, word):
     out = tmp_path / "out"
-    extra = ["--out", str(out)] if script not in ("train/evaluate.py", "train/trace.py") and "--resume" not in args else []
-    proc = run_cli(script, *args, *extra, timeout=120)
+    extra = ["--out", str(out)] if "evaluate" not in script and "trace" not in script and "--resume" not in args else []
+    proc = run_cli(*script.split(), *args, *extra, timeout=120)
     assert proc.returncode == 2, (proc.stdout, proc.stderr)
     assert proc.stdout == ""
     lines = proc.stderr.strip().splitlines()
@@ -213,7 +241,7 @@ def test_resume_refuses_other_options_and_out_refuses_an_existing_run(tmp_path):
     run = tmp_path / "run"
     (run / "checkpoints").mkdir(parents=True)
     (run / "checkpoints" / "latest.json").write_text(json.dumps({"steps": 1, "model": "ckpt_1.zip"}))
-    (run / "config.json").write_text(json.dumps({"ppo": {"env_kwargs": {}}}))
+    (run / "config.json").write_text(json.dumps({"ppo": {"env": {}}}))
     proc = run_cli("train/ppo.py", "--resume", str(run), "--lmp", "0.5")
     assert proc.returncode == 2 and "only --timesteps" in proc.stderr and proc.stdout == ""
     proc = run_cli("train/ppo.py", "--out", str(run))

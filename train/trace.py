@@ -1,7 +1,7 @@
 """One episode's estimation instants on one approach: what the filter did, next to the truth.
 
 ```
-python train/trace.py --controller max-pressure|fixed|longest-queue|actuated|ppo:PATH|dqn:PATH
+python -m train.trace --controller max-pressure|fixed|longest-queue|actuated|ppo:PATH|dqn:PATH
        [--observation estimated] [--lmp P] [--seed S] [--approach A] [--json]
        [scenario options: --net-file --route-file --tls-id --begin-time --episode-seconds
        --delta-time --sample-size --rho-source --model]
@@ -19,25 +19,26 @@ far from the truth and how long it stayed there.
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
-from pathlib import Path
+from collections.abc import Sequence
 from typing import Any
 
-if __package__ in (None, ""):  # run as `python train/trace.py`
-    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from train.common import OBSERVATION_CHOICES, OneLineParser, UsageError, add_scenario_options, fail, lmp_value
+from estimation.checks import InputError
+from estimation.cli import Parser, lmp_arg, number_arg, run_command
+from train.config import EVAL_SEED
+from train.options import OBSERVATION_CHOICES, add_scenario_options
 
 COLUMNS = ("time_s", "interval_s", "probe_arrivals", "probe_departures", "prior", "posterior", "gain", "variance",
            "true_count")
 
 
-def trace(controller: Any, env_kwargs: dict[str, Any], seed: int, approach: int) -> dict[str, Any]:
+def trace(controller: Any, config: Any, seed: int, approach: int) -> dict[str, Any]:
     """One episode; the estimation instants of ``approach`` with the true count at each.
 
     :param controller: a controller, or its command-line name.
-    :param env_kwargs: :class:`envs.config.EnvConfig` fields.
+    :param config: the environment's :class:`envs.config.EnvConfig`.
     :param seed: the reset seed.
     :param approach: the approach index.
     :raises ValueError: ``approach`` is not an approach of the scenario.
@@ -45,11 +46,11 @@ def trace(controller: Any, env_kwargs: dict[str, Any], seed: int, approach: int)
     import numpy as np
 
     from agents import make_controller
-    from train.evaluate import make_env, run_episode
+    from train.rollouts import make_env, run_episode
 
     if isinstance(controller, str):
         controller = make_controller(controller)
-    env = make_env(controller, env_kwargs)
+    env = make_env(controller, config)
     try:
         n = env.unwrapped.n_approaches
         if not 0 <= approach < n:
@@ -91,35 +92,33 @@ def out_of_order_share(exits: list[tuple[float, float]]) -> float | None:
     return overtaking / len(exits)
 
 
-def build_parser() -> OneLineParser:
-    parser = OneLineParser(prog="python train/trace.py", description=__doc__.split("\n\n")[0])
+def build_parser() -> argparse.ArgumentParser:
+    parser = Parser(prog="python -m train.trace", description=__doc__.split("\n\n")[0])
     parser.add_argument("--controller", required=True,
                         help="fixed, max-pressure, longest-queue, actuated, ppo:PATH or dqn:PATH")
     parser.add_argument("--observation", choices=OBSERVATION_CHOICES, default="estimated",
                         help="counts the controller sees (default estimated)")
-    parser.add_argument("--lmp", type=lmp_value, default=0.3, help="probe share (default 0.3)")
-    parser.add_argument("--seed", type=int, default=10_000, help="the episode's reset seed (default 10000)")
-    parser.add_argument("--approach", type=int, default=0, help="approach index (default 0)")
+    parser.add_argument("--lmp", type=lmp_arg(), default=0.3, help="probe share (default 0.3)")
+    parser.add_argument("--seed", type=number_arg("--seed", 0, integer=True), default=EVAL_SEED,
+                        help=f"the episode's reset seed (default {EVAL_SEED})")
+    parser.add_argument("--approach", type=number_arg("--approach", 0, integer=True), default=0,
+                        help="approach index (default 0)")
     parser.add_argument("--json", action="store_true", help="print the instants as JSON")
     add_scenario_options(parser)
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    try:
-        args = build_parser().parse_args(argv)
-        from train.evaluate import controller_and_env_kwargs
+def _main(argv: Sequence[str] | None) -> int:
+    args = build_parser().parse_args(argv)
+    from train.evaluate import controller_and_env
+    from train.options import set_single_thread
 
-        controller, env_kwargs = controller_and_env_kwargs(args)
-    except UsageError as exc:
-        return fail(str(exc))
-    from train.common import set_single_thread
-
+    controller, config = controller_and_env(args)
     set_single_thread()
     try:
-        result = trace(controller, env_kwargs, args.seed, args.approach)
+        result = trace(controller, config, args.seed, args.approach)
     except ValueError as exc:
-        return fail(str(exc))
+        raise InputError(str(exc)) from None
     if args.json:
         print(json.dumps(result))
         return 0
@@ -133,6 +132,11 @@ def main(argv: list[str] | None = None) -> int:
         cells = [f"{row[c]:16.2f}" if isinstance(row[c], float) else f"{row[c]!s:>16s}" for c in COLUMNS]
         print("  ".join(cells))
     return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m train.trace``; returns the exit status."""
+    return run_command(_main, argv)
 
 
 if __name__ == "__main__":

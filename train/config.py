@@ -1,0 +1,137 @@
+"""One PPO training run's configuration, and the seeds of training and evaluation.
+
+Seeds: an evaluation episode resets with a seed below :data:`SEED_SPACE` (2^32); a training
+environment's reset seeds are at or above it (:func:`training_seed`), so training never meets
+a held-out traffic seed, whatever ``--seed``, ``--eval-seed`` or resume point is chosen.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from envs.config import EnvConfig
+from estimation.checks import InputError, number
+
+EVAL_SEED = 10_000  # the first held-out traffic seed by default
+SEED_SPACE = 2**32  # evaluation reset seeds are in [0, SEED_SPACE), training reset seeds at or above it
+
+
+def training_seed(seed: int, steps_done: int) -> int:
+    """The first reset seed of a run's training environments (worker ``i`` resets first with it plus ``i``).
+
+    A hash of the run's ``seed`` and the steps already trained (a resumed run meets new traffic),
+    placed at or above :data:`SEED_SPACE`, where no evaluation seed is.
+
+    :param seed: the run's seed.
+    :param steps_done: environment steps trained before these environments start.
+    """
+    state = np.random.SeedSequence([int(seed) % 2**63, int(steps_done)]).generate_state(2, np.uint32)
+    return SEED_SPACE + (int(state[0]) << 32 | int(state[1])) // 2  # < 2^32 + 2^63: room for the workers
+
+
+def check_eval_seeds(name: str, seed: int, episodes: int) -> int:
+    """Check that evaluation reset seeds ``seed .. seed + episodes - 1`` are held-out seeds.
+
+    :raises InputError: a seed outside [0, 2^32).
+    """
+    number(name, seed, 0, SEED_SPACE - max(episodes, 1), integer=True)
+    return seed
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """One training run: environment, PPO hyperparameters, budget and evaluation.
+
+    :param env: the training environments' configuration.
+    :param timesteps: total environment steps (decisions) to train for.
+    :param seed: seeds PPO, and (through :func:`training_seed`) the training environments.
+    :param n_envs: training environments, one SUMO process each (SubprocVecEnv; 1: in process).
+    :param n_steps: steps per environment per PPO update.
+    :param batch_size: minibatch size.
+    :param n_epochs: passes over each rollout.
+    :param learning_rate: Adam step size.
+    :param gamma: discount factor (per decision).
+    :param gae_lambda: GAE lambda.
+    :param clip_range: PPO clip range.
+    :param ent_coef: entropy bonus.
+    :param net_arch: hidden layer sizes of the policy and value networks.
+    :param features: extra observation features (:mod:`agents.features`): ``"green-memory"`` or ``"none"``.
+    :param actions: the policy's actions (:mod:`agents.features`): ``"cycle"`` (keep/advance in plan order)
+        or ``"phase"`` (the environment's).
+    :param normalize_reward: scale rewards by a running estimate of the return's spread (VecNormalize,
+        observations untouched).
+    :param checkpoint_every: steps between checkpoints.
+    :param eval_episodes: held-out episodes evaluated at the end (0: none).
+    :param eval_seed: first held-out reset seed.
+    """
+
+    env: EnvConfig = field(default_factory=EnvConfig)
+    timesteps: int = 100_000
+    seed: int = 0
+    n_envs: int = 2
+    n_steps: int = 360
+    batch_size: int = 120
+    n_epochs: int = 10
+    learning_rate: float = 1e-3
+    gamma: float = 0.95
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    ent_coef: float = 0.01
+    net_arch: tuple[int, ...] = (64, 64)
+    features: str = "green-memory"
+    actions: str = "cycle"
+    normalize_reward: bool = True
+    checkpoint_every: int = 10_000
+    eval_episodes: int = 5
+    eval_seed: int = EVAL_SEED
+
+    def __post_init__(self) -> None:
+        from agents.features import ACTIONS, FEATURES
+        from estimation.checks import choice
+
+        if not isinstance(self.env, EnvConfig):
+            raise InputError(f"env must be an EnvConfig, got {type(self.env).__name__}")
+        object.__setattr__(self, "net_arch", tuple(self.net_arch))
+        for name in ("timesteps", "n_envs", "n_steps", "batch_size", "n_epochs", "checkpoint_every"):
+            number(name, getattr(self, name), 1, integer=True)
+        number("seed", self.seed, 0, integer=True)
+        number("eval_episodes", self.eval_episodes, 0, integer=True)
+        check_eval_seeds("eval_seed", self.eval_seed, self.eval_episodes)
+        for name in ("learning_rate", "gamma", "gae_lambda"):
+            number(name, getattr(self, name), 0.0, 1.0, low_open=True)
+        number("clip_range", self.clip_range, 0.0, 10.0, low_open=True)
+        number("ent_coef", self.ent_coef, 0.0, 10.0)
+        if (self.n_steps * self.n_envs) % self.batch_size != 0:
+            raise InputError(f"batch_size ({self.batch_size}) must divide n_steps * n_envs ({self.n_steps * self.n_envs})")
+        if not self.net_arch:
+            raise InputError("net_arch must have at least one layer")
+        for width in self.net_arch:
+            number("net_arch", width, 1, integer=True)
+        choice("features", self.features, FEATURES)
+        choice("actions", self.actions, ACTIONS)
+
+    def to_json(self) -> dict[str, Any]:
+        """Plain data for ``config.json``."""
+        data = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        data["env"] = self.env.to_dict()
+        data["net_arch"] = list(self.net_arch)
+        return data
+
+    @classmethod
+    def from_json(cls, data: dict[str, Any]) -> PPOConfig:
+        """The configuration saved by :meth:`to_json`.
+
+        :param data: the parsed ``config.json`` (its ``ppo`` entry).
+        :raises InputError: an unknown or a bad field.
+        """
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise InputError(f"unknown PPO setting {unknown[0]!r}")
+        data = dict(data)
+        data["env"] = EnvConfig.from_dict(data.get("env", {}))
+        return cls(**data)

@@ -1,0 +1,87 @@
+"""The environment's options on the command line, shared by the training, evaluation and trace commands.
+
+:func:`add_scenario_options` adds them to a parser; :func:`env_config` turns the parsed arguments
+into one typed :class:`envs.config.EnvConfig` (the estimator's options into its ``estimator``),
+checked before anything runs; :func:`check_layout` reads a user's network once (sumolib, no SUMO
+start), so that an unknown ``--tls-id`` is a usage error before any work.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from typing import Any
+
+from estimation.checks import InputError
+from estimation.cli import number_arg, positive_float, positive_int
+
+OBSERVATION_CHOICES = ("estimated", "true", "probe")
+ENV_OPTIONS = ("net_file", "route_file", "tls_id", "begin_time", "episode_seconds", "delta_time")
+ESTIMATOR_OPTIONS = ("sample_size", "rho_source", "model")
+
+
+def add_scenario_options(parser: argparse.ArgumentParser) -> None:
+    """The environment's scenario and estimator options (every default ``None``: the environment's own).
+
+    :param parser: the parser to extend.
+    """
+    from estimation.config import MODELS, RHO_SOURCES
+
+    g = parser.add_argument_group("scenario (ProbeCountIntersection-v0 arguments)")
+    g.add_argument("--net-file", help="bring your own network (.net.xml); needs --route-file")
+    g.add_argument("--route-file", help="route file(s) for --net-file (comma-separated)")
+    g.add_argument("--tls-id", help="the signal to control (default: the network's only one)")
+    g.add_argument("--begin-time", type=number_arg("--begin-time", 0.0), help="simulation time the episode starts at (s)")
+    g.add_argument("--episode-seconds", type=positive_float("--episode-seconds"), help="episode length (s, default 3600)")
+    g.add_argument("--delta-time", type=positive_float("--delta-time"), help="seconds between decisions (default 5)")
+    g.add_argument("--sample-size", type=positive_int("--sample-size"), help="n, probes per estimation interval (default 5)")
+    g.add_argument("--rho-source", choices=RHO_SOURCES, help="fixed rho or a loop detector")
+    g.add_argument("--model", choices=MODELS, help="the estimator's model (default paper)")
+
+
+def given_options(args: argparse.Namespace) -> list[str]:
+    """The scenario options given on the command line, as ``--option`` names."""
+    return [f"--{n.replace('_', '-')}" for n in ENV_OPTIONS + ESTIMATOR_OPTIONS if getattr(args, n, None) is not None]
+
+
+def env_config(args: argparse.Namespace, **fields: Any) -> Any:
+    """The environment's configuration: ``fields`` with the scenario options that were given.
+
+    :param args: parsed arguments (of a parser extended by :func:`add_scenario_options`).
+    :param fields: other :class:`envs.config.EnvConfig` fields (``observation``, ``lmp`` ...).
+    :return: the :class:`envs.config.EnvConfig`.
+    :raises InputError: the environment refuses them (its message).
+    """
+    from envs.config import EnvConfig
+
+    env = {n: getattr(args, n) for n in ENV_OPTIONS if getattr(args, n, None) is not None}
+    estimator = {n: getattr(args, n) for n in ESTIMATOR_OPTIONS if getattr(args, n, None) is not None}
+    if estimator:
+        env["estimator"] = estimator  # its rho follows the LMP
+    try:
+        return EnvConfig(**{**fields, **env})
+    except TypeError as exc:
+        raise InputError(str(exc)) from None
+
+
+def check_layout(config: Any) -> None:
+    """Read a user's network once (no SUMO start) so that a bad network or signal is a usage error now.
+
+    :param config: an :class:`envs.config.EnvConfig`.
+    :raises InputError: the network or the signal is not usable.
+    """
+    if config.net_file is None:
+        return
+    from envs.network import read_layout
+
+    try:
+        read_layout(os.path.abspath(config.net_file), config.tls_id)
+    except Exception as exc:  # noqa: BLE001 - sumolib raises several kinds on a bad file
+        raise InputError(str(exc)) from None
+
+
+def set_single_thread() -> None:
+    """One torch thread per process (several SUMO workers share the cores)."""
+    import torch
+
+    torch.set_num_threads(1)

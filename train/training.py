@@ -1,0 +1,169 @@
+"""Training a PPO policy on ProbeCountIntersection-v0, and evaluating the saved policy.
+
+A run folder holds ``config.json`` (the run's exact configuration), ``tb/`` (TensorBoard logs),
+``checkpoints/`` (:class:`train.checkpoints.Checkpoints`), and at the end ``model.zip`` (with
+``vecnormalize.pkl``, the reward normaliser's statistics), ``summary.json`` and ``eval.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+from estimation.checks import InputError
+from estimation.files import atomic_path, write_json
+from train.checkpoints import Checkpoints, StopRequest, checkpoint_callback
+from train.config import PPOConfig, training_seed
+from train.vec import make_vec_env
+
+CONFIG_FILE = "config.json"
+
+
+def write_config(out: Path, cfg: PPOConfig, extra: dict[str, Any] | None = None) -> None:
+    """``DIR/config.json``: the configuration and the versions it ran with.
+
+    :param out: the run folder.
+    :param cfg: the configuration.
+    :param extra: more entries (``resumed`` ...).
+    """
+    from importlib.metadata import version
+
+    versions = {}
+    for pkg in ("stable_baselines3", "torch", "gymnasium", "eclipse-sumo", "numpy"):
+        try:
+            versions[pkg] = version(pkg)
+        except Exception:  # noqa: BLE001
+            versions[pkg] = "unknown"
+    data = {"algorithm": "PPO", "env_id": "ProbeCountIntersection-v0", "ppo": cfg.to_json(), "versions": versions,
+            **(extra or {})}
+    write_json(Path(out) / CONFIG_FILE, data)
+
+
+def read_config(out: Path) -> PPOConfig:
+    """The configuration saved in a run folder.
+
+    :param out: the run folder.
+    :raises InputError: no readable ``config.json``.
+    """
+    path = Path(out) / CONFIG_FILE
+    try:
+        data = json.loads(path.read_text())
+        return PPOConfig.from_json(data["ppo"])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise InputError(f"{out}: no usable {CONFIG_FILE} ({exc})") from None
+
+
+def train(cfg: PPOConfig, out: Path, resume: bool = False, progress_bar: bool = True,
+          log: Any = print) -> dict[str, Any]:
+    """Train (or continue training) and save; returns the run's summary.
+
+    :param cfg: the configuration.
+    :param out: the run folder.
+    :param resume: continue from ``out``'s last checkpoint.
+    :param progress_bar: show SB3's progress bar.
+    :param log: where progress lines go.
+    :raises KeyboardInterrupt: after saving a checkpoint, on Ctrl-C.
+    """
+    from train.options import set_single_thread
+
+    set_single_thread()
+    with StopRequest() as stop:
+        return _train(cfg, Path(out), resume, progress_bar, log, stop)
+
+
+def _start(cfg: PPOConfig, out: Path, resume: bool, log: Any, stop: StopRequest) -> tuple[Any, Any]:
+    """The model and its training environments, new or from the last checkpoint."""
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    try:
+        venv = make_vec_env(cfg.env, cfg.n_envs, cfg.features, cfg.actions)
+    except (EOFError, ConnectionError) as exc:
+        # Ctrl-C while the workers start reaches them before they ignore it: nothing trained yet
+        if stop.requested:
+            raise KeyboardInterrupt from None
+        raise RuntimeError(f"a SUMO worker process died while starting ({type(exc).__name__})") from exc
+    latest = Checkpoints(out).latest() if resume else None
+    if resume and latest is None:
+        venv.close()
+        raise InputError(f"--resume {out}: no checkpoint to resume from")
+    if cfg.normalize_reward:
+        if latest is not None and latest.get("vecnormalize"):
+            venv = VecNormalize.load(latest["vecnormalize"], venv)
+            venv.training = True
+        else:
+            venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=cfg.gamma)
+    if latest is not None:
+        model = PPO.load(latest["model"], env=venv, device="cpu", tensorboard_log=str(out / "tb"))
+        log(f"resuming from {latest['model']} at step {model.num_timesteps}")
+    else:
+        model = PPO("MlpPolicy", venv, n_steps=cfg.n_steps, batch_size=cfg.batch_size, n_epochs=cfg.n_epochs,
+                    learning_rate=cfg.learning_rate, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda,
+                    clip_range=cfg.clip_range, ent_coef=cfg.ent_coef, seed=cfg.seed, device="cpu",
+                    policy_kwargs={"net_arch": list(cfg.net_arch)}, tensorboard_log=str(out / "tb"), verbose=0)
+    # after the model: SB3 seeds its environments with the model's seed; training seeds are never held-out ones
+    venv.seed(training_seed(cfg.seed, int(model.num_timesteps)))
+    return model, venv
+
+
+def _train(cfg: PPOConfig, out: Path, resume: bool, progress_bar: bool, log: Any, stop: StopRequest) -> dict[str, Any]:
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    checkpoints = Checkpoints(out)
+    model, venv = _start(cfg, out, resume, log, stop)
+    first = training_seed(cfg.seed, int(model.num_timesteps))
+    seeds = [first + i for i in range(cfg.n_envs)]  # each worker's first reset (SB3's VecEnv.seed)
+    remaining = max(0, cfg.timesteps - int(model.num_timesteps))
+    t0 = time.perf_counter()
+    steps0 = int(model.num_timesteps)
+    callback = checkpoint_callback(checkpoints, cfg.checkpoint_every, venv, stop)
+    try:
+        if remaining > 0 and not stop.requested:
+            model.learn(total_timesteps=remaining, reset_num_timesteps=False, callback=callback,
+                        tb_log_name="PPO", progress_bar=progress_bar)
+    except KeyboardInterrupt:  # a second Ctrl-C: the workers may be mid-message, leave them to exit
+        path = checkpoints.save(model, venv)
+        log(f"interrupted at step {model.num_timesteps}: checkpoint {path}")
+        raise
+    if stop.requested:
+        path = checkpoints.save(model, venv)
+        log(f"interrupted at step {model.num_timesteps}: checkpoint {path}")
+        venv.close()
+        raise KeyboardInterrupt
+    train_s = time.perf_counter() - t0
+    checkpoints.save(model, venv)
+    with atomic_path(out / "model.zip") as tmp:
+        model.save(str(tmp))
+    if isinstance(venv, VecNormalize):
+        with atomic_path(out / "vecnormalize.pkl") as tmp:
+            venv.save(str(tmp))
+    venv.close()
+    steps = int(model.num_timesteps)
+    return {"timesteps": steps, "steps_this_run": steps - steps0, "train_wall_s": train_s,
+            "steps_per_s": (steps - steps0) / train_s if train_s > 0 else math.nan, "reset_seeds": seeds}
+
+
+def evaluate_run(out: Path, cfg: PPOConfig, log: Any = print) -> dict[str, Any]:
+    """Evaluate the saved policy and the fixed-time plan on the held-out seeds; writes ``eval.json``.
+
+    :param out: the run folder (``model.zip`` is evaluated).
+    :param cfg: the configuration (its environment and evaluation settings).
+    :param log: where the result line goes.
+    """
+    from agents import FixedTimeController, make_controller
+    from train.rollouts import evaluate
+
+    ppo = evaluate(make_controller(f"ppo:{Path(out) / 'model.zip'}"), cfg.env, cfg.eval_episodes, cfg.eval_seed)
+    fixed = evaluate(FixedTimeController(), cfg.env, cfg.eval_episodes, cfg.eval_seed)
+    gain = 1.0 - ppo["mean_delay_s"] / fixed["mean_delay_s"] if fixed["mean_delay_s"] > 0 else math.nan
+    result = {"ppo": ppo, "fixed": fixed, "delay_reduction_vs_fixed": gain,
+              "seeds": list(range(cfg.eval_seed, cfg.eval_seed + cfg.eval_episodes))}
+    write_json(Path(out) / "eval.json", result)
+    log(f"held-out seeds {cfg.eval_seed}..{cfg.eval_seed + cfg.eval_episodes - 1}: PPO mean delay "
+        f"{ppo['mean_delay_s']:.1f} s [{ppo['mean_delay_s_ci_low']:.1f}, {ppo['mean_delay_s_ci_high']:.1f}], "
+        f"fixed time {fixed['mean_delay_s']:.1f} s [{fixed['mean_delay_s_ci_low']:.1f}, "
+        f"{fixed['mean_delay_s_ci_high']:.1f}]: {100 * gain:+.1f}% delay reduction")
+    return result
