@@ -1,12 +1,12 @@
 # Quickstart targets: `make demo` runs the project's main job (the comparison, python -m train.compare),
-# `make test` the whole test suite.
+# `make test` the whole test suite; `make test-fast` the tests that start no SUMO and train nothing.
 # Both create .venv on first use. The CPU build of torch is installed before anything pulls torch in.
 PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test bench
+.PHONY: install demo test test-fast bench
 BENCH_VENV := .venv-bench
 
 $(STAMP): pyproject.toml
@@ -23,6 +23,9 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest -q
+
+test-fast: $(STAMP)
+	$(PY) -m pytest -q -m "not slow"
 
 # Speed measurements (not tests): the estimator against filterpy, the env against a bare
 # libsumo loop and against sumo-rl, which gets a venv of its own so it cannot disturb .venv.

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import subprocess
 import tempfile
 import threading
 import weakref
@@ -145,7 +146,7 @@ class SumoSimulation:
                 import traci
 
                 self._label = f"probecount-{os.getpid()}-{next(_LABELS)}"
-                traci.start([binary] + args, label=self._label, stdout=open(os.devnull, "w"))
+                traci.start([binary] + args, label=self._label, stdout=subprocess.DEVNULL)
                 self.api = traci.getConnection(self._label)
                 self._step = self.api.simulationStep
             self._running = True

@@ -19,6 +19,7 @@ import numpy as np
 
 from estimation.batch import BatchResult, draw_probes, run_batch
 from estimation.config import FilterConfig
+from estimation.files import atomic_path
 from estimation.improved import DEFAULT_FEATURES
 from estimation.tables import paper_tables
 from estimation.sim import PAPER_LENGTHS_M, Scenario, empirical_standin, simulate_many, vc_scenario
@@ -358,7 +359,8 @@ def figures(ctx: Context, out: Path) -> list[str]:
 
 def _save(fig, path: Path) -> str:
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
     import matplotlib.pyplot as plt
 
     plt.close(fig)

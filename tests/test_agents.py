@@ -77,6 +77,7 @@ def test_webster_holds_min_green_and_gives_the_rest_to_the_others_and_rounds_to_
         webster_plan([-0.1], 10, 10, 60)
 
 
+@pytest.mark.slow
 def test_critical_ratios_of_the_default_scenario_are_its_lane_flows_over_saturation(make_env):
     env = make_env(episode_seconds=SHORT)
     period = env.period_demand_veh_h[0]["demand"]
@@ -89,6 +90,7 @@ def test_critical_ratios_of_the_default_scenario_are_its_lane_flows_over_saturat
 
 
 # -- each controller runs an episode and keeps to its rules ---------------------------------------
+@pytest.mark.slow
 def test_fixed_time_shows_its_webster_greens_for_each_period(make_env):
     controller = FixedTimeController()
     env = make_env(episode_seconds=900)
@@ -110,6 +112,7 @@ def test_fixed_time_shows_its_webster_greens_for_each_period(make_env):
     assert infos[-1]["episode_summary"]["completed_trips"] > 50
 
 
+@pytest.mark.slow
 def test_given_greens_and_their_checks(make_env):
     env = make_env(episode_seconds=SHORT)
     infos = rollout(env, FixedTimeController(greens=(20, 10, 15, 10)), seed=2)
@@ -120,6 +123,7 @@ def test_given_greens_and_their_checks(make_env):
         FixedTimeController(greens=(20, -1))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("cls", [MaxPressureController, LongestQueueController])
 @pytest.mark.parametrize("observation", ["estimated", "true"])
 def test_count_controllers_run_respect_min_green_and_serve_every_green(make_env, cls, observation):
@@ -131,6 +135,7 @@ def test_count_controllers_run_respect_min_green_and_serve_every_green(make_env,
     assert infos[-1]["episode_summary"]["completed_trips"] > 100
 
 
+@pytest.mark.slow
 def test_phase_weights_split_each_approach_by_its_turning_shares(make_env):
     env = make_env(episode_seconds=SHORT)
     w = phase_weights(env)
@@ -141,6 +146,7 @@ def test_phase_weights_split_each_approach_by_its_turning_shares(make_env):
     assert w[2, 0] == 0 and w[0, 1] == 0
 
 
+@pytest.mark.slow
 def test_estimated_count_controllers_never_read_the_truth(make_env):
     """Scrambling every truth field of info changes nothing a max-pressure controller does."""
     env = make_env(episode_seconds=SHORT, observation="estimated", lmp=0.3)
@@ -164,6 +170,7 @@ def test_estimated_count_controllers_never_read_the_truth(make_env):
     assert actions(False) == actions(True)
 
 
+@pytest.mark.slow
 def test_actuated_runs_sumos_program_whatever_the_actions(make_env):
     controller = ActuatedController()
     env = make_env(episode_seconds=900, **controller.env_overrides(None))
@@ -176,6 +183,7 @@ def test_actuated_runs_sumos_program_whatever_the_actions(make_env):
         ActuatedController().reset(make_env(episode_seconds=SHORT, signal_control="agent"))
 
 
+@pytest.mark.slow
 def test_on_a_users_network_fixed_runs_its_static_program_and_actuated_an_actuated_copy(tmp_path, byo_network):
     net = byo_network(tmp_path / "byo", late_begin=0.0)
     kwargs = EnvConfig(net_file=net["net_file"], route_file=net["route_file"], tls_id="J", episode_seconds=600.0,
@@ -234,6 +242,7 @@ def _one_lane_network(folder: Path, ns_prob: float, ew_prob: float) -> dict:
     return {"net_file": str(net), "route_file": str(routes), "tls_id": "J"}
 
 
+@pytest.mark.slow
 def test_max_pressure_on_true_counts_beats_fixed_time_on_unbalanced_demand(tmp_path):
     """Heavy N-S, light E-W, one lane per approach: the network's equal-split plan wastes green."""
     from train.rollouts import evaluate
@@ -247,6 +256,7 @@ def test_max_pressure_on_true_counts_beats_fixed_time_on_unbalanced_demand(tmp_p
 
 
 # -- learned policies ----------------------------------------------------------------------------
+@pytest.mark.slow
 def test_green_memory_counts_seconds_since_each_green_was_shown(make_env):
     env = GreenMemoryWrapper(make_env(episode_seconds=SHORT))
     obs, info = env.reset(seed=0)
@@ -261,6 +271,7 @@ def test_green_memory_counts_seconds_since_each_green_was_shown(make_env):
     assert np.allclose(m.update({"sim_time": 25.0, "phase": 0, "in_transition": False}), [0, 1])
 
 
+@pytest.mark.slow
 def test_cycle_actions_keep_or_advance_in_plan_order(make_env):
     from agents.features import CycleActionWrapper, cycle_action
 
@@ -277,6 +288,7 @@ def test_cycle_actions_keep_or_advance_in_plan_order(make_env):
     assert order == [0, 1, 2, 3, 0]
 
 
+@pytest.mark.slow
 def test_sb3_controller_acts_as_the_policy_did_in_its_training_wrappers(make_env, tmp_path):
     """Features and keep/advance actions computed by the controller equal the training wrappers'."""
     import json
@@ -310,6 +322,7 @@ def test_sb3_controller_acts_as_the_policy_did_in_its_training_wrappers(make_env
     assert got == expected and len(set(got)) > 1
 
 
+@pytest.mark.slow
 def test_dqn_and_ppo_load_from_a_saved_model_and_act_deterministically(make_env, tmp_path):
     import gymnasium as gym
     from stable_baselines3 import DQN

@@ -14,6 +14,8 @@ import pytest
 from envs.network import GREEN
 from estimation.streaming import StreamingEstimator
 
+pytestmark = pytest.mark.slow  # every test here starts SUMO
+
 
 def rollout(env, seed: int, actions) -> list:
     out = [env.reset(seed=seed)]
@@ -51,6 +53,27 @@ def test_gymnasium_and_sb3_checkers_pass_without_warnings(make_env):
     assert type(reward) is float and type(terminated) is bool and type(truncated) is bool
     assert env.observation_space.shape == (4 + 4 + 1,)
     assert env.action_space.n == 4
+
+
+def test_the_full_gymnasium_checker_passes_on_a_gym_make_env(tmp_path):
+    """check_env builds a second env from the spec and resets it while the first runs (its render and
+    close checks): construction reserves nothing, and the second running env uses TraCI."""
+    import gymnasium as gym
+    from gymnasium.utils.env_checker import check_env
+
+    import envs
+
+    env = gym.make(envs.ENV_ID, episode_seconds=60, cache_dir=str(tmp_path))
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            check_env(env.unwrapped)
+        ours = [str(w.message) for w in caught if "envs" in str(w.filename) or "env_checker" in str(w.filename)]
+        assert ours == []
+        assert env.unwrapped.backend == "libsumo"
+        assert env.unwrapped.step(0)[4]["sim_time"] > 0  # the first env still runs its own simulation
+    finally:
+        env.close()
 
 
 def test_same_seed_and_actions_give_identical_trajectories_and_other_seeds_do_not(make_env):

@@ -8,6 +8,8 @@ import pytest
 
 from envs.network import GREEN
 
+pytestmark = pytest.mark.slow  # every test here starts SUMO
+
 
 def test_byo_network_is_discovered_from_the_signals_controlled_lanes(make_env, byo):
     import sumolib

@@ -9,6 +9,8 @@ import pytest
 
 from envs.render import PROBE_COLOR, SIGNAL_COLORS, VEHICLE_COLOR
 
+pytestmark = pytest.mark.slow  # every test here starts SUMO
+
 
 def pixels(frame: np.ndarray, color: tuple[int, int, int]) -> int:
     return int(np.all(frame == np.array(color, dtype=np.uint8), axis=-1).sum())

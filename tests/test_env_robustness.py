@@ -53,6 +53,7 @@ def test_bad_arguments_raise_valueerror_naming_them_before_sumo_starts(kwargs, w
     assert sumo_mod.libsumo_owner() is None  # nothing was reserved either
 
 
+@pytest.mark.slow
 def test_missing_route_file_and_unknown_tls_in_byo_network(byo, no_sumo_start):
     with pytest.raises(ValueError, match="route_file: no such file: /nope.rou.xml"):
         ProbeCountIntersectionEnv(net_file=byo["net_file"], route_file="/nope.rou.xml")
@@ -62,6 +63,7 @@ def test_missing_route_file_and_unknown_tls_in_byo_network(byo, no_sumo_start):
         ProbeCountIntersectionEnv(net_file=byo["net_file"], route_file=byo["route_file"], tls_id="C")
 
 
+@pytest.mark.slow
 def test_a_second_running_libsumo_env_is_refused_at_reset_and_closing_frees_the_slot(make_env):
     first = make_env(episode_seconds=30, backend="libsumo")
     waiting = make_env(episode_seconds=30, backend="libsumo")  # constructing starts and reserves nothing
@@ -77,6 +79,7 @@ def test_a_second_running_libsumo_env_is_refused_at_reset_and_closing_frees_the_
     assert waiting.step(0)[4]["sim_time"] == 5.0
 
 
+@pytest.mark.slow
 def test_auto_backend_runs_a_second_env_on_traci_with_the_same_trajectory(make_env):
     actions = [0, 1, 2, 3, 0, 2] * 4
     first = make_env(episode_seconds=120)
@@ -87,6 +90,7 @@ def test_auto_backend_runs_a_second_env_on_traci_with_the_same_trajectory(make_e
     assert all(np.array_equal(x, y) for x, y in zip(a, b))
 
 
+@pytest.mark.slow
 def test_traci_envs_live_side_by_side_and_match_libsumo(make_env):
     actions = [0, 1, 2, 3, 0, 0, 2, 1] * 5
     lib = make_env(episode_seconds=200)
@@ -115,6 +119,7 @@ def _bad_routes(tmp_path):
     return str(path)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("backend", ["libsumo", "traci"])
 def test_sumo_error_mid_episode_quotes_sumo_and_the_env_recovers(make_env, tmp_path, backend):
     probe = make_env(episode_seconds=30)  # only to get the default network's path
@@ -135,6 +140,7 @@ def test_sumo_error_mid_episode_quotes_sumo_and_the_env_recovers(make_env, tmp_p
     env.close()  # idempotent
 
 
+@pytest.mark.slow
 def test_close_is_idempotent_and_reset_after_close_fails_clearly(make_env):
     env = make_env(episode_seconds=30)
     env.close()
@@ -153,6 +159,7 @@ def _rss() -> int:
     return psutil.Process(os.getpid()).memory_info().rss
 
 
+@pytest.mark.slow
 def test_500_resets_keep_memory_within_10_percent_of_after_50(make_env):
     env = make_env(episode_seconds=3600, observation="estimated")
     baseline = None

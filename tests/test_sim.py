@@ -40,6 +40,7 @@ def test_import_starts_nothing_and_reads_no_environment() -> None:
     assert proc.returncode == 0, proc.stderr
 
 
+@pytest.mark.slow
 def test_network_has_the_papers_geometry_and_signals(tmp_path: Path) -> None:
     net = build_network(150, tmp_path, offset_s=90)
     root = ET.parse(net).getroot()
@@ -58,6 +59,7 @@ def test_network_has_the_papers_geometry_and_signals(tmp_path: Path) -> None:
     assert build_network(150, tmp_path, offset_s=90) == net and net.stat().st_mtime_ns == mtime
 
 
+@pytest.mark.slow
 def test_free_flow_trips_match_length_over_speed(tmp_path: Path) -> None:
     """Three vehicles released on green at 40 km/h: times are exactly L/v apart."""
     departures = (0.0, 4.0, 8.0)
@@ -79,6 +81,7 @@ def test_free_flow_trips_match_length_over_speed(tmp_path: Path) -> None:
     assert load_meta(scenario, tmp_path)["dropped_on_approach_at_end"] == 0
 
 
+@pytest.mark.slow
 def test_red_light_holds_vehicle_until_green(tmp_path: Path) -> None:
     """A vehicle reaching the stop bar on red crosses it only after the downstream green starts."""
     scenario = Scenario(150, 0, seed=1, duration_s=200, warmup_s=0, offset_s=0,
@@ -90,6 +93,7 @@ def test_red_light_holds_vehicle_until_green(tmp_path: Path) -> None:
     assert trips.middle[0] - trips.entry[0] == pytest.approx(75 / SPEED_LIMIT_MS, abs=0.01)
 
 
+@pytest.mark.slow
 def test_stop_bar_crossings_follow_the_reported_signal_plan(tmp_path: Path) -> None:
     scenario = vc_scenario(200, 0.9, seed=5, duration_s=1800, warmup_s=600)
     trips = simulate_scenario(scenario, tmp_path)
@@ -110,6 +114,7 @@ def test_stop_bar_crossings_follow_the_reported_signal_plan(tmp_path: Path) -> N
     assert counts.min() >= 0 and counts.max() <= 200 / 6.25 + 1  # jam density bounds the count
 
 
+@pytest.mark.slow
 def test_calibration_within_five_percent_on_a_short_run(tmp_path: Path) -> None:
     result = calibrate(duration_s=1200, seed=3, cache_dir=tmp_path)
     assert result.headways >= 50
@@ -117,12 +122,14 @@ def test_calibration_within_five_percent_on_a_short_run(tmp_path: Path) -> None:
     assert abs(result.capacity_veh_h / CAPACITY_VEH_H - 1) <= 0.05, result.report()
 
 
+@pytest.mark.slow
 def test_uncalibrated_krauss_default_is_outside_five_percent(tmp_path: Path) -> None:
     """The calibration check can fail: SUMO's default tau = 1 s discharges far faster than 1800 veh/h."""
     result = calibrate(duration_s=1200, seed=3, cache_dir=tmp_path, vtype=replace(CALIBRATED_VTYPE, tau=1.0))
     assert result.saturation_flow_veh_h > 1.05 * SATURATION_FLOW_VEH_H
 
 
+@pytest.mark.slow
 def test_cache_returns_identical_trips_without_simulating(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     scenario = vc_scenario(74, 0.5, seed=2, duration_s=900, warmup_s=240)
     first = simulate_scenario(scenario, tmp_path)
@@ -146,6 +153,7 @@ def test_cache_returns_identical_trips_without_simulating(tmp_path: Path, monkey
         simulate_scenario(replace(scenario, seed=3), tmp_path)
 
 
+@pytest.mark.slow
 def test_same_seed_same_trips_different_seed_different(tmp_path: Path) -> None:
     a = vc_scenario(150, 0.7, seed=10, duration_s=900, warmup_s=240)
     b = replace(a, seed=11)
@@ -188,6 +196,7 @@ def test_bad_input_is_one_clear_line(make, message: str) -> None:
     assert message in str(info.value) and "\n" not in str(info.value)
 
 
+@pytest.mark.slow
 def test_calibrate_command_prints_paper_next_to_sumo(tmp_path: Path) -> None:
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     proc = subprocess.run(

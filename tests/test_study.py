@@ -28,6 +28,7 @@ def ctx(tmp_path_factory) -> Context:
     return context
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", STUDY_TABLES)
 def test_each_table_runs_with_the_paper_columns_and_rows(ctx, name):
     result = TABLES[name](ctx)
@@ -50,6 +51,7 @@ def test_each_table_runs_with_the_paper_columns_and_rows(ctx, name):
     assert np.all(np.isfinite(values)) and np.all(values >= 0)
 
 
+@pytest.mark.slow
 def test_improved_beats_paper_on_a_fixed_small_scenario(ctx):
     sc = vc_scenario(400.0, 1.1, 0)
     lmps = (0.1, 0.5, 0.9)
@@ -62,12 +64,14 @@ def test_improved_beats_paper_on_a_fixed_small_scenario(ctx):
     assert improved[0] < 0.75 * paper[0]
 
 
+@pytest.mark.slow
 def test_fixed_intervals_without_probes_still_give_numbers(ctx):
     result = TABLES["table3"](ctx)  # the paper's NaN cells
     assert [r[0] for r in result["rows"]][-1] == "variable"
     assert all(math.isfinite(v) for r in result["rows"] for v in r[1:])
 
 
+@pytest.mark.slow
 def test_interval_lengths_shrink_as_lmp_grows(ctx):
     rows = TABLES["table4"](ctx)["rows"]
     means = [r[1] for r in rows]
@@ -75,6 +79,7 @@ def test_interval_lengths_shrink_as_lmp_grows(ctx):
     assert all(r[2] >= r[1] for r in rows)
 
 
+@pytest.mark.slow
 def test_cli_json_and_report_keep_the_discussion(ctx, tmp_path, capsys):
     assert main(["table9", "--samples", "2", "--json", "--cache-dir", ctx.cache_dir]) == 0
     data = json.loads(capsys.readouterr().out)
@@ -87,6 +92,7 @@ def test_cli_json_and_report_keep_the_discussion(ctx, tmp_path, capsys):
     assert "old tables" not in text and "## Table IV" in text and text.endswith("our discussion\n")
 
 
+@pytest.mark.slow
 def test_figures_are_written(ctx, tmp_path):
     from estimation.study import figures
 

@@ -56,6 +56,7 @@ def test_t_quantiles_match_the_table_and_the_interval_is_mean_plus_minus_t_s_ove
 
 
 # -- evaluation ------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_evaluation_is_deterministic_and_every_controller_meets_the_same_traffic(tmp_path):
     kwargs = EnvConfig(**SHORT, cache_dir=str(tmp_path))
     a = evaluate("max-pressure", kwargs, episodes=2, seed=40)
@@ -73,6 +74,7 @@ def test_evaluation_is_deterministic_and_every_controller_meets_the_same_traffic
         assert r["mean_delay_s"] > 0 and r["episodes"] == 2 and r["seeds"] == [40, 41]
 
 
+@pytest.mark.slow
 def test_evaluate_cli_json_has_the_documented_keys_and_matches_the_library(tmp_path):
     proc = run_cli("-m", "train.evaluate", "--controller", "actuated", "--episodes", "2", "--seed", "3",
                    "--episode-seconds", "300", "--json")
@@ -87,6 +89,7 @@ def test_evaluate_cli_json_has_the_documented_keys_and_matches_the_library(tmp_p
 
 
 # -- PPO ---------------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_short_ppo_run_trains_saves_loads_evaluates_and_resumes_the_step_count(tmp_path):
     out = tmp_path / "run"
     proc = run_cli("train/ppo.py", "--observation", "true", "--n-envs", "2", "--out", str(out), "--seed", "3",
@@ -137,6 +140,7 @@ def test_training_seeds_are_disjoint_from_evaluation_seeds_by_construction():
             PPOConfig(eval_seed=bad)
 
 
+@pytest.mark.slow
 def test_ctrl_c_saves_a_checkpoint_and_the_run_resumes_from_it(tmp_path):
     out = tmp_path / "run"
     args = [PY, "train/ppo.py", "--observation", "estimated", "--n-envs", "2", "--out", str(out),
@@ -169,6 +173,7 @@ def test_ctrl_c_saves_a_checkpoint_and_the_run_resumes_from_it(tmp_path):
 
 
 # -- the comparison ----------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_comparison_runs_end_to_end_with_tiny_settings(tmp_path):
     out, runs = tmp_path / "results", tmp_path / "runs"
     args = ["-m", "train.compare", "--quick", "--timesteps", "128", "--episodes", "2", "--episode-seconds", "300",
@@ -248,6 +253,7 @@ def test_resume_refuses_other_options_and_out_refuses_an_existing_run(tmp_path):
     assert proc.returncode == 2 and "already there" in proc.stderr and proc.stdout == ""
 
 
+@pytest.mark.slow
 def test_trace_lists_every_estimation_instant_of_the_approach_next_to_the_truth():
     proc = run_cli("train/trace.py", "--controller", "actuated", "--lmp", "0.9", "--approach", "2",
                    "--episode-seconds", "600", "--seed", "3", "--json")
