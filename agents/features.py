@@ -26,6 +26,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from estimation.checks import choice, number
+
 FEATURES = ("none", "green-memory")
 ACTIONS = ("phase", "cycle")
 DEFAULT_HORIZON_S = 120.0
@@ -39,10 +41,8 @@ class GreenMemory:
     """
 
     def __init__(self, n_greens: int, horizon_s: float = DEFAULT_HORIZON_S) -> None:
-        if n_greens < 1:
-            raise ValueError(f"n_greens must be >= 1; got {n_greens!r}")
-        if not horizon_s > 0:
-            raise ValueError(f"horizon_s must be > 0; got {horizon_s!r}")
+        number("n_greens", n_greens, 1, integer=True)
+        number("horizon_s", horizon_s, 0.0, low_open=True)
         self.n = int(n_greens)
         self.horizon_s = float(horizon_s)
         self.last = np.zeros(self.n)
@@ -131,10 +131,8 @@ def wrap(env: gym.Env, features: str, actions: str = "phase") -> gym.Env:
     :param features: one of :data:`FEATURES`.
     :param actions: one of :data:`ACTIONS`.
     """
-    if features not in FEATURES:
-        raise ValueError(f"features must be one of {', '.join(repr(f) for f in FEATURES)}; got {features!r}")
-    if actions not in ACTIONS:
-        raise ValueError(f"actions must be one of {', '.join(repr(a) for a in ACTIONS)}; got {actions!r}")
+    choice("features", features, FEATURES)
+    choice("actions", actions, ACTIONS)
     if features == "green-memory":
         env = GreenMemoryWrapper(env)
     return CycleActionWrapper(env) if actions == "cycle" else env

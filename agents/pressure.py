@@ -26,12 +26,12 @@ traffic for ever).
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 
 from agents.base import counts_from_obs, green_elapsed_s
+from estimation.checks import number
 
 
 def phase_weights(env: Any) -> np.ndarray:
@@ -75,10 +75,10 @@ class _CountController:
     name = "count"
 
     def __init__(self, switch_threshold: float = 5.0, max_red_s: float | None = 120.0, min_waiting: float = 0.5) -> None:
-        if not (isinstance(switch_threshold, (int, float)) and math.isfinite(switch_threshold) and switch_threshold >= 0):
-            raise ValueError(f"switch_threshold must be a number >= 0; got {switch_threshold!r}")
-        if max_red_s is not None and not (isinstance(max_red_s, (int, float)) and max_red_s > 0):
-            raise ValueError(f"max_red_s must be > 0 or None; got {max_red_s!r}")
+        number("switch_threshold", switch_threshold, 0.0)
+        if max_red_s is not None:
+            number("max_red_s", max_red_s, 0.0, low_open=True)
+        number("min_waiting", min_waiting, 0.0)
         self.switch_threshold = float(switch_threshold)
         self.max_red_s = None if max_red_s is None else float(max_red_s)
         self.min_waiting = float(min_waiting)

@@ -8,6 +8,8 @@ from typing import Any
 
 import numpy as np
 
+from estimation.checks import choice
+
 ALGORITHMS = ("ppo", "dqn")
 
 
@@ -15,7 +17,7 @@ def resolve_model_path(path: str | os.PathLike) -> Path:
     """The model file for ``path``: a ``.zip``, or a training run folder (its ``model.zip``,
     else its latest checkpoint).
 
-    :param path: a model file or a ``train/ppo.py --out`` folder.
+    :param path: a model file or a ``python -m train.ppo --out`` folder.
     :raises ValueError: nothing loadable there.
     """
     p = Path(path)
@@ -66,8 +68,7 @@ class SB3Controller:
 
     def __init__(self, path: str | os.PathLike, algo: str = "ppo", features: str | None = None,
                  actions: str | None = None) -> None:
-        if algo not in ALGORITHMS:
-            raise ValueError(f"algo must be one of {', '.join(repr(a) for a in ALGORITHMS)}; got {algo!r}")
+        choice("algo", algo, ALGORITHMS)
         self.algo = algo
         self.path = resolve_model_path(path)
         self.name = f"{algo}:{path}"
@@ -76,10 +77,8 @@ class SB3Controller:
         saved_features, saved_actions = run_interface(self.path)
         self.features = saved_features if features is None else features
         self.actions = saved_actions if actions is None else actions
-        if self.features not in FEATURES:
-            raise ValueError(f"features must be one of {', '.join(repr(f) for f in FEATURES)}; got {self.features!r}")
-        if self.actions not in ACTIONS:
-            raise ValueError(f"actions must be one of {', '.join(repr(a) for a in ACTIONS)}; got {self.actions!r}")
+        choice("features", self.features, FEATURES)
+        choice("actions", self.actions, ACTIONS)
         self._n_greens = 0
         self._memory = None
         from stable_baselines3 import DQN, PPO

@@ -1,9 +1,8 @@
 """Speed of the batch Monte Carlo estimator against filterpy run one sample at a time.
 
-Issue 2, "Speed": 100 probe samples x 9 LMPs (0.1 .. 0.9) on a 2-hour, ~1,800-vehicle
-signalized approach. Goals: the batch estimator under 1 s on one core, and at least 50x
-faster than the same updates run through ``filterpy.kalman.KalmanFilter`` one sample at a
-time in Python.
+100 probe samples x 9 LMPs (0.1 .. 0.9) on a 2-hour, ~1,800-vehicle signalized approach.
+Goals: the batch estimator under 1 s on one core, and at least 50x faster than the same
+updates run through ``filterpy.kalman.KalmanFilter`` one sample at a time in Python.
 
 What is timed:
 
@@ -24,7 +23,7 @@ process is pinned to a single CPU.
 
 Run from the repository root::
 
-    python benchmarks/estimator.py            # the issue's benchmark
+    python benchmarks/estimator.py            # the benchmark
     python benchmarks/estimator.py --quick    # smoke run (10 samples per LMP)
     python benchmarks/estimator.py --profile  # also cProfile the batch call
 """

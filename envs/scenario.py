@@ -37,6 +37,8 @@ import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from estimation.checks import InputError, number
+
 APPROACHES = ("N", "E", "S", "W")
 MOVEMENTS = ("right", "through", "left")
 # unit vectors pointing from the centre to each leg's far end
@@ -76,8 +78,7 @@ class DemandPeriod:
 
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value <= 3600.0:
-                raise ValueError(f"demand {name} must be a flow in [0, 3600] veh/h, got {value!r}")
+            number(f"demand {name} (veh/h)", value, 0.0, 3600.0)
 
     def flow(self, approach: str, movement: str) -> float:
         """Flow (veh/h) of ``movement`` on ``approach``.
@@ -119,18 +120,16 @@ class ScenarioConfig:
     all_red_time: float = 2.0
 
     def __post_init__(self) -> None:
-        if isinstance(self.approach_length_m, bool) or not 20.0 <= float(self.approach_length_m) <= 5000.0:
-            raise ValueError(f"approach_length_m must be in [20, 5000] m, got {self.approach_length_m!r}")
+        number("approach_length_m", self.approach_length_m, 20.0, 5000.0)
         if not self.periods or not all(isinstance(p, DemandPeriod) for p in self.periods):
-            raise ValueError("periods must be a non-empty tuple of DemandPeriod")
+            raise InputError("periods must be a non-empty tuple of DemandPeriod")
         object.__setattr__(self, "periods", tuple(self.periods))
-        if not float(self.demand_scale) > 0.0:
-            raise ValueError(f"demand_scale must be > 0, got {self.demand_scale!r}")
+        number("demand_scale", self.demand_scale, 0.0, low_open=True)
         for p in self.periods:
             for a in APPROACHES:
                 for m in MOVEMENTS:
                     if p.flow(a, m) * self.demand_scale > 3600.0:
-                        raise ValueError("demand_scale makes a flow exceed one vehicle per second (3600 veh/h)")
+                        raise InputError("demand_scale makes a flow exceed one vehicle per second (3600 veh/h)")
 
     def period_bounds(self) -> list[tuple[float, float]]:
         """Begin and end (simulation seconds) of each demand period."""

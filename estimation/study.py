@@ -21,8 +21,8 @@ from estimation.batch import BatchResult, draw_probes, run_batch
 from estimation.config import FilterConfig
 from estimation.files import atomic_path
 from estimation.improved import DEFAULT_FEATURES
-from estimation.tables import paper_tables
 from estimation.sim import PAPER_LENGTHS_M, Scenario, empirical_standin, simulate_many, vc_scenario
+from estimation.tables import paper_tables
 from estimation.trips import Trips
 
 LMPS = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9)

@@ -10,12 +10,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agents import (ActuatedController, FixedTimeController, LongestQueueController, MaxPressureController,
-                    critical_ratios, make_controller, phase_weights, webster_plan)
+from agents import (
+    ActuatedController,
+    FixedTimeController,
+    LongestQueueController,
+    MaxPressureController,
+    critical_ratios,
+    make_controller,
+    phase_weights,
+    webster_plan,
+)
 from agents.features import GreenMemory, GreenMemoryWrapper
 from envs.config import EnvConfig
 from train.rollouts import make_env as controller_env
-from train.rollouts import run_episode
 
 SHORT = 300.0
 

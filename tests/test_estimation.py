@@ -12,9 +12,10 @@ from hypothesis import strategies as st
 
 from estimation.batch import draw_probes, run_batch
 from estimation.config import FilterConfig
-from estimation.tables import paper_tables
+from estimation.models import MODELS
 from estimation.reproduce import table1
 from estimation.streaming import StreamingEstimator
+from estimation.tables import paper_tables
 from estimation.trips import InputError, Trips
 
 
@@ -84,7 +85,7 @@ def feed_streaming(trips: Trips, probe: np.ndarray, cfg: FilterConfig, t0: float
     return est
 
 
-@pytest.mark.parametrize("model", ["paper", "improved"])
+@pytest.mark.parametrize("model", list(MODELS))
 @pytest.mark.parametrize("interval", ["variable", 15.0, 60.0])
 @pytest.mark.parametrize("rho_source", ["fixed", "entrance", "middle", "exit"])
 def test_streaming_and_batch_give_identical_estimates(approach, interval, rho_source, model):

@@ -24,7 +24,15 @@ from estimation.sim.network import (
     build_network,
     downstream_timing,
 )
-from estimation.sim.run import Scenario, empirical_standin, load_meta, simulate_many, simulate_scenario, trips_path, vc_scenario
+from estimation.sim.run import (
+    Scenario,
+    empirical_standin,
+    load_meta,
+    simulate_many,
+    simulate_scenario,
+    trips_path,
+    vc_scenario,
+)
 from estimation.trips import InputError, read_trips_csv
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from estimation.tables import paper_tables
 from estimation.reproduce import DISCUSSION_MARKER, STUDY_TABLES, main, write_report
-from estimation.study import TABLES, Context, per_lmp, run
 from estimation.sim import vc_scenario
+from estimation.study import TABLES, Context, per_lmp, run
+from estimation.tables import paper_tables
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_KEY = {"table2": "II", "table3": "III", "table4": "IV", "table5": "V", "table6": "VI", "table7": "VII",

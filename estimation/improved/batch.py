@@ -14,8 +14,15 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from estimation.counting import cumulative
-from estimation.improved.measurements import (QUEUE_DELAY_HEADWAYS, QUEUE_LATE_SLOTS, QUEUE_PAIR_FROM_HEADWAYS,
-                                              QUEUE_PAIR_HEADWAYS, ImprovedInterval, queue_share, queue_slot)
+from estimation.improved.measurements import (
+    QUEUE_DELAY_HEADWAYS,
+    QUEUE_LATE_SLOTS,
+    QUEUE_PAIR_FROM_HEADWAYS,
+    QUEUE_PAIR_HEADWAYS,
+    ImprovedInterval,
+    queue_share,
+    queue_slot,
+)
 from estimation.kalman import Interval, safe_div
 
 if TYPE_CHECKING:

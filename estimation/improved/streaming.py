@@ -10,8 +10,15 @@ from collections import deque
 from dataclasses import fields
 from typing import TYPE_CHECKING
 
-from estimation.improved.measurements import (QUEUE_DELAY_HEADWAYS, QUEUE_LATE_SLOTS, QUEUE_PAIR_FROM_HEADWAYS,
-                                              QUEUE_PAIR_HEADWAYS, ImprovedInterval, queue_share, queue_slot)
+from estimation.improved.measurements import (
+    QUEUE_DELAY_HEADWAYS,
+    QUEUE_LATE_SLOTS,
+    QUEUE_PAIR_FROM_HEADWAYS,
+    QUEUE_PAIR_HEADWAYS,
+    ImprovedInterval,
+    queue_share,
+    queue_slot,
+)
 from estimation.kalman import Interval
 
 if TYPE_CHECKING:

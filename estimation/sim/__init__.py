@@ -1,4 +1,4 @@
-"""SUMO simulation of the paper's signalized test approach (issue 3).
+"""SUMO simulation of the paper's signalized test approach.
 
 Importing this package starts nothing and reads no environment variable; SUMO runs only
 inside worker processes that :func:`simulate_many` spawns.

@@ -21,9 +21,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from estimation.checks import InputError
 from estimation.sim.network import CAPACITY_VEH_H, SATURATION_FLOW_VEH_H, SPEED_LIMIT_MS
 from estimation.sim.run import Scenario, simulate_scenario, vc_scenario
-from estimation.checks import InputError
 from estimation.trips import Trips
 
 QUEUE_SKIP = 4  # headways counted from the 5th queued vehicle

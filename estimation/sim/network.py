@@ -44,7 +44,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 import os
 import subprocess
 import tempfile
@@ -137,13 +136,11 @@ class VehicleType:
 
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():
-            if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-                raise InputError(f"vehicle type {name} must be a finite number, got {value!r}")
-            object.__setattr__(self, name, float(value))  # 0 and 0.0 give one cache key
-        if self.length <= 0 or self.minGap < 0 or self.accel <= 0 or self.decel <= 0:
-            raise InputError("vehicle type needs length > 0, minGap >= 0, accel > 0 and decel > 0")
-        if not 0.0 <= self.sigma <= 1.0:
-            raise InputError(f"vehicle type sigma must be in [0, 1], got {self.sigma!r}")
+            object.__setattr__(self, name, number(f"vehicle type {name}", value))  # 0 and 0.0 give one cache key
+        for name in ("length", "accel", "decel"):
+            number(f"vehicle type {name}", getattr(self, name), 0.0, low_open=True)
+        number("vehicle type minGap", self.minGap, 0.0)
+        number("vehicle type sigma", self.sigma, 0.0, 1.0)
 
     def xml(self, type_id: str = "car") -> str:
         """The ``<vType>`` element."""

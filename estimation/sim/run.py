@@ -39,10 +39,13 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
+from estimation.checks import InputError, number
+from estimation.files import write_text
 from estimation.sim.network import (
     CALIBRATED_VTYPE,
     CAPACITY_VEH_H,
     DEFAULT_OFFSET_S,
+    SignalTiming,
     VehicleType,
     build_network,
     check_length,
@@ -50,11 +53,8 @@ from estimation.sim.network import (
     detectors_xml,
     downstream_timing,
     pypi_sumo_home,
-    SignalTiming,
     sumo_version,
 )
-from estimation.checks import InputError, number
-from estimation.files import write_text
 from estimation.trips import Trips, read_trips_csv, write_trips_csv
 
 CODE_VERSION = 2  # 2: the warm-up vehicles are kept

@@ -12,8 +12,8 @@ import sys
 
 def main(argv: list[str]) -> int:
     """Run the scenario given as JSON; print the CSV path. Errors: one line on stderr, exit 1."""
-    from estimation.sim.run import Scenario, simulate_to_csv
     from estimation.checks import InputError
+    from estimation.sim.run import Scenario, simulate_to_csv
 
     if len(argv) != 2:
         print("usage: python -m estimation.sim.worker SCENARIO_JSON CACHE_DIR", file=sys.stderr)
