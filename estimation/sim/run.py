@@ -36,7 +36,7 @@ import tempfile
 import time
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from estimation.checks import InputError, number
@@ -355,8 +355,3 @@ def _run_sumo(scenario: Scenario, net: Path) -> dict:
         finally:
             libsumo.close()
     return {**times, "departed": len(departures), "sim_end_s": t}
-
-
-def with_vtype(scenario: Scenario, **changes: float) -> Scenario:
-    """A copy of the scenario with some vehicle-type attributes changed."""
-    return replace(scenario, vtype=replace(scenario.vtype, **changes))
