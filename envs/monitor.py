@@ -208,7 +208,7 @@ class ApproachMonitor:
         self._loop_prev: list = [()] * len(self._loop_of)  # the last step's vehicle ids, per loop
         self._draws = np.empty(0)
         self._k = 0
-        self._pending_due: dict[str, bool] = {}  # vehicles waiting to be inserted: due at the intersection?
+        self._not_due_loaded: set[str] = set()  # loaded, not departed, and their route starts away from here
 
     def start(self, api: Any, feed: ProbeFeed, rng: np.random.Generator, subscribe: bool) -> None:
         """Prepare the readers (after every start or reload of SUMO).
@@ -270,6 +270,8 @@ class ApproachMonitor:
         self._read_loops = read_loops
         self._read_edges = read_edges
         self._pending = api.simulation.getPendingVehicles
+        self._loaded = _getter(api, "simulation", "getLoadedIDList")
+        self._waiting_count = _getter(api, "simulation", "getParameter")
         self._first_edge = lambda vid: api.vehicle.getRoute(vid)[0]
         upstream = self.upstream
         if subscribe and upstream:
@@ -381,25 +383,28 @@ class ApproachMonitor:
                     delay += lost * dt
         m.waiting_s, m.delay_s = waiting, delay
         if self.due:
+            loaded = self._loaded()
+            if loaded:
+                due_first = self._due_first_edges
+                self._not_due_loaded.update(v for v in loaded if self._first_edge(v) not in due_first)
+            if departed and self._not_due_loaded:
+                self._not_due_loaded.difference_update(departed)
             m.due_queue = sum(r[1] for r in rows) + self._read_upstream_halting() + self._pending_due_count()
             m.due_waiting_s += m.due_queue * dt
         self.seconds += dt
 
     def _pending_due_count(self) -> int:
-        """Vehicles waiting to be inserted on an approach or an edge upstream of one."""
-        pending = self._pending()
-        if not pending:
-            if self._pending_due:
-                self._pending_due.clear()
-            return 0
-        known = self._pending_due
-        for vid in pending:
-            if vid not in known:
-                known[vid] = self._first_edge(vid) in self._due_first_edges
-        if len(known) > 2 * len(pending) + 64:  # forget the vehicles inserted since
-            now = set(pending)
-            self._pending_due = known = {v: d for v, d in known.items() if v in now}
-        return sum(1 for vid in pending if known[vid])
+        """Vehicles waiting to be inserted on an approach or an edge upstream of one.
+
+        SUMO's count of the vehicles waiting to be inserted, less those not due here: a loaded
+        vehicle whose route starts elsewhere is remembered until it departs, and only while there is
+        one are the waiting vehicles' ids read (a backlog of hundreds costs a getter a step, not a
+        list of ids).
+        """
+        waiting = int(float(self._waiting_count("", "stats.vehicles.waiting")))
+        if not waiting or not self._not_due_loaded:
+            return waiting
+        return waiting - len(self._not_due_loaded.intersection(self._pending()))
 
     def _enter(self, i: int, t: float, vid: str) -> None:
         self.probe_entry[i][vid] = t
