@@ -67,13 +67,16 @@ def train_policies(cfg: CompareConfig, runs_dir: Path, log: Any = print) -> dict
         model = folder / "model.zip"
         if model.is_file():
             log(f"{policy.label}: reusing {model}")
-            out[policy] = {"path": str(model), "train_wall_s": None, "reused": True}
+            summary = folder / "summary.json"
+            wall = json.loads(summary.read_text()).get("train_wall_s") if summary.is_file() else None
+            out[policy] = {"path": str(model), "train_wall_s": wall, "reused": True}
             continue
         if folder.exists():  # an interrupted earlier attempt: start it again cleanly
             shutil.rmtree(folder)
         write_config(folder, ppo)
         log(f"{policy.label}: training {cfg.timesteps} steps -> {folder}")
         summary = train(ppo, folder, progress_bar=False, log=log)
+        write_json(folder / "summary.json", summary)
         log(f"{policy.label}: {summary['train_wall_s']:.0f} s ({summary['steps_per_s']:.0f} steps/s)")
         out[policy] = {"path": str(model), "train_wall_s": summary["train_wall_s"], "reused": False}
     return out
@@ -134,7 +137,9 @@ def run(cfg: CompareConfig, out: Path, runs_dir: Path, command: str, quick: bool
     t2 = time.perf_counter()
     trace = trace_counts(cfg, cfg.seed)
     t3 = time.perf_counter()
-    timings = {"train": t1 - t0, "evaluate": t2 - t1, "trace": t3 - t2}
+    reused = [info for info in trained.values() if info["reused"]]
+    timings = {"train": t1 - t0, "evaluate": t2 - t1, "trace": t3 - t2, "reused_policies": len(reused),
+               "reused_train_s": sum(info["train_wall_s"] or 0.0 for info in reused)}
     out.mkdir(parents=True, exist_ok=True)
     write_comparison_csv(out / "comparison.csv", results)
     plot(out, cfg, results, trace)
