@@ -30,13 +30,20 @@ TINY_PPO = ["--timesteps", "128", "--n-steps", "64", "--batch-size", "64", "--n-
 
 
 def finish(proc: subprocess.Popen, timeout: float) -> tuple[str, str]:
-    """Wait for a process started in its own session; kill its whole group if it hangs."""
+    """Wait for a process started in its own session; if it hangs, make every Python process of its group
+    print its stack (started with PYTHONFAULTHANDLER=1, they dump it on SIGABRT), kill the group and fail
+    with those stacks."""
     try:
         return proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGABRT)
+        time.sleep(2)
         os.killpg(proc.pid, signal.SIGKILL)
-        proc.communicate()
-        raise
+        _out, err = proc.communicate()
+        pytest.fail(f"{' '.join(map(str, proc.args[:3]))} hung for {timeout} s; its stacks:\n{err[-6000:]}")
+
+
+FAULTHANDLER_ENV = {**os.environ, "PYTHONFAULTHANDLER": "1"}
 
 
 def run_cli(*args: str, timeout: float = 300, **kwargs) -> subprocess.CompletedProcess:
@@ -147,7 +154,7 @@ def test_ctrl_c_saves_a_checkpoint_and_the_run_resumes_from_it(tmp_path):
             "--timesteps", "100000", "--n-steps", "64", "--batch-size", "64", "--n-epochs", "1",
             "--checkpoint-every", "100000", "--episode-seconds", "300", "--no-progress", "--eval-episodes", "0"]
     proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            start_new_session=True, env=FAULTHANDLER_ENV)
     tb = out / "tb"
     deadline = time.time() + 180
     # a few updates in: the TensorBoard file grows with each logged update (a fixed sleep raced on a loaded machine)
@@ -164,7 +171,7 @@ def test_ctrl_c_saves_a_checkpoint_and_the_run_resumes_from_it(tmp_path):
     assert f"at step {latest['steps']}" in proc.stdout
     # Ctrl-C while the SUMO workers start: a clean exit too, nothing to save yet
     early = subprocess.Popen([*args[:7], str(tmp_path / "early"), *args[8:]], cwd=ROOT, stdout=subprocess.PIPE,
-                             stderr=subprocess.PIPE, text=True, start_new_session=True)
+                             stderr=subprocess.PIPE, text=True, start_new_session=True, env=FAULTHANDLER_ENV)
     assert early.stdout.readline().startswith("PPO on")  # printed just before the workers start
     time.sleep(0.5)
     os.killpg(early.pid, signal.SIGINT)

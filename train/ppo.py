@@ -120,8 +120,10 @@ def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     cfg, out = resume_config(args) if args.resume else config_from_args(args)
     from train.checkpoints import Checkpoints
+    from train.options import set_single_thread
     from train.training import evaluate_run, train, write_config
 
+    set_single_thread()  # torch is imported here, before the line below: a Ctrl-C after it meets no import
     write_config(out, cfg, {"resumed": True} if args.resume else None)
     env = cfg.env
     print(f"PPO on ProbeCountIntersection-v0 ({env.observation} counts, LMP {env.lmp:g}, "
@@ -134,6 +136,7 @@ def _main(argv: Sequence[str] | None) -> int:
             print(f"stopped; continue with: python -m train.ppo --resume {out}", file=sys.stderr)
         else:
             print("stopped before the first training step; nothing to resume", file=sys.stderr)
+        exit_watchdog()
         return 130
     print(f"trained to step {summary['timesteps']} in {summary['train_wall_s']:.0f} s "
           f"({summary['steps_per_s']:.0f} steps/s); model {out / 'model.zip'}", flush=True)
@@ -145,6 +148,15 @@ def _main(argv: Sequence[str] | None) -> int:
             print(f"evaluation interrupted; the model is saved in {out / 'model.zip'}", file=sys.stderr)
             return 130
     return 0
+
+
+def exit_watchdog(seconds: float = 60.0) -> None:
+    """After Ctrl-C: if the process has not exited ``seconds`` later (a worker or a library holding the
+    interpreter's shutdown), print every thread's stack to stderr and exit (status 1)."""
+    import faulthandler
+
+    sys.stderr.flush()
+    faulthandler.dump_traceback_later(seconds, exit=True)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
