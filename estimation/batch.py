@@ -24,13 +24,50 @@ from estimation.kalman import Interval, Plan, apply_plan
 from estimation.models import get_model
 from estimation.trips import Trips
 
+GRID_STEP_S = 1.0  # the time grid on which the estimate between instants is scored
+GRID_ROWS = 64  # samples scored on the grid at a time (bounds the (rows, grid) arrays)
+
+
+@dataclass
+class GridScore:
+    """The estimate scored on a time grid: what a controller reads at its decisions, between the
+    filter's instants as well as at them (the last posterior carried forward by the model's state
+    equation over the probe events since).
+
+    :param time: the grid times (G,): every ``step`` seconds of [start, end].
+    :param truth: the vehicles on the approach at each grid time (G,).
+    :param sq_err: per sample, the summed squared error over the grid (S,).
+    :param err: per sample, the summed error (estimate minus truth) over the grid (S,).
+    :param estimate: the estimates (S, G), kept only when asked for (``keep_grid``).
+    """
+
+    time: np.ndarray
+    truth: np.ndarray
+    sq_err: np.ndarray
+    err: np.ndarray
+    estimate: np.ndarray | None = None
+
+    def rmse(self) -> np.ndarray:
+        """RMSE on the grid, per sample (veh)."""
+        return np.sqrt(self.sq_err / max(len(self.time), 1))
+
+    def rrmse(self) -> np.ndarray:
+        """RRMSE % on the grid, per sample: 100 RMSE / mean truth over the grid (NaN if the truth is 0 throughout)."""
+        mean = float(self.truth.mean()) if len(self.truth) else 0.0
+        return 100.0 * self.rmse() / mean if mean > 0 else np.full(self.sq_err.shape, np.nan)
+
+    def bias(self) -> np.ndarray:
+        """Mean error on the grid, per sample (veh)."""
+        return self.err / max(len(self.time), 1)
+
 
 @dataclass
 class BatchResult:
     """Per-sample, per-instant results; arrays of shape (S, K), ``valid`` marks real instants.
 
     Entries where ``valid`` is False (a sample that ran out of probes before others) carry no
-    meaning: they repeat the sample's last instant with an empty interval.
+    meaning: they repeat the sample's last instant with an empty interval. ``grid`` scores the
+    estimate between instants too (:class:`GridScore`).
     """
 
     time: np.ndarray
@@ -47,6 +84,7 @@ class BatchResult:
     rho_h: np.ndarray
     valid: np.ndarray
     score_from: float = -np.inf
+    grid: GridScore | None = None
 
     @property
     def scored(self) -> np.ndarray:
@@ -87,7 +125,19 @@ class BatchResult:
             "mean_interval_s": float(intervals.mean()) if intervals.size else None,
             "max_interval_s": float(intervals.max()) if intervals.size else None,
             "updates_without_measurement": int((self.scored & ~self.updated).sum()),
+            **self.grid_summary(),
         }
+
+    def grid_summary(self) -> dict:
+        """Means over every sample of the grid scores (``grid_rrmse``, ``grid_rmse``, ``grid_bias``)."""
+        if self.grid is None:
+            return {}
+        rel = self.grid.rrmse()
+        rel = rel[np.isfinite(rel)]
+        return {"grid_rrmse": float(np.mean(rel)) if rel.size else None,
+                "grid_rmse": float(np.mean(self.grid.rmse())), "grid_bias": float(np.mean(self.grid.bias())),
+                "grid_step_s": float(self.grid.time[1] - self.grid.time[0]) if len(self.grid.time) > 1 else None,
+                "grid_points": int(len(self.grid.time))}
 
 
 def draw_probes(n_vehicles: int, lmp: float, samples: int, rng: np.random.Generator) -> np.ndarray:
@@ -151,6 +201,9 @@ def run_batch(
     start: float | None = None,
     end: float | None = None,
     score_from: float | None = None,
+    grid_step: float | None = GRID_STEP_S,
+    grid_end: float | None = None,
+    keep_grid: bool = False,
 ) -> BatchResult:
     """Run the filter on every probe sample.
 
@@ -163,6 +216,10 @@ def run_batch(
     :param end: last time a fixed interval may end (default: latest exit time).
     :param score_from: the metrics use only instants at or after this time (default: all),
         e.g. the end of a simulation's warm-up.
+    :param grid_step: also score the estimate every ``grid_step`` seconds of [max(t_0, score_from),
+        grid_end] (:class:`GridScore`); ``None``: only at the instants.
+    :param grid_end: the grid's last time (default: ``end``).
+    :param keep_grid: keep the grid estimates themselves (S x G floats), e.g. to plot them.
     """
     probes = np.atleast_2d(np.asarray(probes, dtype=bool))
     n_samples, n_veh = probes.shape
@@ -238,11 +295,59 @@ def run_batch(
     travel_time = np.broadcast_to(pl.travel_time, shape).astype(float)
     updated_all = np.broadcast_to(pl.measured, shape)
 
+    posterior = out_t["posterior"].T
+    grid = None
+    if grid_step is not None:
+        lo = t0 if score_from is None else max(t0, float(score_from))
+        hi = t_end if grid_end is None else float(grid_end)
+        grid = score_grid(data, model, valid, posterior, rho_row, np.arange(lo, hi + 1e-9, float(grid_step)), keep_grid)
     return BatchResult(
         time=times, interval=dt, probe_arrivals=arrivals, probe_departures=departures,
-        travel_time=travel_time, prior=out_t["prior"].T, posterior=out_t["posterior"].T,
+        travel_time=travel_time, prior=out_t["prior"].T, posterior=posterior,
         gain=out_t["gain"].T, variance=out_t["variance"].T, truth=truth, updated=valid & updated_all,
-        rho_h=base.rho_h, valid=valid, score_from=-np.inf if score_from is None else float(score_from))
+        rho_h=base.rho_h, valid=valid, score_from=-np.inf if score_from is None else float(score_from), grid=grid)
+
+
+def score_grid(data: BatchData, model, valid: np.ndarray, posterior: np.ndarray, rho_row: np.ndarray,
+               grid: np.ndarray, keep: bool = False) -> GridScore:
+    """The estimate at every grid time: the posterior of the sample's last instant at or before it
+    (``n0`` before the first) carried forward by the model's state equation over the probe arrivals
+    and departures since that instant (the interval semantics of the runners: an event at an instant
+    belongs to the interval it closes; before the first instant, events from t_0 on count).
+
+    Computed ``GRID_ROWS`` samples at a time; each sample's valid instants are a prefix of its row.
+    """
+    cfg, times = data.config, data.times
+    n_samples, k_max = times.shape
+    truth = data.trips.truth(grid)
+    n_valid = valid.sum(axis=1)
+    g_ent = np.searchsorted(data.ent_sorted, grid, side="right")  # vehicles entered by each grid time
+    g_ext = np.searchsorted(data.ext_sorted, grid, side="right")
+    sq_err, err = np.zeros(n_samples), np.zeros(n_samples)
+    estimates = np.zeros((n_samples, len(grid))) if keep else None
+    for r0 in range(0, n_samples, GRID_ROWS):
+        rows = slice(r0, min(r0 + GRID_ROWS, n_samples))
+        t_rows = np.where(np.arange(k_max)[None, :] < n_valid[rows, None], times[rows], np.inf)
+        # k: how many of the row's valid instants are at or before each grid time; column 0 is "before any"
+        k = np.stack([np.searchsorted(t, grid, side="right") for t in t_rows])
+        n_post = np.take_along_axis(_before(posterior[rows], float(cfg.n0)), k, axis=1)
+        ent_since = np.take_along_axis(_before(data.ent_k[rows], data.ent_start[rows]), k, axis=1)
+        ext_since = np.take_along_axis(_before(data.ext_k[rows], data.ext_start[rows]), k, axis=1)
+        arrivals = data.cum_ent[rows][:, g_ent] - ent_since
+        departures = data.cum_ext[rows][:, g_ext] - ext_since
+        est = model.predict(cfg, n_post, arrivals, departures, rho_row[rows, None])
+        e = est - truth[None, :]
+        sq_err[rows] = (e * e).sum(axis=1)
+        err[rows] = e.sum(axis=1)
+        if keep:
+            estimates[rows] = est
+    return GridScore(time=grid, truth=truth, sq_err=sq_err, err=err, estimate=estimates)
+
+
+def _before(values: np.ndarray, first: float | np.ndarray) -> np.ndarray:
+    """``values`` (rows, K) with a leading column ``first`` (a scalar or one per row)."""
+    lead = np.broadcast_to(np.asarray(first, dtype=float).reshape(-1, 1), (values.shape[0], 1))
+    return np.concatenate([lead, values.astype(float)], axis=1)
 
 
 def _fixed_count(t0: float, t_end: float, length: float) -> int:

@@ -16,7 +16,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Protocol
 
 from estimation.improved import ImprovedModel
-from estimation.kalman import Interval, Number, Plan, paper_plan
+from estimation.kalman import Interval, Number, Plan, paper_plan, propagate
 
 if TYPE_CHECKING:
     from estimation.batch import BatchData
@@ -43,6 +43,11 @@ class Model(Protocol):
 
     def plan(self, config: FilterConfig, iv: Interval, rho: Number | None = None) -> Plan:
         """The state-independent part of one interval."""
+
+    def predict(self, config: FilterConfig, n_post: Number, arrivals: Number, departures: Number,
+                rho: Number | None = None) -> Number:
+        """The estimate between instants: the last posterior carried forward by the model's state equation
+        over the probe ``arrivals`` and ``departures`` since (what a controller reads at a decision)."""
 
     def stream(self, config: FilterConfig, start_time: float) -> StreamState:
         """A fresh streaming state."""
@@ -73,6 +78,11 @@ class PaperModel:
     def plan(self, config: FilterConfig, iv: Interval, rho: Number | None = None) -> Plan:
         """Eq. 15's drift and the travel-time measurement (:func:`estimation.kalman.paper_plan`)."""
         return paper_plan(config, iv, rho)
+
+    def predict(self, config: FilterConfig, n_post: Number, arrivals: Number, departures: Number,
+                rho: Number | None = None) -> Number:
+        """Eq. 15 (:func:`estimation.kalman.propagate`)."""
+        return propagate(config, n_post, arrivals, departures, rho)
 
     def stream(self, config: FilterConfig, start_time: float) -> PaperStream:
         """A state that keeps nothing."""

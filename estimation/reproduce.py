@@ -77,15 +77,21 @@ def side_by_side(result: dict) -> tuple[list[str], list[list[str]]]:
     paper_cols = result["paper_columns"]
     paper = {tuple(float(v) if isinstance(v, (int, float)) else v for v in row[:kw]): row for row in result["paper_rows"]}
     values = [c for c in cols[kw:] if not c.startswith("improved_")]
-    header = cols[:kw] + [f"{c} (paper / ours / improved)" if f"improved_{c}" in cols else f"{c} (paper / ours)"
-                          for c in values]
+
+    def head(c: str) -> str:  # grid columns have no paper value: the paper scored its instants only
+        who = (["paper"] if c in paper_cols else []) + ["ours"] + (["improved"] if f"improved_{c}" in cols else [])
+        return f"{c} ({' / '.join(who)})"
+
+    header = cols[:kw] + [head(c) for c in values]
     rows = []
     for row in result["rows"]:
         prow = paper.get(tuple(float(v) if isinstance(v, (int, float)) else v for v in row[:kw]))
         cells = [_fmt(v) for v in row[:kw]]
         for c in values:
-            p = prow[paper_cols.index(c)] if prow is not None and c in paper_cols else None
-            cell = f"{'NaN' if p is None else _fmt(p)} / {_fmt(row[cols.index(c)])}"
+            cell = _fmt(row[cols.index(c)])
+            if c in paper_cols:
+                p = prow[paper_cols.index(c)] if prow is not None else None
+                cell = f"{'NaN' if p is None else _fmt(p)} / {cell}"
             if f"improved_{c}" in cols:
                 cell += f" / {_fmt(row[cols.index('improved_' + c)])}"
             cells.append(cell)
@@ -128,7 +134,11 @@ def write_report(results: list[dict], figures: list[str], out: Path, command: st
              "this project's `paper` model on SUMO, and the `improved` model on the same simulated trips and the same "
              "probe samples. Tables II to VI were empirical in the paper (Blacksburg, 74 m); here they run on a "
              "**simulated stand-in** of that approach (74 m, 650 veh/h, 75 min). RRMSE and RMSE are means over the "
-             "probe samples, scored after the simulation's warm-up.", ""]
+             "probe samples, scored after the simulation's warm-up. Columns named `grid_...` score the same "
+             "estimates every second of the measurement window, between the filter's instants as well as at "
+             "them (the last posterior carried forward by the state equation over the probe events since: what "
+             "a controller reads at its decisions); the paper scored its instants only, so they have no paper "
+             "value.", ""]
     if "simulation" in timings:
         parts += [f"Simulation: {timings['simulation']:.1f} s (0 when every scenario is cached).", ""]
     for r in results:

@@ -14,7 +14,7 @@ import math
 from dataclasses import dataclass
 
 from estimation.config import FilterConfig
-from estimation.kalman import Interval, apply_plan, propagate
+from estimation.kalman import Interval, apply_plan
 from estimation.models import get_model
 
 
@@ -114,8 +114,8 @@ class StreamingEstimator:
         return self.records[before:]
 
     def estimate(self) -> float:
-        """The current estimate: the last posterior carried forward by the state equation."""
-        return float(propagate(self.config, self.n_post, self._arrivals, self._departures))
+        """The current estimate: the last posterior carried forward by the model's state equation."""
+        return float(self.model.predict(self.config, self.n_post, self._arrivals, self._departures))
 
     # -- internals ------------------------------------------------------------------------
     def _next_fixed(self) -> float:

@@ -87,13 +87,21 @@ def run(ctx: Context, scenario: Scenario, probes: np.ndarray, rho: np.ndarray, m
     timing = scenario.timing
     options = {"green_s": timing.green_s + timing.yellow_s, "green_start_s": timing.green_start_s, **options}
     cfg = FilterConfig(rho=0.5, model=model, cycle_s=timing.cycle_s, **options)
-    return run_batch(ctx.trips(scenario), probes, cfg, rho=rho, score_from=0.0)
+    return run_batch(ctx.trips(scenario), probes, cfg, rho=rho, score_from=0.0, grid_end=scenario.duration_s)
 
 
 def per_lmp(result: BatchResult, lmps: tuple[float, ...], samples: int, metric: str = "rrmse") -> list[float]:
-    """Mean over each LMP's samples of a per-sample metric (rows are stacked by LMP)."""
-    values = getattr(result, metric)() if metric in ("rrmse", "rmse") else None
-    ok = result.estimates > 0
+    """Mean over each LMP's samples of a per-sample metric (rows are stacked by LMP).
+
+    ``rrmse``/``rmse`` score the estimation instants (the paper's metric), ``grid_rrmse``/``grid_rmse`` every
+    second of the measurement window (what a controller reads), ``mean_interval``/``max_interval`` the intervals.
+    """
+    if metric.startswith("grid_"):
+        values = getattr(result.grid, metric[len("grid_"):])()
+        ok = np.ones(values.shape, dtype=bool)  # the grid estimate exists for every sample
+    else:
+        values = getattr(result, metric)() if metric in ("rrmse", "rmse") else None
+        ok = result.estimates > 0
     out = []
     for i in range(len(lmps)):
         sl = slice(i * samples, (i + 1) * samples)
@@ -121,6 +129,16 @@ def _lmp_columns(lmps: tuple[float, ...]) -> list[str]:
     return [f"lmp{round(p * 100)}" for p in lmps]
 
 
+def _grid(columns: list[str]) -> list[str]:
+    """The grid counterparts of accuracy columns: ``rrmse_pct`` -> ``grid_rrmse_pct``."""
+    return [f"grid_{c}" for c in columns]
+
+
+def _by_lmp(result: BatchResult, lmps: tuple[float, ...], samples: int) -> list[float]:
+    """RRMSE at the instants, then on the grid, per LMP (rounded)."""
+    return [_r(v) for v in per_lmp(result, lmps, samples) + per_lmp(result, lmps, samples, "grid_rrmse")]
+
+
 def table2(ctx: Context) -> dict:
     """RRMSE by sample size n = 1..10 at LMP 10, 50, 80 % (74 m stand-in)."""
     lmps = (0.1, 0.5, 0.8)
@@ -128,11 +146,12 @@ def table2(ctx: Context) -> dict:
     probes, rho = ctx.probes(ctx.trips(sc), lmps, 2)
     rows = []
     for n in range(1, 11):
-        paper = per_lmp(run(ctx, sc, probes, rho, sample_size=n), lmps, ctx.samples)
-        imp = per_lmp(run(ctx, sc, probes, rho, "improved", sample_size=n), lmps, ctx.samples)
-        rows.append([n, *[_r(v) for v in paper], *[_r(v) for v in imp]])
-    cols = ["sample_size", *_lmp_columns(lmps)]
-    return _result("II", "RRMSE % by sample size n (simulated 74 m stand-in)", cols, rows, "II", improved=cols[1:])
+        paper = _by_lmp(run(ctx, sc, probes, rho, sample_size=n), lmps, ctx.samples)
+        imp = _by_lmp(run(ctx, sc, probes, rho, "improved", sample_size=n), lmps, ctx.samples)
+        rows.append([n, *paper, *imp])
+    values = _lmp_columns(lmps) + _grid(_lmp_columns(lmps))
+    return _result("II", "RRMSE % by sample size n (simulated 74 m stand-in)", ["sample_size", *values], rows, "II",
+                   improved=values)
 
 
 def table3(ctx: Context) -> dict:
@@ -146,12 +165,12 @@ def table3(ctx: Context) -> dict:
     rows = []
     for interval in (*FIXED_INTERVALS, "variable"):
         iv = float(interval) if interval != "variable" else "variable"
-        paper = per_lmp(run(ctx, sc, probes, rho, sample_size=EMPIRICAL_N, interval=iv), lmps, ctx.samples)
-        imp = per_lmp(run(ctx, sc, probes, rho, "improved", sample_size=EMPIRICAL_N, interval=iv), lmps, ctx.samples)
-        rows.append([interval, *[_r(v) for v in paper], *[_r(v) for v in imp]])
-    cols = ["interval_s", *_lmp_columns(lmps)]
+        paper = _by_lmp(run(ctx, sc, probes, rho, sample_size=EMPIRICAL_N, interval=iv), lmps, ctx.samples)
+        imp = _by_lmp(run(ctx, sc, probes, rho, "improved", sample_size=EMPIRICAL_N, interval=iv), lmps, ctx.samples)
+        rows.append([interval, *paper, *imp])
+    values = _lmp_columns(lmps) + _grid(_lmp_columns(lmps))
     return _result("III", "RRMSE % for fixed intervals (s) vs the variable interval (simulated 74 m stand-in); "
-                   "the paper's null = NaN", cols, rows, "III", improved=cols[1:])
+                   "the paper's null = NaN", ["interval_s", *values], rows, "III", improved=values)
 
 
 def table4(ctx: Context) -> dict:
@@ -169,35 +188,44 @@ def table4(ctx: Context) -> dict:
 
 def _rrmse_rmse_rows(ctx: Context, sc: Scenario, n: int, salt: int, lmps=LMPS, prefix=()) -> list[list]:
     probes, rho = ctx.probes(ctx.trips(sc), lmps, salt)
-    paper = run(ctx, sc, probes, rho, sample_size=n)
-    imp = run(ctx, sc, probes, rho, "improved", sample_size=n)
-    cols = [per_lmp(paper, lmps, ctx.samples), per_lmp(paper, lmps, ctx.samples, "rmse"),
-            per_lmp(imp, lmps, ctx.samples), per_lmp(imp, lmps, ctx.samples, "rmse")]
-    return [[round(p * 100), *prefix, _r(a), _r(b, 2), _r(c), _r(d, 2)] for p, a, b, c, d in zip(lmps, *cols)]
+    cols = []
+    for result in (run(ctx, sc, probes, rho, sample_size=n), run(ctx, sc, probes, rho, "improved", sample_size=n)):
+        cols += [[_r(v) for v in per_lmp(result, lmps, ctx.samples, metric)] if metric.endswith("rrmse")
+                 else [_r(v, 2) for v in per_lmp(result, lmps, ctx.samples, metric)]
+                 for metric in ("rrmse", "rmse", "grid_rrmse", "grid_rmse")]
+    return [[round(p * 100), *prefix, *[c[i] for c in cols]] for i, p in enumerate(lmps)]
+
+
+RRMSE_RMSE = ["rrmse_pct", "rmse_veh", "grid_rrmse_pct", "grid_rmse_veh"]
 
 
 def table5(ctx: Context) -> dict:
     """RRMSE and RMSE by LMP, n = 5 (74 m stand-in)."""
     rows = _rrmse_rmse_rows(ctx, ctx.scenarios("table5")[0], EMPIRICAL_N, 5)
     return _result("V", "RRMSE % and RMSE veh by LMP, n = 5 (simulated 74 m stand-in, 650 veh/h, 75 min)",
-                   ["lmp", "rrmse_pct", "rmse_veh"], rows, "V", improved=["rrmse_pct", "rmse_veh"])
+                   ["lmp", *RRMSE_RMSE], rows, "V", improved=RRMSE_RMSE)
 
 
 def _fusion_rows(ctx: Context, sc: Scenario, n: int, salt: int, prefix=()) -> list[list]:
     probes, rho = ctx.probes(ctx.trips(sc), LMPS, salt)
-    cols = [per_lmp(run(ctx, sc, probes, rho, sample_size=n), LMPS, ctx.samples)]
-    for source in FUSION:
-        cols.append(per_lmp(run(ctx, sc, probes, rho, sample_size=n, rho_source=source), LMPS, ctx.samples))
-    cols.append(per_lmp(run(ctx, sc, probes, rho, "improved", sample_size=n), LMPS, ctx.samples))
+    results = [run(ctx, sc, probes, rho, sample_size=n)]
+    results += [run(ctx, sc, probes, rho, sample_size=n, rho_source=source) for source in FUSION]
+    results.append(run(ctx, sc, probes, rho, "improved", sample_size=n))
+    cols = [per_lmp(r, LMPS, ctx.samples) for r in results[:-1]] + [per_lmp(r, LMPS, ctx.samples, "grid_rrmse")
+                                                                   for r in results[:-1]]
+    cols += [per_lmp(results[-1], LMPS, ctx.samples), per_lmp(results[-1], LMPS, ctx.samples, "grid_rrmse")]
     return [[round(p * 100), *prefix, *[_r(c[i]) for c in cols]] for i, p in enumerate(LMPS)]
+
+
+FUSION_COLUMNS = ["probe_fixed_rho", "fusion_entrance", "fusion_middle", "fusion_exit"]
 
 
 def table6(ctx: Context) -> dict:
     """Fixed rho vs a loop detector's rho (Eq. 16) at the entrance, middle or exit (74 m stand-in)."""
     rows = _fusion_rows(ctx, ctx.scenarios("table6")[0], EMPIRICAL_N, 6)
     return _result("VI", "RRMSE % fixed rho vs fusion with one loop detector (simulated 74 m stand-in)",
-                   ["lmp", "probe_fixed_rho", "fusion_entrance", "fusion_middle", "fusion_exit"], rows, "VI",
-                   improved=["probe_fixed_rho"])
+                   ["lmp", *FUSION_COLUMNS, *_grid(FUSION_COLUMNS)], rows, "VI",
+                   improved=["probe_fixed_rho", "grid_probe_fixed_rho"])
 
 
 def table7(ctx: Context) -> dict:
@@ -206,11 +234,12 @@ def table7(ctx: Context) -> dict:
     rows = []
     for sc in ctx.scenarios("table7"):
         probes, rho = ctx.probes(ctx.trips(sc), lmps, 7)
-        paper = per_lmp(run(ctx, sc, probes, rho, sample_size=SIMULATED_N), lmps, ctx.samples)
-        imp = per_lmp(run(ctx, sc, probes, rho, "improved", sample_size=SIMULATED_N), lmps, ctx.samples)
-        rows.append([round(sc.length_m), *[_r(v) for v in paper], *[_r(v) for v in imp]])
-    cols = ["length_m", *_lmp_columns(lmps)]
-    return _result("VII", "RRMSE % by approach length (m), 650 veh/h, n = 8", cols, rows, "VII", improved=cols[1:])
+        paper = _by_lmp(run(ctx, sc, probes, rho, sample_size=SIMULATED_N), lmps, ctx.samples)
+        imp = _by_lmp(run(ctx, sc, probes, rho, "improved", sample_size=SIMULATED_N), lmps, ctx.samples)
+        rows.append([round(sc.length_m), *paper, *imp])
+    values = _lmp_columns(lmps) + _grid(_lmp_columns(lmps))
+    return _result("VII", "RRMSE % by approach length (m), 650 veh/h, n = 8", ["length_m", *values], rows, "VII",
+                   improved=values)
 
 
 def table8(ctx: Context) -> dict:
@@ -219,15 +248,15 @@ def table8(ctx: Context) -> dict:
     for sc, vc in zip(ctx.scenarios("table8"), VCS):
         rows += _rrmse_rmse_rows(ctx, sc, SIMULATED_N, 8, prefix=(vc,))
     rows.sort(key=lambda r: (r[0], r[1]))
-    return _result("VIII", "RRMSE % and RMSE veh by v/c (400 m, n = 8)", ["lmp", "v/c", "rrmse_pct", "rmse_veh"], rows,
-                   "VIII", improved=["rrmse_pct", "rmse_veh"])
+    return _result("VIII", "RRMSE % and RMSE veh by v/c (400 m, n = 8)", ["lmp", "v/c", *RRMSE_RMSE], rows,
+                   "VIII", improved=RRMSE_RMSE)
 
 
 def table9(ctx: Context) -> dict:
     """RRMSE and RMSE by LMP on 400 m at v/c 1.1 (n = 8, fixed rho)."""
     rows = _rrmse_rmse_rows(ctx, ctx.scenarios("table9")[0], SIMULATED_N, 9)
     return _result("IX", "RRMSE % and RMSE veh by LMP (400 m, v/c 1.1, n = 8, fixed rho)",
-                   ["lmp", "rrmse_pct", "rmse_veh"], rows, "IX", improved=["rrmse_pct", "rmse_veh"])
+                   ["lmp", *RRMSE_RMSE], rows, "IX", improved=RRMSE_RMSE)
 
 
 def table10(ctx: Context) -> dict:
@@ -237,8 +266,8 @@ def table10(ctx: Context) -> dict:
         rows += _fusion_rows(ctx, sc, SIMULATED_N, 10, prefix=(vc,))
     rows.sort(key=lambda r: (r[0], r[1]))
     return _result("X", "RRMSE % fixed rho vs fusion with one loop detector by v/c (400 m, n = 8)",
-                   ["lmp", "v/c", "probe_fixed_rho", "fusion_entrance", "fusion_middle", "fusion_exit"], rows, "X",
-                   improved=["probe_fixed_rho"])
+                   ["lmp", "v/c", *FUSION_COLUMNS, *_grid(FUSION_COLUMNS)], rows, "X",
+                   improved=["probe_fixed_rho", "grid_probe_fixed_rho"])
 
 
 ABLATION_LMPS = (0.1, 0.3, 0.5, 0.9)
@@ -275,10 +304,11 @@ def ablation(ctx: Context) -> dict:
     for sc, label, n in cases:
         probes, rho = ctx.probes(ctx.trips(sc), ABLATION_LMPS, 11)
         for name, model, options in ablation_variants():
-            values = per_lmp(run(ctx, sc, probes, rho, model, sample_size=n, **options), ABLATION_LMPS, ctx.samples)
-            rows.append([label, name, *[_r(v) for v in values]])
-    return {"table": "ablation", "caption": "Improved model ablation: RRMSE % by LMP",
-            "columns": ["scenario", "variant", *_lmp_columns(ABLATION_LMPS)], "rows": rows, "paper_rows": None}
+            result = run(ctx, sc, probes, rho, model, sample_size=n, **options)
+            rows.append([label, name, *_by_lmp(result, ABLATION_LMPS, ctx.samples)])
+    return {"table": "ablation", "caption": "Improved model ablation: RRMSE % by LMP, at the instants and on the 1 s grid",
+            "columns": ["scenario", "variant", *_lmp_columns(ABLATION_LMPS), *_grid(_lmp_columns(ABLATION_LMPS))],
+            "rows": rows, "paper_rows": None}
 
 
 def _result(table: str, caption: str, columns: list[str], rows: list[list], paper_key: str,

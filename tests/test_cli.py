@@ -35,9 +35,12 @@ def test_out_has_one_row_per_estimation_instant_and_reads_back_exactly(trips_csv
     out = tmp_path / "est.csv"
     assert main(["estimate", str(trips_csv), "--rho", "0.3", "--out", str(out), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out)
-    for key in ("rrmse", "rmse", "estimates", "mean_interval_s", "max_interval_s"):
+    for key in ("rrmse", "rmse", "estimates", "mean_interval_s", "max_interval_s", "grid_rrmse", "grid_rmse"):
         assert isinstance(summary[key], float)
-    assert summary["rho"] == 0.3
+    assert summary["rho"] == 0.3 and summary["grid_step_s"] == 1.0
+    # the grid scores every second from the first entry to the last exit (what a controller reads)
+    trips_ = read_trips_csv(trips_csv)
+    assert summary["grid_points"] == int(trips_.exit.max() - trips_.entry.min()) + 1
     rows = list(csv.DictReader(out.open()))
     assert list(rows[0]) == OUT_COLUMNS
     assert len(rows) == summary["estimates"] > 5

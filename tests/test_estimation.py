@@ -160,6 +160,42 @@ def test_queue_share_counts_a_saturated_platoon_from_probe_slots():
         assert abs(z - truth) <= 0.5, (u, z, truth)
 
 
+@pytest.mark.parametrize("model", list(MODELS))
+@pytest.mark.parametrize("interval", ["variable", 30.0])
+def test_the_grid_estimate_is_what_the_streaming_estimator_reports_at_every_second(approach, model, interval):
+    """What a controller reads at a decision: the batch grid equals the streaming estimate() at each grid time."""
+    cfg = FilterConfig(rho=0.3, model=model, interval=interval, cycle_s=120.0, green_s=60.0)
+    probe = approach.is_probe
+    t0, t_end = float(approach.entry.min()), float(approach.exit.max())
+    res = run_batch(approach, probe, cfg, score_from=t0 + 300.0, keep_grid=True)
+    grid = res.grid
+    assert grid.time[0] == t0 + 300.0 and np.all(np.diff(grid.time) == 1.0) and grid.time[-1] <= t_end
+    est = StreamingEstimator(cfg, start_time=t0)
+    events = sorted([(float(approach.entry[i]), 0, i) for i in np.flatnonzero(probe)]
+                    + [(float(approach.exit[i]), 1, i) for i in np.flatnonzero(probe)])
+    seen, k = [], 0
+    for g in grid.time:
+        while k < len(events) and events[k][0] <= g:
+            t, kind, i = events[k]
+            if kind == 0:
+                est.probe_entered(t)
+            else:
+                est.probe_exited(t, approach.entry[i], approach.middle[i])
+            k += 1
+        est.advance(g)
+        seen.append(est.estimate())
+    np.testing.assert_allclose(grid.estimate[0], seen, rtol=1e-9, atol=1e-9)
+    # the scores are those of these estimates against the truth at the grid times
+    e = np.asarray(seen) - approach.truth(grid.time)
+    assert res.grid.rmse()[0] == pytest.approx(np.sqrt(np.mean(e * e)))
+    assert res.summary()["grid_rrmse"] == pytest.approx(100 * np.sqrt(np.mean(e * e)) / approach.truth(grid.time).mean())
+    # at the instants the grid estimate is the posterior itself
+    on_grid = np.isin(res.time[0][res.valid[0]], grid.time)
+    posts = res.posterior[0][res.valid[0]][on_grid]
+    idx = np.searchsorted(grid.time, res.time[0][res.valid[0]][on_grid])
+    np.testing.assert_allclose(grid.estimate[0][idx], posts)
+
+
 def test_streaming_estimate_between_updates_is_the_propagated_prior():
     cfg = FilterConfig(rho=0.25, sample_size=3)
     est = StreamingEstimator(cfg, start_time=0.0)

@@ -38,8 +38,12 @@ def test_each_table_runs_with_the_paper_columns_and_rows(ctx, name):
         assert {r[1] for r in rows} >= {"paper", "improved (default)"}
         return
     paper = paper_tables()[PAPER_KEY[name]]
-    ours = [c for c in result["columns"] if not c.startswith("improved_")]
+    ours = [c for c in result["columns"] if not c.startswith(("improved_", "grid_"))]
     assert ours == paper["columns"]
+    # every accuracy column is also scored on the 1 s grid (table IV has none: it gives intervals)
+    accuracy = [c for c in ours[1:] if c not in ("v/c", "avg_interval_s", "max_interval_s")]
+    assert [c for c in result["columns"] if c.startswith("grid_")] == [f"grid_{c}" for c in accuracy]
+    ours = [c for c in result["columns"] if not c.startswith("improved_")]
     assert [c[len("improved_"):] for c in result["columns"] if c.startswith("improved_")] == [
         c for c in ours if f"improved_{c}" in result["columns"]]
     assert len(rows) == len(paper["rows"])
@@ -83,8 +87,9 @@ def test_interval_lengths_shrink_as_lmp_grows(ctx):
 def test_cli_json_and_report_keep_the_discussion(ctx, tmp_path, capsys):
     assert main(["table9", "--samples", "2", "--json", "--cache-dir", ctx.cache_dir]) == 0
     data = json.loads(capsys.readouterr().out)
-    assert data["table"] == "IX" and data["columns"] == ["lmp", "rrmse_pct", "rmse_veh", "improved_rrmse_pct",
-                                                         "improved_rmse_veh"]
+    assert data["table"] == "IX" and data["columns"] == [
+        "lmp", "rrmse_pct", "rmse_veh", "grid_rrmse_pct", "grid_rmse_veh", "improved_rrmse_pct", "improved_rmse_veh",
+        "improved_grid_rrmse_pct", "improved_grid_rmse_veh"]
     report = tmp_path / "reproduction.md"
     report.write_text(f"old tables\n{DISCUSSION_MARKER}\nour discussion\n")
     write_report([TABLES["table4"](ctx)], [], tmp_path, "cmd", {})

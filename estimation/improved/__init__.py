@@ -57,7 +57,7 @@ from __future__ import annotations
 from typing import TYPE_CHECKING
 
 from estimation.improved.batch import improved_interval
-from estimation.improved.measurements import DEFAULT_FEATURES, FEATURES, ImprovedInterval, improved_plan
+from estimation.improved.measurements import DEFAULT_FEATURES, FEATURES, ImprovedInterval, improved_drift, improved_plan
 from estimation.improved.streaming import ImprovedStream
 from estimation.kalman import Interval, Number, Plan
 
@@ -74,6 +74,12 @@ class ImprovedModel:
     def plan(self, config: FilterConfig, iv: ImprovedInterval, rho: Number | None = None) -> Plan:
         """The interval's drift, Q and measurements (:func:`improved_plan`)."""
         return improved_plan(config, iv, rho)
+
+    def predict(self, config: FilterConfig, n_post: Number, arrivals: Number, departures: Number,
+                rho: Number | None = None) -> Number:
+        """The improved state equation: the probe counts over rho (over max(rho, rho_min) without
+        ``unbounded_rho``)."""
+        return n_post + improved_drift(config, arrivals, departures, rho)
 
     def stream(self, config: FilterConfig, start_time: float) -> ImprovedStream:
         """The state a streaming estimator keeps for this model."""

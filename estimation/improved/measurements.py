@@ -147,14 +147,21 @@ def queue_measurement(iv: ImprovedInterval, rho: Number) -> tuple[Number, Number
     return z, r, ok
 
 
+def improved_drift(config: FilterConfig, arrivals: Number, departures: Number, rho: Number | None = None) -> Number:
+    """The state equation's change over ``arrivals`` and ``departures`` probes: their difference over rho
+    (over max(rho, rho_min) without ``unbounded_rho``)."""
+    rho = float(config.rho) if rho is None else np.asarray(rho, dtype=float)
+    state_rho = rho if "unbounded_rho" in config.features else np.maximum(rho, config.rho_min)
+    return (np.asarray(arrivals, dtype=float) - np.asarray(departures, dtype=float)) / state_rho
+
+
 def improved_plan(config: FilterConfig, iv: ImprovedInterval, rho: Number | None = None) -> Plan:
     """The state-independent part of one interval of the improved filter (floats or arrays)."""
     feats = config.features
     rho = float(config.rho) if rho is None else np.asarray(rho, dtype=float)
     arrivals = np.asarray(iv.arrivals, dtype=float)
     departures = np.asarray(iv.departures, dtype=float)
-    state_rho = rho if "unbounded_rho" in feats else np.maximum(rho, config.rho_min)
-    drift = (arrivals - departures) / state_rho
+    drift = improved_drift(config, arrivals, departures, rho)
     q = config.q + ((arrivals + departures) * (1.0 - rho) / (rho * rho) if "binomial_q" in feats else 0.0)
     measured = departures > 0
 
