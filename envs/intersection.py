@@ -7,7 +7,7 @@ import os
 import xml.etree.ElementTree as ET
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import gymnasium as gym
 import numpy as np
@@ -203,6 +203,8 @@ class ProbeCountIntersectionEnv(gym.Env):
         low, high = self.signal.observation_bounds()
         self.observation_space = spaces.Box(low=low, high=high, dtype=np.float32)
         self.record_events = False  # set True before reset() to keep the probe event stream
+        # called with (env, time) after every simulation step, the estimators' updates due by then run first
+        self.every_step: Callable[[ProbeCountIntersectionEnv, float], None] | None = None
         self._sim: SumoSimulation | None = SumoSimulation(config.backend, self)
         self._steps_per_action = int(round(config.delta_time / config.step_length))
         self._dt = float(config.step_length)
@@ -364,12 +366,17 @@ class ProbeCountIntersectionEnv(gym.Env):
         obs, info = self._observe(self.monitor.measures)
         return obs, info
 
+    def estimated_counts(self) -> np.ndarray:
+        """The estimators' counts now, per approach, clamped at 0 (what the observation carries).
+
+        The paper's filter can dip below zero (it does not clip, by design); a count can't.
+        """
+        return np.array([max(e.estimate(), 0.0) for e in self._feed.estimators], dtype=np.float64)
+
     def _observe(self, measures) -> tuple[np.ndarray, dict]:
         mon = self.monitor
         true = mon.counts
-        # the paper's filter can dip below zero (it does not clip, by design); a count can't:
-        # the observation and info["estimated_counts"] get max(estimate, 0)
-        est = np.array([max(e.estimate(), 0.0) for e in self._feed.estimators], dtype=np.float64)
+        est = self.estimated_counts()
         probe = mon.probe_count.astype(np.float64)
         mode = self.config.observation
         if mode == "estimated":
@@ -419,6 +426,9 @@ class ProbeCountIntersectionEnv(gym.Env):
             self._time = t
             after_step(t, dt)
             tick(dt)
+            if self.every_step is not None:  # an observer of every simulation step (accuracy, traces)
+                self._feed.advance(t)
+                self.every_step(self, t)
         self._k = k
         self.signal.sync()
         self._feed.advance(t)

@@ -33,8 +33,7 @@ def _interval(text: str) -> str | float:
     try:
         return number_arg("--interval", 0.0, low_open=True)(text)
     except argparse.ArgumentTypeError:
-        raise argparse.ArgumentTypeError(f"--interval: must be 'variable' or a positive number of seconds, "
-                                         f"got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"must be 'variable' or a positive number of seconds, got {text!r}") from None
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -31,9 +31,9 @@ def number_arg(option: str, low: float | None = None, high: float | None = None,
                high_open: bool = False, integer: bool = False) -> Callable[[str], float]:
     """An argparse ``type`` for a number within bounds (see :func:`estimation.checks.number`).
 
-    :param option: the option, for the message (``--lmp``).
-    :return: a function from the argument's text to its value; a bad one gives
-        ``"<option>: must be <what>, got <text>"``.
+    :param option: the option (argparse names it in the message: ``argument --lmp: must be ...``).
+    :return: a function from the argument's text to its value; a bad one raises ``ArgumentTypeError``
+        with ``"must be <what>, got <text>"``.
     """
 
     def parse(text: str) -> float:
@@ -43,7 +43,7 @@ def number_arg(option: str, low: float | None = None, high: float | None = None,
             value = None
         if value is None or not is_valid(value, low, high, low_open, high_open, integer):
             raise argparse.ArgumentTypeError(
-                f"{option}: must be {requirement(low, high, low_open, high_open, integer)}, got {text!r}")
+                f"must be {requirement(low, high, low_open, high_open, integer)}, got {text!r}")
         return value
 
     return parse

@@ -287,3 +287,44 @@ def test_out_of_order_share_counts_overtaking_exits_and_not_ties():
     assert out_of_order_share([(10.0, 1.0), (12.0, 2.0), (14.0, 3.0)]) == 0.0
     assert out_of_order_share([(10.0, 2.0), (12.0, 1.0), (14.0, 3.0), (16.0, 2.5)]) == 0.5
     assert out_of_order_share([(10.0, 2.0), (10.0, 1.0)]) == 0.0  # same second: no order between them
+
+
+@pytest.mark.slow
+def test_accuracy_scores_the_estimate_every_second_as_the_env_reports_it(tmp_path):
+    from train.accuracy import measure
+
+    config = EnvConfig(episode_seconds=600.0, lmp=0.3, cache_dir=str(tmp_path))
+    got = measure("actuated", config, episodes=1, seed=3, warmup_s=300.0)["approach"]
+    # the same episode stepped one second at a time: what a controller deciding every second would read
+    import gymnasium as gym
+
+    import envs
+
+    env = gym.make(envs.ENV_ID, config=config, delta_time=1.0, signal_control="sumo", sumo_program="actuated")
+    env.reset(seed=3)
+    errors, truth = [], []
+    for _ in range(600):
+        *_, info = env.step(0)
+        if info["sim_time"] > 300.0:
+            errors += (info["estimated_counts"] - info["true_counts"]).tolist()
+            truth += info["true_counts"].tolist()
+    env.close()
+    rmse = math.sqrt(sum(e * e for e in errors) / len(errors))
+    assert got["seconds"] == len(errors) == 300 * 4
+    assert got["rmse_veh"] == pytest.approx(rmse) and got["bias_veh"] == pytest.approx(sum(errors) / len(errors))
+    assert got["rrmse_pct"] == pytest.approx(100 * rmse / (sum(truth) / len(truth)))
+
+
+@pytest.mark.slow
+def test_accuracy_command_rows_and_figure(tmp_path):
+    fig = tmp_path / "acc.png"
+    proc = run_cli("-m", "train.accuracy", "--lmp", "0.1", "0.9", "--model", "paper", "--episodes", "1",
+                   "--episode-seconds", "900", "--figure", str(fig), "--json")
+    assert proc.returncode == 0, proc.stderr
+    rows = json.loads(proc.stdout)
+    assert [(r["model"], r["lmp"], r["level"]) for r in rows] == [("paper", 0.1, "approach"), ("paper", 0.9, "approach")]
+    assert rows[1]["rrmse_pct"] < rows[0]["rrmse_pct"] and rows[0]["mean_true_veh"] == rows[1]["mean_true_veh"] > 0
+    assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    bad = run_cli("-m", "train.accuracy", "--lmp", "1.5")
+    assert bad.returncode == 2 and bad.stderr == "error: argument --lmp: must be a number in (0, 1], got '1.5'\n"
+    assert bad.stdout == ""

@@ -183,7 +183,7 @@ def config_from_args(args: argparse.Namespace) -> CompareConfig:
         try:
             changes["lmps"] = tuple(lmp_arg("--lmps")(x) for x in args.lmps.split(","))
         except argparse.ArgumentTypeError as exc:
-            raise InputError(str(exc)) from None
+            raise InputError(f"--lmps: {exc}") from None
     for name in ("timesteps", "episodes", "seed", "workers", "episode_seconds"):
         value = getattr(args, name)
         if value is not None:

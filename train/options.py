@@ -20,10 +20,11 @@ ENV_OPTIONS = ("net_file", "route_file", "tls_id", "begin_time", "episode_second
 ESTIMATOR_OPTIONS = ("sample_size", "rho_source", "model")
 
 
-def add_scenario_options(parser: argparse.ArgumentParser) -> None:
+def add_scenario_options(parser: argparse.ArgumentParser, without: tuple[str, ...] = ()) -> None:
     """The environment's scenario and estimator options (every default ``None``: the environment's own).
 
     :param parser: the parser to extend.
+    :param without: options the command defines itself (``"model"`` ...).
     """
     from estimation.config import MODELS, RHO_SOURCES
 
@@ -36,7 +37,8 @@ def add_scenario_options(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--delta-time", type=positive_float("--delta-time"), help="seconds between decisions (default 5)")
     g.add_argument("--sample-size", type=positive_int("--sample-size"), help="n, probes per estimation interval (default 5)")
     g.add_argument("--rho-source", choices=RHO_SOURCES, help="fixed rho or a loop detector")
-    g.add_argument("--model", choices=MODELS, help="the estimator's model (default paper)")
+    if "model" not in without:
+        g.add_argument("--model", choices=MODELS, help="the estimator's model (default paper)")
 
 
 def given_options(args: argparse.Namespace) -> list[str]:
@@ -55,7 +57,8 @@ def env_config(args: argparse.Namespace, **fields: Any) -> Any:
     from envs.config import EnvConfig
 
     env = {n: getattr(args, n) for n in ENV_OPTIONS if getattr(args, n, None) is not None}
-    estimator = {n: getattr(args, n) for n in ESTIMATOR_OPTIONS if getattr(args, n, None) is not None}
+    estimator = {n: getattr(args, n) for n in ESTIMATOR_OPTIONS
+                 if isinstance(getattr(args, n, None), (int, float, str))}  # a command's own --model list is not one
     if estimator:
         env["estimator"] = estimator  # its rho follows the LMP
     try:
