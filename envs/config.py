@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import asdict, dataclass, fields, replace
-from typing import Any
+from typing import Any, Callable, Protocol, runtime_checkable
 
 from estimation.checks import InputError, choice, number
 from estimation.config import FilterConfig
@@ -20,6 +20,58 @@ BACKENDS = ("auto", "libsumo", "traci")
 SIGNAL_CONTROLS = ("agent", "sumo")
 SUMO_PROGRAMS = ("network", "static", "actuated")
 RENDER_MODES = ("rgb_array",)
+
+
+@runtime_checkable
+class Estimator(Protocol):
+    """What the environment asks of an approach's estimator (:class:`estimation.streaming.StreamingEstimator`
+    is one). It is given probe events only, in time order, and each call's ``t`` is a simulation time (s).
+    """
+
+    def probe_entered(self, t: float) -> None:
+        """A probe entered the approach."""
+
+    def probe_exited(self, t: float, entry_time: float, middle_time: float | None = None) -> None:
+        """A probe that entered at ``entry_time`` crossed the stop bar."""
+
+    def loop_passed(self, t: float, vehicles: int, probes: int) -> None:
+        """A loop detector counted vehicles (only with a FilterConfig's ``rho_source``)."""
+
+    def advance(self, now: float) -> Any:
+        """Every event up to ``now`` has been given."""
+
+    def estimate(self) -> float:
+        """The vehicles on the approach now."""
+
+
+def load_factory(name: str) -> Callable:
+    """The estimator factory named ``"module:name"``.
+
+    :raises InputError: it cannot be imported, or is not callable.
+    """
+    import importlib
+
+    module, _, attr = name.partition(":")
+    try:
+        obj = importlib.import_module(module)
+        for part in attr.split("."):
+            obj = getattr(obj, part)
+    except (ImportError, AttributeError, ValueError) as exc:
+        raise InputError(f"estimator {name!r}: cannot import it ({exc})") from None
+    if not attr or not callable(obj):
+        raise InputError(f"estimator {name!r}: expected 'module:name' of an estimator factory")
+    return obj
+
+
+def factory_name(factory: Callable) -> str:
+    """``"module:name"`` of an importable factory (what a config file keeps of it).
+
+    :raises InputError: a lambda or a local function, which no config file can name.
+    """
+    module, qualname = getattr(factory, "__module__", None), getattr(factory, "__qualname__", "")
+    if not module or "<" in qualname:
+        raise InputError(f"estimator {factory!r}: a config file can keep only an importable factory ('module:name')")
+    return f"{module}:{qualname}"
 
 
 def _files(name: str, value: str | os.PathLike | tuple | list | None) -> tuple[str, ...]:
@@ -46,7 +98,9 @@ class EnvConfig:
     :param lmp: level of market penetration: each vehicle is a probe with this probability, in (0, 1].
     :param estimator: the estimator's :class:`estimation.config.FilterConfig` (model, rho, n, interval,
         rho source ...), or a dict of its fields (``rho`` defaults to ``lmp``); ``None``: the paper's filter
-        with ``rho = lmp``. A ``cycle_s`` left ``None`` is taken from the network's own program.
+        with ``rho = lmp``. A ``cycle_s`` left ``None`` is taken from the network's own program. Or bring your
+        own: a factory ``estimator(start_time, approach)`` returning an object with the streaming estimator's
+        interface (:class:`envs.config.Estimator`), one per approach, or its ``"module:name"``.
     :param reward: ``"waiting"`` (minus waiting time accrued in the step by every vehicle due at the
         intersection), ``"queue"`` or ``"pressure"``.
     :param reward_scale: factor applied to the reward.
@@ -113,8 +167,11 @@ class EnvConfig:
                 object.__setattr__(self, "estimator", FilterConfig(**{"rho": self.lmp, **self.estimator}))
             except TypeError as exc:  # an unknown field
                 raise InputError(f"estimator: {exc}") from None
-        elif self.estimator is not None and not isinstance(self.estimator, FilterConfig):
-            raise InputError(f"estimator must be a FilterConfig, a dict of its fields or None; got {self.estimator!r}")
+        elif isinstance(self.estimator, str):
+            object.__setattr__(self, "estimator", load_factory(self.estimator))
+        elif self.estimator is not None and not isinstance(self.estimator, FilterConfig) and not callable(self.estimator):
+            raise InputError("estimator must be a FilterConfig, a dict of its fields, an estimator factory "
+                             f"(or its 'module:name') or None; got {self.estimator!r}")
         choice("reward", self.reward, REWARDS)
         number("reward_scale", self.reward_scale, 0.0, low_open=True)
         step = number("step_length", self.step_length, 0.0, 10.0, low_open=True)
@@ -162,9 +219,15 @@ class EnvConfig:
             raise InputError(f"tls_id must be a string; got {self.tls_id!r}")
 
     @property
+    def factory(self) -> Callable[[float, Any], Estimator] | None:
+        """A bring-your-own estimator factory, if ``estimator`` is one."""
+        return self.estimator if callable(self.estimator) and not isinstance(self.estimator, FilterConfig) else None
+
+    @property
     def filter_config(self) -> FilterConfig:
-        """The estimator's configuration: ``estimator``, or the paper's filter with ``rho = lmp``."""
-        return self.estimator if self.estimator is not None else FilterConfig(rho=float(self.lmp))
+        """The estimator's configuration: ``estimator``, or the paper's filter with ``rho = lmp`` (also what
+        the env assumes of a bring-your-own estimator: its rho for ``observation="probe"``, no loop fusion)."""
+        return self.estimator if isinstance(self.estimator, FilterConfig) else FilterConfig(rho=float(self.lmp))
 
     @property
     def default_scenario(self) -> bool:
@@ -175,13 +238,16 @@ class EnvConfig:
 
         :param lmp: the new LMP.
         """
-        estimator = None if self.estimator is None else replace(self.estimator, rho=lmp)
+        estimator = replace(self.estimator, rho=lmp) if isinstance(self.estimator, FilterConfig) else self.estimator
         return replace(self, lmp=lmp, estimator=estimator)
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able data (the inverse of :meth:`from_dict`); ``estimator`` as a dict of its fields."""
         data = {f.name: getattr(self, f.name) for f in fields(self)}
-        data["estimator"] = None if self.estimator is None else asdict(self.estimator)
+        if isinstance(self.estimator, FilterConfig):
+            data["estimator"] = asdict(self.estimator)
+        elif self.estimator is not None:
+            data["estimator"] = factory_name(self.estimator)
         for key in ("route_file", "sumo_options"):
             if isinstance(data[key], tuple):
                 data[key] = list(data[key])

@@ -356,7 +356,11 @@ class ProbeCountIntersectionEnv(gym.Env):
         from estimation.streaming import StreamingEstimator
 
         begin = float(self.config.begin_time)
-        estimators = [StreamingEstimator(self.filter_config, start_time=begin) for _ in range(self.n_approaches)]
+        factory = self.config.factory
+        if factory is None:
+            estimators = [StreamingEstimator(self.filter_config, start_time=begin) for _ in range(self.n_approaches)]
+        else:  # bring your own: one per approach, fed the same probe events
+            estimators = [factory(begin, approach) for approach in self.layout.approaches]
         self._feed = ProbeFeed(estimators, record=self.record_events)
         self.monitor.start(api, self._feed, self.np_random, subscribe=self._sim.backend == "traci")
         self.signal.reset(api)
@@ -515,7 +519,8 @@ class ProbeCountIntersectionEnv(gym.Env):
         }
 
     def render(self) -> np.ndarray | None:
-        """``rgb_array``: an HxWx3 uint8 picture of the intersection (probes in orange)."""
+        """``rgb_array``: an HxWx3 uint8 picture of the intersection (probes in orange), each approach labelled
+        with its estimated count and its true count."""
         if self.render_mode is None:
             return None
         if self._sim is None or not self._sim.running:
@@ -524,7 +529,8 @@ class ProbeCountIntersectionEnv(gym.Env):
             from envs.render import IntersectionRenderer
 
             self._renderer = IntersectionRenderer(self.layout, self.net_file)
-        return self._renderer.frame(self._sim.api, self.monitor.is_probe)
+        counts = list(zip(self.estimated_counts().tolist(), self.monitor.counts.tolist()))
+        return self._renderer.frame(self._sim.api, self.monitor.is_probe, counts)
 
     def close(self) -> None:
         """Close SUMO and free the libsumo slot. Safe to call more than once."""

@@ -6,8 +6,10 @@ needs them. Lanes come from the SUMO network's lane shapes (sumolib), vehicles f
 at render time (positions and angles of the vehicles on the approaches, the exit edges
 and inside the junction: per-vehicle getters, fine for rendering, never used in
 training steps). Probes are drawn in :data:`PROBE_COLOR`, other vehicles in
-:data:`VEHICLE_COLOR`, and each controlled link has a signal head at its stop bar in the
-colour of its current state.
+:data:`VEHICLE_COLOR`, each controlled link has a signal head at its stop bar in the
+colour of its current state, and beside each approach its estimated count and its true
+count are written in :data:`LABEL_COLOR` (``est 12.3 / true 14``), so that a researcher can
+watch the estimator work.
 """
 
 from __future__ import annotations
@@ -25,6 +27,8 @@ VEHICLE_COLOR = (60, 140, 255)  # blue
 SIGNAL_COLORS = {"G": (0, 220, 0), "g": (0, 150, 0), "y": (255, 220, 0), "Y": (255, 220, 0),
                  "r": (230, 0, 0), "R": (230, 0, 0), "s": (160, 0, 160), "u": (255, 150, 0)}
 OFF_COLOR = (90, 90, 90)
+LABEL_COLOR = (235, 235, 255)
+LABEL_BACK_M = 40.0  # a label sits this far upstream of its approach's stop bar, beside the road
 BACKGROUND = (100, 100, 100)
 
 
@@ -93,6 +97,20 @@ class IntersectionRenderer:
             back = 1.0 + 1.6 * k
             heads.append((link.index, self._world(x1 - ux * back, y1 - uy * back)))
         self.heads = heads
+        # count labels: upstream of each approach's stop bar, off the road's right edge
+        labels = []
+        for ap in layout.approaches:
+            lanes = [net.getLane(ln) for ln in ap.lanes]
+            (x0, y0), (x1, y1) = lanes[0].getShape()[-2], lanes[0].getShape()[-1]
+            d = math.hypot(x1 - x0, y1 - y0) or 1.0
+            ux, uy = (x1 - x0) / d, (y1 - y0) / d
+            back = min(LABEL_BACK_M, 0.8 * ap.length)
+            side = 0.5 * sum(ln.getWidth() for ln in lanes) + 2.0  # the right-hand edge of the road, and a gap
+            anchor = self._world(x1 - ux * back + uy * side, y1 - uy * back - ux * side)
+            labels.append((anchor, (uy, ux)))  # the right-hand normal, in the frame's coordinates (y down)
+        self.labels = labels
+        pygame.font.init()
+        self.font = pygame.font.Font(None, max(12, self.size // 40))
         self.surface = WorldSurface((self.size, self.size), 0, pygame.Surface((self.size, self.size)))
         self.surface.scaling = self.size / float(view_m)
         self.surface.origin = np.array([-view_m / 2.0, -view_m / 2.0])
@@ -106,11 +124,13 @@ class IntersectionRenderer:
         a = math.radians(angle_deg)
         return math.atan2(-math.cos(a), math.sin(a))
 
-    def frame(self, api: Any, is_probe: Callable[[str], bool]) -> np.ndarray:
+    def frame(self, api: Any, is_probe: Callable[[str], bool],
+              counts: list[tuple[float, float]] | None = None) -> np.ndarray:
         """One HxWx3 uint8 frame of the current simulation state.
 
         :param api: the libsumo module or TraCI connection.
         :param is_probe: tells whether a vehicle id is a probe.
+        :param counts: per approach, its estimated and true count, written beside it.
         """
         pygame = self._pygame
         surf = self.surface
@@ -140,6 +160,13 @@ class IntersectionRenderer:
         for index, (x, y) in self.heads:
             color = SIGNAL_COLORS.get(state[index], OFF_COLOR) if index < len(state) else OFF_COLOR
             pygame.draw.circle(surf, color, surf.pos2pix(x, y), radius)
+        for ((x, y), (nx, ny)), (est, true) in zip(self.labels, counts or ()):
+            text = self.font.render(f"est {est:.1f} / true {true:.0f}", True, LABEL_COLOR)
+            w, h = text.get_width(), text.get_height()
+            px, py = surf.pos2pix(x, y)
+            # the text's side nearest the road touches the anchor
+            cx, cy = px + nx * w / 2, py + ny * h / 2
+            surf.blit(text, (int(cx - w / 2), int(cy - h / 2)))
         frame = pygame.surfarray.array3d(surf)  # (W, H, 3)
         return np.ascontiguousarray(np.transpose(frame, (1, 0, 2)), dtype=np.uint8)
 

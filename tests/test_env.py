@@ -11,6 +11,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
+from envs.config import EnvConfig
 from envs.network import GREEN
 from estimation.streaming import StreamingEstimator
 
@@ -437,3 +438,53 @@ def test_trajectories_do_not_depend_on_pythons_hash_seed(tmp_path):
         assert proc.returncode == 0, proc.stderr
         digests.add(proc.stdout.split()[-1])
     assert len(digests) == 1
+
+
+class ProbeCounter:
+    """A bring-your-own estimator: the probes on its approach over the LMP; it keeps every call it gets."""
+
+    def __init__(self, start_time: float, approach) -> None:
+        self.approach, self.calls, self.n = approach, [], 0
+
+    def probe_entered(self, t):
+        self.calls.append(("entered", t))
+        self.n += 1
+
+    def probe_exited(self, t, entry_time, middle_time=None):
+        self.calls.append(("exited", t, entry_time))
+        self.n -= 1
+
+    def loop_passed(self, t, vehicles, probes):
+        self.calls.append(("loop", t, vehicles, probes))
+
+    def advance(self, now):
+        pass
+
+    def estimate(self):
+        return self.n / 0.3
+
+
+def test_a_bring_your_own_estimator_gets_probe_events_only_and_feeds_the_observation(make_env):
+    env = make_env(episode_seconds=600, lmp=0.3, signal_control="sumo", estimator=ProbeCounter)
+    env.unwrapped.record_events = True
+    traj = rollout(env, 21, [0] * 120)
+    u = env.unwrapped
+    ests = u.estimators
+    assert all(isinstance(e, ProbeCounter) for e in ests) and tuple(e.approach.edge for e in ests) == u.approach_ids
+    # each estimator got exactly its approach's probe events, as times (no vehicle ids), and nothing else
+    events = u.probe_events
+    assert events and all(ev[3] in u.monitor.probes for ev in events)
+    for i, e in enumerate(ests):
+        assert e.calls == [("entered", ev[2]) if ev[0] == "entered" else ("exited", ev[2], ev[4])
+                           for ev in events if ev[1] == i]
+    # its estimate is what info and the observation carry (clamped at 0)
+    obs, info = traj[-1][0], traj[-1][4]
+    assert np.allclose(info["estimated_counts"], [max(e.n / 0.3, 0.0) for e in ests])
+    assert np.allclose(obs[:4], np.clip(info["estimated_counts"] / u.jam_capacities, 0, 3).astype(np.float32))
+    # a config file keeps an importable factory by name; a lambda it cannot keep
+    assert u.config.to_dict()["estimator"] == "test_env:ProbeCounter"
+    assert EnvConfig.from_dict(u.config.to_dict()).estimator is ProbeCounter
+    with pytest.raises(ValueError, match="importable"):
+        EnvConfig(estimator=lambda t, a: ProbeCounter(t, a)).to_dict()
+    with pytest.raises(ValueError, match="cannot import"):
+        EnvConfig(estimator="no_such_module:Factory")

@@ -7,7 +7,7 @@ import sys
 import numpy as np
 import pytest
 
-from envs.render import PROBE_COLOR, SIGNAL_COLORS, VEHICLE_COLOR
+from envs.render import LABEL_COLOR, PROBE_COLOR, SIGNAL_COLORS, VEHICLE_COLOR
 
 pytestmark = pytest.mark.slow  # every test here starts SUMO
 
@@ -28,6 +28,13 @@ def test_frame_is_rgb_uint8_with_probes_in_their_colour_and_signal_heads(make_en
     state = env.unwrapped.sumo_api.trafficlight.getRedYellowGreenState("C")
     assert "G" in state and "r" in state
     assert pixels(frame, SIGNAL_COLORS["G"]) > 0 and pixels(frame, SIGNAL_COLORS["r"]) > 0
+    # each approach's estimated and true counts are written beside it: other estimates, other pixels
+    assert pixels(frame, LABEL_COLOR) > 100
+    u = env.unwrapped
+    u.estimators[0].estimate = lambda: 99.0
+    relabelled = env.render()
+    changed = np.any(relabelled != frame, axis=-1)
+    assert 0 < changed.sum() < 2000  # only the label of approach 0 changed
     # same traffic with every vehicle a probe: nothing left in the non-probe colour
     env.close()
     everyone = make_env(episode_seconds=300, render_mode="rgb_array", lmp=1.0)
