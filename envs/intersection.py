@@ -118,7 +118,7 @@ class ProbeCountIntersectionEnv(gym.Env):
     |---|---|---|
     | `observation` | `"estimated"` | counts observed: `"estimated"`, `"true"` or `"probe"` |
     | `lmp` | `0.3` | probability that a vehicle is a probe |
-    | `estimator` | `None` | the filter's `FilterConfig` (or a dict of its fields); `None`: the paper's filter, rho = `lmp` |
+    | `estimator` | `None` | the filter's `FilterConfig` (or a dict of its fields); `None`: the paper's filter, rho = `lmp`; or a factory `(start_time, approach) -> estimator` of your own |
     | `reward`, `reward_scale` | `"waiting"`, `0.01` | see Rewards |
     | `delta_time` | `5` | simulated seconds per step |
     | `min_green`, `max_green` | `10`, `60` | green limits (s) |
@@ -147,6 +147,8 @@ class ProbeCountIntersectionEnv(gym.Env):
 
     ## Version History
 
+    * v0 (unreleased): `estimator` also takes a factory of your own; frames label each approach with
+      its estimated and true count; `every_step` and `estimated_counts()`.
     * v0 (0.2.0): the estimator's arguments in one `estimator` (a `FilterConfig`); the
       waiting and queue rewards count every vehicle due at the intersection, not only those
       on the approaches; `backend="auto"`; `sumo_program`; `episode_summary` reports the delay
