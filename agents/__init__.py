@@ -13,11 +13,13 @@ from agents.actuated import ActuatedController
 from agents.base import Controller, counts_from_obs, green_elapsed_s
 from agents.fixed import FixedTimeController, critical_ratios, webster_plan
 from agents.pressure import LongestQueueController, MaxPressureController, phase_weights
+from agents.sb3 import ALGORITHMS
+from estimation.checks import InputError
 
 # the one registry of rule-based controllers: name -> class (learned ones are "ppo:PATH" and "dqn:PATH")
 CONTROLLER_CLASSES: dict[str, type] = {"fixed": FixedTimeController, "max-pressure": MaxPressureController,
                                        "longest-queue": LongestQueueController, "actuated": ActuatedController}
-LEARNED = ("ppo", "dqn")
+LEARNED = ALGORITHMS  # "ppo:PATH", "dqn:PATH": a saved stable-baselines3 policy
 CONTROLLERS = (*CONTROLLER_CLASSES, *(f"{algo}:PATH" for algo in LEARNED))
 
 
@@ -33,11 +35,11 @@ def make_controller(spec: str, **kwargs: Any) -> Controller:
     algo, sep, path = spec.partition(":")
     if sep and algo in LEARNED:
         if not path:
-            raise ValueError(f"controller {spec!r}: give the model's path after '{algo}:'")
+            raise InputError(f"controller {spec!r}: give the model's path after '{algo}:'")
         from agents.sb3 import SB3Controller
 
         return SB3Controller(path, algo=algo, **kwargs)
-    raise ValueError(f"controller must be one of {', '.join(CONTROLLERS)}; got {spec!r}")
+    raise InputError(f"controller must be one of {', '.join(CONTROLLERS)}; got {spec!r}")
 
 
 __all__ = [

@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from estimation.checks import InputError
+
 
 class ActuatedController:
     """SUMO's actuated program (the network's, or an actuated copy of its static one)."""
@@ -33,7 +35,7 @@ class ActuatedController:
         """
         config = env.unwrapped.config
         if config.signal_control != "sumo" or config.sumo_program != "actuated":
-            raise ValueError("the actuated controller needs an environment with signal_control='sumo' and "
+            raise InputError("the actuated controller needs an environment with signal_control='sumo' and "
                              "sumo_program='actuated' (its env_overrides)")
 
     def act(self, obs: np.ndarray, info: dict[str, Any]) -> int:

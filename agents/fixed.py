@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from agents.base import green_elapsed_s
+from estimation.checks import InputError, choice, number
 
 MAX_CYCLE_S = 180.0
 Y_CAP = 0.95  # Webster's formula diverges as Y -> 1: beyond this the cycle is MAX_CYCLE_S
@@ -41,9 +42,9 @@ def webster_plan(critical_ratios: Sequence[float], lost_time_s: float, min_green
     """
     y = np.asarray(critical_ratios, dtype=np.float64)
     if y.ndim != 1 or len(y) == 0 or np.any(~np.isfinite(y)) or np.any(y < 0):
-        raise ValueError(f"critical_ratios must be a non-empty list of numbers >= 0; got {critical_ratios!r}")
+        raise InputError(f"critical_ratios must be a non-empty list of numbers >= 0; got {critical_ratios!r}")
     if min_green > max_green:
-        raise ValueError(f"min_green ({min_green}) must be <= max_green ({max_green})")
+        raise InputError(f"min_green ({min_green}) must be <= max_green ({max_green})")
     total = float(y.sum())
     n = len(y)
     if total >= Y_CAP:
@@ -114,12 +115,11 @@ class FixedTimeController:
 
     def __init__(self, greens: Sequence[float] | None = None, plan: str = "periods",
                  max_cycle: float = MAX_CYCLE_S) -> None:
-        if plan not in ("periods", "average"):
-            raise ValueError(f"plan must be one of 'periods', 'average'; got {plan!r}")
+        choice("plan", plan, ("periods", "average"))
         if greens is not None:
-            greens = tuple(float(g) for g in greens)
-            if not greens or any(not math.isfinite(g) or g <= 0 for g in greens):
-                raise ValueError(f"greens must be positive durations in seconds; got {greens!r}")
+            greens = tuple(number("greens", g, 0.0, low_open=True) for g in greens)
+            if not greens:
+                raise InputError("greens must be positive durations in seconds; got none")
         self.greens = greens
         self.plan = plan
         self.max_cycle = float(max_cycle)
@@ -153,7 +153,7 @@ class FixedTimeController:
             return
         if self.greens is not None:
             if len(self.greens) != self._n:
-                raise ValueError(f"greens: {len(self.greens)} durations given for {self._n} green phases")
+                raise InputError(f"greens: {len(self.greens)} durations given for {self._n} green phases")
             self.schedule = [(-math.inf, math.inf, self.greens)]
             self.cycles = [sum(self.greens) + self._n * (timing["yellow_time"] + timing["all_red_time"])]
             return

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from estimation.checks import choice
+from estimation.checks import InputError, choice
 
 ALGORITHMS = ("ppo", "dqn")
 
@@ -25,12 +25,12 @@ def resolve_model_path(path: str | os.PathLike) -> Path:
         for candidate in (p / "model.zip", p / "checkpoints" / "latest.zip"):
             if candidate.is_file():
                 return candidate
-        raise ValueError(f"{path}: no model.zip or checkpoints/latest.zip in this folder")
+        raise InputError(f"{path}: no model.zip or checkpoints/latest.zip in this folder")
     if p.is_file():
         return p
     if p.with_suffix(".zip").is_file():
         return p.with_suffix(".zip")
-    raise ValueError(f"{path}: no such model file")
+    raise InputError(f"{path}: no such model file")
 
 
 def run_interface(model_path: Path) -> tuple[str, str]:
@@ -87,7 +87,7 @@ class SB3Controller:
         try:
             self.model = cls.load(str(self.path), device="cpu")
         except Exception as exc:  # noqa: BLE001 - zip, pickle and shape errors alike
-            raise ValueError(f"{path}: cannot load a {algo.upper()} model ({type(exc).__name__}: {exc})") from None
+            raise InputError(f"{path}: cannot load a {algo.upper()} model ({type(exc).__name__}: {exc})") from None
 
     def env_overrides(self, config: Any) -> dict[str, Any]:
         """The agent sets the greens.
@@ -112,7 +112,7 @@ class SB3Controller:
         theirs = self.model.observation_space.shape
         n_actions = 2 if self.actions == "cycle" else n
         if ours != theirs or n_actions != self.model.action_space.n:
-            raise ValueError(f"{self.path}: the model was trained on observations {theirs} and "
+            raise InputError(f"{self.path}: the model was trained on observations {theirs} and "
                              f"{self.model.action_space.n} actions; this environment gives {ours} and {n_actions}")
 
     def act(self, obs: np.ndarray, info: dict[str, Any]) -> int:

@@ -51,7 +51,10 @@ def load_factory(name: str) -> Callable:
     """
     import importlib
 
-    module, _, attr = name.partition(":")
+    module, sep, attr = name.partition(":")
+    if not sep or not module or not attr:
+        raise InputError("estimator must be a FilterConfig, a dict of its fields, an estimator factory or its "
+                         f"'module:name', or None; got {name!r}")
     try:
         obj = importlib.import_module(module)
         for part in attr.split("."):
@@ -69,9 +72,14 @@ def factory_name(factory: Callable) -> str:
     :raises InputError: a lambda or a local function, which no config file can name.
     """
     module, qualname = getattr(factory, "__module__", None), getattr(factory, "__qualname__", "")
-    if not module or "<" in qualname:
+    name = f"{module}:{qualname}"
+    try:
+        same = bool(module) and bool(qualname) and "<" not in qualname and load_factory(name) is factory
+    except InputError:
+        same = False
+    if not same:
         raise InputError(f"estimator {factory!r}: a config file can keep only an importable factory ('module:name')")
-    return f"{module}:{qualname}"
+    return name
 
 
 def _files(name: str, value: str | os.PathLike | tuple | list | None) -> tuple[str, ...]:

@@ -13,12 +13,12 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from envs.config import EnvConfig
+from envs.config import EnvConfig, Estimator
 from envs.monitor import ApproachMonitor, ProbeFeed, loop_detectors_xml
 from envs.network import IntersectionLayout, read_layout
 from envs.scenario import TLS_ID, ScenarioConfig, approach_edge, build_scenario, default_cache_dir
 from envs.signal import TrafficSignal
-from envs.sumo import SumoError, SumoSimulation  # noqa: F401  (SumoError: raised from step/reset)
+from envs.sumo import SumoError, SumoSimulation, is_sumo_error  # noqa: F401  (SumoError: raised from step/reset)
 from estimation.files import write_text
 
 SATURATION_FLOW_VEH_H_PER_LANE = 1800.0
@@ -94,7 +94,7 @@ class ProbeCountIntersectionEnv(gym.Env):
     `reward="waiting"` (default): minus the vehicle-seconds of waiting accrued during the step
     by every vehicle due at the intersection: halting (speed < 0.1 m/s) on an approach or on
     an edge upstream of one (`layout.upstream_edges`: back through unsignalized junctions, up
-    to 2 km), or waiting to be inserted onto one. `"queue"`: minus those waiting vehicles at
+    to 1 km), or waiting to be inserted onto one. `"queue"`: minus those waiting vehicles at
     the end of the step. `"pressure"`: minus |vehicles on the approaches - vehicles on the
     exit edges|. All are multiplied by `reward_scale` (default 0.01) and computed from the
     simulation's truth (a training signal, not an observation).
@@ -363,9 +363,17 @@ class ProbeCountIntersectionEnv(gym.Env):
             estimators = [StreamingEstimator(self.filter_config, start_time=begin) for _ in range(self.n_approaches)]
         else:  # bring your own: one per approach, fed the same probe events
             estimators = [factory(begin, approach) for approach in self.layout.approaches]
+        if not all(isinstance(e, Estimator) for e in estimators):
+            raise TypeError(f"estimator factory {factory!r} must return objects with probe_entered, probe_exited, "
+                            "loop_passed, advance and estimate (envs.config.Estimator)")
         self._feed = ProbeFeed(estimators, record=self.record_events)
-        self.monitor.start(api, self._feed, self.np_random, subscribe=self._sim.backend == "traci")
-        self.signal.reset(api)
+        try:
+            self.monitor.start(api, self._feed, self.np_random, subscribe=self._sim.backend == "traci")
+            self.signal.reset(api)
+        except Exception as exc:  # noqa: BLE001 - libsumo and TraCI raise their own exception classes
+            if not is_sumo_error(exc):
+                raise
+            raise self._sim.wrap_error(exc, begin) from None
         self._time = begin
         self._k = 0
         self._episode_summary = None
@@ -422,21 +430,24 @@ class ProbeCountIntersectionEnv(gym.Env):
         begin = float(self.config.begin_time)
         sim_step, after_step, tick = self._sim.raw_step, self.monitor.after_step, self.signal.after_step
         k = self._k
-        for _ in range(self._steps_per_action):
-            k += 1
-            t = begin + k * dt
-            try:
+        t = self._time
+        try:  # every SUMO call of the step: a SUMO error closes SUMO and becomes a SumoError
+            for _ in range(self._steps_per_action):
+                k += 1
+                t = begin + k * dt
                 sim_step()
-            except Exception as exc:  # noqa: BLE001 - libsumo raises its own exception classes
-                raise self._sim.wrap_error(exc, t) from None
-            self._time = t
-            after_step(t, dt)
-            tick(dt)
-            if self.every_step is not None:  # an observer of every simulation step (accuracy, traces)
-                self._feed.advance(t)
-                self.every_step(self, t)
+                self._time = t
+                after_step(t, dt)
+                tick(dt)
+                if self.every_step is not None:  # an observer of every simulation step (accuracy, traces)
+                    self._feed.advance(t)
+                    self.every_step(self, t)
+            self.signal.sync()
+        except Exception as exc:  # noqa: BLE001 - libsumo and TraCI raise their own exception classes
+            if not is_sumo_error(exc):
+                raise
+            raise self._sim.wrap_error(exc, t) from None
         self._k = k
-        self.signal.sync()
         self._feed.advance(t)
         measures = self.monitor.take_measures()
         obs, info = self._observe(measures)

@@ -12,8 +12,12 @@ Each simulation step costs, whatever the traffic: ``getDepartedIDList`` and
 edges' vehicle number, halting number and mean speed, plus one ``vehicle.getRoadID`` per
 departing *probe*. With libsumo these are getters (one per loop; one per approach edge, three
 for an edge with vehicles on it), which cost less than subscriptions there; with TraCI, one
-subscription read of the loops and one of the edges (they come with the step's reply). No
-getter runs over all vehicles. The loop readings are compared with the last step's as a
+subscription read of the loops and one of the edges (they come with the step's reply). For
+the waiting and queue rewards, also: one halting number per edge upstream of the approaches,
+``getLoadedIDList`` (with one ``getRoute`` per newly loaded vehicle) and SUMO's count of the
+vehicles waiting to be inserted (``stats.vehicles.waiting``); the ids of those waiting
+(``getPendingVehicles``) are read only while a loaded vehicle whose route starts away from the
+intersection has not departed. The loop readings are compared with the last step's as a
 whole first: a step in which no loop changed costs no more Python than that comparison.
 
 Probe draws come from the environment's ``np_random``, in blocks (the same draws whatever
@@ -39,7 +43,6 @@ LAST_STEP_VEHICLE_NUMBER = 0x10
 LAST_STEP_MEAN_SPEED = 0x11
 LAST_STEP_VEHICLE_ID_LIST = 0x12
 LAST_STEP_VEHICLE_HALTING_NUMBER = 0x14
-LOOP_KINDS = ("in", "out", "mid", "ent")
 FUSION_KIND = {"entrance": "ent", "middle": "mid", "exit": "out"}
 DRAW_BLOCK = 256
 
@@ -288,6 +291,8 @@ class ApproachMonitor:
                 return sum(map(up_halting, upstream))
 
         self._read_upstream_halting = read_upstream_halting
+        if self.due:  # the first route chunk is loaded at the start, before any step reports it
+            self._note_loaded(self._loaded())
 
     def is_probe(self, vehicle: str) -> bool:
         """Whether ``vehicle`` was drawn as a probe this episode.
@@ -385,13 +390,23 @@ class ApproachMonitor:
         if self.due:
             loaded = self._loaded()
             if loaded:
-                due_first = self._due_first_edges
-                self._not_due_loaded.update(v for v in loaded if self._first_edge(v) not in due_first)
+                self._note_loaded(loaded)
             if departed and self._not_due_loaded:
                 self._not_due_loaded.difference_update(departed)
             m.due_queue = sum(r[1] for r in rows) + self._read_upstream_halting() + self._pending_due_count()
             m.due_waiting_s += m.due_queue * dt
         self.seconds += dt
+
+    def _note_loaded(self, loaded) -> None:
+        """Remember the loaded vehicles whose route starts away from the intersection (not due here)."""
+        due_first = self._due_first_edges
+        for vid in loaded:
+            try:
+                first = self._first_edge(vid)
+            except Exception:  # noqa: BLE001 - a stale id (TraCI keeps the last run's list over a load)
+                continue
+            if first not in due_first:
+                self._not_due_loaded.add(vid)
 
     def _pending_due_count(self) -> int:
         """Vehicles waiting to be inserted on an approach or an edge upstream of one.

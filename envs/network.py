@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 GREEN = "Gg"
-UPSTREAM_WALK_M = 2000.0  # how far upstream of its approach a vehicle counts as due at the intersection
+UPSTREAM_WALK_M = 1000.0  # how far upstream of the stop bar a halting vehicle counts as due at the intersection
 DIRECTION_NAMES = {"s": "through", "l": "left", "L": "left", "r": "right", "R": "right", "t": "uturn"}
 
 
@@ -245,14 +245,15 @@ def read_layout(net_file: str | Path, tls_id: str | None, jam_spacing_m: float =
         program_id=str(program_id),
         program=tuple(program),
         out_edges=tuple(out_edges),
-        upstream_edges=_upstream_edges(net, [ap.edge for ap in approaches]),
+        upstream_edges=_upstream_edges(net, [ap.edge for ap in approaches], out_edges),
     )
 
 
-def _upstream_edges(net, approach_edges: list[str]) -> tuple[str, ...]:
-    """The vehicle edges upstream of the approaches, walked back through junctions without a signal
-    for at most :data:`UPSTREAM_WALK_M` of road (the approaches themselves not included)."""
-    own = set(approach_edges)
+def _upstream_edges(net, approach_edges: list[str], out_edges: list[str]) -> tuple[str, ...]:
+    """The vehicle edges upstream of the approaches, walked back through junctions without a signal for at
+    most :data:`UPSTREAM_WALK_M` of road, along connections that lead onto the walked edge (not U-turns);
+    the approaches and the intersection's exit edges are not included."""
+    own = set(approach_edges) | set(out_edges)
     best: dict[str, float] = {}  # edge id -> road between the edge's end and the stop bar (m)
     frontier = [(net.getEdge(e), 0.0) for e in approach_edges]
     while frontier:
@@ -267,6 +268,9 @@ def _upstream_edges(net, approach_edges: list[str]) -> tuple[str, ...]:
             eid = up.getID()
             if eid in own or up.getFunction() in ("internal", "crossing", "walkingarea") \
                     or not any(_is_vehicle_lane(ln) for ln in up.getLanes()):
+                continue
+            onto = up.getOutgoing().get(edge, [])
+            if not any(c.getDirection() not in ("t", "T") for c in onto):  # no way onto it but a U-turn
                 continue
             if eid not in best or reach < best[eid]:
                 best[eid] = reach

@@ -33,6 +33,11 @@ class SumoError(RuntimeError):
     """SUMO failed; the message quotes what SUMO said."""
 
 
+def is_sumo_error(exc: BaseException) -> bool:
+    """Whether ``exc`` comes from libsumo or TraCI (SUMO failed, or its connection did)."""
+    return type(exc).__module__.split(".")[0] in ("libsumo", "traci")
+
+
 def sumo_binary(name: str) -> str:
     """Path of a SUMO binary, preferring the PyPI ``eclipse-sumo`` wheel's over a system SUMO.
 
@@ -75,7 +80,8 @@ class SumoSimulation:
         fd, self._error_log = tempfile.mkstemp(prefix="probecount-sumo-", suffix=".err")
         os.close(fd)
         self._owner_ref = weakref.ref(owner)
-        self._finalizer = weakref.finalize(self, SumoSimulation._cleanup, self._error_log)
+        self._live: dict[str, Any] = {}  # the running api, for the finalizer of an object dropped while running
+        self._finalizer = weakref.finalize(self, SumoSimulation._cleanup, self._error_log, self._live)
 
     def _take_libsumo(self) -> bool:
         """Take the process's libsumo slot if it is free; whether this simulation holds it."""
@@ -95,7 +101,11 @@ class SumoSimulation:
                 _LIBSUMO_OWNER = None
 
     @staticmethod
-    def _cleanup(error_log: str) -> None:
+    def _cleanup(error_log: str, live: dict[str, Any]) -> None:
+        """Close a simulation still running when its object goes (a TraCI SUMO would run on), and remove the log."""
+        api = live.pop("api", None)
+        if api is not None:
+            _close_api(api)
         try:
             os.unlink(error_log)
         except OSError:
@@ -128,6 +138,7 @@ class SumoSimulation:
         Path(self._error_log).write_text("")
         args = list(args) + ["--error-log", self._error_log]
         if not self._running:
+            self.backend = None
             self.backend = self._choose_backend()
         try:
             if self._running:
@@ -150,6 +161,7 @@ class SumoSimulation:
                 self.api = traci.getConnection(self._label)
                 self._step = self.api.simulationStep
             self._running = True
+            self._live["api"] = self.api
         except Exception as exc:  # noqa: BLE001 - libsumo raises its own exception classes
             self._force_close()
             raise self._sumo_error(exc, "to start") from None
@@ -182,20 +194,9 @@ class SumoSimulation:
         return self._sumo_error(exc, f"at t={time:g} s")
 
     def _force_close(self) -> None:
-        api = self.api
-        if api is not None:
-            try:
-                api.close()
-            except Exception:  # noqa: BLE001 - already gone
-                pass
-            # a TraCI connection closed by SUMO skips its wait: reap the process so that its
-            # error log is complete before anyone reads it
-            process = getattr(api, "_process", None)
-            if process is not None:
-                try:
-                    process.wait(timeout=30)
-                except Exception:  # noqa: BLE001 - hung: kill it
-                    process.kill()
+        if self.api is not None:
+            _close_api(self.api)
+        self._live.clear()
         self._running = False
         self.api = None
         if self.backend == "libsumo":
@@ -208,3 +209,19 @@ class SumoSimulation:
         self._force_close()
         self._closed = True
         self._finalizer()
+
+
+def _close_api(api: Any) -> None:
+    """Close a libsumo simulation or a TraCI connection; reap a TraCI SUMO process (its error log is
+    complete only once it has exited), killing it if it hangs."""
+    try:
+        api.close()
+    except Exception:  # noqa: BLE001 - already gone
+        pass
+    process = getattr(api, "_process", None)  # a connection closed by SUMO skips its own wait
+    if process is not None:
+        try:
+            process.wait(timeout=30)
+        except Exception:  # noqa: BLE001 - hung: kill it, and reap it
+            process.kill()
+            process.wait()

@@ -58,7 +58,8 @@ def build_parser() -> argparse.ArgumentParser:
     est.add_argument("--lmp", type=lmp_arg(), help="draw probe samples at this LMP, ignoring is_probe")
     est.add_argument("--samples", type=positive_int("--samples"), default=1,
                      help="number of probe samples with --lmp (default 1)")
-    est.add_argument("--seed", type=int, default=0, help="seed of the probe draws (default 0)")
+    est.add_argument("--seed", type=number_arg("--seed", 0, integer=True), default=0,
+                     help="seed of the probe draws (default 0)")
     est.add_argument("--out", help="write one row per estimation instant (single probe set only)")
     est.add_argument("--json", action="store_true", help="print a JSON summary")
     return parser
@@ -95,7 +96,9 @@ def run(args: argparse.Namespace) -> tuple[dict, BatchResult]:
     result = run_batch(trips, probes, config)
     summary = result.summary()
     if summary["samples_with_estimates"] == 0:
-        raise InputError(f"{args.trips}: no probe sample has {n} probe exits: nothing to estimate")
+        if config.variable:
+            raise InputError(f"{args.trips}: no probe sample has {n} probe exits: nothing to estimate")
+        raise InputError(f"{args.trips}: --interval {args.interval:g} s is longer than the trips: nothing to estimate")
     summary.update({"model": args.model, "rho": rho, "sample_size": n, "interval": args.interval,
                     "rho_source": args.rho_source, "lmp": args.lmp, "vehicles": len(trips)})
     return summary, result
@@ -123,8 +126,13 @@ def _main(argv: Sequence[str] | None) -> int:
     else:
         print(f"{summary['vehicles']} vehicles, model {summary['model']}, rho {summary['rho']:g}, n {summary['sample_size']}, "
               f"interval {summary['interval']}, {summary['samples']} probe sample(s)")
-        print(f"RRMSE {summary['rrmse']:.1f} %, RMSE {summary['rmse']:.2f} veh, {summary['estimates']:.1f} estimates, "
-              f"mean interval {summary['mean_interval_s']:.1f} s, max {summary['max_interval_s']:.1f} s")
+        def num(key: str, fmt: str) -> str:
+            return "n/a" if summary.get(key) is None else format(summary[key], fmt)
+
+        print(f"RRMSE {num('rrmse', '.1f')} %, RMSE {num('rmse', '.2f')} veh, {summary['estimates']:.1f} estimates, "
+              f"mean interval {num('mean_interval_s', '.1f')} s, max {num('max_interval_s', '.1f')} s")
+        print(f"every second (what a controller reads): RRMSE {num('grid_rrmse', '.1f')} %, "
+              f"RMSE {num('grid_rmse', '.2f')} veh, bias {num('grid_bias', '+.2f')} veh")
     return 0
 
 

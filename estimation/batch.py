@@ -48,8 +48,10 @@ class GridScore:
     estimate: np.ndarray | None = None
 
     def rmse(self) -> np.ndarray:
-        """RMSE on the grid, per sample (veh)."""
-        return np.sqrt(self.sq_err / max(len(self.time), 1))
+        """RMSE on the grid, per sample (veh); NaN on an empty grid."""
+        if not len(self.time):
+            return np.full(self.sq_err.shape, np.nan)
+        return np.sqrt(self.sq_err / len(self.time))
 
     def rrmse(self) -> np.ndarray:
         """RRMSE % on the grid, per sample: 100 RMSE / mean truth over the grid (NaN if the truth is 0 throughout)."""
@@ -57,8 +59,10 @@ class GridScore:
         return 100.0 * self.rmse() / mean if mean > 0 else np.full(self.sq_err.shape, np.nan)
 
     def bias(self) -> np.ndarray:
-        """Mean error on the grid, per sample (veh)."""
-        return self.err / max(len(self.time), 1)
+        """Mean error on the grid, per sample (veh); NaN on an empty grid."""
+        if not len(self.time):
+            return np.full(self.err.shape, np.nan)
+        return self.err / len(self.time)
 
 
 @dataclass
@@ -134,8 +138,10 @@ class BatchResult:
             return {}
         rel = self.grid.rrmse()
         rel = rel[np.isfinite(rel)]
+        empty = not len(self.grid.time)
         return {"grid_rrmse": float(np.mean(rel)) if rel.size else None,
-                "grid_rmse": float(np.mean(self.grid.rmse())), "grid_bias": float(np.mean(self.grid.bias())),
+                "grid_rmse": None if empty else float(np.mean(self.grid.rmse())),
+                "grid_bias": None if empty else float(np.mean(self.grid.bias())),
                 "grid_step_s": float(self.grid.time[1] - self.grid.time[0]) if len(self.grid.time) > 1 else None,
                 "grid_points": int(len(self.grid.time))}
 

@@ -9,6 +9,7 @@ whose message is one line naming what is wrong.
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Sequence
 
 
@@ -32,8 +33,9 @@ def requirement(low: float | None = None, high: float | None = None, low_open: b
 
 def is_valid(value: object, low: float | None = None, high: float | None = None, low_open: bool = False,
              high_open: bool = False, integer: bool = False) -> bool:
-    """Whether ``value`` is a finite number (an ``int`` with ``integer``; never a ``bool``) within the bounds."""
-    if isinstance(value, bool) or not isinstance(value, int if integer else (int, float)):
+    """Whether ``value`` is a finite number (an integer with ``integer``; never a ``bool``) within the bounds;
+    numpy scalars count as numbers."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral if integer else numbers.Real):
         return False
     v = float(value)
     if not math.isfinite(v):

@@ -61,7 +61,7 @@ class FilterConfig:
             if isinstance(self.interval, str):
                 raise InputError(f"interval must be 'variable' or a number of seconds, got {self.interval!r}")
             object.__setattr__(self, "interval", number("interval", self.interval, 0.0, low_open=True))
-        for name in ("n0", "p0", "q", "rho_min", "green_start_s"):
+        for name in ("n0", "green_start_s"):
             number(name, getattr(self, name))
         number("p0", self.p0, 0.0)
         number("q", self.q, 0.0)

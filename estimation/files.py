@@ -44,13 +44,6 @@ def write_text(path: str | os.PathLike, text: str) -> Path:
     return Path(path)
 
 
-def write_bytes(path: str | os.PathLike, data: bytes) -> Path:
-    """Write ``data`` to ``path`` atomically."""
-    with atomic_path(path) as tmp:
-        tmp.write_bytes(data)
-    return Path(path)
-
-
 def json_safe(value: Any) -> Any:
     """``value`` with NaN and infinities as ``None`` (strict JSON), numpy scalars as numbers and
     tuples as lists.
@@ -61,6 +54,8 @@ def json_safe(value: Any) -> Any:
         return {k: json_safe(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
         return [json_safe(v) for v in value]
+    if hasattr(value, "tolist") and hasattr(value, "dtype"):  # numpy arrays and scalars
+        return json_safe(value.tolist())
     if isinstance(value, bool) or value is None or isinstance(value, (str, int)):
         return value
     try:

@@ -65,6 +65,8 @@ class StreamingEstimator:
 
     # -- events ---------------------------------------------------------------------------
     def _check_time(self, t: float) -> None:
+        if not math.isfinite(t):
+            raise ValueError(f"event times must be finite, got {t}")
         if t < self._last_event:
             raise ValueError(f"events must come in time order: {t} after {self._last_event}")
         if t < self._last_boundary or (t == self._last_boundary and self.records):
@@ -85,6 +87,8 @@ class StreamingEstimator:
         the approach reports it, is when it passed the middle observer (the improved ``queue`` measurement
         needs it to tell queued probes)."""
         t = float(t)
+        if not math.isfinite(float(entry_time)):
+            raise ValueError(f"entry times must be finite, got {entry_time}")
         self._check_time(t)
         self.state.exited(t, float(entry_time), middle_time)
         self._departures += 1

@@ -2,8 +2,9 @@
 
 Every table is a function ``tableN(ctx) -> dict`` returning ``{"table", "caption",
 "columns", "rows", "paper_rows"}``: ``columns`` are the column names of
-../shared/paper/tables.json for our values followed by ``improved_`` columns for the
-improved model; ``paper_rows`` are the paper's rows with its own columns. Both models see
+../shared/paper/tables.json for our values, then ``grid_`` columns for the same accuracy
+figures scored every second (the estimate between instants, which the paper did not score),
+then ``improved_`` columns for the improved model; ``paper_rows`` are the paper's rows with its own columns. Both models see
 the same simulated trips and the same probe samples (one random draw per table and LMP).
 
 Tables II to VI were empirical in the paper (Blacksburg, 74 m, about 650 veh/h for 75

@@ -49,9 +49,13 @@ class Trips:
         object.__setattr__(self, "entry", entry)
         object.__setattr__(self, "exit", exit_)
         object.__setattr__(self, "vehicle_id", np.asarray(self.vehicle_id).astype(str))
-        n = entry.shape[0]
-        if entry.ndim != 1 or exit_.shape != (n,) or self.vehicle_id.shape != (n,):
+        if entry.ndim != 1 or exit_.shape != entry.shape or self.vehicle_id.shape != entry.shape:
             raise InputError(f"{self.source}: vehicle_id, entry and exit must be 1-D arrays of one length")
+        n = entry.shape[0]
+        if n == 0:
+            raise InputError(f"{self.source}: no vehicles")
+        if len(np.unique(self.vehicle_id)) != n:
+            raise InputError(f"{self.source}: vehicle ids must be unique")
         if not (np.all(np.isfinite(entry)) and np.all(np.isfinite(exit_))):
             raise InputError(f"{self.source}: entry and exit times must be finite")
         if np.any(exit_ < entry):
@@ -66,6 +70,8 @@ class Trips:
             middle = np.asarray(self.middle, dtype=float)
             if middle.shape != (n,):
                 raise InputError(f"{self.source}: middle must have one time per vehicle")
+            if not np.all(np.isfinite(middle)) or np.any(middle < entry) or np.any(middle > exit_):
+                raise InputError(f"{self.source}: middle times must be finite and between entry and exit")
             object.__setattr__(self, "middle", middle)
 
     def __len__(self) -> int:

@@ -91,6 +91,8 @@ BAD_INPUTS = [
     (HEADER + "a,1,5,1\nb,2,6,1\n", [], "2 probes, fewer than the sample size 5"),
     (HEADER + "a,1,5,1\nb,2,6,2\n", [], ":3: column 'is_probe': expected 0 or 1"),
     (b"\x89PNG\r\n\x1a\n\xff\xfe\x00binary", [], "not UTF-8 text"),
+    (HEADER + "a,1,5,1\nb,2,6,1\n", ["--lmp", "0.5", "--seed", "-1"], "--seed: must be an integer >= 0"),
+    (HEADER + "a,1,5,1\nb,2,6,1\n", ["--interval", "100"], "--interval 100 s is longer than the trips"),
     ("vehicle_id,entry_time,exit_time\n\"" + "x" * 200_000 + "\",1,5\n", [], ":2: not a CSV file"),
 ]
 

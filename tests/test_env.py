@@ -484,7 +484,10 @@ def test_a_bring_your_own_estimator_gets_probe_events_only_and_feeds_the_observa
     # a config file keeps an importable factory by name; a lambda it cannot keep
     assert u.config.to_dict()["estimator"] == "test_env:ProbeCounter"
     assert EnvConfig.from_dict(u.config.to_dict()).estimator is ProbeCounter
-    with pytest.raises(ValueError, match="importable"):
-        EnvConfig(estimator=lambda t, a: ProbeCounter(t, a)).to_dict()
+    import functools
+
+    for unnamed in (lambda t, a: ProbeCounter(t, a), functools.partial(ProbeCounter)):
+        with pytest.raises(ValueError, match="importable"):
+            EnvConfig(estimator=unnamed).to_dict()
     with pytest.raises(ValueError, match="cannot import"):
         EnvConfig(estimator="no_such_module:Factory")

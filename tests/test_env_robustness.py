@@ -35,7 +35,7 @@ def no_sumo_start(monkeypatch):
         (dict(estimator={"model": "ekf"}), ["model", "'paper'", "'improved'"]),
         (dict(estimator={"sample_size": 0}), ["sample_size"]),
         (dict(estimator={"sampel_size": 5}), ["estimator", "sampel_size"]),
-        (dict(estimator="improved"), ["estimator", "FilterConfig"]),
+        (dict(estimator="improved"), ["estimator", "FilterConfig", "'module:name'"]),
         (dict(sumo_program="fixed"), ["sumo_program", "'static'", "'actuated'"]),
         (dict(delta_time=2.5, step_length=1.0), ["delta_time", "step_length"]),
         (dict(min_green=30, max_green=20), ["max_green", "min_green"]),

@@ -271,6 +271,21 @@ def test_config_rejects_bad_values():
             FilterConfig(**kwargs)
     with pytest.raises(TypeError):
         FilterConfig(rho=0.3, sampel_size=5)  # a typo in a keyword is an error
+    assert FilterConfig(rho=np.float64(0.3), sample_size=np.int64(5)).sample_size == 5  # numpy numbers are numbers
+
+
+def test_trips_and_event_streams_refuse_what_cannot_be_counted():
+    for kwargs, message in ((dict(vehicle_id=[], entry=[], exit=[]), "no vehicles"),
+                            (dict(vehicle_id=["a", "a"], entry=[0.0, 1.0], exit=[5.0, 6.0]), "unique"),
+                            (dict(vehicle_id=["a"], entry=[0.0], exit=[5.0], middle=[9.0]), "between entry and exit"),
+                            (dict(vehicle_id="a", entry=0.0, exit=5.0), "1-D")):
+        with pytest.raises(InputError, match=message):
+            Trips(**kwargs)
+    est = StreamingEstimator(FilterConfig(rho=0.3), start_time=0.0)
+    with pytest.raises(ValueError, match="finite"):
+        est.probe_entered(float("nan"))
+    with pytest.raises(ValueError, match="finite"):
+        est.probe_exited(10.0, entry_time=float("inf"))
 
 
 event_streams = st.lists(

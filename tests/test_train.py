@@ -77,7 +77,6 @@ def test_evaluation_is_deterministic_and_every_controller_meets_the_same_traffic
     assert fixed["per_episode"]["mean_delay_s"] != a["per_episode"]["mean_delay_s"]
     for r in (a, fixed):
         assert r["mean_delay_s_ci_low"] <= r["mean_delay_s"] <= r["mean_delay_s_ci_high"]
-        # delay over every vehicle due is at least the delay of the completed ones minus their departure delays
         assert r["mean_delay_s"] > 0 and r["episodes"] == 2 and r["seeds"] == [40, 41]
 
 
@@ -229,6 +228,9 @@ BAD = [
     ("train/ppo.py", ["--resume", "/no/such/run"], "--resume"),
     ("train/ppo.py", ["--timesteps", "ten"], "--timesteps"),
     ("-m train.ppo", ["--eval-seed", str(2**32)], "--eval-seed"),
+    ("-m train.ppo", ["--seed", str(2**32)], "--seed"),
+    ("-m train.accuracy", ["--warmup", "400", "--episode-seconds", "300"], "--warmup"),
+    ("-m train.accuracy", ["--figure", "accuracy.txt"], "--figure"),
     ("-m train.compare", ["--lmps", "0.3,1.5"], "--lmps"),
     ("-m train.compare", ["--episodes", "0"], "--episodes"),
     ("-m train.compare", ["--bogus"], "unrecognized"),
@@ -240,7 +242,8 @@ BAD = [
 @pytest.mark.parametrize("script,args,word", BAD, ids=[f"{s.split('/')[-1].split('.')[-1]}:{' '.join(a)}" for s, a, _ in BAD])
 def test_bad_arguments_exit_2_with_one_line_and_write_nothing(tmp_path, script, args, word):
     out = tmp_path / "out"
-    extra = ["--out", str(out)] if "evaluate" not in script and "trace" not in script and "--resume" not in args else []
+    extra = ["--out", str(out)] if not any(c in script for c in ("evaluate", "trace", "accuracy")) \
+        and "--resume" not in args else []
     proc = run_cli(*script.split(), *args, *extra, timeout=120)
     assert proc.returncode == 2, (proc.stdout, proc.stderr)
     assert proc.stdout == ""
@@ -328,3 +331,23 @@ def test_accuracy_command_rows_and_figure(tmp_path):
     bad = run_cli("-m", "train.accuracy", "--lmp", "1.5")
     assert bad.returncode == 2 and bad.stderr == "error: argument --lmp: must be a number in (0, 1], got '1.5'\n"
     assert bad.stdout == ""
+
+
+def test_configs_round_trip_through_json_as_training_runs_save_them():
+    """What config.json keeps reads back to the same typed configuration (the fast loop's check)."""
+    import json as json_
+
+    from envs.config import EnvConfig
+    from estimation.config import FilterConfig
+    from train.config import PPOConfig
+
+    env = EnvConfig(observation="true", lmp=0.6, episode_seconds=900.0, sumo_options=("--step-log", "false"),
+                    estimator=FilterConfig(rho=0.6, model="improved", interval=30.0, features=("fifo", "clip")))
+    cfg = PPOConfig(env=env, timesteps=4096, seed=7, net_arch=(32, 16), eval_seed=20_000)
+    again = PPOConfig.from_json(json_.loads(json_.dumps(cfg.to_json())))
+    assert again == cfg and again.env.estimator == env.estimator and isinstance(again.net_arch, tuple)
+    assert EnvConfig.from_dict(json_.loads(json_.dumps(EnvConfig().to_dict()))) == EnvConfig()
+    with pytest.raises(ValueError, match="unknown environment argument 'lmpp'"):
+        EnvConfig.from_dict({"lmpp": 0.3})
+    with pytest.raises(ValueError, match="unknown PPO setting"):
+        PPOConfig.from_json({"timestep": 5})

@@ -31,7 +31,7 @@ from estimation.checks import InputError
 from estimation.cli import Parser, lmp_arg, number_arg, positive_int, run_command
 from estimation.config import MODELS
 from train.config import EVAL_SEED, SEED_SPACE, check_eval_seeds
-from train.options import add_scenario_options, check_layout, env_config
+from train.options import add_scenario_options
 from train.stats import mean_ci
 
 LEVELS = ("approach",)
@@ -54,6 +54,14 @@ class Errors:
         self.truth += float(true.sum())
         self.n += len(e)
 
+    def merge(self, episode: Errors) -> None:
+        """Add one episode's errors (and its RRMSE to the per-episode list)."""
+        self.sq += episode.sq
+        self.err += episode.err
+        self.truth += episode.truth
+        self.n += episode.n
+        self.episodes.append(episode.figures()["rrmse_pct"])
+
     def figures(self) -> dict[str, float]:
         rmse = math.sqrt(self.sq / self.n) if self.n else math.nan
         mean_true = self.truth / self.n if self.n else math.nan
@@ -64,11 +72,11 @@ class Errors:
                 "episode_rrmse_pct_ci_low": lo, "episode_rrmse_pct_ci_high": hi}
 
 
-def measure(controller_name: str, config: Any, episodes: int, seed: int, warmup_s: float,
+def measure(controller: Any, config: Any, episodes: int, seed: int, warmup_s: float,
             trace_approach: int | None = None) -> dict[str, Any]:
     """The errors of one environment configuration (one model, one LMP) over ``episodes`` episodes.
 
-    :param controller_name: the controller's command-line name.
+    :param controller: a controller, or its command-line name.
     :param config: the environment's :class:`envs.config.EnvConfig`.
     :param episodes: K.
     :param seed: S.
@@ -76,9 +84,10 @@ def measure(controller_name: str, config: Any, episodes: int, seed: int, warmup_
     :param trace_approach: also return the first episode's per-second estimate and truth of this approach.
     """
     from agents import make_controller
-    from train.rollouts import make_env
+    from train.rollouts import make_env, run_episode
 
-    controller = make_controller(controller_name)
+    if isinstance(controller, str):
+        controller = make_controller(controller)
     env = make_env(controller, config)
     total = Errors()
     trace: dict[str, list[float]] = {"time": [], "estimate": [], "truth": []}
@@ -98,19 +107,10 @@ def measure(controller_name: str, config: Any, episodes: int, seed: int, warmup_
                     trace["truth"].append(float(true[trace_approach]))
 
             env.unwrapped.every_step = record
-            obs, info = env.reset(seed=seed + i)
-            controller.reset(env)
-            done = False
-            while not done:
-                obs, _r, terminated, truncated, info = env.step(controller.act(obs, info))
-                done = terminated or truncated
+            run_episode(env, controller, seed + i)
             if episode.n == 0:
                 raise InputError(f"--warmup: {warmup_s:g} s leaves no second of the episode to score")
-            total.sq += episode.sq
-            total.err += episode.err
-            total.truth += episode.truth
-            total.n += episode.n
-            total.episodes.append(episode.figures()["rrmse_pct"])
+            total.merge(episode)
         approaches = list(env.unwrapped.approach_ids)
     finally:
         env.close()
@@ -120,9 +120,16 @@ def measure(controller_name: str, config: Any, episodes: int, seed: int, warmup_
     return out
 
 
-def accuracy(controller: str, base: Any, lmps: Sequence[float], models: Sequence[str], episodes: int, seed: int,
+def accuracy(controller: Any, base: Any, lmps: Sequence[float], models: Sequence[str], episodes: int, seed: int,
              warmup_s: float, trace: bool = False, log: Any = None) -> list[dict[str, Any]]:
-    """Every model x LMP; rows of ``{"model", "lmp", "level", <figures>}`` (and a trace per row with ``trace``)."""
+    """Every model x LMP; rows of ``{"model", "lmp", "level", <figures>}`` (and a trace per row with ``trace``).
+
+    :param controller: a controller (reset at every episode), or its command-line name.
+    """
+    if isinstance(controller, str):
+        from agents import make_controller
+
+        controller = make_controller(controller)
     rows = []
     for model in models:
         for lmp in lmps:
@@ -200,14 +207,14 @@ def _main(argv: Sequence[str] | None) -> int:
     check_eval_seeds("--seed", args.seed, args.episodes)
     models = list(dict.fromkeys(args.model))
     lmps = list(dict.fromkeys(args.lmp))
-    base = env_config(args, observation="estimated", lmp=lmps[0])
-    check_layout(base)
-    from agents import make_controller
+    if args.figure and not args.figure.lower().endswith(".png"):
+        raise InputError(f"--figure: expected a .png path, got {args.figure!r}")
+    from train.evaluate import controller_and_env
 
-    try:
-        make_controller(args.controller)
-    except ValueError as exc:
-        raise InputError(f"--controller: {exc}") from None
+    args.observation, args.lmp = "estimated", lmps[0]
+    controller, base = controller_and_env(args)
+    if args.warmup >= base.episode_seconds:
+        raise InputError(f"--warmup: {args.warmup:g} s leaves no second of a {base.episode_seconds:g} s episode to score")
     from train.options import set_single_thread
 
     set_single_thread()
@@ -215,7 +222,7 @@ def _main(argv: Sequence[str] | None) -> int:
     if log:
         log(f"{args.controller}: {args.episodes} episode(s) from seed {args.seed}, estimates scored every second "
             f"after {args.warmup:g} s, per approach")
-    rows = accuracy(args.controller, base, lmps, models, args.episodes, args.seed, args.warmup,
+    rows = accuracy(controller, base, lmps, models, args.episodes, args.seed, args.warmup,
                     trace=bool(args.figure), log=log)
     if args.figure:
         plot(args.figure, rows, lmps, args.warmup)

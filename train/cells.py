@@ -13,12 +13,11 @@ from typing import Any
 
 from envs.config import EnvConfig
 from estimation.checks import InputError, number
-from estimation.config import FilterConfig
-from train.config import EVAL_SEED, PPOConfig, check_eval_seeds
+from estimation.config import MODELS, FilterConfig
+from train.config import EVAL_SEED, SEED_SPACE, PPOConfig, check_eval_seeds
 from train.rollouts import EvalJob
 
 DEFAULT_LMPS = (0.1, 0.3, 0.6, 0.9)
-MODELS = ("paper", "improved")
 
 
 @dataclass(frozen=True)
@@ -56,7 +55,7 @@ class CompareConfig:
             raise InputError(f"lmps must be distinct; got {self.lmps!r}")
         for name in ("timesteps", "episodes", "workers", "n_envs", "checkpoint_every"):
             number(name, getattr(self, name), 1, integer=True)
-        number("train_seed", self.train_seed, 0, integer=True)
+        number("train_seed", self.train_seed, 0, SEED_SPACE - 1, integer=True)
         check_eval_seeds("seed", self.seed, self.episodes)
         number("episode_seconds", self.episode_seconds, 0.0, low_open=True)
         EnvConfig(episode_seconds=self.episode_seconds)  # the environment's own checks
@@ -139,7 +138,7 @@ def rows(cfg: CompareConfig, trained: dict[Policy, str]) -> list[Row]:
     out = [row("fixed", "fixed", "-", "-", None, cfg.env("true")),
            row("actuated", "actuated", "-", "-", None, cfg.env("true")),
            row("max-pressure", "max-pressure", "true", "-", None, cfg.env("true"))]
-    for model in (MODELS if cfg.improved else MODELS[:1]):
+    for model in (MODELS if cfg.improved else ("paper",)):
         out += [row("max-pressure", "max-pressure", "estimated", model, lmp, cfg.env("estimated", lmp, model))
                 for lmp in cfg.lmps]
     for policy, path in trained.items():

@@ -44,6 +44,7 @@ from estimation.checks import InputError
 from estimation.cli import Parser, lmp_arg, number_arg, positive_float, positive_int, run_command
 from estimation.files import write_json
 from train.cells import CompareConfig, Policy, Result, Results, policies, ppo_config, rows
+from train.config import SEED_SPACE, TRAINING_VERSION
 
 QUICK = CompareConfig(timesteps=8_000, episodes=3, episode_seconds=1200.0, checkpoint_every=8_000)
 TRACE_LMPS = (0.1, 0.3, 0.9)
@@ -62,7 +63,8 @@ def train_policies(cfg: CompareConfig, runs_dir: Path, log: Any = print) -> dict
     out = {}
     for policy in policies(cfg):
         ppo = ppo_config(cfg, policy)
-        key = hashlib.sha256(json.dumps(ppo.to_json(), sort_keys=True).encode()).hexdigest()[:10]
+        key = hashlib.sha256(json.dumps({"ppo": ppo.to_json(), "training_version": TRAINING_VERSION},
+                                        sort_keys=True).encode()).hexdigest()[:10]
         folder = runs_dir / f"{policy.label}-{key}"
         model = folder / "model.zip"
         if model.is_file():
@@ -163,7 +165,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--runs", default=None, help="PPO training runs folder (default runs/compare)")
     p.add_argument("--timesteps", type=positive_int("--timesteps"), help=f"PPO steps per policy (default {d.timesteps})")
     p.add_argument("--episodes", type=positive_int("--episodes"), help=f"K held-out episodes (default {d.episodes})")
-    p.add_argument("--seed", type=number_arg("--seed", 0, integer=True), help=f"S, first held-out seed (default {d.seed})")
+    p.add_argument("--seed", type=number_arg("--seed", 0, SEED_SPACE - 1, integer=True),
+                   help=f"S, first held-out seed (default {d.seed})")
     p.add_argument("--lmps", help="LMPs, comma-separated (default 0.1,0.3,0.6,0.9)")
     p.add_argument("--episode-seconds", type=positive_float("--episode-seconds"),
                    help="episode length (s, default 3600; --quick 1200)")

@@ -17,6 +17,9 @@ from envs.config import EnvConfig
 from estimation.checks import InputError, number
 
 EVAL_SEED = 10_000  # the first held-out traffic seed by default
+# what training does beyond PPOConfig's fields (reward, training seeds, env behaviour): bump it when that changes,
+# so that a comparison does not reuse a policy trained by other code
+TRAINING_VERSION = 2
 SEED_SPACE = 2**32  # evaluation reset seeds are in [0, SEED_SPACE), training reset seeds at or above it
 
 
@@ -98,7 +101,7 @@ class PPOConfig:
         object.__setattr__(self, "net_arch", tuple(self.net_arch))
         for name in ("timesteps", "n_envs", "n_steps", "batch_size", "n_epochs", "checkpoint_every"):
             number(name, getattr(self, name), 1, integer=True)
-        number("seed", self.seed, 0, integer=True)
+        number("seed", self.seed, 0, SEED_SPACE - 1, integer=True)  # SB3 seeds numpy, which takes 32 bits
         number("eval_episodes", self.eval_episodes, 0, integer=True)
         check_eval_seeds("eval_seed", self.eval_seed, self.eval_episodes)
         for name in ("learning_rate", "gamma", "gae_lambda"):

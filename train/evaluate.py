@@ -26,13 +26,13 @@ from estimation.checks import InputError
 from estimation.cli import Parser, lmp_arg, number_arg, positive_int, run_command
 from estimation.files import json_safe
 from train.config import EVAL_SEED, SEED_SPACE, check_eval_seeds
-from train.options import OBSERVATION_CHOICES, add_scenario_options, check_layout, env_config
+from train.options import OBSERVATION_CHOICES, add_scenario_options, check_layout, controller_help, env_config
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = Parser(prog="python -m train.evaluate", description=__doc__.split("\n\n")[0])
     parser.add_argument("--controller", required=True,
-                        help="fixed, max-pressure, longest-queue, actuated, ppo:PATH or dqn:PATH")
+                        help=controller_help())
     parser.add_argument("--observation", choices=OBSERVATION_CHOICES, default="estimated",
                         help="counts the controller sees (default estimated)")
     parser.add_argument("--lmp", type=lmp_arg(), default=0.3, help="probe share (default 0.3)")
@@ -70,7 +70,7 @@ def controller_and_env(args: argparse.Namespace, **controller_kwargs: Any) -> tu
 
     try:
         return make_controller(args.controller, **controller_kwargs), env
-    except ValueError as exc:
+    except InputError as exc:
         raise InputError(f"--controller: {exc}") from None
 
 
@@ -86,10 +86,7 @@ def _main(argv: Sequence[str] | None) -> int:
 
     set_single_thread()
     t0 = time.perf_counter()
-    try:
-        result = evaluate(controller, env, args.episodes, args.seed)
-    except ValueError as exc:  # a model that does not fit the environment, bad greens ...
-        raise InputError(str(exc)) from None
+    result = evaluate(controller, env, args.episodes, args.seed)  # a model that does not fit: InputError
     result.update(controller=args.controller, observation=args.observation, lmp=args.lmp,
                   env=env.to_dict(), wall_s=time.perf_counter() - t0)
     if args.json:

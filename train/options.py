@@ -12,12 +12,20 @@ import argparse
 import os
 from typing import Any
 
+from envs.config import OBSERVATIONS
 from estimation.checks import InputError
 from estimation.cli import number_arg, positive_float, positive_int
 
-OBSERVATION_CHOICES = ("estimated", "true", "probe")
+OBSERVATION_CHOICES = OBSERVATIONS
 ENV_OPTIONS = ("net_file", "route_file", "tls_id", "begin_time", "episode_seconds", "delta_time")
 ESTIMATOR_OPTIONS = ("sample_size", "rho_source", "model")
+
+
+def controller_help() -> str:
+    """The controllers' command-line names, for a ``--controller`` help text."""
+    from agents import CONTROLLERS
+
+    return ", ".join(CONTROLLERS)
 
 
 def add_scenario_options(parser: argparse.ArgumentParser, without: tuple[str, ...] = ()) -> None:

@@ -30,6 +30,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from agents.features import ACTIONS, FEATURES
 from estimation.checks import InputError
 from estimation.cli import Parser, lmp_arg, number_arg, positive_float, positive_int, run_command
 from estimation.files import write_json
@@ -48,7 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--observation", choices=OBSERVATION_CHOICES, help="counts the policy sees (default estimated)")
     p.add_argument("--lmp", type=lmp_arg(), help="probe share (default 0.3)")
     p.add_argument("--timesteps", type=positive_int("--timesteps"), help=f"total steps (default {d.timesteps})")
-    p.add_argument("--seed", type=number_arg("--seed", 0, integer=True), help=f"seed (default {d.seed})")
+    p.add_argument("--seed", type=number_arg("--seed", 0, SEED_SPACE - 1, integer=True), help=f"seed (default {d.seed})")
     p.add_argument("--n-envs", type=positive_int("--n-envs"), help=f"SUMO worker processes (default {d.n_envs})")
     p.add_argument("--out", help="run folder (default runs/ppo-<observation>-lmp<LMP>-seed<K>)")
     p.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its last checkpoint")
@@ -66,9 +67,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--learning-rate", type=positive_float("--learning-rate"), help=f"(default {d.learning_rate:g})")
     g.add_argument("--gamma", type=positive_float("--gamma"), help=f"discount per decision (default {d.gamma:g})")
     g.add_argument("--ent-coef", type=number_arg("--ent-coef", 0.0), help=f"entropy bonus (default {d.ent_coef:g})")
-    g.add_argument("--features", choices=("none", "green-memory"),
+    g.add_argument("--features", choices=FEATURES,
                    help=f"extra observation features (default {d.features}; see agents/features.py)")
-    g.add_argument("--actions", choices=("cycle", "phase"),
+    g.add_argument("--actions", choices=ACTIONS,
                    help=f"keep/advance in plan order, or the env's next-green choice (default {d.actions})")
     add_scenario_options(p)
     return p

@@ -70,8 +70,8 @@ def plot(out: Path, cfg: CompareConfig, results: Results, trace: dict[str, Any])
             continue
         x = [lmp for lmp, _ in rows]
         y = [r["mean_delay_s"] for _, r in rows]
-        lo = [r["mean_delay_s"] - r["mean_delay_s_ci_low"] if r["mean_delay_s_ci_low"] is not None else 0 for _, r in rows]
-        hi = [r["mean_delay_s_ci_high"] - r["mean_delay_s"] if r["mean_delay_s_ci_high"] is not None else 0 for _, r in rows]
+        lo = [0.0 if math.isnan(r["mean_delay_s_ci_low"]) else r["mean_delay_s"] - r["mean_delay_s_ci_low"] for _, r in rows]
+        hi = [0.0 if math.isnan(r["mean_delay_s_ci_high"]) else r["mean_delay_s_ci_high"] - r["mean_delay_s"] for _, r in rows]
         ax.errorbar(x, y, yerr=[lo, hi], marker="o", capsize=3, color=color, label=name)
         t = results.get(true_kind, "true") if true_kind else None
         if t:

@@ -17,7 +17,7 @@ mean over episodes with a 95% confidence interval from the t distribution.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from envs.config import EnvConfig
@@ -129,14 +129,12 @@ class EvalJob:
     :param env: the environment's configuration.
     :param episodes: K.
     :param seed: S, the first reset seed.
-    :param controller_kwargs: the controller class's arguments, as ``(name, value)`` pairs.
     """
 
     controller: str
     env: EnvConfig
     episodes: int
     seed: int
-    controller_kwargs: tuple[tuple[str, Any], ...] = field(default=())
 
 
 def run_job(job: EvalJob) -> dict[str, Any]:
@@ -146,7 +144,7 @@ def run_job(job: EvalJob) -> dict[str, Any]:
 
     set_single_thread()
     t0 = time.perf_counter()
-    controller = make_controller(job.controller, **dict(job.controller_kwargs))
+    controller = make_controller(job.controller)
     result = evaluate(controller, job.env, job.episodes, job.seed)
     result["wall_s"] = time.perf_counter() - t0
     return result

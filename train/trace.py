@@ -28,7 +28,7 @@ from typing import Any
 from estimation.checks import InputError
 from estimation.cli import Parser, lmp_arg, number_arg, run_command
 from train.config import EVAL_SEED
-from train.options import OBSERVATION_CHOICES, add_scenario_options
+from train.options import OBSERVATION_CHOICES, add_scenario_options, controller_help
 
 COLUMNS = ("time_s", "interval_s", "probe_arrivals", "probe_departures", "prior", "posterior", "gain", "variance",
            "true_count")
@@ -54,7 +54,7 @@ def trace(controller: Any, config: Any, seed: int, approach: int) -> dict[str, A
     try:
         n = env.unwrapped.n_approaches
         if not 0 <= approach < n:
-            raise ValueError(f"--approach: the scenario has approaches 0..{n - 1}, got {approach}")
+            raise InputError(f"--approach: the scenario has approaches 0..{n - 1}, got {approach}")
         env.unwrapped.record_events = True
         episode = run_episode(env, controller, seed, trace=True)
         records = env.unwrapped.estimators[approach].records
@@ -95,7 +95,7 @@ def out_of_order_share(exits: list[tuple[float, float]]) -> float | None:
 def build_parser() -> argparse.ArgumentParser:
     parser = Parser(prog="python -m train.trace", description=__doc__.split("\n\n")[0])
     parser.add_argument("--controller", required=True,
-                        help="fixed, max-pressure, longest-queue, actuated, ppo:PATH or dqn:PATH")
+                        help=controller_help())
     parser.add_argument("--observation", choices=OBSERVATION_CHOICES, default="estimated",
                         help="counts the controller sees (default estimated)")
     parser.add_argument("--lmp", type=lmp_arg(), default=0.3, help="probe share (default 0.3)")
@@ -115,10 +115,7 @@ def _main(argv: Sequence[str] | None) -> int:
 
     controller, config = controller_and_env(args)
     set_single_thread()
-    try:
-        result = trace(controller, config, args.seed, args.approach)
-    except ValueError as exc:
-        raise InputError(str(exc)) from None
+    result = trace(controller, config, args.seed, args.approach)
     if args.json:
         print(json.dumps(result))
         return 0

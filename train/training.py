@@ -16,7 +16,7 @@ from typing import Any
 from estimation.checks import InputError
 from estimation.files import atomic_path, write_json
 from train.checkpoints import Checkpoints, StopRequest, checkpoint_callback
-from train.config import PPOConfig, training_seed
+from train.config import TRAINING_VERSION, PPOConfig, training_seed
 from train.vec import make_vec_env
 
 CONFIG_FILE = "config.json"
@@ -38,7 +38,7 @@ def write_config(out: Path, cfg: PPOConfig, extra: dict[str, Any] | None = None)
         except Exception:  # noqa: BLE001
             versions[pkg] = "unknown"
     data = {"algorithm": "PPO", "env_id": "ProbeCountIntersection-v0", "ppo": cfg.to_json(), "versions": versions,
-            **(extra or {})}
+            "training_version": TRAINING_VERSION, **(extra or {})}
     write_json(Path(out) / CONFIG_FILE, data)
 
 
@@ -74,8 +74,8 @@ def train(cfg: PPOConfig, out: Path, resume: bool = False, progress_bar: bool = 
         return _train(cfg, Path(out), resume, progress_bar, log, stop)
 
 
-def _start(cfg: PPOConfig, out: Path, resume: bool, log: Any, stop: StopRequest) -> tuple[Any, Any]:
-    """The model and its training environments, new or from the last checkpoint."""
+def _start(cfg: PPOConfig, out: Path, resume: bool, log: Any, stop: StopRequest) -> tuple[Any, Any, int]:
+    """The model and its training environments, new or from the last checkpoint, and their first reset seed."""
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
 
@@ -105,16 +105,16 @@ def _start(cfg: PPOConfig, out: Path, resume: bool, log: Any, stop: StopRequest)
                     clip_range=cfg.clip_range, ent_coef=cfg.ent_coef, seed=cfg.seed, device="cpu",
                     policy_kwargs={"net_arch": list(cfg.net_arch)}, tensorboard_log=str(out / "tb"), verbose=0)
     # after the model: SB3 seeds its environments with the model's seed; training seeds are never held-out ones
-    venv.seed(training_seed(cfg.seed, int(model.num_timesteps)))
-    return model, venv
+    first = training_seed(cfg.seed, int(model.num_timesteps))
+    venv.seed(first)
+    return model, venv, first
 
 
 def _train(cfg: PPOConfig, out: Path, resume: bool, progress_bar: bool, log: Any, stop: StopRequest) -> dict[str, Any]:
     from stable_baselines3.common.vec_env import VecNormalize
 
     checkpoints = Checkpoints(out)
-    model, venv = _start(cfg, out, resume, log, stop)
-    first = training_seed(cfg.seed, int(model.num_timesteps))
+    model, venv, first = _start(cfg, out, resume, log, stop)
     seeds = [first + i for i in range(cfg.n_envs)]  # each worker's first reset (SB3's VecEnv.seed)
     remaining = max(0, cfg.timesteps - int(model.num_timesteps))
     t0 = time.perf_counter()
