@@ -474,10 +474,12 @@ class ProbeCountIntersectionEnv(gym.Env):
 
         Keys: ``mean_delay_s`` (SUMO timeLoss, mean over completed trips), ``mean_travel_time_s``,
         ``mean_waiting_time_s``, ``mean_depart_delay_s``, ``completed_trips``; ``mean_delay_all_s``, the
-        mean delay of every vehicle due in the episode (a completed trip's timeLoss plus its departure
+        mean delay of every vehicle of the episode (a completed trip's timeLoss plus its departure
         delay; a vehicle still in the network its time loss and departure delay so far; a vehicle not
-        yet inserted its departure delay so far), with ``unfinished_veh`` and ``unfinished_delay_s``,
-        those unfinished vehicles and their summed delay; ``mean_queue_veh`` (halting vehicles on the
+        yet inserted its departure delay so far: on a network of one intersection, every vehicle due
+        at it), with ``unfinished_veh`` and ``unfinished_delay_s``, those unfinished vehicles and their
+        summed delay; ``due_waiting_s``, the vehicle-seconds waited by the vehicles due at the
+        intersection (the waiting reward's sum, when the reward is ``waiting`` or ``queue``); ``mean_queue_veh`` (halting vehicles on the
         approaches, time-averaged), ``throughput_veh`` (vehicles that crossed a stop bar),
         ``total_delay_s`` and ``total_waiting_s`` (vehicle-seconds on the approaches, every vehicle
         including those still there), ``vehicles_in_network``, ``vehicles_waiting_to_depart``,
@@ -525,6 +527,7 @@ class ProbeCountIntersectionEnv(gym.Env):
             "throughput_veh": int(total.served + pending.served),
             "total_delay_s": float(total.delay_s + pending.delay_s),
             "total_waiting_s": float(waiting),
+            "due_waiting_s": float(total.due_waiting_s + pending.due_waiting_s),
             "vehicles_in_network": int(api.vehicle.getIDCount()),
             "vehicles_waiting_to_depart": int(param("stats.vehicles.waiting")),
             "probe_share": float(self.monitor.probe_share()),

@@ -384,12 +384,15 @@ def test_the_waiting_reward_counts_vehicles_backed_up_onto_the_feeders_and_not_y
     u = env.unwrapped
     api = u.sumo_api
     beyond = []  # waiting vehicles due at the intersection but not on an approach edge
+    rewards = []
     for _ in range(1200):
         _, r, _, _, info = env.step(0)  # N-S through only
         due = waiting_due(env)
         assert r == pytest.approx(-0.01 * due)
+        rewards.append(r)
         beyond.append(due - sum(api.edge.getLastStepHaltingNumber(e) for e in u.approach_ids))
     assert len(api.simulation.getPendingVehicles()) > 10 and max(beyond) > 30, max(beyond)
+    assert info["episode_summary"]["due_waiting_s"] == pytest.approx(-sum(rewards) / 0.01)
 
 
 def test_sumo_gets_a_seed_from_np_random_every_reset(make_env):
