@@ -44,6 +44,14 @@ class Estimator(Protocol):
         """The vehicles on the approach now."""
 
 
+PROBE_DATA_METHODS = ("probe_left", "probe_position", "signal_changed")
+"""Optional methods of an estimator, called when it has them (:class:`estimation.streaming.StreamingEstimator`
+has all three): ``probe_left(t)``, a probe left the stretch without crossing its stop bar (it moved to another
+lane group); ``probe_position(t, probe, distance_m, speed_mps, lane)``, every probe's report every simulated
+second (an anonymous probe number, its distance to the stop bar, its speed, its lane of the stretch, 0 the
+rightmost); ``signal_changed(t, green)``, the stretch's stop bar started or stopped discharging."""
+
+
 def load_factory(name: str) -> Callable:
     """The estimator factory named ``"module:name"``.
 

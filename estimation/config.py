@@ -92,3 +92,32 @@ class FilterConfig:
     def state_rho(self) -> float:
         """The rho of the state equation: max(rho, rho_min) (Eq. 15)."""
         return max(float(self.rho), float(self.rho_min))
+
+
+@dataclass(frozen=True)
+class Stretch:
+    """The road one estimator covers (an approach, or one lane group of it): what a controller knows of its
+    own intersection. Models that use probe positions need it; the paper's does not.
+
+    :param length_m: from the upstream observer to the stop bar (m).
+    :param lanes: lanes side by side at the stop bar.
+    :param jam_spacing_m: space per vehicle in a standing queue (m), vehicle length plus gap.
+    :param speed_limit_mps: the speed limit (m/s).
+    """
+
+    length_m: float
+    lanes: int = 1
+    jam_spacing_m: float = 7.5
+    speed_limit_mps: float = 13.89
+
+    def __post_init__(self) -> None:
+        number("length_m", self.length_m, 0.0, low_open=True)
+        number("lanes", self.lanes, 1, integer=True)
+        number("jam_spacing_m", self.jam_spacing_m, 0.0, low_open=True)
+        number("speed_limit_mps", self.speed_limit_mps, 0.0, low_open=True)
+
+    @property
+    def jam_capacity(self) -> float:
+        """Vehicles the stretch holds at jam density."""
+        return self.lanes * self.length_m / self.jam_spacing_m
+

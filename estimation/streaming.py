@@ -6,14 +6,23 @@ non-decreasing time order and call :meth:`StreamingEstimator.advance` with the c
 time once every event up to it has been fed; updates fall due there, so that an event at
 exactly an interval's end still belongs to that interval, as in the batch estimator. The
 first interval is [t_0, t_1]: events at ``start_time`` itself count.
+
+Besides the events, a connected vehicle reports where it is: :meth:`StreamingEstimator.probe_position`
+gives a probe's distance to the stop bar and speed (the environment gives every probe's, every
+simulated second), and :meth:`StreamingEstimator.signal_changed` the stretch's own signal (a
+controller knows its greens). The paper's and the improved model ignore both; a model built on
+them (see :func:`make_estimator`) uses them. A probe identifier is an anonymous number, the same
+for one probe while it is on the stretch (as a basic safety message's temporary id), never the
+simulation's vehicle id.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
-from estimation.config import FilterConfig
+from estimation.config import FilterConfig, Stretch
 from estimation.kalman import Interval, apply_plan
 from estimation.models import get_model
 
@@ -97,6 +106,35 @@ class StreamingEstimator:
         if self.config.variable and self._pending is None and self._departures >= self.config.sample_size:
             self._pending = t
 
+    def probe_left(self, t: float) -> None:
+        """A probe that entered left the stretch at ``t`` without crossing its stop bar (it moved to another lane
+        group, or turned off): it is taken back from the arrivals counted, and gives no travel time."""
+        t = float(t)
+        self._check_time(t)
+        self._arrivals -= 1
+        self.probes_on_approach -= 1
+        left = getattr(self.state, "left", None)
+        if left is not None:
+            left(t)
+
+    def probe_position(self, t: float, probe: int, distance_m: float, speed_mps: float, lane: int = 0) -> None:
+        """Probe ``probe`` reported its distance to the stop bar (m) and speed (m/s) at ``t``, on lane ``lane`` of
+        the stretch (0: rightmost). The paper's and the improved model do not use positions."""
+        position = getattr(self.state, "position", None)
+        if position is not None:
+            t = float(t)
+            self._check_time(t)
+            position(t, probe, float(distance_m), float(speed_mps), int(lane))
+
+    def signal_changed(self, t: float, green: bool) -> None:
+        """The stretch's stop bar started (``green``) or stopped discharging at ``t`` (yellow counts as green).
+        The paper's and the improved model do not use it."""
+        signal = getattr(self.state, "signal", None)
+        if signal is not None:
+            t = float(t)
+            self._check_time(t)
+            signal(t, bool(green))
+
     def loop_passed(self, t: float, vehicles: int, probes: int) -> None:
         """Fusion mode: ``vehicles`` vehicles, ``probes`` of them probes, passed the loop at ``t``."""
         t = float(t)
@@ -168,3 +206,19 @@ class StreamingEstimator:
         self._loop_probes = 0
         self._pending = None
         self._k += 1
+
+
+def make_estimator(config: FilterConfig, start_time: float = 0.0, stretch: Stretch | None = None) -> Any:
+    """The streaming estimator of ``config.model``: a model that brings its own streaming class (one built on
+    probe positions) names it with a ``streaming(config, start_time, stretch)`` method; every other model runs
+    in :class:`StreamingEstimator`.
+
+    :param config: the filter configuration.
+    :param start_time: t_0 (s).
+    :param stretch: the road the estimator covers (models built on positions need it).
+    """
+    build = getattr(get_model(config.model), "streaming", None)
+    if build is None:
+        return StreamingEstimator(config, start_time)
+    return build(config, start_time, stretch)
+
