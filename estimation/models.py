@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Protocol
 
 from estimation.improved import ImprovedModel
 from estimation.kalman import Interval, Number, Plan, paper_plan, propagate
+from estimation.trajectory import TrajectoryModel
 
 if TYPE_CHECKING:
     from estimation.batch import BatchData
@@ -93,7 +94,7 @@ class PaperModel:
         return base
 
 
-MODELS: dict[str, Model] = {"paper": PaperModel(), "improved": ImprovedModel()}
+MODELS: dict[str, Model] = {"paper": PaperModel(), "improved": ImprovedModel(), "trajectory": TrajectoryModel()}
 
 
 def get_model(name: str) -> Model:

@@ -1,0 +1,208 @@
+"""One lane of a stretch as two cumulative curves: the arrivals ``a`` and the departures ``d``.
+
+Vehicles on one lane keep their order (no overtaking in a lane), so each has an index, its place in
+the lane's arrival order, and the count on the lane is ``N(t) = a(t) - d(t)``, with ``a(t)`` the index
+of the last vehicle that entered and ``d(t)`` that of the last that crossed the stop bar. Probes are
+vehicles whose index the filter keeps (``n_i``, set to ``a`` when the probe enters); their reports pin
+the curves down (see :class:`LaneCurves`):
+
+- a probe ``i`` at distance ``x_i`` standing in the queue (speed below ``STOPPED_MPS``) on red has
+  ``round(x_i / s_j)`` vehicles ahead of it (``s_j`` the jam spacing), so ``d = n_i - 1 - round(x_i / s_j)``;
+- two probes standing in the queue together had ``round((x_j - x_i) / s_j) - 1`` vehicles between
+  them since they entered: that fixes the gap ``n_j - n_i - 1``, and every later index with it;
+- a probe still on the lane has not crossed the stop bar: ``d <= n_i - 1``; one that crosses it sets
+  ``d = n_i``;
+- a probe moving at speed ``v`` has at most ``x_i / (s_j + v tau)`` vehicles ahead of it (the car
+  following gap of a driver with reaction time ``tau``): ``d >= n_i - 1 - x_i / (s_j + v tau)``; near
+  the stop bar at speed this is the zero-queue evidence.
+
+Between those, the curves follow a point-queue model with the learned rates: non-probes arrive at the
+rate ``mu = lambda (1 - rho)`` (every non-probe arrival is unseen; each probe adds one), and the stop bar
+discharges, while green, at one vehicle per saturation headway ``h`` from a start-up lost time after
+the onset, but never a vehicle that entered less than the free travel time ``T_f`` ago
+(``d(t) <= a(t - T_f)``: the flow through when there is no queue).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+STOPPED_MPS = 0.3  # a probe slower than this stands in the queue (m/s)
+FOLLOW_TAU_S = 1.0  # car-following reaction time in the moving-spacing bound (s): SUMO's default tau
+GAP_SIGMAS = 3.0  # a measured gap further than this many Poisson sigmas from the curve's is two queues, not one
+
+
+@dataclass
+class ProbeTrack:
+    """A probe on one lane.
+
+    :param n: its index in the lane's arrival order (the arrival curve's value when it entered).
+    :param entry: when it was first reported on the lane (s).
+    :param distance: its last reported distance to the stop bar (m).
+    :param speed: its last reported speed (m/s).
+    :param stopped: whether it has stood in a queue since it entered.
+    :param gap_known: whether the gap to the probe ahead of it has been measured.
+    """
+
+    n: float
+    entry: float
+    distance: float
+    speed: float
+    stopped: bool = False
+    gap_known: bool = False
+
+
+class LaneCurves:
+    """The arrival and departure curves of one lane and the probes on it, in their order.
+
+    :param jam_spacing_m: s_j, space per vehicle in a standing queue (m).
+    :param length_m: the lane's length from the upstream observer to the stop bar (m).
+    :param start_time: t_0 (s); the lane starts empty.
+    """
+
+    def __init__(self, jam_spacing_m: float, length_m: float, start_time: float) -> None:
+        self.s_j = float(jam_spacing_m)
+        self.length = float(length_m)
+        self.capacity = self.length / self.s_j  # vehicles the lane holds at jam density
+        self.a = 0.0  # a(t): index of the last vehicle that entered
+        self.d = 0.0  # d(t): index of the last vehicle that crossed the stop bar
+        self.probes: list[ProbeTrack] = []  # the probes on the lane, downstream first (ascending n)
+        self._history: deque[tuple[float, float]] = deque([(float(start_time), 0.0)])  # (t, a(t)) of late seconds
+        self.gaps: list[tuple[float, float]] = []  # measured (vehicles between, seconds between entries), to take
+
+    # -- the arrival curve ----------------------------------------------------------------
+    def arrive(self, mu_dt: float) -> None:
+        """Non-probe arrivals of one step: ``a += mu dt`` (their expectation).
+
+        :param mu_dt: expected non-probe arrivals in the step (veh).
+        """
+        self.a += mu_dt  # a(t) = a(t - dt) + mu dt
+
+    def record(self, t: float, horizon_s: float) -> None:
+        """Keep ``a(t)`` for the free-flow cap ``a(t - T_f)``, forgetting what is older than ``horizon_s``.
+
+        :param t: now (s).
+        :param horizon_s: how far back the cap looks (s).
+        """
+        self._history.append((t, self.a))
+        while len(self._history) > 1 and self._history[1][0] <= t - horizon_s:
+            self._history.popleft()
+
+    def a_at(self, t: float) -> float:
+        """``a`` at time ``t`` (the last kept value at or before it; the oldest kept before that)."""
+        value = self._history[0][1]
+        for time, a in self._history:
+            if time > t:
+                break
+            value = a
+        return value
+
+    def shift(self, delta: float, since_n: float, since_t: float) -> None:
+        """Add ``delta`` to every index from ``since_n`` on (the probes', ``a`` and the kept ``a(t)`` from
+        ``since_t``): a measured gap or a vehicle that left changes the count of vehicles behind a point.
+
+        :param delta: the change (veh).
+        :param since_n: probes with an index at or above this one move.
+        :param since_t: kept arrival values from this time on move.
+        """
+        for p in self.probes:
+            if p.n >= since_n:
+                p.n += delta
+        self.a += delta
+        self._history = deque((time, a + delta if time >= since_t else a) for time, a in self._history)
+
+    # -- probes ---------------------------------------------------------------------------
+    def add_probe(self, t: float, distance: float, speed: float, entering: bool) -> ProbeTrack:
+        """A probe appeared on the lane at ``t``: one more vehicle on it, whose index is kept.
+
+        It takes its place in the lane's order by its distance: a probe that entered behind every other is the
+        newest vehicle (``n = a + 1``); one that appears between two vehicles of known index (it changed lanes,
+        or came in past a probe that did) is put among the vehicles between them in proportion to the
+        distances, and every vehicle behind it moves one index up.
+
+        :param t: now (s).
+        :param distance: its distance to the stop bar (m).
+        :param speed: its speed (m/s).
+        :param entering: whether it entered the stretch at its upstream end (else it came from another lane).
+        """
+        ahead = [p for p in self.probes if p.distance < distance]  # downstream of it
+        behind = [p for p in self.probes if p.distance >= distance]
+        if not behind and entering:
+            probe = ProbeTrack(n=max(self.a, self.d) + 1.0, entry=t, distance=distance, speed=speed)  # n = a + 1
+            self.a = probe.n  # the newest vehicle
+        else:
+            lo_n, lo_x = (ahead[-1].n, ahead[-1].distance) if ahead else (self.d, 0.0)  # the known vehicle ahead
+            hi_n, hi_x = (behind[0].n, behind[0].distance) if behind else (self.a + 1.0, self.length)  # and behind
+            between = max(hi_n - lo_n - 1.0, 0.0)  # vehicles between the two
+            share = min(max((distance - lo_x) / max(hi_x - lo_x, 1e-9), 0.0), 1.0)  # its place between them
+            probe = ProbeTrack(n=lo_n + between * share + 1.0, entry=t, distance=distance, speed=speed)
+            self.shift(1.0, probe.n, t)  # every vehicle behind it moves one index up, a with them
+        self.probes.append(probe)
+        self.probes.sort(key=lambda p: p.n)
+        return probe
+
+    def remove_probe(self, probe: ProbeTrack, crossed: bool) -> None:
+        """A probe left the lane: across the stop bar (``d = n``), or sideways (one vehicle less behind it).
+
+        :param probe: the probe.
+        :param crossed: whether it crossed the stop bar.
+        """
+        self.probes.remove(probe)
+        if crossed:
+            self.d = probe.n  # FIFO: every vehicle up to it has left
+            for q in self.probes:  # a probe it overtook (a lane change) is behind it now
+                q.n = max(q.n, probe.n + 0.5)
+        else:
+            self.shift(-1.0, probe.n, probe.entry)  # the vehicles behind it move one index down
+
+    # -- the departure curve --------------------------------------------------------------
+    def discharge(self, t: float, dt: float, green_from: float | None, h_sat: float, t_free: float) -> None:
+        """The point-queue discharge of one step ending at ``t``.
+
+        :param t: now (s).
+        :param dt: the step (s).
+        :param green_from: when this green's discharge starts (onset + lost time - h), or None on red.
+        :param h_sat: saturation headway h (s/veh).
+        :param t_free: free travel time T_f (s).
+        """
+        if green_from is None:
+            return  # red: nothing crosses
+        active = min(dt, max(t - green_from, 0.0))  # seconds of the step in which the stop bar discharges
+        cap = self.a_at(t - t_free)  # nobody who entered less than T_f ago can have crossed
+        self.d = max(self.d, min(self.d + active / h_sat, cap))  # d += dt / h, not past a(t - T_f)
+
+    def constrain(self, discharging: bool) -> None:
+        """Pin the departure curve to the probes' reports (see the module docstring).
+
+        :param discharging: whether the stop bar is discharging now (a standing probe's queue is then
+            moving off ahead of it, and its distance only bounds the vehicles ahead).
+        """
+        probes = self.probes
+        if not probes:
+            return
+        anchored = False
+        for i, p in enumerate(probes):
+            if p.speed >= STOPPED_MPS:
+                continue
+            p.stopped = True
+            ahead = round(p.distance / self.s_j)  # vehicles standing ahead of it
+            if i > 0 and not p.gap_known and probes[i - 1].speed < STOPPED_MPS:
+                prev = probes[i - 1]
+                between = max(round((p.distance - prev.distance) / self.s_j) - 1, 0)  # vehicles between the two
+                expected = p.n - prev.n - 1.0  # the gap as the arrival curve has it
+                if abs(between - expected) <= GAP_SIGMAS * math.sqrt(expected + 1.0):  # one queue, not two
+                    self.gaps.append((float(between), p.entry - prev.entry))
+                    self.shift(prev.n + 1.0 + between - p.n, p.n, p.entry)  # n_j = n_i + 1 + gap
+                    p.gap_known = True
+            if not anchored and not discharging:
+                self.d = p.n - 1.0 - ahead  # d = n_i - 1 - vehicles ahead
+                anchored = True
+        low = max(p.n - 1.0 - p.distance / (self.s_j + p.speed * FOLLOW_TAU_S) for p in probes)
+        self.d = max(self.d, low)  # a moving probe has at most x / (s_j + v tau) vehicles ahead
+        self.d = min(self.d, probes[0].n - 1.0)  # the first probe has not crossed yet
+
+    def count(self) -> float:
+        """``N = a - d``, at least the probes on the lane and at most its jam capacity (veh)."""
+        return min(max(self.a - self.d, float(len(self.probes))), self.capacity)
