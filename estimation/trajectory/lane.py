@@ -12,9 +12,10 @@ the curves down (see :class:`LaneCurves`):
   them since they entered: that fixes the gap ``n_j - n_i - 1``, and every later index with it;
 - a probe still on the lane has not crossed the stop bar: ``d <= n_i - 1``; one that crosses it sets
   ``d = n_i``;
-- a probe moving at speed ``v`` has at most ``x_i / (s_j + v tau)`` vehicles ahead of it (the car
-  following gap of a driver with reaction time ``tau``): ``d >= n_i - 1 - x_i / (s_j + v tau)``; near
-  the stop bar at speed this is the zero-queue evidence.
+- a probe moving at speed ``v`` keeps at least ``s_j + v tau`` to its leader (the car-following gap of a
+  driver with reaction time ``tau``), and the vehicles further ahead stand at least ``s_j`` apart, so it
+  has at most ``(x_i - v tau) / s_j`` vehicles ahead: ``d >= n_i - 1 - (x_i - v tau) / s_j``; near the
+  stop bar at speed this is the zero-queue evidence.
 
 Between those, the curves follow a point-queue model with the learned rates: non-probes arrive at the
 rate ``mu = lambda (1 - rho)`` (every non-probe arrival is unseen; each probe adds one), and the stop bar
@@ -44,6 +45,7 @@ class ProbeTrack:
     :param speed: its last reported speed (m/s).
     :param stopped: whether it has stood in a queue since it entered.
     :param gap_known: whether the gap to the probe ahead of it has been measured.
+    :param stop_time: the last time it stood in a queue (s).
     """
 
     n: float
@@ -52,6 +54,7 @@ class ProbeTrack:
     speed: float
     stopped: bool = False
     gap_known: bool = False
+    stop_time: float = -math.inf
 
 
 class LaneCurves:
@@ -60,10 +63,13 @@ class LaneCurves:
     :param jam_spacing_m: s_j, space per vehicle in a standing queue (m).
     :param length_m: the lane's length from the upstream observer to the stop bar (m).
     :param start_time: t_0 (s); the lane starts empty.
+    :param rho: the LMP assumed (bounds the residual queue no probe is seen in, see :meth:`red`).
     """
 
-    def __init__(self, jam_spacing_m: float, length_m: float, start_time: float) -> None:
+    def __init__(self, jam_spacing_m: float, length_m: float, start_time: float, rho: float = 1.0) -> None:
         self.s_j = float(jam_spacing_m)
+        # the longest queue that hides a probe at least as often as not: (1 - rho)^k = 1/2
+        self.unseen_queue = math.log(0.5) / math.log(1.0 - rho) if rho < 1.0 else 0.0
         self.length = float(length_m)
         self.capacity = self.length / self.s_j  # vehicles the lane holds at jam density
         self.a = 0.0  # a(t): index of the last vehicle that entered
@@ -71,6 +77,9 @@ class LaneCurves:
         self.probes: list[ProbeTrack] = []  # the probes on the lane, downstream first (ascending n)
         self._history: deque[tuple[float, float]] = deque([(float(start_time), 0.0)])  # (t, a(t)) of late seconds
         self.gaps: list[tuple[float, float]] = []  # measured (vehicles between, seconds between entries), to take
+        self._window: float | None = None  # this red: entries after it are all still on the lane (None: unknown)
+        self._red_start = -math.inf  # the start of the last red
+        self._last_exit: tuple[float, float, float, float, bool] | None = None  # n, entry, exit, red before, queued
 
     # -- the arrival curve ----------------------------------------------------------------
     def arrive(self, mu_dt: float) -> None:
@@ -143,19 +152,36 @@ class LaneCurves:
         self.probes.sort(key=lambda p: p.n)
         return probe
 
-    def remove_probe(self, probe: ProbeTrack, crossed: bool) -> None:
+    def remove_probe(self, probe: ProbeTrack, crossed: bool, t: float | None = None, h_sat: float = 2.0) -> None:
         """A probe left the lane: across the stop bar (``d = n``), or sideways (one vehicle less behind it).
+
+        Two probes that both stood in the queue since the last red and cross in the same green were
+        discharged at saturation, ``dx / h`` vehicles apart: that measures the gap between them, as two probes
+        standing together do (:meth:`constrain`).
 
         :param probe: the probe.
         :param crossed: whether it crossed the stop bar.
+        :param t: when it crossed (s); with it the gap is measured.
+        :param h_sat: saturation headway h (s/veh).
         """
         self.probes.remove(probe)
-        if crossed:
-            self.d = probe.n  # FIFO: every vehicle up to it has left
-            for q in self.probes:  # a probe it overtook (a lane change) is behind it now
-                q.n = max(q.n, probe.n + 0.5)
-        else:
+        if not crossed:
             self.shift(-1.0, probe.n, probe.entry)  # the vehicles behind it move one index down
+            return
+        queued = probe.stop_time >= self._red_start  # it stood in this green's queue
+        last = self._last_exit
+        if t is not None and queued and not probe.gap_known and last is not None and last[3] == self._red_start \
+                and last[4] and last[0] < probe.n:
+            between = max(round((t - last[2]) / h_sat) - 1, 0)  # vehicles discharged between the two
+            expected = probe.n - last[0] - 1.0
+            if abs(between - expected) <= GAP_SIGMAS * math.sqrt(expected + 1.0):
+                self.gaps.append((float(between), probe.entry - last[1]))
+                self.shift(last[0] + 1.0 + between - probe.n, probe.n, probe.entry)  # n_j = n_i + 1 + gap
+        self.d = probe.n  # FIFO: every vehicle up to it has left
+        for q in self.probes:  # a probe it overtook (a lane change) is behind it now
+            q.n = max(q.n, probe.n + 0.5)
+        if t is not None:
+            self._last_exit = (probe.n, probe.entry, t, self._red_start, queued)
 
     # -- the departure curve --------------------------------------------------------------
     def discharge(self, t: float, dt: float, green_from: float | None, h_sat: float, t_free: float) -> None:
@@ -173,9 +199,32 @@ class LaneCurves:
         cap = self.a_at(t - t_free)  # nobody who entered less than T_f ago can have crossed
         self.d = max(self.d, min(self.d + active / h_sat, cap))  # d += dt / h, not past a(t - T_f)
 
-    def constrain(self, discharging: bool) -> None:
+    def red(self, t: float, t_free: float) -> None:
+        """The stop bar stopped discharging at ``t``. A residual queue in which no probe is seen is cut to the
+        length that hides every probe at least half the time, ``ln(1/2) / ln(1 - rho)`` (the point queue,
+        driven by an arrival rate that lags the demand, would otherwise grow cycle after cycle unseen). If
+        the point queue has emptied (``d`` at its cap), every vehicle
+        that entered before ``t - T_f`` has left and none after: the vehicles standing ahead of the first probe
+        to queue in this red are then the arrivals since ``t - T_f``, a count of the arrival rate.
+
+        :param t: the end of the green (s).
+        :param t_free: free travel time T_f (s).
+        """
+        self._red_start = t
+        cap = self.a_at(t - t_free)  # the vehicles that could have left by now
+        if not any(p.entry <= t - t_free for p in self.probes):  # no probe is seen left over in the queue
+            self.d = max(self.d, cap - self.unseen_queue)  # so the residual queue is at most what hides a probe
+        cleared = self.d >= cap - 0.5  # no queue left at the end of the green
+        self._window = t - t_free if cleared else None
+
+    def green(self) -> None:
+        """The stop bar started discharging: the red's arrival window closes."""
+        self._window = None
+
+    def constrain(self, t: float, discharging: bool) -> None:
         """Pin the departure curve to the probes' reports (see the module docstring).
 
+        :param t: now (s).
         :param discharging: whether the stop bar is discharging now (a standing probe's queue is then
             moving off ahead of it, and its distance only bounds the vehicles ahead).
         """
@@ -186,7 +235,7 @@ class LaneCurves:
         for i, p in enumerate(probes):
             if p.speed >= STOPPED_MPS:
                 continue
-            p.stopped = True
+            p.stopped, p.stop_time = True, t
             ahead = round(p.distance / self.s_j)  # vehicles standing ahead of it
             if i > 0 and not p.gap_known and probes[i - 1].speed < STOPPED_MPS:
                 prev = probes[i - 1]
@@ -199,8 +248,11 @@ class LaneCurves:
             if not anchored and not discharging:
                 self.d = p.n - 1.0 - ahead  # d = n_i - 1 - vehicles ahead
                 anchored = True
-        low = max(p.n - 1.0 - p.distance / (self.s_j + p.speed * FOLLOW_TAU_S) for p in probes)
-        self.d = max(self.d, low)  # a moving probe has at most x / (s_j + v tau) vehicles ahead
+                if i == 0 and self._window is not None and p.entry > self._window:
+                    self.gaps.append((float(ahead), p.entry - self._window))  # arrivals since the queue emptied
+                    self._window = None
+        low = max(p.n - 1.0 - max(p.distance - p.speed * FOLLOW_TAU_S, 0.0) / self.s_j for p in probes)
+        self.d = max(self.d, low)  # a probe at speed v has at most (x - v tau) / s_j vehicles ahead
         self.d = min(self.d, probes[0].n - 1.0)  # the first probe has not crossed yet
 
     def count(self) -> float:

@@ -108,7 +108,7 @@ class TrajectoryEstimator:
         self.stretch = stretch
         self.rho = float(config.rho)
         self.start_time = float(start_time)
-        self.lanes = [LaneCurves(stretch.jam_spacing_m, stretch.length_m, self.start_time)
+        self.lanes = [LaneCurves(stretch.jam_spacing_m, stretch.length_m, self.start_time, self.rho)
                       for _ in range(stretch.lanes)]
         self.rates = [RateEstimate(self.rho, memory_s, prior_rate) for _ in range(stretch.lanes)]
         self._true_rate = self._rate_function(arrival_rate, stretch.lanes)
@@ -223,7 +223,12 @@ class TrajectoryEstimator:
         """The stop bar starts (``green``, yellow included) or stops discharging at ``t``."""
         t = self._check_time(t)
         green = bool(green)
+        if not green and self.green is not False:
+            for curves in self.lanes:
+                curves.red(t, self.free_time)
         if green and self.green is not True:
+            for curves in self.lanes:
+                curves.green()
             self._onset = t
             self._greens += 1
             # the queue at the onset: each standing probe's vehicles ahead, for the headway
@@ -255,7 +260,7 @@ class TrajectoryEstimator:
         total = 0.0
         for lane, curves in enumerate(self.lanes):
             curves.discharge(now, dt, green_from, h, t_free)  # predict
-            curves.constrain(discharging)  # update from the reports
+            curves.constrain(now, discharging)  # update from the reports
             for vehicles, seconds in curves.gaps:
                 self.rates[lane].gap(vehicles, seconds)
             curves.gaps.clear()
@@ -287,7 +292,7 @@ class TrajectoryEstimator:
             crossed = {p for p in gone if self._tracks[p][1].distance <= LEFT_NEAR_M}
         for probe in gone:
             lane, track = self._tracks.pop(probe)
-            self.lanes[lane].remove_probe(track, probe in crossed)
+            self.lanes[lane].remove_probe(track, probe in crossed, now, self.headway)
             if probe in crossed:
                 self._learn_exit(probe, track, now)
             self._onset_rank.pop(probe, None)
