@@ -51,10 +51,11 @@ class Controller(Protocol):
 
 
 def counts_from_obs(obs: np.ndarray, jam_capacities: np.ndarray) -> np.ndarray:
-    """Per-approach vehicle counts carried by the observation (count / jam capacity, clipped to 3).
+    """The vehicle counts carried by the observation, per observed unit (lane group or approach; count / jam
+    capacity, clipped to 3).
 
     :param obs: an observation of ProbeCountIntersection-v0.
-    :param jam_capacities: the approaches' jam capacities (``env.unwrapped.jam_capacities``).
+    :param jam_capacities: the units' jam capacities (``env.unwrapped.jam_capacities``).
     """
     n = len(jam_capacities)
     return np.asarray(obs[:n], dtype=np.float64) * np.asarray(jam_capacities, dtype=np.float64)

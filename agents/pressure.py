@@ -1,13 +1,15 @@
-"""Max pressure and longest-queue-first on the approach counts of the observation.
+"""Max pressure and longest-queue-first on the counts of the observation.
 
-The observation carries one count per approach (estimated or true, by the environment's
-``observation`` mode), while a green serves movements, and one approach can feed several
-greens (the default scenario's left-turn lane and its through lane are one approach). Each
-approach's count is therefore split over the greens by turning shares: ``w[p][a]``, the
-share of approach ``a``'s demand whose movements green ``p`` serves (from
-``env.demand_veh_h``), or, when the scenario's demand is unknown (a user's network), the
-share of ``a``'s lanes that ``p`` serves. Exit edges are not observed, so the downstream
-term of the pressure is taken as zero (they are assumed not to be congested).
+The observation carries one count per lane group (``granularity="lane"``, the default) or per
+approach (estimated or true, by the environment's ``observation`` mode), and a green serves
+movements. A lane group's lanes share the same greens, so a group's count goes to the greens that
+serve its links: ``w[p][g]``, the share of group ``g``'s links green in ``p``
+(``env.phase_group_share``). One approach can feed several greens (the default scenario's
+left-turn lane and its through lane are one approach), so an approach count is split over the
+greens by turning shares: ``w[p][a]``, the share of approach ``a``'s demand whose movements green
+``p`` serves (from ``env.demand_veh_h``), or, when the scenario's demand is unknown (a user's
+network), the share of ``a``'s lanes that ``p`` serves. Exit edges are not observed, so the
+downstream term of the pressure is taken as zero (they are assumed not to be congested).
 
 - Max pressure (Varaiya 2013): ``pressure[p] = sum_a w[p][a] * count[a]``; ask for the
   green of largest pressure.
@@ -35,14 +37,16 @@ from estimation.checks import number
 
 
 def phase_weights(env: Any) -> np.ndarray:
-    """``w[p][a]``: the share of approach ``a``'s traffic that green ``p`` serves.
+    """``w[p][u]``: the share of observed unit ``u``'s traffic that green ``p`` serves.
 
-    From the scenario's demand where known (``env.demand_veh_h``), else the lane shares
-    (``env.phase_lane_share``).
+    Lane groups: the share of the group's links green in ``p``. Approaches: from the scenario's
+    demand where known (``env.demand_veh_h``), else the lane shares (``env.phase_lane_share``).
 
     :param env: the environment (``env.unwrapped`` is read).
     """
     u = env.unwrapped
+    if getattr(u, "granularity", "approach") == "lane":
+        return np.asarray(u.phase_group_share, dtype=np.float64)
     ids = u.approach_ids
     demand = u.demand_veh_h
     w = np.asarray(u.phase_lane_share, dtype=np.float64)

@@ -15,6 +15,7 @@ from estimation.checks import InputError, choice, number
 from estimation.config import FilterConfig
 
 OBSERVATIONS = ("estimated", "true", "probe")
+GRANULARITIES = ("lane", "approach")
 REWARDS = ("waiting", "queue", "pressure")
 BACKENDS = ("auto", "libsumo", "traci")
 SIGNAL_CONTROLS = ("agent", "sumo")
@@ -111,6 +112,8 @@ class EnvConfig:
     """Arguments of :class:`envs.intersection.ProbeCountIntersectionEnv`.
 
     :param observation: ``"estimated"`` (KF estimate from probes), ``"true"`` or ``"probe"``.
+    :param granularity: ``"lane"`` (one count per lane group: the lanes of an approach that share the same
+        greens) or ``"approach"`` (one count per approach); the estimators run at that level.
     :param lmp: level of market penetration: each vehicle is a probe with this probability, in (0, 1].
     :param estimator: the estimator's :class:`estimation.config.FilterConfig` (model, rho, n, interval,
         rho source ...), or a dict of its fields (``rho`` defaults to ``lmp``); ``None``: the paper's filter
@@ -139,7 +142,8 @@ class EnvConfig:
         process's one libsumo simulation), ``"libsumo"`` (fast; refused while another one runs) or ``"traci"``.
     :param step_length: SUMO's step length (s); ``delta_time`` must be a multiple of it.
     :param time_to_teleport: SUMO's ``--time-to-teleport`` (s); negative disables teleports.
-    :param approach_length_m: default scenario: approach length (m).
+    :param approach_length_m: how far upstream of its stop bar an approach reaches (m): across short edges, up
+        to an upstream signal or the network's edge; in the default scenario also its approach edges' length.
     :param demand_scale: default scenario: factor applied to every flow.
     :param jam_spacing_m: space per vehicle at jam density (m), for the jam capacity.
     :param cache_dir: folder for generated files (default ``results/cache/env``).
@@ -148,6 +152,7 @@ class EnvConfig:
     """
 
     observation: str = "estimated"
+    granularity: str = "lane"
     lmp: float = 0.3
     estimator: FilterConfig | None = None
     reward: str = "waiting"
@@ -177,6 +182,7 @@ class EnvConfig:
 
     def __post_init__(self) -> None:
         choice("observation", self.observation, OBSERVATIONS)
+        choice("granularity", self.granularity, GRANULARITIES)
         number("lmp", self.lmp, 0.0, 1.0, low_open=True)
         if isinstance(self.estimator, dict):
             try:
@@ -271,7 +277,8 @@ class EnvConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> EnvConfig:
-        """The configuration :meth:`to_dict` wrote.
+        """The configuration :meth:`to_dict` wrote (one without ``granularity`` was written before lane groups
+        existed, when the counts were per approach).
 
         :raises InputError: an unknown or a bad field.
         """
@@ -280,6 +287,7 @@ class EnvConfig:
         if unknown:
             raise InputError(f"unknown environment argument {unknown[0]!r}")
         data = dict(data)
+        data.setdefault("granularity", "approach")  # written before lane groups existed: one count per approach
         est = data.get("estimator")
         if isinstance(est, dict) and "features" in est:
             est = {**est, "features": tuple(est["features"])}

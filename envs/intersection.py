@@ -15,7 +15,7 @@ from gymnasium import spaces
 
 from envs.config import EnvConfig, Estimator
 from envs.monitor import ApproachMonitor, ProbeFeed, loop_detectors_xml
-from envs.network import IntersectionLayout, read_layout
+from envs.network import DISCHARGING, Approach, IntersectionLayout, LaneGroup, read_layout
 from envs.scenario import TLS_ID, ScenarioConfig, approach_edge, build_scenario, default_cache_dir
 from envs.signal import TrafficSignal
 from envs.sumo import SumoError, SumoSimulation, is_sumo_error  # noqa: F401  (SumoError: raised from step/reset)
@@ -187,8 +187,19 @@ class ProbeCountIntersectionEnv(gym.Env):
         else:
             self.net_file, self.route_files = str(config.net_file), tuple(config.route_file)
             tls_id = config.tls_id
-        self.layout: IntersectionLayout = read_layout(self.net_file, tls_id, config.jam_spacing_m)
+        self.layout: IntersectionLayout = read_layout(self.net_file, tls_id, config.jam_spacing_m,
+                                                      config.approach_length_m)
         self.tls_id = self.layout.tls_id
+        self.lane_groups: tuple[LaneGroup, ...] = self.layout.lane_groups
+        lane = config.granularity == "lane"
+        # the units counted: one estimator and one observed count each
+        self.units: tuple[LaneGroup | Approach, ...] = self.lane_groups if lane else self.layout.approaches
+        group_links = self.layout.group_links
+        if lane:
+            self._unit_links = group_links
+        else:
+            self._unit_links = tuple(tuple(i for g, links in enumerate(group_links) if self.lane_groups[g].approach == a
+                                           for i in links) for a in range(len(self.layout.approaches)))
         filter_config = config.filter_config
         if filter_config.cycle_s is None:  # the cycle a controller knows: its network program's
             cycle = sum(p.duration for p in self.layout.program)
@@ -197,9 +208,11 @@ class ProbeCountIntersectionEnv(gym.Env):
         fusion = None if filter_config.rho_source == "fixed" else filter_config.rho_source
         self.loop_file = self._write_loops(fusion)
         self.signal = TrafficSignal(self.layout, config.signal_control, config.min_green, config.max_green,
-                                    config.yellow_time, config.all_red_time, program=config.sumo_program)
+                                    config.yellow_time, config.all_red_time, program=config.sumo_program,
+                                    jam_capacities=[u.jam_capacity for u in self.units])
         self.monitor = ApproachMonitor(self.layout, config.lmp, fusion, track_teleports=config.time_to_teleport >= 0,
-                                       due_edges=self.layout.upstream_edges if config.reward != "pressure" else None)
+                                       due_edges=self.layout.upstream_edges if config.reward != "pressure" else None,
+                                       lane_units=lane)
         self.n_approaches = len(self.layout.approaches)
         self.action_space = spaces.Discrete(self.signal.n_greens)
         low, high = self.signal.observation_bounds()
@@ -232,9 +245,29 @@ class ProbeCountIntersectionEnv(gym.Env):
         return np.array([a.length for a in self.layout.approaches])
 
     @property
+    def granularity(self) -> str:
+        """``"lane"`` (the observation counts lane groups) or ``"approach"``."""
+        return self.config.granularity
+
+    @property
+    def count_names(self) -> tuple[str, ...]:
+        """The observation's counts, in order: lane group names (``edge_0+1``) or approach edge ids."""
+        return tuple(u.name if isinstance(u, LaneGroup) else u.edge for u in self.units)
+
+    @property
     def jam_capacities(self) -> np.ndarray:
-        """Vehicles each approach holds at jam density (the observation's normaliser)."""
+        """Vehicles each observed unit (lane group or approach) holds at jam density (the observation's normaliser)."""
+        return np.array([u.jam_capacity for u in self.units])
+
+    @property
+    def approach_jam_capacities(self) -> np.ndarray:
+        """Vehicles each approach's stretch holds at jam density."""
         return np.array([a.jam_capacity for a in self.layout.approaches])
+
+    @property
+    def phase_group_share(self) -> tuple[tuple[float, ...], ...]:
+        """``[phase][group]``: share of the lane group's links that phase shows green."""
+        return self.layout.phase_group_share
 
     @property
     def green_states(self) -> tuple[str, ...]:
@@ -355,21 +388,23 @@ class ProbeCountIntersectionEnv(gym.Env):
         self.sumo_args = self._sumo_args(self.sumo_seed)
         self._sim.start(self.sumo_args)
         api = self._sim.api
-        from estimation.streaming import StreamingEstimator
+        from estimation.streaming import make_estimator
 
         begin = float(self.config.begin_time)
         factory = self.config.factory
         if factory is None:
-            estimators = [StreamingEstimator(self.filter_config, start_time=begin) for _ in range(self.n_approaches)]
-        else:  # bring your own: one per approach, fed the same probe events
-            estimators = [factory(begin, approach) for approach in self.layout.approaches]
+            estimators = [make_estimator(self.filter_config, begin, self._stretch(u)) for u in self.units]
+        else:  # bring your own: one per unit (lane group or approach), fed the same probe data
+            estimators = [factory(begin, unit) for unit in self.units]
         if not all(isinstance(e, Estimator) for e in estimators):
             raise TypeError(f"estimator factory {factory!r} must return objects with probe_entered, probe_exited, "
                             "loop_passed, advance and estimate (envs.config.Estimator)")
-        self._feed = ProbeFeed(estimators, record=self.record_events)
+        self._feed = ProbeFeed(estimators, self.monitor.unit_of_group, record=self.record_events)
+        self._signal_state = ""
         try:
             self.monitor.start(api, self._feed, self.np_random, subscribe=self._sim.backend == "traci")
             self.signal.reset(api)
+            self._feed_signal(begin)
         except Exception as exc:  # noqa: BLE001 - libsumo and TraCI raise their own exception classes
             if not is_sumo_error(exc):
                 raise
@@ -380,30 +415,58 @@ class ProbeCountIntersectionEnv(gym.Env):
         obs, info = self._observe(self.monitor.measures)
         return obs, info
 
-    def estimated_counts(self) -> np.ndarray:
-        """The estimators' counts now, per approach, clamped at 0 (what the observation carries).
+    def _stretch(self, unit: LaneGroup | Approach) -> Any:
+        from estimation.config import Stretch
+
+        return Stretch(length_m=float(unit.length), lanes=len(unit.lanes), jam_spacing_m=float(self.config.jam_spacing_m),
+                       speed_limit_mps=float(unit.speed_limit))
+
+    def _feed_signal(self, t: float) -> None:
+        """Tell the estimators that use it which units' stop bars discharge, when the signal state changed."""
+        if not self._feed.signals:
+            return
+        state = self.signal.state()
+        if state != self._signal_state:
+            self._signal_state = state
+            self._feed.signal(t, [any(state[i] in DISCHARGING for i in links) for links in self._unit_links])
+
+    def unit_estimates(self) -> np.ndarray:
+        """The estimators' counts now, per observed unit (lane group or approach), clamped at 0.
 
         The paper's filter can dip below zero (it does not clip, by design); a count can't.
         """
         return np.array([max(e.estimate(), 0.0) for e in self._feed.estimators], dtype=np.float64)
 
+    def estimated_counts(self) -> np.ndarray:
+        """The estimated count of each approach now, clamped at 0 (with lane groups: the sum of its groups')."""
+        est = self.unit_estimates()
+        if self.config.granularity == "approach":
+            return est
+        return np.bincount(self.monitor.approach_of_group, weights=est, minlength=self.n_approaches)
+
     def _observe(self, measures) -> tuple[np.ndarray, dict]:
         mon = self.monitor
+        lane = self.config.granularity == "lane"
+        true_lane = mon.lane_counts
         true = mon.counts
-        est = self.estimated_counts()
+        unit_est = self.unit_estimates()
+        est = unit_est if not lane else np.bincount(mon.approach_of_group, weights=unit_est, minlength=self.n_approaches)
         probe = mon.probe_count.astype(np.float64)
+        probe_lane = mon.probe_group_count.astype(np.float64)
         mode = self.config.observation
         if mode == "estimated":
-            counts = est
+            counts = unit_est
         elif mode == "true":
-            counts = true
+            counts = true_lane if lane else true
         else:
-            counts = probe / float(self.filter_config.rho)
+            counts = (probe_lane if lane else probe) / float(self.filter_config.rho)
         obs = self.signal.observation(counts)
         info = {
             "true_counts": true,
             "estimated_counts": est,
             "probe_counts": probe,
+            "true_lane_counts": true_lane,
+            "probe_lane_counts": probe_lane,
             "probe_share": mon.probe_share(),
             "delay_s": float(measures.delay_s),
             "waiting_time_s": float(measures.waiting_s),
@@ -413,6 +476,8 @@ class ProbeCountIntersectionEnv(gym.Env):
             "in_transition": bool(self.signal.in_transition),
             "sim_time": float(self._time),
         }
+        if lane:
+            info["estimated_lane_counts"] = unit_est
         return obs, info
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
@@ -439,6 +504,8 @@ class ProbeCountIntersectionEnv(gym.Env):
                 self._time = t
                 after_step(t, dt)
                 tick(dt)
+                if self._feed.signals:
+                    self._feed_signal(t)
                 if self.every_step is not None:  # an observer of every simulation step (accuracy, traces)
                     self._feed.advance(t)
                     self.every_step(self, t)

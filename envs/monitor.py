@@ -1,11 +1,24 @@
 """Per-step observation of the approaches: probe events for the estimators, truth and measures.
 
-Observers are SUMO E1 induction loops the environment places on every approach lane: one
-at the upstream end (position 0, the upstream observer) and one at the stop bar (the lane
-end, the stop-bar observer); in fusion mode the loops of ``rho_source`` (a middle loop is
-added for ``middle``) also give the estimator the counts of all vehicles. A vehicle
-*enters* when it first shows on an upstream loop, or when it departs on the approach
-itself, and *crosses the stop bar* when it first shows on a stop-bar loop.
+Observers are SUMO E1 induction loops the environment places on the approaches: one at each
+upstream observer (where the approach's stretch begins, :attr:`envs.network.Approach.entries`)
+and one at the end of every stop-bar lane (the stop-bar observer); in fusion mode the loops of
+``rho_source`` (a middle loop is added for ``middle``) also give the estimator the counts of
+all vehicles. A vehicle *enters* when it first shows on an upstream loop, or when it departs
+on the stretch itself, and *crosses the stop bar* when it first shows on a stop-bar loop.
+
+The estimators are one per *unit*: per lane group (``granularity="lane"``) or per approach. A
+probe belongs to the lane group of the lane it is on (what it reports); while it is on the
+stretch, its lane is read every simulated second (``getLaneID``) when lane groups are observed or
+an approach has more than one edge, and a probe that changes group, or leaves the stretch
+without crossing the stop bar, moves from one estimate to the other (``probe_left`` in the old
+unit, ``probe_entered`` in the new). When an estimator uses positions, every probe on the stretch
+also reports, every simulated second, its distance to the stop bar and its speed
+(``getLanePosition`` and ``getSpeed``). Those are the probe trajectory feed's costs: proportional
+to the probes on the approaches, never a call per vehicle over all vehicles.
+
+The true counts are read when asked for (at a decision, or by an observer of every step), one
+getter per stretch lane (a lane area detector on a lane the stretch covers in part).
 
 Each simulation step costs, whatever the traffic: ``getDepartedIDList`` and
 ``getArrivedIDList``, the loops' vehicle ids (zero, one or two per loop) and the approach
@@ -23,8 +36,8 @@ whole first: a step in which no loop changed costs no more Python than that comp
 Probe draws come from the environment's ``np_random``, in blocks (the same draws whatever
 the block size is: they are consumed in departure order).
 
-Only probe events reach the estimators (:class:`ProbeFeed`); the set of probes and the
-entry times kept here are the probes' own reports. Non-probe vehicles only feed the truth
+Only probe data reach the estimators (:class:`ProbeFeed`), with an anonymous probe number instead
+of the vehicle id; the set of probes and the entry times kept here are the probes' own reports. Non-probe vehicles only feed the truth
 and the measures that go to ``info``, and, in fusion mode, the loop counts (a real
 detector counts every vehicle).
 """
@@ -66,52 +79,113 @@ class StepMeasures:
     due_queue: int = 0
 
 
-class ProbeFeed:
-    """What the estimators receive: probe events only, optionally recorded.
+def _uses(estimator: Any, method: str) -> bool:
+    """Whether ``estimator`` has ``method`` and wants it called (``uses_<method>``, default true)."""
+    return callable(getattr(estimator, method, None)) and bool(getattr(estimator, f"uses_{method}", True))
 
-    :param estimators: one :class:`estimation.streaming.StreamingEstimator` per approach.
+
+class ProbeFeed:
+    """What the estimators receive: probe data only, optionally recorded.
+
+    :param estimators: one estimator per unit (lane group or approach).
+    :param unit_of_group: the unit of each lane group.
     :param record: keep the event stream in :attr:`events` (for tests and audits).
     """
 
-    def __init__(self, estimators: list, record: bool = False) -> None:
+    def __init__(self, estimators: list, unit_of_group: list[int], record: bool = False) -> None:
         self.estimators = estimators
+        self.unit_of_group = list(unit_of_group)
         self.record = record
         self.events: list[tuple] = []
+        self.positions = any(_uses(e, "probe_position") for e in estimators)
+        self.signals = any(_uses(e, "signal_changed") for e in estimators)
+        self._left = [e.probe_left if callable(getattr(e, "probe_left", None)) else None for e in estimators]
+        self._position = [e.probe_position if _uses(e, "probe_position") else None for e in estimators]
+        self._signal = [e.signal_changed if _uses(e, "signal_changed") else None for e in estimators]
+        self._green: list[bool | None] = [None] * len(estimators)
 
-    def entered(self, approach: int, t: float, vehicle: str) -> None:
-        """A probe passed the upstream observer.
+    def entered(self, group: int, t: float, vehicle: str) -> None:
+        """A probe passed the upstream observer (or joined the unit from another).
 
-        :param approach: approach index.
+        :param group: the lane group it is in.
         :param t: time of the event (s).
         :param vehicle: the probe's id (recorded only, never given to the estimator).
         """
-        self.estimators[approach].probe_entered(t)
+        u = self.unit_of_group[group]
+        self.estimators[u].probe_entered(t)
         if self.record:
-            self.events.append(("entered", approach, t, vehicle))
+            self.events.append(("entered", u, t, vehicle))
 
-    def exited(self, approach: int, t: float, entry_time: float, vehicle: str) -> None:
+    def exited(self, group: int, t: float, entry_time: float, vehicle: str) -> None:
         """A probe crossed the stop bar.
 
-        :param approach: approach index.
+        :param group: the lane group it crossed from.
         :param t: time of the event (s).
         :param entry_time: when the probe entered the approach (s).
         :param vehicle: the probe's id (recorded only).
         """
-        self.estimators[approach].probe_exited(t, entry_time)
+        u = self.unit_of_group[group]
+        self.estimators[u].probe_exited(t, entry_time)
         if self.record:
-            self.events.append(("exited", approach, t, vehicle, entry_time))
+            self.events.append(("exited", u, t, vehicle, entry_time))
 
-    def loop(self, approach: int, t: float, vehicles: int, probes: int) -> None:
+    def moved(self, old: int, new: int | None, t: float, vehicle: str) -> None:
+        """A probe changed lane group (``new``), or left the stretch without crossing the stop bar (``None``).
+
+        :param old: the group it was in.
+        :param new: the group it is in now, or ``None``.
+        :param t: time of the event (s).
+        :param vehicle: the probe's id (recorded only).
+        """
+        u = self.unit_of_group[old]
+        if new is not None and self.unit_of_group[new] == u:
+            return
+        left = self._left[u]
+        if left is not None:
+            left(t)
+            if self.record:
+                self.events.append(("left", u, t, vehicle))
+        if new is not None:
+            self.entered(new, t, vehicle)
+
+    def position(self, group: int, t: float, probe: int, distance_m: float, speed_mps: float, lane: int) -> None:
+        """A probe's report: its distance to the stop bar, speed and lane of the unit.
+
+        :param group: its lane group.
+        :param t: time of the report (s).
+        :param probe: its anonymous number.
+        :param distance_m: distance to the stop bar (m).
+        :param speed_mps: speed (m/s).
+        :param lane: its lane of the unit (0: the rightmost).
+        """
+        fn = self._position[self.unit_of_group[group]]
+        if fn is not None:
+            fn(t, probe, distance_m, speed_mps, lane)
+
+    def signal(self, t: float, green: list[bool]) -> None:
+        """The signal as each unit sees it: whether its stop bar discharges (a call per unit that changed).
+
+        :param t: time (s).
+        :param green: per unit, whether one of its links shows green or yellow.
+        """
+        for u, (fn, on) in enumerate(zip(self._signal, green)):
+            if fn is not None and on != self._green[u]:
+                fn(t, on)
+                self._green[u] = on
+                if self.record:
+                    self.events.append(("signal", u, t, on))
+
+    def loop(self, unit: int, t: float, vehicles: int, probes: int) -> None:
         """Fusion: the loop detector's counts (a detector sees every vehicle).
 
-        :param approach: approach index.
+        :param unit: the unit the loop counts for.
         :param t: time of the passages (s).
         :param vehicles: vehicles that passed the loop at ``t``.
         :param probes: how many of them are probes.
         """
-        self.estimators[approach].loop_passed(t, vehicles, probes)
+        self.estimators[unit].loop_passed(t, vehicles, probes)
         if self.record:
-            self.events.append(("loop", approach, t, vehicles, probes))
+            self.events.append(("loop", unit, t, vehicles, probes))
 
     def advance(self, t: float) -> None:
         """Every event up to ``t`` has been fed: run the updates due.
@@ -123,28 +197,51 @@ class ProbeFeed:
 
 
 def loop_detector_ids(layout: IntersectionLayout, kind: str) -> list[list[str]]:
-    """Ids of the loops of one kind (``in``, ``out`` or ``mid``), per approach and lane."""
+    """Ids of the loops of one kind, per approach: ``in`` at its upstream observers, ``out``, ``mid`` and ``ent``
+    on its stop-bar lanes."""
+    if kind == "in":
+        return [[f"pc_in_{lane}" for lane, _pos in ap.entries] for ap in layout.approaches]
     return [[f"pc_{kind}_{lane}" for lane in ap.lanes] for ap in layout.approaches]
 
 
-def loop_detectors_xml(layout: IntersectionLayout, fusion: str | None) -> str:
-    """An additional file with E1 loops at the start and end of every approach lane.
+def loop_lanes(layout: IntersectionLayout, kind: str) -> list[list[str]]:
+    """The lane of each loop of :func:`loop_detector_ids`."""
+    if kind == "in":
+        return [[lane for lane, _pos in ap.entries] for ap in layout.approaches]
+    return [list(ap.lanes) for ap in layout.approaches]
 
-    In fusion mode a loop is added at the middle of each lane (``middle``) or 10 m past
-    its start (``entrance``: past where vehicles departing on the approach appear, so
-    that it counts them as a real loop near the entrance would); ``exit`` reuses the
-    stop-bar loops.
+
+def area_detector_id(lane: str) -> str:
+    """The lane area detector counting the part of ``lane`` in a stretch that covers it in part."""
+    return f"pc_area_{lane}"
+
+
+def loop_detectors_xml(layout: IntersectionLayout, fusion: str | None) -> str:
+    """An additional file with E1 loops at the upstream observers and the stop bars of the approaches.
+
+    In fusion mode a loop is added at the middle of each stop-bar lane (``middle``) or 10 m past
+    its start (``entrance``: past where vehicles departing on the approach appear, so that it counts
+    them as a real loop near the entrance would); ``exit`` reuses the stop-bar loops. A lane the
+    stretch covers in part gets a lane area detector over that part (the true count).
 
     :param layout: the intersection.
     :param fusion: ``None``, ``entrance``, ``middle`` or ``exit``.
     """
     lines = ["<additional>"]
-    kinds = ["in", "out"] + ([FUSION_KIND[fusion]] if fusion in ("entrance", "middle") else [])
+    for ap in layout.approaches:
+        for lane, pos in ap.entries:
+            lines.append(f'  <inductionLoop id="pc_in_{lane}" lane="{lane}" pos="{pos:.2f}" period="100000" file="NUL"/>')
+    kinds = ["out"] + ([FUSION_KIND[fusion]] if fusion in ("entrance", "middle") else [])
     for kind in kinds:
         for ids, ap in zip(loop_detector_ids(layout, kind), layout.approaches):
             for det, lane, length in zip(ids, ap.lanes, ap.lane_lengths):
-                pos = {"in": 0.0, "out": length, "mid": length / 2, "ent": min(10.0, length / 4)}[kind]
+                pos = {"out": length, "mid": length / 2, "ent": min(10.0, length / 4)}[kind]
                 lines.append(f'  <inductionLoop id="{det}" lane="{lane}" pos="{pos:.2f}" period="100000" file="NUL"/>')
+    for ap in layout.approaches:
+        for sl in ap.stretch:
+            if sl.start > 0:
+                lines.append(f'  <laneAreaDetector id="{area_detector_id(sl.lane)}" lane="{sl.lane}" '
+                             f'pos="{sl.start:.2f}" endPos="{sl.length:.2f}" period="100000" file="NUL"/>')
     lines.append("</additional>")
     return "\n".join(lines) + "\n"
 
@@ -169,27 +266,48 @@ class ApproachMonitor:
     :param track_teleports: also watch for probes teleported off an approach.
     :param due_edges: the edges upstream of the approaches, whose halting vehicles and the vehicles not yet
         inserted onto them also count in :attr:`StepMeasures.due_waiting_s`; ``None``: not measured.
+    :param lane_units: the estimators are one per lane group (else one per approach).
     """
 
     def __init__(self, layout: IntersectionLayout, lmp: float, fusion: str | None,
-                 track_teleports: bool = False, due_edges: tuple[str, ...] | None = None) -> None:
+                 track_teleports: bool = False, due_edges: tuple[str, ...] | None = None,
+                 lane_units: bool = True) -> None:
         self.layout = layout
         self.lmp = float(lmp)
         self.n = len(layout.approaches)
+        self.n_groups = len(layout.lane_groups)
         self.edges = [ap.edge for ap in layout.approaches]
-        self.approach_of_edge = {e: i for i, e in enumerate(self.edges)}
         self.speed_limit = [ap.speed_limit for ap in layout.approaches]
         self.fusion = fusion
         self.track_teleports = track_teleports
+        self.lane_units = bool(lane_units)
+        self.unit_of_group = [g if lane_units else grp.approach for g, grp in enumerate(layout.lane_groups)]
+        self.approach_of_group = [grp.approach for grp in layout.lane_groups]
+        # every stretch lane: (approach, group, lane of the unit, distance to the stop bar at the lane's start)
+        self.stretch_lane: dict[str, tuple[int, int, int, float]] = {}
+        for i, ap in enumerate(layout.approaches):
+            for sl in ap.stretch:
+                grp = layout.lane_groups[sl.group]
+                stop_lane = grp.lanes[sl.group_lane]
+                unit_lane = sl.group_lane if lane_units else ap.lanes.index(stop_lane)
+                self.stretch_lane[sl.lane] = (i, sl.group, unit_lane, sl.offset + sl.length)
+        self.edge_approach = {e: i for i, ap in enumerate(layout.approaches) for e in (ap.edges or (ap.edge,))}
+        # a probe's lane is read every second when it can change unit or leave the stretch on its way
+        self.track_lanes = self.lane_units or any(len(ap.edges) > 1 for ap in layout.approaches)
         self.in_ids = loop_detector_ids(layout, "in")
         self.out_ids = loop_detector_ids(layout, "out")
-        self.fusion_ids = loop_detector_ids(layout, FUSION_KIND[fusion]) if fusion in ("entrance", "middle") else []
-        # loop id -> (kind, approach): 0 upstream end, 1 stop bar, 2 fusion-only loop
-        self._loop_of: dict[str, tuple[int, int]] = {}
-        for kind, groups in ((0, self.in_ids), (1, self.out_ids), (2, self.fusion_ids)):
-            for i, ids in enumerate(groups):
-                for det in ids:
-                    self._loop_of[det] = (kind, i)
+        fusion_kind = FUSION_KIND[fusion] if fusion in ("entrance", "middle") else None
+        self.fusion_ids = loop_detector_ids(layout, fusion_kind) if fusion_kind else []
+        # loop id -> (kind, approach, group): kind 0 upstream observer, 1 stop bar, 2 fusion-only loop
+        self._loop_of: dict[str, tuple[int, int, int]] = {}
+        for kind, groups, lanes in ((0, self.in_ids, loop_lanes(layout, "in")), (1, self.out_ids, loop_lanes(layout, "out")),
+                                    (2, self.fusion_ids, loop_lanes(layout, fusion_kind) if fusion_kind else [])):
+            for i, (ids, lane_ids) in enumerate(zip(groups, lanes)):
+                for det, lane in zip(ids, lane_ids):
+                    self._loop_of[det] = (kind, i, self.stretch_lane[lane][1])
+        # the true counts: one reader per stretch lane, (lane area detector?, id, group)
+        self._truth = [(sl.start > 0, area_detector_id(sl.lane) if sl.start > 0 else sl.lane, sl.group)
+                       for ap in layout.approaches for sl in ap.stretch]
         self._fusion_kind = {None: -1, "exit": 1}.get(fusion, 2)
         self.due = due_edges is not None
         self.upstream = tuple(due_edges or ())
@@ -200,8 +318,11 @@ class ApproachMonitor:
 
     def reset_state(self) -> None:
         self._edge_rows: list = [(0, 0, 0.0)] * self.n  # the last step's (vehicles, halting, mean speed)
-        self.probe_entry: list[dict[str, float]] = [{} for _ in range(self.n)]
+        self.on_stretch: dict[str, list] = {}  # probe id -> [approach, group, entry time, probe number]
         self.probe_count = np.zeros(self.n, dtype=np.int64)
+        self.probe_group_count = np.zeros(self.n_groups, dtype=np.int64)
+        self._numbers = 0
+        self._lane_truth: np.ndarray | None = None
         self.probes: set[str] = set()
         self.drawn = 0
         self.drawn_probes = 0
@@ -229,7 +350,12 @@ class ApproachMonitor:
         self._departed = _getter(api, "simulation", "getDepartedIDList")
         self._arrived = _getter(api, "simulation", "getArrivedIDList")
         self._teleporting = api.simulation.getStartingTeleportIDList
-        self._road = api.vehicle.getRoadID
+        self._lane = _getter(api, "vehicle", "getLaneID")
+        self._lane_pos = _getter(api, "vehicle", "getLanePosition")
+        self._speed = _getter(api, "vehicle", "getSpeed")
+        lane_number = _getter(api, "lane", "getLastStepVehicleNumber")
+        area_number = _getter(api, "lanearea", "getLastStepVehicleNumber")
+        self._truth_readers = [(area_number if area else lane_number, det, g) for area, det, g in self._truth]
         dets = list(self._loop_of)
         self._loop_meta = [self._loop_of[det] for det in dets]
         edges = self.edges
@@ -324,6 +450,7 @@ class ApproachMonitor:
         """
         feed = self.feed
         probes = self.probes
+        self._lane_truth = None
         departed = self._departed()
         new_probes = ()
         if departed:
@@ -336,40 +463,47 @@ class ApproachMonitor:
         prev = self._loop_prev
         fusion_counts = None
         now = self._read_loops()
+        on_stretch = self.on_stretch
         if now != prev:  # else: every loop empty, or showing the vehicles it showed the step before
             self._loop_prev = now
-            loop_meta, fusion_kind, probe_entry = self._loop_meta, self._fusion_kind, self.probe_entry
+            loop_meta, fusion_kind = self._loop_meta, self._fusion_kind
             for j, ids in enumerate(now):
                 before = prev[j]
                 if ids == before:
                     continue
-                kind, i = loop_meta[j]
+                kind, i, g = loop_meta[j]
                 for vid in ids:
                     if vid in before:
                         continue
                     if kind == 1:  # stop bar
                         m.served += 1
                         if vid in probes:
-                            t_in = probe_entry[i].pop(vid, None)
-                            if t_in is not None:
-                                self.probe_count[i] -= 1
-                                feed.exited(i, t, t_in, vid)
-                    elif kind == 0:  # upstream end
-                        if vid in probes and vid not in probe_entry[i]:
-                            self._enter(i, t, vid)
+                            rec = on_stretch.get(vid)
+                            if rec is not None and rec[0] == i:
+                                if rec[1] != g:  # it changed group since its lane was last read
+                                    self._move(vid, rec, g, t)
+                                self._remove(vid, rec)
+                                feed.exited(g, t, rec[2], vid)
+                    elif kind == 0:  # upstream observer
+                        if vid in probes and vid not in on_stretch:
+                            self._enter(i, g, t, vid)
                     if kind == fusion_kind:
                         if fusion_counts is None:
-                            fusion_counts = [[0, 0] for _ in range(self.n)]
-                        fusion_counts[i][0] += 1
-                        fusion_counts[i][1] += vid in probes
-        for vid in new_probes:  # a probe departing on an approach enters it at its departure
-            i = self.approach_of_edge.get(self._road(vid))
-            if i is not None and vid not in self.probe_entry[i]:
-                self._enter(i, t, vid)
+                            fusion_counts = {}
+                        u = self.unit_of_group[g]
+                        c = fusion_counts.setdefault(u, [0, 0])
+                        c[0] += 1
+                        c[1] += vid in probes
+        for vid in new_probes:  # a probe departing on a stretch enters it at its departure
+            if vid not in on_stretch:
+                info = self.stretch_lane.get(self._lane(vid))
+                if info is not None:
+                    self._enter(info[0], info[1], t, vid)
         if fusion_counts is not None:
-            for i, (vehicles, n_probes) in enumerate(fusion_counts):
-                if vehicles:
-                    feed.loop(i, t, vehicles, n_probes)
+            for u, (vehicles, n_probes) in fusion_counts.items():
+                feed.loop(u, t, vehicles, n_probes)
+        if on_stretch and (self.track_lanes or feed.positions):
+            self._track(t)
         arrived = self._arrived()
         if arrived:
             self._forget(arrived)
@@ -421,23 +555,63 @@ class ApproachMonitor:
             return waiting
         return waiting - len(self._not_due_loaded.intersection(self._pending()))
 
-    def _enter(self, i: int, t: float, vid: str) -> None:
-        self.probe_entry[i][vid] = t
+    def _track(self, t: float) -> None:
+        """Every probe on a stretch: its lane (a change of group, or off the stretch), and its report."""
+        lane_of, stretch_lane, feed = self._lane, self.stretch_lane, self.feed
+        positions = feed.positions
+        for vid, rec in list(self.on_stretch.items()):
+            lane = lane_of(vid)
+            info = stretch_lane.get(lane)
+            if info is None or info[0] != rec[0]:
+                if lane.startswith(":"):  # crossing a junction inside the stretch
+                    continue
+                self._remove(vid, rec)
+                feed.moved(rec[1], None, t, vid)
+                continue
+            if info[1] != rec[1]:
+                self._move(vid, rec, info[1], t)
+            if positions:
+                feed.position(info[1], t, rec[3], info[3] - self._lane_pos(vid), self._speed(vid), info[2])
+
+    def _enter(self, i: int, g: int, t: float, vid: str) -> None:
+        self._numbers += 1
+        self.on_stretch[vid] = [i, g, t, self._numbers]
         self.probe_count[i] += 1
-        self.feed.entered(i, t, vid)
+        self.probe_group_count[g] += 1
+        self.feed.entered(g, t, vid)
+
+    def _move(self, vid: str, rec: list, g: int, t: float) -> None:
+        self.probe_group_count[rec[1]] -= 1
+        self.probe_group_count[g] += 1
+        self.feed.moved(rec[1], g, t, vid)
+        rec[1] = g
+
+    def _remove(self, vid: str, rec: list) -> None:
+        del self.on_stretch[vid]
+        self.probe_count[rec[0]] -= 1
+        self.probe_group_count[rec[1]] -= 1
 
     def _forget(self, vehicles) -> None:
         """Probes that left the network without crossing a stop bar (arrived or teleported)."""
         for vid in vehicles:
-            if vid in self.probes:
-                for i in range(self.n):
-                    if self.probe_entry[i].pop(vid, None) is not None:
-                        self.probe_count[i] -= 1
+            rec = self.on_stretch.get(vid)
+            if rec is not None:
+                self._remove(vid, rec)
+
+    @property
+    def lane_counts(self) -> np.ndarray:
+        """Vehicles in each lane group's part of the stretches after the last step (a fresh array)."""
+        if self._lane_truth is None:
+            out = np.zeros(self.n_groups)
+            for read, det, g in self._truth_readers:
+                out[g] += read(det)
+            self._lane_truth = out
+        return self._lane_truth.copy()
 
     @property
     def counts(self) -> np.ndarray:
-        """Vehicles on each approach after the last step (a fresh array)."""
-        return np.array([r[0] for r in self._edge_rows], dtype=np.float64)
+        """Vehicles on each approach's stretch after the last step (a fresh array)."""
+        return np.bincount(self.approach_of_group, weights=self.lane_counts, minlength=self.n).astype(np.float64)
 
     def queue(self) -> float:
         """Halting vehicles on the approaches after the last step."""

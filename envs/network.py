@@ -2,8 +2,16 @@
 
 No SUMO simulation is started here. An *approach* is an incoming edge with at least one
 lane controlled by the signal (vehicle lanes only: sidewalks, bike lanes and crossings are
-left out); it runs from the edge's upstream end (the upstream observer) to its stop bar.
-Its jam capacity is the sum over its lanes of lane length / jam spacing.
+left out), and the stretch of road upstream of its stop bar up to ``approach_length_m``:
+across several edges where the network has short ones, through junctions without a signal
+(along the lanes that lead onto the approach's lanes, not U-turns), stopping at an upstream
+signal or at the network's edge. The upstream observers are where that stretch begins (on a
+lane cut by the length, at the cut). Its jam capacity is the sum over the stretch's lanes of
+the length they cover / jam spacing.
+
+A *lane group* is the set of an approach's stop-bar lanes that share the same greens (through +
+right, left, ...). A lane upstream of the stop-bar edge belongs to the group its connections
+lead to (straight ahead first, where they lead to several).
 """
 
 from __future__ import annotations
@@ -12,20 +20,56 @@ from dataclasses import dataclass
 from pathlib import Path
 
 GREEN = "Gg"
+DISCHARGING = "GgyYs"  # the link may cross the stop bar (yellow counts as green)
+LENGTH_TOLERANCE_M = 0.5  # an approach edge within this of approach_length_m is not extended
 UPSTREAM_WALK_M = 1000.0  # how far upstream of the stop bar a halting vehicle counts as due at the intersection
+TLS_NODE_TYPES = ("traffic_light", "traffic_light_unregulated", "traffic_light_right_on_red")
 DIRECTION_NAMES = {"s": "through", "l": "left", "L": "left", "r": "right", "R": "right", "t": "uturn"}
 
 
 @dataclass(frozen=True)
-class Approach:
-    """One approach (an incoming edge) of the intersection.
+class StretchLane:
+    """One lane of an approach's stretch (the stop-bar lanes and the lanes upstream of them).
 
-    :param edge: the SUMO edge id.
+    :param lane: the SUMO lane id.
+    :param start: where on the lane the stretch begins (m from the lane's start; > 0 on a lane cut by
+        the approach length).
+    :param length: the lane's length (m).
+    :param offset: road between the lane's end and the stop bar (m; 0 on the stop-bar edge).
+    :param group: index of the lane group (in :attr:`IntersectionLayout.lane_groups`) it belongs to.
+    :param group_lane: index of the group's stop-bar lane it leads to (0: the group's rightmost).
+    """
+
+    lane: str
+    start: float
+    length: float
+    offset: float
+    group: int
+    group_lane: int
+
+    @property
+    def covered(self) -> float:
+        """The part of the lane in the stretch (m)."""
+        return self.length - self.start
+
+    def distance(self, position: float) -> float:
+        """Distance to the stop bar (m) of a vehicle at ``position`` on the lane."""
+        return self.offset + self.length - position
+
+
+@dataclass(frozen=True)
+class Approach:
+    """One approach of the intersection: an incoming edge and the stretch upstream of its stop bar.
+
+    :param edge: the SUMO edge id of the stop-bar edge.
     :param lanes: ids of its lanes controlled by the signal, rightmost first.
     :param lane_lengths: their lengths (m).
-    :param length: the approach length, the longest of its lanes (m).
-    :param jam_capacity: vehicles the approach holds at jam density.
+    :param length: the approach length, from the farthest upstream observer to the stop bar (m).
+    :param jam_capacity: vehicles the stretch holds at jam density.
     :param speed_limit: the edge's speed limit (m/s).
+    :param edges: the edges of the stretch, the stop-bar edge first.
+    :param stretch: every lane of the stretch.
+    :param entries: the upstream observers, ``(lane, position)``.
     """
 
     edge: str
@@ -34,6 +78,37 @@ class Approach:
     length: float
     jam_capacity: float
     speed_limit: float
+    edges: tuple[str, ...] = ()
+    stretch: tuple[StretchLane, ...] = ()
+    entries: tuple[tuple[str, float], ...] = ()
+
+
+@dataclass(frozen=True)
+class LaneGroup:
+    """The stop-bar lanes of one approach that share the same greens, and the lanes upstream of them.
+
+    :param approach: index of the approach.
+    :param lanes: its stop-bar lanes, rightmost first.
+    :param movements: the movements its links serve (``through``, ``left``, ``right``, ``uturn``).
+    :param greens: the green phases in which one of its links is green.
+    :param length: from its farthest upstream observer to the stop bar (m).
+    :param jam_capacity: vehicles its lanes of the stretch hold at jam density.
+    :param speed_limit: the stop-bar edge's speed limit (m/s).
+    """
+
+    approach: int
+    lanes: tuple[str, ...]
+    movements: tuple[str, ...]
+    greens: tuple[int, ...]
+    length: float
+    jam_capacity: float
+    speed_limit: float
+
+    @property
+    def name(self) -> str:
+        """``edge_0+1`` style: the stop-bar edge and the group's lane indices."""
+        edge = self.lanes[0].rsplit("_", 1)[0]
+        return edge + "_" + "+".join(lane.rsplit("_", 1)[1] for lane in self.lanes)
 
 
 @dataclass(frozen=True)
@@ -95,10 +170,30 @@ class IntersectionLayout:
     program: tuple[ProgramPhase, ...]
     out_edges: tuple[str, ...]
     upstream_edges: tuple[str, ...] = ()
+    lane_groups: tuple[LaneGroup, ...] = ()
 
     @property
     def n_links(self) -> int:
         return len(self.links)
+
+    @property
+    def group_of_lane(self) -> dict[str, int]:
+        """Lane group index of every stretch lane."""
+        return {sl.lane: sl.group for ap in self.approaches for sl in ap.stretch}
+
+    @property
+    def group_links(self) -> tuple[tuple[int, ...], ...]:
+        """For each lane group, the indices of its links in the signal state."""
+        return tuple(tuple(lk.index for lk in self.links if lk.in_lane in g.lanes) for g in self.lane_groups)
+
+    @property
+    def phase_group_share(self) -> tuple[tuple[float, ...], ...]:
+        """``share[p][g]``: fraction of lane group ``g``'s links that are green in phase ``p``."""
+        out = []
+        for state in self.green_states:
+            out.append(tuple(sum(state[i] in GREEN for i in links) / len(links) if links else 0.0
+                             for links in self.group_links))
+        return tuple(out)
 
     @property
     def phase_approaches(self) -> tuple[tuple[int, ...], ...]:
@@ -138,12 +233,14 @@ def _is_vehicle_lane(lane) -> bool:
     return bool(allows("passenger"))
 
 
-def read_layout(net_file: str | Path, tls_id: str | None, jam_spacing_m: float = 7.5) -> IntersectionLayout:
+def read_layout(net_file: str | Path, tls_id: str | None, jam_spacing_m: float = 7.5,
+                approach_length_m: float = 400.0) -> IntersectionLayout:
     """Read the intersection controlled by ``tls_id`` from a network (sumolib, no SUMO start).
 
     :param net_file: path of the ``.net.xml``.
     :param tls_id: the traffic light id; ``None`` picks the only one, if there is only one.
     :param jam_spacing_m: space per vehicle at jam density (m), vehicle length plus gap.
+    :param approach_length_m: how far upstream of the stop bar an approach reaches at most (m).
     :raises ValueError: unknown ``tls_id`` (the message lists the valid ids), or a signal
         without controlled vehicle lanes or without a green phase.
     """
@@ -178,19 +275,7 @@ def read_layout(net_file: str | Path, tls_id: str | None, jam_spacing_m: float =
             lanes_of[eid].append(in_lane)
     if not order:
         raise ValueError(f"tls_id {tls_id!r}: the signal controls no vehicle lane")
-    approaches = []
-    for eid in order:
-        lanes = sorted(lanes_of[eid], key=lambda ln: ln.getIndex())
-        lengths = tuple(float(ln.getLength()) for ln in lanes)
-        approaches.append(Approach(
-            edge=eid,
-            lanes=tuple(ln.getID() for ln in lanes),
-            lane_lengths=lengths,
-            length=max(lengths),
-            jam_capacity=sum(lengths) / float(jam_spacing_m),
-            speed_limit=float(net.getEdge(eid).getSpeed()),
-        ))
-    index_of = {ap.edge: i for i, ap in enumerate(approaches)}
+    index_of = {eid: i for i, eid in enumerate(order)}
     links = []
     seen = set()
     out_edges: list[str] = []
@@ -228,6 +313,8 @@ def read_layout(net_file: str | Path, tls_id: str | None, jam_spacing_m: float =
             greens.append(state)
     if not greens:
         raise ValueError(f"tls_id {tls_id!r}: program {program_id!r} has no green phase")
+    approaches, groups = _approaches(net, order, lanes_of, links, greens, out_edges, float(jam_spacing_m),
+                                     float(approach_length_m))
     program = []
     n = len(phases)
     for k, ph in enumerate(phases):
@@ -246,7 +333,92 @@ def read_layout(net_file: str | Path, tls_id: str | None, jam_spacing_m: float =
         program=tuple(program),
         out_edges=tuple(out_edges),
         upstream_edges=_upstream_edges(net, [ap.edge for ap in approaches], out_edges),
+        lane_groups=groups,
     )
+
+
+def _approaches(net, order: list[str], lanes_of: dict[str, list], links: list[Link], greens: list[str],
+                out_edges: list[str], jam_spacing: float, limit: float) -> tuple[tuple[Approach, ...],
+                                                                                  tuple[LaneGroup, ...]]:
+    """The approaches' stretches and lane groups (see the module docstring)."""
+    approaches: list[Approach] = []
+    groups: list[LaneGroup] = []
+    stop_bar_edges = set(order)
+    for ai, eid in enumerate(order):
+        lanes = sorted(lanes_of[eid], key=lambda ln: ln.getIndex())
+        # lane groups: the stop-bar lanes with the same greens, in order of their rightmost lane
+        signature: dict[str, tuple[bool, ...]] = {}
+        for ln in lanes:
+            idx = [lk.index for lk in links if lk.in_lane == ln.getID()]
+            signature[ln.getID()] = tuple(any(state[i] in GREEN for i in idx) for state in greens)
+        first_group = len(groups)
+        members: dict[tuple[bool, ...], list[str]] = {}
+        for ln in lanes:
+            members.setdefault(signature[ln.getID()], []).append(ln.getID())
+        group_of: dict[str, tuple[int, int]] = {}  # stop-bar lane -> (group, index in the group)
+        for k, (sig, ids) in enumerate(members.items()):
+            for j, lane_id in enumerate(ids):
+                group_of[lane_id] = (first_group + k, j)
+        # the stretch: walk upstream lane by lane, nearest first
+        stretch: dict[str, StretchLane] = {}
+        entries: list[tuple[str, float]] = []
+        frontier = [(0.0, ln.getIndex(), ln, group_of[ln.getID()]) for ln in lanes]
+        while frontier:
+            frontier.sort(key=lambda f: (f[0], f[1]))
+            offset, _, ln, (g, gl) = frontier.pop(0)
+            lane_id = ln.getID()
+            if lane_id in stretch:
+                continue
+            length = float(ln.getLength())
+            start = max(0.0, offset + length - limit) if offset > 0 else 0.0
+            stretch[lane_id] = StretchLane(lane_id, start, length, offset, g, gl)
+            reach = offset + length
+            node = ln.getEdge().getFromNode()
+            preds = []
+            if start == 0.0 and reach < limit - LENGTH_TOLERANCE_M and node.getType() not in TLS_NODE_TYPES:
+                conns = sorted(ln.getIncomingConnections(), key=lambda c: (c.getDirection() != "s", c.getFromLane().getID()))
+                for c in conns:
+                    up = c.getFromLane()
+                    up_edge = up.getEdge()
+                    if c.getDirection() in ("t", "T") or up_edge.getFunction() in ("internal", "crossing", "walkingarea") \
+                            or not _is_vehicle_lane(up) or up_edge.getID() in stop_bar_edges \
+                            or up_edge.getID() in out_edges:
+                        continue
+                    preds.append(up)
+            if preds:
+                frontier.extend((reach, up.getIndex(), up, (g, gl)) for up in preds)
+            else:
+                entries.append((lane_id, start))
+        lanes_in = tuple(stretch.values())
+        edges = []
+        for sl in lanes_in:
+            e = sl.lane.rsplit("_", 1)[0]
+            if e not in edges:
+                edges.append(e)
+        reach_of = {sl.lane: sl.offset + sl.covered for sl in lanes_in}
+        approaches.append(Approach(
+            edge=eid,
+            lanes=tuple(ln.getID() for ln in lanes),
+            lane_lengths=tuple(float(ln.getLength()) for ln in lanes),
+            length=max(reach_of.values()),
+            jam_capacity=sum(sl.covered for sl in lanes_in) / jam_spacing,
+            speed_limit=float(net.getEdge(eid).getSpeed()),
+            edges=tuple(edges),
+            stretch=lanes_in,
+            entries=tuple(entries),
+        ))
+        for k, (sig, ids) in enumerate(members.items()):
+            mine = [sl for sl in lanes_in if sl.group == first_group + k]
+            groups.append(LaneGroup(
+                approach=ai,
+                lanes=tuple(ids),
+                movements=tuple(sorted({lk.movement for lk in links if lk.in_lane in ids})),
+                greens=tuple(p for p, on in enumerate(sig) if on),
+                length=max(reach_of[sl.lane] for sl in mine),
+                jam_capacity=sum(sl.covered for sl in mine) / jam_spacing,
+                speed_limit=float(net.getEdge(eid).getSpeed()),
+            ))
+    return tuple(approaches), tuple(groups)
 
 
 def _upstream_edges(net, approach_edges: list[str], out_edges: list[str]) -> tuple[str, ...]:
@@ -259,7 +431,7 @@ def _upstream_edges(net, approach_edges: list[str], out_edges: list[str]) -> tup
     while frontier:
         edge, behind = frontier.pop()
         node = edge.getFromNode()
-        if node.getType() in ("traffic_light", "traffic_light_unregulated", "traffic_light_right_on_red"):
+        if node.getType() in TLS_NODE_TYPES:
             continue
         reach = behind + float(edge.getLength())
         if reach >= UPSTREAM_WALK_M:

@@ -65,13 +65,15 @@ class TrafficSignal:
     :param all_red_time: all-red after the yellow (s).
     :param program: ``sumo`` mode: ``"network"`` (the network's program as it is), ``"static"`` or
         ``"actuated"`` (its phases as that kind of program, installed at every reset).
+    :param jam_capacities: the normaliser of each observed count (default: the approaches' jam capacities).
 
     ``on_change``, if set, is called with every state the signal sets in ``agent`` mode (a benchmark
     replays them).
     """
 
     def __init__(self, layout: IntersectionLayout, control: str, min_green: float, max_green: float,
-                 yellow_time: float, all_red_time: float, program: str = "network") -> None:
+                 yellow_time: float, all_red_time: float, program: str = "network",
+                 jam_capacities: list[float] | None = None) -> None:
         self.layout = layout
         self.tls_id = layout.tls_id
         self.control = control
@@ -83,8 +85,10 @@ class TrafficSignal:
         self.max_green = float(max_green)
         self.yellow_time = float(yellow_time)
         self.all_red_time = float(all_red_time)
-        self.jam_capacity = np.array([a.jam_capacity for a in layout.approaches], dtype=np.float64)
-        self._jam = [float(a.jam_capacity) for a in layout.approaches]
+        if jam_capacities is None:
+            jam_capacities = [a.jam_capacity for a in layout.approaches]
+        self.jam_capacity = np.array(jam_capacities, dtype=np.float64)
+        self._jam = [float(j) for j in jam_capacities]
         self._transitions = {
             (i, j): transition_states(self.greens[i], self.greens[j])
             for i in range(self.n_greens) for j in range(self.n_greens) if i != j
@@ -100,7 +104,7 @@ class TrafficSignal:
 
     @property
     def n_observations(self) -> int:
-        return len(self.layout.approaches) + self.n_greens + 1
+        return len(self._jam) + self.n_greens + 1
 
     def reset(self, api: Any) -> None:
         """Start an episode: the first green shows (agent mode) or the program is read (sumo mode).
@@ -224,6 +228,12 @@ class TrafficSignal:
             self.green, self.in_transition = phase.green, not phase.is_green
         self.elapsed = 0.0 if self.in_transition else float(api.trafficlight.getSpentDuration(self.tls_id))
 
+    def state(self) -> str:
+        """The signal state shown now (agent mode: the one last set; sumo mode: read from SUMO)."""
+        if self.control == "agent":
+            return self._state
+        return self.api.trafficlight.getRedYellowGreenState(self.tls_id)
+
     def sync(self) -> None:
         """Sumo mode: read which green SUMO's program shows (call at each decision)."""
         if self.control == "sumo":
@@ -232,7 +242,7 @@ class TrafficSignal:
     def observation(self, counts: np.ndarray) -> np.ndarray:
         """The observation vector (float32, a fresh array).
 
-        :param counts: per approach, the vehicle count of the chosen observation mode.
+        :param counts: per observed unit (lane group or approach), the vehicle count of the chosen observation mode.
         """
         values = [0.0] * self.n_observations
         for i, (c, jam) in enumerate(zip(counts.tolist(), self._jam)):

@@ -117,6 +117,16 @@ class StreamingEstimator:
         if left is not None:
             left(t)
 
+    @property
+    def uses_probe_position(self) -> bool:
+        """Whether the model uses probe positions (the environment reads them only for a model that does)."""
+        return getattr(self.state, "position", None) is not None
+
+    @property
+    def uses_signal_changed(self) -> bool:
+        """Whether the model uses the signal's state."""
+        return getattr(self.state, "signal", None) is not None
+
     def probe_position(self, t: float, probe: int, distance_m: float, speed_mps: float, lane: int = 0) -> None:
         """Probe ``probe`` reported its distance to the stop bar (m) and speed (m/s) at ``t``, on lane ``lane`` of
         the stretch (0: rightmost). The paper's and the improved model do not use positions."""

@@ -132,9 +132,10 @@ def test_given_greens_and_their_checks(make_env):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("cls", [MaxPressureController, LongestQueueController])
-@pytest.mark.parametrize("observation", ["estimated", "true"])
-def test_count_controllers_run_respect_min_green_and_serve_every_green(make_env, cls, observation):
-    env = make_env(episode_seconds=900, observation=observation)
+@pytest.mark.parametrize("observation,granularity", [("estimated", "lane"), ("true", "lane"), ("estimated", "approach"),
+                                                     ("true", "approach")])
+def test_count_controllers_run_respect_min_green_and_serve_every_green(make_env, cls, observation, granularity):
+    env = make_env(episode_seconds=900, observation=observation, granularity=granularity)
     infos = rollout(env, cls(), seed=3)
     shown = greens_shown(infos)
     assert shown and all(seconds >= env.timing["min_green"] for _g, _t, seconds in shown)
@@ -143,8 +144,18 @@ def test_count_controllers_run_respect_min_green_and_serve_every_green(make_env,
 
 
 @pytest.mark.slow
-def test_phase_weights_split_each_approach_by_its_turning_shares(make_env):
+def test_phase_weights_give_each_lane_group_to_its_greens(make_env):
     env = make_env(episode_seconds=SHORT)
+    w = phase_weights(env)
+    assert w.shape == (4, 8)
+    for g, group in enumerate(env.unwrapped.lane_groups):  # a group's lanes share their greens
+        assert [p for p in range(4) if w[p, g] > 0] == list(group.greens)
+    assert np.allclose(w.sum(axis=0), 1.0)
+
+
+@pytest.mark.slow
+def test_phase_weights_split_each_approach_by_its_turning_shares(make_env):
+    env = make_env(episode_seconds=SHORT, granularity="approach")
     w = phase_weights(env)
     d = env.demand_veh_h["N2C"]
     assert w[0, 0] == pytest.approx((d["through"] + d["right"]) / sum(d.values()))
@@ -167,8 +178,10 @@ def test_estimated_count_controllers_never_read_the_truth(make_env):
         for _ in range(60):
             seen = dict(info)
             if scramble:
-                for key in ("true_counts", "probe_counts", "queue_veh", "delay_s", "waiting_time_s"):
-                    seen[key] = rng.random(4) * 100 if key.endswith("counts") else 1e6
+                for key in ("true_counts", "probe_counts", "true_lane_counts", "probe_lane_counts", "queue_veh",
+                            "delay_s", "waiting_time_s"):
+                    seen[key] = rng.random(len(info[key]) if key.endswith("counts") else 1) * 100 \
+                        if key.endswith("counts") else 1e6
             a = c.act(obs, seen)
             out.append(a)
             obs, *_, info = env.step(a)
@@ -267,7 +280,7 @@ def test_max_pressure_on_true_counts_beats_fixed_time_on_unbalanced_demand(tmp_p
 def test_green_memory_counts_seconds_since_each_green_was_shown(make_env):
     env = GreenMemoryWrapper(make_env(episode_seconds=SHORT))
     obs, info = env.reset(seed=0)
-    assert obs.shape == (4 + 4 + 1 + 4,) and np.all(obs[-4:] == 0)
+    assert obs.shape == (8 + 4 + 1 + 4,) and np.all(obs[-4:] == 0)
     for _ in range(6):  # 30 s on green 0
         obs, *_, info = env.step(0)
     assert obs[-4] == 0 and np.allclose(obs[-3:], 30 / 120)

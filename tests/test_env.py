@@ -52,7 +52,7 @@ def test_gymnasium_and_sb3_checkers_pass_without_warnings(make_env):
     obs2, reward, terminated, truncated, info = env.step(0)
     assert obs.dtype == np.float32 and obs2.dtype == np.float32 and obs2 is not obs
     assert type(reward) is float and type(terminated) is bool and type(truncated) is bool
-    assert env.observation_space.shape == (4 + 4 + 1,)
+    assert env.observation_space.shape == (8 + 4 + 1,)  # 8 lane groups, 4 greens, time in green
     assert env.action_space.n == 4
 
 
@@ -108,7 +108,7 @@ def test_gym_make_by_module_name_in_a_fresh_interpreter_and_import_starts_nothin
     for c in (code, code2):
         proc = subprocess.run([sys.executable, "-c", c], capture_output=True, text=True, cwd=str(__import__("pathlib").Path(__file__).parents[1]))
         assert proc.returncode == 0, proc.stderr
-        assert "ProbeCountIntersectionEnv (9,)" in proc.stdout
+        assert "ProbeCountIntersectionEnv (13,)" in proc.stdout
 
 
 def test_signal_timing_yellow_all_red_min_and_max_green(make_env):
@@ -160,7 +160,7 @@ def test_estimated_observation_depends_on_probe_events_only(make_env, monkeypatc
     """Replay the recorded estimator input into fresh estimators: same observations; every
     vehicle in that input is a probe; and hiding every non-probe vehicle from the env's
     readings leaves the estimated observation unchanged while the truth changes."""
-    kwargs = dict(episode_seconds=600, lmp=0.3, signal_control="sumo")
+    kwargs = dict(episode_seconds=600, lmp=0.3, signal_control="sumo", granularity="approach")
     env = make_env(**kwargs)
     env.unwrapped.record_events = True
     actions = [0] * 120
@@ -254,10 +254,15 @@ def test_observation_modes_share_the_space_and_differ_in_counts(make_env):
         env.close()
     last = {m: t[-1] for m, t in outs.items()}
     info = last["true"][4]
-    jam = 400 * 2 / 7.5
-    assert np.allclose(last["true"][0][:4], np.clip(info["true_counts"] / jam, 0, 3).astype(np.float32))
-    assert np.allclose(last["probe"][0][:4], (info["probe_counts"] / 0.3 / jam).astype(np.float32))
-    assert np.allclose(last["estimated"][0][:4], (info["estimated_counts"] / jam).clip(0, 3).astype(np.float32))
+    jam = 400 / 7.5  # one lane group: one 400 m lane
+    assert np.allclose(last["true"][0][:8], np.clip(info["true_lane_counts"] / jam, 0, 3).astype(np.float32))
+    assert np.allclose(last["probe"][0][:8], (info["probe_lane_counts"] / 0.3 / jam).astype(np.float32))
+    est = last["estimated"][4]["estimated_lane_counts"]
+    assert np.allclose(last["estimated"][0][:8], (est / jam).clip(0, 3).astype(np.float32))
+    # the approach counts are the sums of their lane groups'
+    for key in ("true", "probe", "estimated"):
+        lane = last[key][4][f"{key}_lane_counts"]
+        assert np.allclose(last[key][4][f"{key}_counts"], lane[0::2] + lane[1::2])
     # infos are the same whichever mode is observed (same seed, same traffic)
     assert np.array_equal(last["true"][4]["estimated_counts"], last["estimated"][4]["estimated_counts"])
     assert 0.2 < info["probe_share"] < 0.4
@@ -271,9 +276,10 @@ def test_a_negative_filter_estimate_is_reported_and_observed_as_zero(make_env):
     u.estimators[0].estimate = lambda: -1.5  # what the filter can give after probes left faster than seen
     obs, _, _, _, info = env.step(0)
     assert u.estimators[0].estimate() == -1.5  # the filter's own value is untouched
-    assert info["estimated_counts"][0] == 0.0 and obs[0] == 0.0
-    assert (info["estimated_counts"] >= 0).all()
-    assert info["estimated_counts"][1] == max(u.estimators[1].estimate(), 0.0)
+    assert info["estimated_lane_counts"][0] == 0.0 and obs[0] == 0.0
+    assert (info["estimated_lane_counts"] >= 0).all() and (info["estimated_counts"] >= 0).all()
+    assert info["estimated_lane_counts"][1] == max(u.estimators[1].estimate(), 0.0)
+    assert info["estimated_counts"][0] == info["estimated_lane_counts"][1]  # approach N: its two groups
 
 
 def test_sumo_program_mode_ignores_actions_and_reports_its_green(make_env):
@@ -284,9 +290,10 @@ def test_sumo_program_mode_ignores_actions_and_reports_its_green(make_env):
     api = env.unwrapped.sumo_api
     state = api.trafficlight.getRedYellowGreenState("C")
     obs = b[-1][0]
+    n = len(env.unwrapped.units)
     if state in env.green_states:
-        assert obs[4 + env.green_states.index(state)] == 1.0
-    assert len({int(np.argmax(s[0][4:8])) for s in a[1:]}) == 4  # the actuated program cycles through all greens
+        assert obs[n + env.green_states.index(state)] == 1.0
+    assert len({int(np.argmax(s[0][n:n + 4])) for s in a[1:]}) == 4  # the actuated program cycles through all greens
 
 
 def test_episode_summary_matches_sumo_tripinfo_file(make_env, tmp_path):
@@ -315,7 +322,12 @@ def test_controller_facing_facts_of_the_default_scenario(make_env):
     u = env.unwrapped
     assert u.approach_ids == ("N2C", "E2C", "S2C", "W2C")
     assert np.allclose(u.approach_lengths, 400.0)
-    assert np.allclose(u.jam_capacities, 800 / 7.5)
+    assert np.allclose(u.approach_jam_capacities, 800 / 7.5)
+    assert np.allclose(u.jam_capacities, 400 / 7.5)  # the observed units: one lane each
+    assert u.count_names == ("N2C_0", "N2C_1", "E2C_0", "E2C_1", "S2C_0", "S2C_1", "W2C_0", "W2C_1")
+    assert [(g.approach, g.movements, g.greens) for g in u.lane_groups[:2]] == [(0, ("right", "through"), (0,)),
+                                                                                  (0, ("left",), (1,))]
+    assert u.phase_group_share[0] == (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
     assert u.phase_approaches == ((0, 2), (0, 2), (1, 3), (1, 3))
     moves = [sorted({m for _, m, _, _ in p}) for p in u.phase_movements]
     assert moves == [["right", "through"], ["left"], ["right", "through"], ["left"]]
@@ -468,7 +480,7 @@ class ProbeCounter:
 
 
 def test_a_bring_your_own_estimator_gets_probe_events_only_and_feeds_the_observation(make_env):
-    env = make_env(episode_seconds=600, lmp=0.3, signal_control="sumo", estimator=ProbeCounter)
+    env = make_env(episode_seconds=600, lmp=0.3, signal_control="sumo", estimator=ProbeCounter, granularity="approach")
     env.unwrapped.record_events = True
     traj = rollout(env, 21, [0] * 120)
     u = env.unwrapped
