@@ -5,6 +5,20 @@ know the realized probe share without counting every vehicle; with ``--lmp`` the
 drawn at that LMP and rho defaults to it. Bad input gets one line on stderr naming the file,
 line and column, and exit status 2; no output file is written unless the run succeeds. The
 estimates CSV writes every number so that it reads back to the same float.
+
+With ``--trajectories FILE`` the run is streaming: per probe sample, the model's streaming estimator
+(``make_estimator(config, t_0, stretch)``, so a model built on positions gets them) is fed, in time order, the
+probes' entries and exits from TRIPS.csv, their position reports from FILE (``probe_position``, an anonymous
+probe number, never the vehicle id), the signal from ``--cycle``/``--green``/``--green-start`` when both of the
+first two are given (``signal_changed``; green at offsets [0, green) of each cycle from the onset), and
+``advance(t)`` every second; ``estimate()`` is then scored against the truth on the batch run's grid (every
+second from the first entry to the last exit: ``grid_rrmse``, ``grid_rmse``, ``grid_bias``). FILE is a CSV
+``vehicle_id,time,distance_to_stop_bar,speed[,lane]`` or SUMO's ``--fcd-output`` with ``--net NET.xml``
+(distance = lane length - pos on the approach edge, ``--approach EDGE`` or the edge the probes were on before
+their exit; rows elsewhere are off the stretch). Only the probes' rows are kept; every row is checked
+(:mod:`estimation.trajectories`). The stretch is ``--length`` (default: the approach edge's length from
+``--net``; required for a CSV), ``--lanes`` (default: the edge's lanes from ``--net``, else 1) and
+``--jam-spacing``. ``--out`` then writes ``time,estimate,truth`` every grid second of the one probe sample.
 """
 
 from __future__ import annotations
@@ -19,10 +33,14 @@ import numpy as np
 from estimation.batch import BatchResult, draw_probes, run_batch
 from estimation.checks import InputError
 from estimation.cli import Parser, lmp_arg, number_arg, positive_int, run_command, subparsers
-from estimation.config import MODELS, RHO_SOURCES, FilterConfig
-from estimation.files import write_csv
+from estimation.config import MODELS, RHO_SOURCES, FilterConfig, Stretch
+from estimation.files import json_safe, write_csv
+from estimation.trajectories import SignalPlan, StreamingRun, read_trajectories, run_streaming
 from estimation.trips import read_trips_csv
 
+STREAM_OUT_COLUMNS = ["time", "estimate", "truth"]
+TRAJECTORY_OPTIONS = ("net", "approach", "length", "lanes", "jam_spacing")
+JAM_SPACING_M = 7.5
 OUT_COLUMNS = ["time", "interval", "probe_arrivals", "probe_departures", "travel_time", "prior", "posterior",
                "gain", "variance", "truth", "updated"]
 
@@ -60,14 +78,42 @@ def build_parser() -> argparse.ArgumentParser:
                      help="number of probe samples with --lmp (default 1)")
     est.add_argument("--seed", type=number_arg("--seed", 0, integer=True), default=0,
                      help="seed of the probe draws (default 0)")
-    est.add_argument("--out", help="write one row per estimation instant (single probe set only)")
+    est.add_argument("--out", help="write one row per estimation instant (single probe set only); with "
+                                    "--trajectories, time,estimate,truth every second")
     est.add_argument("--json", action="store_true", help="print a JSON summary")
+    traj = est.add_argument_group(
+        "probe trajectories (streaming run)",
+        "With --trajectories each probe sample runs through the model's streaming estimator: the probes' entries "
+        "and exits (TRIPS.csv), their positions (FILE; only probes' rows are kept, every row is checked), the "
+        "signal (--cycle and --green) and advance(t) every second, scored every second like the batch run.")
+    traj.add_argument("--trajectories", metavar="FILE",
+                      help="CSV vehicle_id,time,distance_to_stop_bar,speed[,lane] (lane: index on the stretch, 0 the "
+                           "rightmost, default 0), or SUMO --fcd-output XML (needs --net)")
+    traj.add_argument("--net", metavar="NET.xml",
+                      help="SUMO network of an FCD file: a row on lane L of the approach edge is at distance "
+                           "length(L) - pos from the stop bar, with lane index(L); rows on other edges are off the "
+                           "stretch and ignored")
+    traj.add_argument("--approach", metavar="EDGE",
+                      help="the FCD approach edge, the one ending at the stop bar (default: the edge most probes "
+                           "were on at their last row before their exit time)")
+    traj.add_argument("--length", type=number_arg("--length", 0.0, low_open=True), default=None,
+                      help="stretch length (m), upstream observer to stop bar (default: the approach edge's "
+                           "length from --net; required for a CSV)")
+    traj.add_argument("--lanes", type=positive_int("--lanes"), default=None,
+                      help="lanes of the stretch (default: the approach edge's from --net, else 1)")
+    traj.add_argument("--jam-spacing", type=number_arg("--jam-spacing", 0.0, low_open=True), default=None,
+                      help="space per vehicle in a standing queue (m, default 7.5)")
     return parser
 
 
-def run(args: argparse.Namespace) -> tuple[dict, BatchResult]:
-    """The estimate command's work; returns its summary and the batch result."""
+def run(args: argparse.Namespace) -> tuple[dict, BatchResult | StreamingRun]:
+    """The estimate command's work; returns its summary and the batch result (the streaming run's with
+    ``--trajectories``)."""
     n = args.sample_size
+    if args.trajectories is None:
+        for name in TRAJECTORY_OPTIONS:
+            if getattr(args, name) is not None:
+                raise InputError(f"--{name.replace('_', '-')}: needs --trajectories (the stretch of a streaming run)")
     if args.lmp is None and args.samples != 1:
         raise InputError("--samples: needs --lmp (the file's is_probe column is one probe set)")
     if args.out and args.samples != 1:
@@ -93,6 +139,8 @@ def run(args: argparse.Namespace) -> tuple[dict, BatchResult]:
     config = FilterConfig(rho=rho, model=args.model, sample_size=n, interval=args.interval,
                           rho_source=args.rho_source, cycle_s=args.cycle, green_s=args.green,
                           green_start_s=args.green_start)
+    if args.trajectories is not None:
+        return _run_streaming(args, trips, probes, config)
     result = run_batch(trips, probes, config)
     summary = result.summary()
     if summary["samples_with_estimates"] == 0:
@@ -102,6 +150,43 @@ def run(args: argparse.Namespace) -> tuple[dict, BatchResult]:
     summary.update({"model": args.model, "rho": rho, "sample_size": n, "interval": args.interval,
                     "rho_source": args.rho_source, "lmp": args.lmp, "vehicles": len(trips)})
     return summary, result
+
+
+def _run_streaming(args: argparse.Namespace, trips, probes: np.ndarray, config: FilterConfig) -> tuple[dict, StreamingRun]:
+    """The streaming run on the probe trajectories (see the module docstring)."""
+    traj = read_trajectories(args.trajectories, trips, probes.any(axis=0), lanes=args.lanes, net=args.net,
+                             approach=args.approach)
+    length = args.length if args.length is not None else traj.length_m
+    if length is None:
+        raise InputError("--length: give the stretch length (m), upstream observer to stop bar (a trajectory CSV "
+                         "does not carry it; a SUMO FCD file with --net does)")
+    lanes = args.lanes if args.lanes is not None else (traj.lanes or 1)
+    for track in traj.tracks.values():
+        if len(track) and int(track.lane.max()) >= lanes:
+            raise InputError(f"{traj.source}: a probe reports lane {int(track.lane.max())} of the approach "
+                             f"{traj.approach!r}, but the stretch has {lanes} lane(s) (--lanes)")
+    spacing = JAM_SPACING_M if args.jam_spacing is None else args.jam_spacing
+    stretch = Stretch(length_m=length, lanes=lanes, jam_spacing_m=spacing,
+                      **({} if traj.speed_limit_mps is None else {"speed_limit_mps": traj.speed_limit_mps}))
+    signal = None
+    if args.cycle is not None and args.green is not None:
+        signal = SignalPlan(cycle_s=args.cycle, green_s=args.green, green_start_s=args.green_start)
+    result = run_streaming(trips, probes, config, traj, stretch, signal)
+    summary = result.summary()
+    summary.update({"model": config.model, "rho": config.rho, "sample_size": config.sample_size,
+                    "interval": args.interval, "rho_source": config.rho_source, "lmp": args.lmp,
+                    "vehicles": len(trips), "mode": "streaming", "trajectories": traj.source,
+                    "trajectory_rows": traj.rows, "approach": traj.approach, "signal": signal is not None,
+                    "stretch": {"length_m": stretch.length_m, "lanes": stretch.lanes,
+                                "jam_spacing_m": stretch.jam_spacing_m, "speed_limit_mps": stretch.speed_limit_mps}})
+    return summary, result
+
+
+def stream_rows(result: StreamingRun) -> list[list]:
+    """One row per grid second of the first probe set: time, estimate, truth (floats as ``repr``)."""
+    grid = result.grid
+    return [[repr(float(t)), repr(float(e)), repr(float(y))]
+            for t, e, y in zip(grid.time, grid.estimate[0], grid.truth)]
 
 
 def estimate_rows(result: BatchResult) -> list[list]:
@@ -116,23 +201,36 @@ def estimate_rows(result: BatchResult) -> list[list]:
     return rows
 
 
+def _num(summary: dict, key: str, fmt: str) -> str:
+    return "n/a" if summary.get(key) is None else format(summary[key], fmt)
+
+
 def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     summary, result = run(args)
     if args.out:
-        write_csv(args.out, OUT_COLUMNS, estimate_rows(result))
+        if isinstance(result, StreamingRun):
+            write_csv(args.out, STREAM_OUT_COLUMNS, stream_rows(result))
+        else:
+            write_csv(args.out, OUT_COLUMNS, estimate_rows(result))
     if args.json:
-        print(json.dumps(summary))
+        print(json.dumps(json_safe(summary)))
+    elif isinstance(result, StreamingRun):
+        print(f"{summary['vehicles']} vehicles, model {summary['model']}, rho {summary['rho']:g}, n {summary['sample_size']}, "
+              f"interval {summary['interval']}, {summary['samples']} probe sample(s), streaming")
+        where = "" if summary["approach"] is None else f" on approach {summary['approach']}"
+        print(f"trajectories {summary['trajectories']}: {summary['position_reports']:.1f} probe position reports"
+              f"{where} (stretch {summary['stretch']['length_m']:g} m, {summary['stretch']['lanes']} lane(s))")
+        print(f"every second (what a controller reads): RRMSE {_num(summary, 'grid_rrmse', '.1f')} %, "
+              f"RMSE {_num(summary, 'grid_rmse', '.2f')} veh, bias {_num(summary, 'grid_bias', '+.2f')} veh")
     else:
         print(f"{summary['vehicles']} vehicles, model {summary['model']}, rho {summary['rho']:g}, n {summary['sample_size']}, "
               f"interval {summary['interval']}, {summary['samples']} probe sample(s)")
-        def num(key: str, fmt: str) -> str:
-            return "n/a" if summary.get(key) is None else format(summary[key], fmt)
-
-        print(f"RRMSE {num('rrmse', '.1f')} %, RMSE {num('rmse', '.2f')} veh, {summary['estimates']:.1f} estimates, "
-              f"mean interval {num('mean_interval_s', '.1f')} s, max {num('max_interval_s', '.1f')} s")
-        print(f"every second (what a controller reads): RRMSE {num('grid_rrmse', '.1f')} %, "
-              f"RMSE {num('grid_rmse', '.2f')} veh, bias {num('grid_bias', '+.2f')} veh")
+        print(f"RRMSE {_num(summary, 'rrmse', '.1f')} %, RMSE {_num(summary, 'rmse', '.2f')} veh, "
+              f"{summary['estimates']:.1f} estimates, mean interval {_num(summary, 'mean_interval_s', '.1f')} s, "
+              f"max {_num(summary, 'max_interval_s', '.1f')} s")
+        print(f"every second (what a controller reads): RRMSE {_num(summary, 'grid_rrmse', '.1f')} %, "
+              f"RMSE {_num(summary, 'grid_rmse', '.2f')} veh, bias {_num(summary, 'grid_bias', '+.2f')} veh")
     return 0
 
 
