@@ -88,7 +88,8 @@ def build_parser() -> argparse.ArgumentParser:
         "signal (--cycle and --green) and advance(t) every second, scored every second like the batch run.")
     traj.add_argument("--trajectories", metavar="FILE",
                       help="CSV vehicle_id,time,distance_to_stop_bar,speed[,lane] (lane: index on the stretch, 0 the "
-                           "rightmost, default 0), or SUMO --fcd-output XML (needs --net)")
+                           "rightmost, default 0), or SUMO --fcd-output XML (needs --net); in the clock of TRIPS.csv, "
+                           "a probe's row counts while entry_time <= time < exit_time")
     traj.add_argument("--net", metavar="NET.xml",
                       help="SUMO network of an FCD file: a row on lane L of the approach edge is at distance "
                            "length(L) - pos from the stop bar, with lane index(L); rows on other edges are off the "

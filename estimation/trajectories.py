@@ -26,7 +26,11 @@ What is read, and what is refused:
 :func:`messages` turns trips, one probe set, the kept tracks and the signal plan into the calls a streaming
 estimator receives, in time order (ties: entries, exits and loop counts, then positions, then the signal),
 with ``advance(t)`` at every grid second. A probe is an anonymous number (probes numbered by entry time), never
-its vehicle id.
+its vehicle id. :func:`run_streaming` feeds them to ``make_estimator(config, t_0, stretch)``, one estimator per
+probe set, and scores ``estimate()`` after each ``advance`` on the batch run's grid (:func:`grid_times`) with
+:class:`estimation.batch.GridScore`: with the paper's model it is the batch run's score.
+
+The clock of the file must be the one of TRIPS.csv (no shift is applied).
 """
 
 from __future__ import annotations

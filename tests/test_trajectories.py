@@ -155,6 +155,41 @@ def test_the_message_stream_of_a_hand_case(tmp_path):
     assert not any(isinstance(arg, str) and arg in ("a", "b", "c") for m in got for arg in m[1:])
 
 
+def test_run_streaming_gives_the_stream_to_the_models_estimator(files, monkeypatch):
+    """What make_estimator returns gets every message, with the stretch (no model is registered for this)."""
+    import estimation.trajectories as trajectories
+    from estimation.config import Stretch
+    from estimation.streaming import StreamingEstimator
+
+    _, traj_csv, trips = files
+    calls: list[tuple] = []
+
+    class Recorder(StreamingEstimator):
+        def __getattribute__(self, name):
+            attr = super().__getattribute__(name)
+            if name in ("probe_entered", "probe_exited", "probe_position", "signal_changed", "advance"):
+                def record(*args):
+                    calls.append((name, *args))
+                    return attr(*args)
+                return record
+            return attr
+
+    made = []
+
+    def factory(config, start_time, stretch):
+        made.append((start_time, stretch))
+        return Recorder(config, start_time)
+
+    monkeypatch.setattr(trajectories, "make_estimator", factory)
+    traj = read_trajectories(traj_csv, trips, trips.is_probe)
+    stretch = Stretch(length_m=200.0)
+    signal = SignalPlan(120.0, 57.0)
+    trajectories.run_streaming(trips, trips.is_probe, FilterConfig(rho=0.3), traj, stretch, signal)
+    grid = np.arange(trips.entry.min(), trips.exit.max() + 1e-9, 1.0)
+    assert made == [(float(trips.entry.min()), stretch)]
+    assert calls == list(messages(trips, trips.is_probe, traj, grid, signal))
+
+
 def test_signal_plan_changes():
     plan = SignalPlan(cycle_s=120.0, green_s=57.0, green_start_s=10.0)
     assert plan.changes(0.0, 300.0) == [(0.0, False), (10.0, True), (67.0, False), (130.0, True), (187.0, False),
@@ -292,3 +327,43 @@ def test_trajectory_options_need_trajectories_and_errors_exit_2_from_the_shell(f
                            "--trajectories", str(traj_csv), "--length", "200", "--lanes", "0"],
                           capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 2 and "--lanes: must be an integer >= 1" in proc.stderr
+
+
+@pytest.mark.slow
+def test_a_real_sumo_fcd_file(net, tmp_path, capsys):
+    """SUMO's own --fcd-output on the study's approach network: read, fed, and scored like the batch run."""
+    import os
+    import xml.etree.ElementTree as ET
+
+    from estimation.sim.network import pypi_sumo_home, sumo_binary
+
+    routes = tmp_path / "r.rou.xml"
+    routes.write_text('<routes><vType id="car" length="5" minGap="1.25"/>'
+                      '<route id="r" edges="feeder approach exit"/>'
+                      + "".join(f'<vehicle id="v{k}" type="car" route="r" depart="{4 * k}" departSpeed="max"/>'
+                                for k in range(60)) + "</routes>")
+    out = tmp_path / "fcd.xml"
+    subprocess.run([sumo_binary("sumo"), "-n", str(net), "-r", str(routes), "--fcd-output", str(out),
+                    "--step-length", "0.5", "--no-step-log", "true", "--no-warnings", "true", "--end", "900"],
+                   check=True, capture_output=True, env=dict(os.environ, SUMO_HOME=pypi_sumo_home()))
+    entry: dict[str, float] = {}
+    exit_: dict[str, float] = {}
+    for step in ET.parse(out).getroot():
+        t = float(step.get("time"))
+        for v in step:
+            vid, lane = v.get("id"), v.get("lane")
+            if lane == "approach_0":
+                entry.setdefault(vid, t)
+            elif vid in entry:
+                exit_.setdefault(vid, t)
+    ids = sorted(exit_, key=lambda v: entry[v])
+    assert len(ids) == 60
+    trips = Trips(vehicle_id=np.array(ids), entry=np.array([entry[v] for v in ids]),
+                  exit=np.array([exit_[v] for v in ids]), is_probe=np.arange(60) % 2 == 0)
+    write_trips_csv(trips, tmp_path / "trips.csv")
+    args = ["estimate", str(tmp_path / "trips.csv"), "--rho", "0.5", "--json"]
+    batch = run_json(args, capsys)
+    stream = run_json([*args, "--trajectories", str(out), "--net", str(net), "--cycle", "120", "--green", "60"], capsys)
+    assert stream["approach"] == "approach" and stream["stretch"]["length_m"] == pytest.approx(100.0)
+    assert stream["position_reports"] > 30 * 10  # 30 probes, several reports each on 100 m
+    assert stream["grid_rmse"] == pytest.approx(batch["grid_rmse"], rel=1e-12)
