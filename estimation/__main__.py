@@ -96,7 +96,7 @@ def build_parser() -> argparse.ArgumentParser:
                            "stretch and ignored")
     traj.add_argument("--approach", metavar="EDGE",
                       help="the FCD approach edge, the one ending at the stop bar (default: the edge most probes "
-                           "were on at their last row before their exit time)")
+                           "were on at their last row before their exit time; with --samples, probes of any sample)")
     traj.add_argument("--length", type=number_arg("--length", 0.0, low_open=True), default=None,
                       help="stretch length (m), upstream observer to stop bar (default: the approach edge's "
                            "length from --net; required for a CSV)")

@@ -10,7 +10,8 @@ A trajectory file is one of two formats (told apart by content: XML starts with 
   edge whose end is the stop bar) has ``distance = length(L) - pos`` and lane index ``index(L)``; rows on any
   other edge or on a junction's internal lane are off the stretch and ignored. The approach edge is
   ``--approach EDGE``, or else found from the probes' own rows: the edge most probes were on at their last row
-  before their exit time.
+  before their exit time (with ``--lmp --samples K``, the vehicles that are a probe in any of the K samples; a
+  sample's estimator is still given its own probes' rows only).
 
 What is read, and what is refused:
 
