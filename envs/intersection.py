@@ -602,8 +602,8 @@ class ProbeCountIntersectionEnv(gym.Env):
         }
 
     def render(self) -> np.ndarray | None:
-        """``rgb_array``: an HxWx3 uint8 picture of the intersection (probes in orange), each approach labelled
-        with its estimated count and its true count."""
+        """``rgb_array``: an HxWx3 uint8 picture of the intersection (probes in orange), each observed unit (lane
+        group, named by its movements, or approach) labelled with its estimated count and its true count."""
         if self.render_mode is None:
             return None
         if self._sim is None or not self._sim.running:
@@ -611,8 +611,12 @@ class ProbeCountIntersectionEnv(gym.Env):
         if self._renderer is None:
             from envs.render import IntersectionRenderer
 
-            self._renderer = IntersectionRenderer(self.layout, self.net_file)
-        counts = list(zip(self.estimated_counts().tolist(), self.monitor.counts.tolist()))
+            short = {"through": "T", "left": "L", "right": "R", "uturn": "U"}
+            units = [(g.approach, "+".join(short[m] for m in g.movements) + ": ") if isinstance(g, LaneGroup)
+                     else (i, "") for i, g in enumerate(self.units)]
+            self._renderer = IntersectionRenderer(self.layout, self.net_file, units=units)
+        true = self.monitor.lane_counts if self.config.granularity == "lane" else self.monitor.counts
+        counts = list(zip(self.unit_estimates().tolist(), true.tolist()))
         return self._renderer.frame(self._sim.api, self.monitor.is_probe, counts)
 
     def close(self) -> None:

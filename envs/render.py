@@ -41,7 +41,8 @@ class IntersectionRenderer:
     :param view_m: side of the square area shown, centred on the junction (m).
     """
 
-    def __init__(self, layout: IntersectionLayout, net_file: str, size: int = 600, view_m: float = 200.0) -> None:
+    def __init__(self, layout: IntersectionLayout, net_file: str, size: int = 600, view_m: float = 200.0,
+                 units: list[tuple[int, str]] | None = None) -> None:
         os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
         try:
             import pygame
@@ -97,9 +98,13 @@ class IntersectionRenderer:
             back = 1.0 + 1.6 * k
             heads.append((link.index, self._world(x1 - ux * back, y1 - uy * back)))
         self.heads = heads
-        # count labels: upstream of each approach's stop bar, off the road's right edge
+        # count labels: upstream of each approach's stop bar, off the road's right edge; one per unit
+        # (lane group or approach), an approach's units one after the other upstream
+        if units is None:
+            units = [(i, "") for i in range(len(layout.approaches))]
         labels = []
-        for ap in layout.approaches:
+        for a, prefix in units:
+            ap = layout.approaches[a]
             lanes = [net.getLane(ln) for ln in ap.lanes]
             (x0, y0), (x1, y1) = lanes[0].getShape()[-2], lanes[0].getShape()[-1]
             d = math.hypot(x1 - x0, y1 - y0) or 1.0
@@ -107,7 +112,7 @@ class IntersectionRenderer:
             back = min(LABEL_BACK_M, 0.8 * ap.length)
             side = 0.5 * sum(ln.getWidth() for ln in lanes) + 2.0  # the right-hand edge of the road, and a gap
             anchor = self._world(x1 - ux * back + uy * side, y1 - uy * back - ux * side)
-            labels.append((anchor, (uy, ux)))  # the right-hand normal, in the frame's coordinates (y down)
+            labels.append((anchor, (uy, ux), prefix, a))  # the right-hand normal, in the frame's coordinates (y down)
         self.labels = labels
         pygame.font.init()
         self.font = pygame.font.Font(None, max(12, self.size // 40))
@@ -130,7 +135,7 @@ class IntersectionRenderer:
 
         :param api: the libsumo module or TraCI connection.
         :param is_probe: tells whether a vehicle id is a probe.
-        :param counts: per approach, its estimated and true count, written beside it.
+        :param counts: per unit (as given to the constructor), its estimated and true count, written beside it.
         """
         pygame = self._pygame
         surf = self.surface
@@ -160,12 +165,15 @@ class IntersectionRenderer:
         for index, (x, y) in self.heads:
             color = SIGNAL_COLORS.get(state[index], OFF_COLOR) if index < len(state) else OFF_COLOR
             pygame.draw.circle(surf, color, surf.pos2pix(x, y), radius)
-        for ((x, y), (nx, ny)), (est, true) in zip(self.labels, counts or ()):
-            text = self.font.render(f"est {est:.1f} / true {true:.0f}", True, LABEL_COLOR)
+        away: dict[int, float] = {}  # pixels already taken away from the road, per approach
+        for ((x, y), (nx, ny), prefix, a), (est, true) in zip(self.labels, counts or ()):
+            text = self.font.render(f"{prefix}est {est:.1f} / true {true:.0f}", True, LABEL_COLOR)
             w, h = text.get_width(), text.get_height()
             px, py = surf.pos2pix(x, y)
-            # the text's side nearest the road touches the anchor
-            cx, cy = px + nx * w / 2, py + ny * h / 2
+            gap = away.get(a, 0.0)
+            away[a] = gap + abs(nx) * w + abs(ny) * h + 2.0  # the next label of the approach goes beyond this one
+            # the text's side nearest the road touches the anchor (or the approach's previous label)
+            cx, cy = px + nx * (w / 2 + gap), py + ny * (h / 2 + gap)
             surf.blit(text, (int(cx - w / 2), int(cy - h / 2)))
         frame = pygame.surfarray.array3d(surf)  # (W, H, 3)
         return np.ascontiguousarray(np.transpose(frame, (1, 0, 2)), dtype=np.uint8)
