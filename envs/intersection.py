@@ -24,7 +24,7 @@ from estimation.files import write_text
 SATURATION_FLOW_VEH_H_PER_LANE = 1800.0
 
 
-def _read_sumocfg(path: str) -> tuple[str, tuple[str, ...], tuple[str, ...]]:
+def read_sumocfg(path: str) -> tuple[str, tuple[str, ...], tuple[str, ...]]:
     """Network, route and additional files named by a SUMO configuration (absolute paths)."""
     try:
         root = ET.parse(path).getroot()
@@ -182,7 +182,7 @@ class ProbeCountIntersectionEnv(gym.Env):
             self.net_file, self.route_files = str(files.net_file), (str(files.route_file),)
             tls_id = config.tls_id if config.tls_id is not None else TLS_ID
         elif config.sumocfg is not None:
-            self.net_file, self.route_files, self._additional = _read_sumocfg(config.sumocfg)
+            self.net_file, self.route_files, self._additional = read_sumocfg(config.sumocfg)
             tls_id = config.tls_id
         else:
             self.net_file, self.route_files = str(config.net_file), tuple(config.route_file)

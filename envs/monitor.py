@@ -17,8 +17,9 @@ also reports, every simulated second, its distance to the stop bar and its speed
 (``getLanePosition`` and ``getSpeed``). Those are the probe trajectory feed's costs: proportional
 to the probes on the approaches, never a call per vehicle over all vehicles.
 
-The true counts are read when asked for (at a decision, or by an observer of every step), one
-getter per stretch lane (a lane area detector on a lane the stretch covers in part).
+The true counts are read when asked for (at a decision, or by an observer of every step): one
+getter per stretch lane, and on a lane the stretch covers in part (cut by the approach length) its
+vehicles' positions.
 
 Each simulation step costs, whatever the traffic: ``getDepartedIDList`` and
 ``getArrivedIDList``, the loops' vehicle ids (zero, one or two per loop) and the approach
@@ -211,18 +212,12 @@ def loop_lanes(layout: IntersectionLayout, kind: str) -> list[list[str]]:
     return [list(ap.lanes) for ap in layout.approaches]
 
 
-def area_detector_id(lane: str) -> str:
-    """The lane area detector counting the part of ``lane`` in a stretch that covers it in part."""
-    return f"pc_area_{lane}"
-
-
 def loop_detectors_xml(layout: IntersectionLayout, fusion: str | None) -> str:
     """An additional file with E1 loops at the upstream observers and the stop bars of the approaches.
 
     In fusion mode a loop is added at the middle of each stop-bar lane (``middle``) or 10 m past
     its start (``entrance``: past where vehicles departing on the approach appear, so that it counts
-    them as a real loop near the entrance would); ``exit`` reuses the stop-bar loops. A lane the
-    stretch covers in part gets a lane area detector over that part (the true count).
+    them as a real loop near the entrance would); ``exit`` reuses the stop-bar loops.
 
     :param layout: the intersection.
     :param fusion: ``None``, ``entrance``, ``middle`` or ``exit``.
@@ -237,11 +232,6 @@ def loop_detectors_xml(layout: IntersectionLayout, fusion: str | None) -> str:
             for det, lane, length in zip(ids, ap.lanes, ap.lane_lengths):
                 pos = {"out": length, "mid": length / 2, "ent": min(10.0, length / 4)}[kind]
                 lines.append(f'  <inductionLoop id="{det}" lane="{lane}" pos="{pos:.2f}" period="100000" file="NUL"/>')
-    for ap in layout.approaches:
-        for sl in ap.stretch:
-            if sl.start > 0:
-                lines.append(f'  <laneAreaDetector id="{area_detector_id(sl.lane)}" lane="{sl.lane}" '
-                             f'pos="{sl.start:.2f}" endPos="{sl.length:.2f}" period="100000" file="NUL"/>')
     lines.append("</additional>")
     return "\n".join(lines) + "\n"
 
@@ -305,9 +295,9 @@ class ApproachMonitor:
             for i, (ids, lane_ids) in enumerate(zip(groups, lanes)):
                 for det, lane in zip(ids, lane_ids):
                     self._loop_of[det] = (kind, i, self.stretch_lane[lane][1])
-        # the true counts: one reader per stretch lane, (lane area detector?, id, group)
-        self._truth = [(sl.start > 0, area_detector_id(sl.lane) if sl.start > 0 else sl.lane, sl.group)
-                       for ap in layout.approaches for sl in ap.stretch]
+        # the true counts: the stretch lanes it covers whole, (lane, group); those it covers in part, (lane, start, group)
+        self._truth_whole = [(sl.lane, sl.group) for ap in layout.approaches for sl in ap.stretch if sl.start == 0]
+        self._truth_part = [(sl.lane, sl.start, sl.group) for ap in layout.approaches for sl in ap.stretch if sl.start > 0]
         self._fusion_kind = {None: -1, "exit": 1}.get(fusion, 2)
         self.due = due_edges is not None
         self.upstream = tuple(due_edges or ())
@@ -353,9 +343,8 @@ class ApproachMonitor:
         self._lane = _getter(api, "vehicle", "getLaneID")
         self._lane_pos = _getter(api, "vehicle", "getLanePosition")
         self._speed = _getter(api, "vehicle", "getSpeed")
-        lane_number = _getter(api, "lane", "getLastStepVehicleNumber")
-        area_number = _getter(api, "lanearea", "getLastStepVehicleNumber")
-        self._truth_readers = [(area_number if area else lane_number, det, g) for area, det, g in self._truth]
+        self._lane_number = _getter(api, "lane", "getLastStepVehicleNumber")
+        self._lane_ids = _getter(api, "lane", "getLastStepVehicleIDs")
         dets = list(self._loop_of)
         self._loop_meta = [self._loop_of[det] for det in dets]
         edges = self.edges
@@ -603,8 +592,12 @@ class ApproachMonitor:
         """Vehicles in each lane group's part of the stretches after the last step (a fresh array)."""
         if self._lane_truth is None:
             out = np.zeros(self.n_groups)
-            for read, det, g in self._truth_readers:
-                out[g] += read(det)
+            number = self._lane_number
+            for lane, g in self._truth_whole:
+                out[g] += number(lane)
+            pos = self._lane_pos
+            for lane, start, g in self._truth_part:  # a lane the stretch covers in part: the vehicles past its start
+                out[g] += sum(1 for vid in self._lane_ids(lane) if pos(vid) >= start)
             self._lane_truth = out
         return self._lane_truth.copy()
 

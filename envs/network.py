@@ -68,7 +68,7 @@ class Approach:
     :param jam_capacity: vehicles the stretch holds at jam density.
     :param speed_limit: the edge's speed limit (m/s).
     :param edges: the edges of the stretch, the stop-bar edge first.
-    :param stretch: every lane of the stretch.
+    :param stretch: every lane of the stretch (with the internal lanes of the junctions inside it).
     :param entries: the upstream observers, ``(lane, position)``.
     """
 
@@ -246,7 +246,7 @@ def read_layout(net_file: str | Path, tls_id: str | None, jam_spacing_m: float =
     """
     import sumolib
 
-    net = sumolib.net.readNet(str(net_file), withPrograms=True)
+    net = sumolib.net.readNet(str(net_file), withPrograms=True, withInternal=True)
     ids = sorted(t.getID() for t in net.getTrafficLights())
     if not ids:
         raise ValueError(f"net_file {net_file}: the network has no traffic light")
@@ -384,16 +384,20 @@ def _approaches(net, order: list[str], lanes_of: dict[str, list], links: list[Li
                             or not _is_vehicle_lane(up) or up_edge.getID() in stop_bar_edges \
                             or up_edge.getID() in out_edges:
                         continue
-                    preds.append(up)
+                    via = c.getViaLaneID()
+                    via_length = float(net.getLane(via).getLength()) if via else 0.0
+                    if via and via not in stretch:  # the junction's internal lane: part of the stretch
+                        stretch[via] = StretchLane(via, 0.0, via_length, reach, g, gl)
+                    preds.append((up, via_length))
             if preds:
-                frontier.extend((reach, up.getIndex(), up, (g, gl)) for up in preds)
+                frontier.extend((reach + via, up.getIndex(), up, (g, gl)) for up, via in preds)
             else:
                 entries.append((lane_id, start))
         lanes_in = tuple(stretch.values())
         edges = []
         for sl in lanes_in:
             e = sl.lane.rsplit("_", 1)[0]
-            if e not in edges:
+            if e not in edges and not e.startswith(":"):
                 edges.append(e)
         reach_of = {sl.lane: sl.offset + sl.covered for sl in lanes_in}
         approaches.append(Approach(

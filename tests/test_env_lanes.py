@@ -129,3 +129,84 @@ def test_approach_granularity_keeps_one_count_per_approach_and_reports_lane_grou
     api = env.unwrapped.sumo_api
     assert np.array_equal(info["true_counts"], [api.edge.getLastStepVehicleNumber(e) for e in env.unwrapped.approach_ids])
     env.close()
+
+
+def _chain_network(folder):
+    """A four-leg signal J whose north approach is three short edges and a side road: an upstream signal U,
+    300 m to n1, 100 m to n2 (where a side road x joins, 80 m), 150 m to J; the other legs one 250 m edge."""
+    import subprocess
+
+    import sumolib
+
+    folder.mkdir(parents=True, exist_ok=True)
+    nodes = {"J": (0, 0, "traffic_light"), "n2": (0, 150, "priority"), "n1": (0, 250, "priority"),
+             "U": (0, 550, "traffic_light"), "src": (0, 600, "priority"), "x": (-80, 150, "priority"),
+             "e": (250, 0, "priority"), "s": (0, -250, "priority"), "w": (-250, 0, "priority")}
+    edges = [("src_U", "src", "U", 50), ("U_n1", "U", "n1", 300), ("n1_n2", "n1", "n2", 100), ("n2_J", "n2", "J", 150),
+             ("x_n2", "x", "n2", 80), ("J_n", "J", "src", 600)]
+    for leg in "esw":
+        edges += [(f"{leg}_in", leg, "J", 250), (f"{leg}_out", "J", leg, 150)]
+    (folder / "c.nod.xml").write_text("<nodes>\n" + "".join(
+        f'  <node id="{n}" x="{x}" y="{y}" type="{t}"/>\n' for n, (x, y, t) in nodes.items()) + "</nodes>\n")
+    (folder / "c.edg.xml").write_text("<edges>\n" + "".join(
+        f'  <edge id="{e}" from="{a}" to="{b}" numLanes="1" speed="13.89" length="{ln}"/>\n' for e, a, b, ln in edges)
+        + "</edges>\n")
+    net = folder / "c.net.xml"
+    subprocess.run([sumolib.checkBinary("netconvert"), "-n", str(folder / "c.nod.xml"), "-e", str(folder / "c.edg.xml"),
+                    "--no-turnarounds", "true", "--no-warnings", "true", "-o", str(net)], check=True, capture_output=True)
+    flows = ['  <flow id="main" begin="0" end="3600" from="src_U" to="s_out" probability="0.15" departSpeed="max"/>',
+             '  <flow id="side" begin="0" end="3600" from="x_n2" to="e_out" probability="0.08" departSpeed="max"/>',
+             '  <flow id="cross" begin="0" end="3600" from="e_in" to="w_out" probability="0.1" departSpeed="max"/>']
+    routes = folder / "c.rou.xml"
+    routes.write_text("<routes>\n" + "\n".join(flows) + "\n</routes>\n")
+    return {"net_file": str(net), "route_file": str(routes), "tls_id": "J"}
+
+
+def test_an_approach_reaches_across_short_edges_to_its_length_and_stops_at_an_upstream_signal(tmp_path):
+    from envs.network import read_layout
+
+    files = _chain_network(tmp_path / "net")
+    layout = read_layout(files["net_file"], "J", approach_length_m=400.0)
+    north = next(ap for ap in layout.approaches if ap.edge == "n2_J")
+    assert set(north.edges) == {"n2_J", "n1_n2", "U_n1", "x_n2"}
+    starts = {sl.lane: sl.start for sl in north.stretch}
+    # 400 m: all of n2_J and n1_n2, the last part of U_n1 (cut), and the whole side road
+    assert starts["n2_J_0"] == starts["n1_n2_0"] == starts["x_n2_0"] == 0.0
+    assert 150.0 < starts["U_n1_0"] < 170.0  # 300 - (400 - 150 - 100 - the junctions' internal lanes)
+    assert north.length == pytest.approx(400.0)
+    assert dict(north.entries) == {"U_n1_0": starts["U_n1_0"], "x_n2_0": 0.0}
+    # shorter than its first edge: one edge, as the default scenario's
+    short = read_layout(files["net_file"], "J", approach_length_m=100.0)
+    assert next(ap for ap in short.approaches if ap.edge == "n2_J").edges == ("n2_J",)
+    # a longer one stops at the upstream signal U
+    long = next(ap for ap in read_layout(files["net_file"], "J", approach_length_m=2000.0).approaches if ap.edge == "n2_J")
+    assert "src_U" not in long.edges and dict(long.entries)["U_n1_0"] == 0.0
+
+
+def test_counts_and_probe_distances_on_a_stretch_of_several_edges(make_env, tmp_path):
+    files = _chain_network(tmp_path / "net")
+    env = make_env(**files, episode_seconds=900, lmp=0.5, estimator=Recorder, signal_control="sumo")
+    env.reset(seed=2)
+    u = env.unwrapped
+    api = u.sumo_api
+    north = next(i for i, ap in enumerate(u.layout.approaches) if ap.edge == "n2_J")
+    stretch = {sl.lane: sl.start for sl in u.layout.approaches[north].stretch}
+    checked = 0
+    for _ in range(150):
+        *_, info = env.step(0)
+        on = [v for lane, start in stretch.items() for v in api.lane.getLastStepVehicleIDs(lane)
+              if api.vehicle.getLanePosition(v) >= start]
+        assert info["true_counts"][north] == len(on)
+        probes_on = {v for v in on if u.monitor.is_probe(v)}
+        assert info["probe_counts"][north] == len(probes_on & set(u.monitor.on_stretch))
+        checked += len(on)
+    assert checked > 500
+    # a probe's reported distance is its driving distance to the stop bar
+    est = u.estimators[u.monitor.unit_of_group[u.layout.group_of_lane["n2_J_0"]]]
+    last = [c for c in est.calls if c[0] == "position" and c[1] == info["sim_time"]]
+    assert last
+    stop_bar = api.lane.getLength("n2_J_0")
+    by_number = {rec[3]: vid for vid, rec in u.monitor.on_stretch.items()}
+    for _, _, probe, distance, _, _ in last:
+        assert distance == pytest.approx(api.vehicle.getDrivingDistance(by_number[probe], "n2_J", stop_bar), abs=3.0)
+    env.close()

@@ -297,7 +297,8 @@ def test_accuracy_scores_the_estimate_every_second_as_the_env_reports_it(tmp_pat
     from train.accuracy import measure
 
     config = EnvConfig(episode_seconds=600.0, lmp=0.3, cache_dir=str(tmp_path))
-    got = measure("actuated", config, episodes=1, seed=3, warmup_s=300.0)["approach"]
+    result = measure("actuated", config, episodes=1, seed=3, warmup_s=300.0)
+    got, got_lane = result["approach"], result["lane"]
     # the same episode stepped one second at a time: what a controller deciding every second would read
     import gymnasium as gym
 
@@ -305,13 +306,16 @@ def test_accuracy_scores_the_estimate_every_second_as_the_env_reports_it(tmp_pat
 
     env = gym.make(envs.ENV_ID, config=config, delta_time=1.0, signal_control="sumo", sumo_program="actuated")
     env.reset(seed=3)
-    errors, truth = [], []
+    errors, truth, lane_errors = [], [], []
     for _ in range(600):
         *_, info = env.step(0)
         if info["sim_time"] > 300.0:
             errors += (info["estimated_counts"] - info["true_counts"]).tolist()
             truth += info["true_counts"].tolist()
+            lane_errors += (info["estimated_lane_counts"] - info["true_lane_counts"]).tolist()
     env.close()
+    assert got_lane["seconds"] == len(lane_errors) == 300 * 8
+    assert got_lane["rmse_veh"] == pytest.approx(math.sqrt(sum(e * e for e in lane_errors) / len(lane_errors)))
     rmse = math.sqrt(sum(e * e for e in errors) / len(errors))
     assert got["seconds"] == len(errors) == 300 * 4
     assert got["rmse_veh"] == pytest.approx(rmse) and got["bias_veh"] == pytest.approx(sum(errors) / len(errors))
@@ -325,8 +329,10 @@ def test_accuracy_command_rows_and_figure(tmp_path):
                    "--episode-seconds", "900", "--figure", str(fig), "--json")
     assert proc.returncode == 0, proc.stderr
     rows = json.loads(proc.stdout)
-    assert [(r["model"], r["lmp"], r["level"]) for r in rows] == [("paper", 0.1, "approach"), ("paper", 0.9, "approach")]
-    assert rows[1]["rrmse_pct"] < rows[0]["rrmse_pct"] and rows[0]["mean_true_veh"] == rows[1]["mean_true_veh"] > 0
+    assert [(r["model"], r["lmp"], r["level"]) for r in rows] == [("paper", 0.1, "approach"), ("paper", 0.1, "lane"),
+                                                                  ("paper", 0.9, "approach"), ("paper", 0.9, "lane")]
+    assert rows[2]["rrmse_pct"] < rows[0]["rrmse_pct"] and rows[0]["mean_true_veh"] == rows[2]["mean_true_veh"] > 0
+    assert rows[1]["mean_true_veh"] == pytest.approx(rows[0]["mean_true_veh"] / 2)  # two lane groups an approach
     assert fig.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     bad = run_cli("-m", "train.accuracy", "--lmp", "1.5")
     assert bad.returncode == 2 and bad.stderr == "error: argument --lmp: must be a number in (0, 1], got '1.5'\n"

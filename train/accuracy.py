@@ -11,8 +11,10 @@ ignores the counts, as SUMO's actuated program does) run with the controller; af
 simulated second past the warm-up the env's estimated count of each approach (what the
 observation carries, clamped at 0) is compared with the true count. Reported per model, LMP
 and level: RMSE, RRMSE (100 RMSE / mean true count), bias (mean estimate minus truth) and the
-mean true count over every approach-second, with the RRMSE of each episode and a 95%
-interval over episodes. ``--figure`` draws one episode's estimates against the truth on one
+mean true count over every approach-second (and lane-group-second, when the env counts lane
+groups, its default), with the RRMSE of each episode and a 95% interval over episodes. The
+approach level sums an approach's lane groups' estimates; ``--granularity approach`` runs one
+estimator per approach instead (the paper's level). ``--figure`` draws one episode's estimates against the truth on one
 approach.
 """
 
@@ -34,7 +36,7 @@ from train.config import EVAL_SEED, SEED_SPACE, check_eval_seeds
 from train.options import add_scenario_options
 from train.stats import mean_ci
 
-LEVELS = ("approach",)
+LEVELS = ("approach", "lane")
 
 
 @dataclass
@@ -74,7 +76,8 @@ class Errors:
 
 def measure(controller: Any, config: Any, episodes: int, seed: int, warmup_s: float,
             trace_approach: int | None = None) -> dict[str, Any]:
-    """The errors of one environment configuration (one model, one LMP) over ``episodes`` episodes.
+    """The errors of one environment configuration (one model, one LMP) over ``episodes`` episodes, per approach
+    (``"approach"``) and, when the env's counts are per lane group, per lane group (``"lane"``).
 
     :param controller: a controller, or its command-line name.
     :param config: the environment's :class:`envs.config.EnvConfig`.
@@ -89,18 +92,21 @@ def measure(controller: Any, config: Any, episodes: int, seed: int, warmup_s: fl
     if isinstance(controller, str):
         controller = make_controller(controller)
     env = make_env(controller, config)
-    total = Errors()
+    lane = config.granularity == "lane"
+    total, total_lane = Errors(), Errors()
     trace: dict[str, list[float]] = {"time": [], "estimate": [], "truth": []}
     start = float(config.begin_time) + float(warmup_s)
     try:
         for i in range(episodes):
-            episode = Errors()
+            episode, episode_lane = Errors(), Errors()
 
             def record(u: Any, t: float) -> None:
                 if t <= start:
                     return
                 est, true = u.estimated_counts(), u.monitor.counts
                 episode.add(est, true)
+                if lane:
+                    episode_lane.add(u.unit_estimates(), u.monitor.lane_counts)
                 if trace_approach is not None and i == 0:
                     trace["time"].append(t)
                     trace["estimate"].append(float(est[trace_approach]))
@@ -111,10 +117,14 @@ def measure(controller: Any, config: Any, episodes: int, seed: int, warmup_s: fl
             if episode.n == 0:
                 raise InputError(f"--warmup: {warmup_s:g} s leaves no second of the episode to score")
             total.merge(episode)
+            if lane:
+                total_lane.merge(episode_lane)
         approaches = list(env.unwrapped.approach_ids)
     finally:
         env.close()
     out = {"approach": total.figures(), "approaches": approaches}
+    if lane:
+        out["lane"] = total_lane.figures()
     if trace_approach is not None:
         out["trace"] = trace
     return out
@@ -136,16 +146,16 @@ def accuracy(controller: Any, base: Any, lmps: Sequence[float], models: Sequence
             at = base.at_lmp(lmp)
             config = replace(at, estimator=replace(at.filter_config, model=model))
             result = measure(controller, config, episodes, seed, warmup_s, trace_approach=0 if trace else None)
-            for level in LEVELS:
+            for level in (lv for lv in LEVELS if lv in result):
                 row = {"model": model, "lmp": lmp, "level": level, **result[level]}
                 if trace:
                     row["trace"] = result["trace"]
                     row["approach_id"] = result["approaches"][0]
                 rows.append(row)
             if log:
-                r = rows[-1]
-                log(f"  {model:8s} LMP {lmp:g}: RRMSE {r['rrmse_pct']:.1f} %, RMSE {r['rmse_veh']:.2f} veh, "
-                    f"bias {r['bias_veh']:+.2f} veh, mean true {r['mean_true_veh']:.1f} veh")
+                for r in (r for r in rows if r["model"] == model and r["lmp"] == lmp):
+                    log(f"  {model:10s} LMP {lmp:g} {r['level']:8s}: RRMSE {r['rrmse_pct']:.1f} %, RMSE "
+                        f"{r['rmse_veh']:.2f} veh, bias {r['bias_veh']:+.2f} veh, mean true {r['mean_true_veh']:.1f} veh")
     return rows
 
 
@@ -159,7 +169,7 @@ def plot(path: str, rows: list[dict[str, Any]], lmps: Sequence[float], warmup_s:
     from estimation.files import atomic_path
 
     fig, axes = plt.subplots(len(lmps), 1, figsize=(8, 2.3 * len(lmps)), sharex=True, squeeze=False)
-    colours = {"paper": "tab:red", "improved": "tab:cyan"}
+    colours = {"paper": "tab:red", "improved": "tab:cyan", "trajectory": "tab:green"}
     for ax, lmp in zip(axes[:, 0], lmps):
         drawn_truth = False
         for r in (r for r in rows if r["lmp"] == lmp and r["level"] == "approach"):
@@ -221,7 +231,7 @@ def _main(argv: Sequence[str] | None) -> int:
     log = None if args.json else (lambda line: print(line, flush=True))
     if log:
         log(f"{args.controller}: {args.episodes} episode(s) from seed {args.seed}, estimates scored every second "
-            f"after {args.warmup:g} s, per approach")
+            f"after {args.warmup:g} s, per approach" + (" and per lane group" if base.granularity == "lane" else ""))
     rows = accuracy(controller, base, lmps, models, args.episodes, args.seed, args.warmup,
                     trace=bool(args.figure), log=log)
     if args.figure:

@@ -12,12 +12,13 @@ import argparse
 import os
 from typing import Any
 
-from envs.config import OBSERVATIONS
+from envs.config import GRANULARITIES, OBSERVATIONS
 from estimation.checks import InputError
 from estimation.cli import number_arg, positive_float, positive_int
 
 OBSERVATION_CHOICES = OBSERVATIONS
-ENV_OPTIONS = ("net_file", "route_file", "tls_id", "begin_time", "episode_seconds", "delta_time")
+ENV_OPTIONS = ("net_file", "route_file", "sumocfg", "tls_id", "begin_time", "episode_seconds", "delta_time",
+               "granularity", "approach_length_m")
 ESTIMATOR_OPTIONS = ("sample_size", "rho_source", "model")
 
 
@@ -39,10 +40,15 @@ def add_scenario_options(parser: argparse.ArgumentParser, without: tuple[str, ..
     g = parser.add_argument_group("scenario (ProbeCountIntersection-v0 arguments)")
     g.add_argument("--net-file", help="bring your own network (.net.xml); needs --route-file")
     g.add_argument("--route-file", help="route file(s) for --net-file (comma-separated)")
+    g.add_argument("--sumocfg", help="bring your own scenario as a SUMO configuration (instead of --net-file)")
     g.add_argument("--tls-id", help="the signal to control (default: the network's only one)")
     g.add_argument("--begin-time", type=number_arg("--begin-time", 0.0), help="simulation time the episode starts at (s)")
     g.add_argument("--episode-seconds", type=positive_float("--episode-seconds"), help="episode length (s, default 3600)")
     g.add_argument("--delta-time", type=positive_float("--delta-time"), help="seconds between decisions (default 5)")
+    g.add_argument("--granularity", choices=GRANULARITIES,
+                   help="one count per lane group (default) or per approach, in the observation and the estimators")
+    g.add_argument("--approach-length", dest="approach_length_m", type=positive_float("--approach-length"),
+                   help="how far upstream of its stop bar an approach reaches (m, default 400)")
     g.add_argument("--sample-size", type=positive_int("--sample-size"), help="n, probes per estimation interval (default 5)")
     g.add_argument("--rho-source", choices=RHO_SOURCES, help="fixed rho or a loop detector")
     if "model" not in without:
@@ -81,12 +87,18 @@ def check_layout(config: Any) -> None:
     :param config: an :class:`envs.config.EnvConfig`.
     :raises InputError: the network or the signal is not usable.
     """
-    if config.net_file is None:
+    if config.net_file is None and config.sumocfg is None:
         return
     from envs.network import read_layout
 
     try:
-        read_layout(os.path.abspath(config.net_file), config.tls_id)
+        if config.sumocfg is not None:
+            from envs.intersection import read_sumocfg
+
+            net_file = read_sumocfg(config.sumocfg)[0]
+        else:
+            net_file = os.path.abspath(config.net_file)
+        read_layout(net_file, config.tls_id)
     except Exception as exc:  # noqa: BLE001 - sumolib raises several kinds on a bad file
         raise InputError(str(exc)) from None
 
