@@ -14,7 +14,8 @@ Figures per network:
 * ``bare (replayed signal)``: the same loop replaying the signal states the environment
   set in its run (same seed), so its traffic is exactly the environment's: the ratio to it
   is the environment's own overhead;
-* ``env``: this environment in estimated mode with random actions (libsumo);
+* ``env``: this environment in estimated mode with random actions (libsumo), with its defaults or
+  ``--env-args``;
 * ``sumo-rl``: sumo-rl's ``SumoEnvironment`` (single agent, libsumo via
   ``LIBSUMO_AS_TRACI=1``, its default observation/reward/info) with random actions.
 
@@ -75,12 +76,13 @@ def worker_bare(net: str, routes: str, seed: int, seconds: float, replay: str | 
 
 
 def worker_env(kind: str, net: str | None, routes: str | None, tls: str | None, seed: int, seconds: float,
-               record: str | None, cache_dir: str | None) -> dict:
+               record: str | None, cache_dir: str | None, env_args: str | None = None) -> dict:
     import numpy as np
 
     from envs.intersection import ProbeCountIntersectionEnv
 
-    kwargs: dict = {"observation": "estimated", "episode_seconds": seconds, "cache_dir": cache_dir}
+    kwargs: dict = {"observation": "estimated", "episode_seconds": seconds, "cache_dir": cache_dir,
+                    **json.loads(env_args or "{}")}
     if kind == "sumo-rl":
         # sumo-rl's timing: 5 s decisions, 2 s yellow and no all-red, greens of 5..50 s
         kwargs.update(net_file=net, route_file=routes, tls_id=tls, yellow_time=2.0, all_red_time=0.0,
@@ -151,7 +153,8 @@ def run_worker(argv: list[str], python: str = sys.executable) -> dict:
 
 
 def measure(network: str, runs: int, seconds: int, seed: int, sumo_rl_python: str | None, tmp: Path,
-            net: str | None = None, routes: str | None = None, tls: str | None = None) -> dict[str, dict[str, list[float]]]:
+            net: str | None = None, routes: str | None = None, tls: str | None = None,
+            env_args: str | None = None) -> dict[str, dict[str, list[float]]]:
     """Rates (simulated s per wall s, and per CPU s) of each kind, run by run."""
     me = str(Path(__file__).resolve())
     kinds = ["bare (own program)", "bare (replayed signal)", "env"]
@@ -168,7 +171,7 @@ def measure(network: str, runs: int, seconds: int, seed: int, sumo_rl_python: st
         s = seed + r
         record = str(tmp / f"replay-{network}-{r}.json")
         env_argv = [me, "--worker", "env", "--kind", network, "--seed", str(s), "--seconds", str(seconds),
-                    "--record", record, "--cache-dir", cache]
+                    "--record", record, "--cache-dir", cache] + (["--env-args", env_args] if env_args else [])
         if network == "sumo-rl":
             env_argv += ["--net", net, "--routes", routes, "--tls", tls]
         res = run_worker(env_argv)
@@ -220,6 +223,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--network", choices=["default", "sumo-rl", "both"], default="both")
     p.add_argument("--sumo-rl-python", default=None, help="interpreter with sumo-rl installed (a separate venv)")
     p.add_argument("--json", action="store_true", help="print the medians and ratios as JSON at the end")
+    p.add_argument("--env-args", help='environment arguments as JSON, e.g. \'{"granularity": "approach"}\' or '
+                                      '\'{"estimator": {"model": "trajectory"}}\' (default: its defaults)')
     # worker mode
     p.add_argument("--worker", choices=["bare", "env"], help=argparse.SUPPRESS)
     p.add_argument("--kind", default="default", help=argparse.SUPPRESS)
@@ -234,7 +239,8 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(worker_bare(a.net, a.routes, a.seed, a.seconds, a.replay)))
         return 0
     if a.worker == "env":
-        print(json.dumps(worker_env(a.kind, a.net, a.routes, a.tls, a.seed, a.seconds, a.record, a.cache_dir)))
+        print(json.dumps(worker_env(a.kind, a.net, a.routes, a.tls, a.seed, a.seconds, a.record, a.cache_dir,
+                                    a.env_args)))
         return 0
     if a.runs < 1 or a.seconds < 10:
         p.error("--runs must be >= 1 and --seconds >= 10")
@@ -243,7 +249,8 @@ def main(argv: list[str] | None = None) -> int:
         tmp = Path(tmpdir)
         if a.network in ("default", "both"):
             print(f"default scenario, {a.seconds} s per run")
-            results["default"] = report("default scenario", measure("default", a.runs, a.seconds, a.seed, None, tmp))
+            results["default"] = report("default scenario", measure("default", a.runs, a.seconds, a.seed, None, tmp,
+                                                                    env_args=a.env_args))
         if a.network in ("sumo-rl", "both"):
             if not a.sumo_rl_python:
                 print("\nsumo-rl network: skipped (give --sumo-rl-python PATH, an interpreter with sumo-rl, "
@@ -252,7 +259,8 @@ def main(argv: list[str] | None = None) -> int:
                 out = subprocess.run([a.sumo_rl_python, "-c", SUMO_RL_NET], capture_output=True, text=True, check=True)
                 net, routes = out.stdout.split()
                 print(f"\nsumo-rl single-intersection network, {a.seconds} s per run")
-                rates = measure("sumo-rl", a.runs, a.seconds, a.seed, a.sumo_rl_python, tmp, net, routes, "t")
+                rates = measure("sumo-rl", a.runs, a.seconds, a.seed, a.sumo_rl_python, tmp, net, routes, "t",
+                                env_args=a.env_args)
                 results["sumo-rl"] = report("sumo-rl single-intersection", rates)
     if a.json:
         print(json.dumps(results, indent=1))
