@@ -1,4 +1,4 @@
-"""ProbeCountIntersection-v0: a SUMO intersection whose observation is the KF-estimated approach counts."""
+"""ProbeCountIntersection-v0: a SUMO intersection whose observation is the probe-estimated vehicle counts."""
 
 from __future__ import annotations
 
@@ -55,10 +55,14 @@ class ProbeCountIntersectionEnv(gym.Env):
     ## Description
 
     One signalized intersection simulated by SUMO. The agent picks the next green phase;
-    what it observes of the traffic is, by default, the number of vehicles on each
-    approach as estimated by the streaming Kalman filter of Aljamal, Abdelghaffar and
-    Rakha (2020) from probe vehicles only. Each vehicle is a probe with probability
-    `lmp`, drawn from the environment's seed.
+    what it observes of the traffic is, by default, the number of vehicles in each lane
+    group (the lanes of an approach that share the same greens) as estimated from probe
+    vehicles only, by the streaming Kalman filter of Aljamal, Abdelghaffar and Rakha
+    (2020) unless another estimator is chosen. Each vehicle is a probe with probability
+    `lmp`, drawn from the environment's seed. A probe reports its entry, its stop-bar
+    crossing, its lane group and, every simulated second, its distance to the stop bar
+    and its speed; an approach reaches `approach_length_m` upstream of its stop bar, across
+    short edges, up to an upstream signal.
 
     The default scenario is a four-leg intersection with 400 m approaches of two lanes
     (through + right, and a left-turn lane) and four greens (N-S through, N-S left, E-W
@@ -76,18 +80,21 @@ class ProbeCountIntersectionEnv(gym.Env):
 
     ## Observation Space
 
-    `Box(float32)` of length `approaches + greens + 1`, the same in every mode:
+    `Box(float32)` of length `units + greens + 1`, the same in every mode; the units are the
+    lane groups (`granularity="lane"`, default; `env.unwrapped.lane_groups`) or the approaches
+    (`"approach"`):
 
     | index | observation |
     |-------|-------------|
-    | 0 .. A-1 | vehicles on each approach / its jam capacity, clipped to [0, 3] |
-    | A .. A+G-1 | one-hot of the current green (during a transition: the next green) |
-    | A+G | seconds the current green has been shown / `max_green`, clipped to [0, 1] (0 during a transition) |
+    | 0 .. U-1 | vehicles in each unit / its jam capacity, clipped to [0, 3] |
+    | U .. U+G-1 | one-hot of the current green (during a transition: the next green) |
+    | U+G | seconds the current green has been shown / `max_green`, clipped to [0, 1] (0 during a transition) |
 
-    The counts are, with `observation=`: `"estimated"` the KF estimate (probe events only
-    reach it), clamped at 0 here and in `info["estimated_counts"]` (the paper's filter does
-    not clip and can dip below zero); `"true"` the ground truth; `"probe"` probes on the
-    approach / rho.
+    The counts are, with `observation=`: `"estimated"` the unit's estimate (probe data only
+    reach it), clamped at 0 here and in `info` (the paper's filter does not clip and can dip
+    below zero); `"true"` the ground truth; `"probe"` probes in the unit / rho. `info` has
+    them per approach (`true_counts`, `estimated_counts`, `probe_counts`) and per lane group
+    (`true_lane_counts`, `probe_lane_counts`, and with lane groups `estimated_lane_counts`).
 
     ## Rewards
 
@@ -117,8 +124,9 @@ class ProbeCountIntersectionEnv(gym.Env):
     | argument | default | meaning |
     |---|---|---|
     | `observation` | `"estimated"` | counts observed: `"estimated"`, `"true"` or `"probe"` |
+    | `granularity` | `"lane"` | one count per lane group, or per `"approach"` |
     | `lmp` | `0.3` | probability that a vehicle is a probe |
-    | `estimator` | `None` | the filter's `FilterConfig` (or a dict of its fields); `None`: the paper's filter, rho = `lmp`; or a factory `(start_time, approach) -> estimator` of your own |
+    | `estimator` | `None` | the filter's `FilterConfig` (or a dict of its fields); `None`: the paper's filter, rho = `lmp`; or a factory `(start_time, unit) -> estimator` of your own |
     | `reward`, `reward_scale` | `"waiting"`, `0.01` | see Rewards |
     | `delta_time` | `5` | simulated seconds per step |
     | `min_green`, `max_green` | `10`, `60` | green limits (s) |
@@ -129,7 +137,8 @@ class ProbeCountIntersectionEnv(gym.Env):
     | `sumo_program` | `"network"` | in `"sumo"` mode: the network's program, or its phases as `"static"` or `"actuated"` |
     | `backend` | `"auto"` | `"auto"`, `"libsumo"` or `"traci"` |
     | `step_length`, `time_to_teleport` | `1`, `-1` | SUMO's |
-    | `approach_length_m`, `demand_scale` | `400`, `1` | default scenario |
+    | `approach_length_m` | `400` | how far upstream an approach reaches (m) |
+    | `demand_scale` | `1` | default scenario |
     | `jam_spacing_m` | `7.5` | space per vehicle at jam density (m) |
     | `cache_dir`, `render_mode`, `sumo_options` | `None`, `None`, `()` | generated files, `"rgb_array"`, extra SUMO options |
 
@@ -147,8 +156,11 @@ class ProbeCountIntersectionEnv(gym.Env):
 
     ## Version History
 
-    * v0 (unreleased): `estimator` also takes a factory of your own; frames label each approach with
-      its estimated and true count; `every_step` and `estimated_counts()`.
+    * v0 (unreleased): counts per lane group by default (`granularity`), lane-level `info`; approaches
+      across short edges up to `approach_length_m`; the probe feed (lane-group moves, positions, speeds,
+      the signal) for estimators that use it; `estimator` also takes a factory of your own; frames label
+      each lane group with its estimated and true count; `every_step`, `estimated_counts()` and
+      `unit_estimates()`.
     * v0 (0.2.0): the estimator's arguments in one `estimator` (a `FilterConfig`); the
       waiting and queue rewards count every vehicle due at the intersection, not only those
       on the approaches; `backend="auto"`; `sumo_program`; `episode_summary` reports the delay

@@ -491,8 +491,6 @@ class ApproachMonitor:
         if fusion_counts is not None:
             for u, (vehicles, n_probes) in fusion_counts.items():
                 feed.loop(u, t, vehicles, n_probes)
-        if on_stretch and (self.track_lanes or feed.positions):
-            self._track(t)
         arrived = self._arrived()
         if arrived:
             self._forget(arrived)
@@ -500,6 +498,8 @@ class ApproachMonitor:
             gone = self._teleporting()
             if gone:
                 self._forget(gone)
+        if on_stretch and (self.track_lanes or feed.positions):  # after the arrived: they are gone from SUMO
+            self._track(t)
         rows = self._read_edges()
         self._edge_rows = rows
         waiting, delay = m.waiting_s, m.delay_s

@@ -156,7 +156,9 @@ def _chain_network(folder):
                     "--no-turnarounds", "true", "--no-warnings", "true", "-o", str(net)], check=True, capture_output=True)
     flows = ['  <flow id="main" begin="0" end="3600" from="src_U" to="s_out" probability="0.15" departSpeed="max"/>',
              '  <flow id="side" begin="0" end="3600" from="x_n2" to="e_out" probability="0.08" departSpeed="max"/>',
-             '  <flow id="cross" begin="0" end="3600" from="e_in" to="w_out" probability="0.1" departSpeed="max"/>']
+             '  <flow id="cross" begin="0" end="3600" from="e_in" to="w_out" probability="0.1" departSpeed="max"/>',
+             # vehicles whose trip ends inside the north stretch: they leave SUMO without crossing the stop bar
+             '  <flow id="local" begin="0" end="3600" from="src_U" to="n1_n2" probability="0.05" departSpeed="max"/>']
     routes = folder / "c.rou.xml"
     routes.write_text("<routes>\n" + "\n".join(flows) + "\n</routes>\n")
     return {"net_file": str(net), "route_file": str(routes), "tls_id": "J"}
@@ -201,12 +203,15 @@ def test_counts_and_probe_distances_on_a_stretch_of_several_edges(make_env, tmp_
         assert info["probe_counts"][north] == len(probes_on & set(u.monitor.on_stretch))
         checked += len(on)
     assert checked > 500
+    assert any(v.startswith("local") for v in u.monitor.probes)
     # a probe's reported distance is its driving distance to the stop bar
     est = u.estimators[u.monitor.unit_of_group[u.layout.group_of_lane["n2_J_0"]]]
     last = [c for c in est.calls if c[0] == "position" and c[1] == info["sim_time"]]
     assert last
     stop_bar = api.lane.getLength("n2_J_0")
     by_number = {rec[3]: vid for vid, rec in u.monitor.on_stretch.items()}
+    last = [c for c in last if "n2_J" in api.vehicle.getRoute(by_number[c[2]])]  # not those whose trip ends before
+    assert last
     for _, _, probe, distance, _, _ in last:
         assert distance == pytest.approx(api.vehicle.getDrivingDistance(by_number[probe], "n2_J", stop_bar), abs=3.0)
     env.close()
