@@ -70,6 +70,7 @@ class LaneCurves:
         self.s_j = float(jam_spacing_m)
         # the longest queue that hides a probe at least as often as not: (1 - rho)^k = 1/2
         self.unseen_queue = math.log(0.5) / math.log(1.0 - rho) if rho < 1.0 else 0.0
+        self.keep = 1.0 - rho
         self.length = float(length_m)
         self.capacity = self.length / self.s_j  # vehicles the lane holds at jam density
         self.a = 0.0  # a(t): index of the last vehicle that entered
@@ -213,7 +214,9 @@ class LaneCurves:
         self._red_start = t
         cap = self.a_at(t - t_free)  # the vehicles that could have left by now
         if not any(p.entry <= t - t_free for p in self.probes):  # no probe is seen left over in the queue
-            self.d = max(self.d, cap - self.unseen_queue)  # so the residual queue is at most what hides a probe
+            residual = cap - self.d  # the point queue's residual, no probe seen among it: as a Poisson count thinned
+            residual = min(residual * self.keep, self.unseen_queue)  # by 1 - rho, at most the median hiding length
+            self.d = max(self.d, cap - residual)  # so the residual queue is at most what hides a probe
         cleared = self.d >= cap - 0.5  # no queue left at the end of the green
         self._window = t - t_free if cleared else None
 

@@ -15,6 +15,10 @@ if TYPE_CHECKING:
 ArrivalRate = Union[float, Sequence[float], Callable[[float, int], float]]
 
 MEMORY_S = 600.0  # time constant of the learned arrival rate (s)
+MEMORY_MIN_S, MEMORY_MAX_S = 150.0, 2400.0
+COUNTS: float | None = 8.0  # forget the rate over about this many counted vehicles (None: memory_s)
+FAST_COUNTS: float | None = 3.0  # the change detector's memory in counted vehicles
+CHANGE_Z = 2.5  # a change of demand: the fast counts this many Poisson sigmas from the slow rate's
 PRIOR_RATE = 0.05  # prior arrival rate of a lane (veh/s), worth PRIOR_S seconds of probe counts
 PRIOR_S = 120.0
 LOST_TIME_S = 2.0  # prior start-up lost time: onset to the first queued vehicle's crossing (s)
@@ -23,28 +27,66 @@ FREE_PRIOR_PROBES = 3.0  # the free travel time length / speed limit counts as t
 LEFT_NEAR_M = 15.0  # without an exit event, a probe that vanished this close to the stop bar crossed it
 
 
+class _Counts:
+    """Exponentially forgotten Poisson counts of one lane's arrivals (see :class:`RateEstimate`)."""
+
+    def __init__(self, rho: float, prior_rate: float, prior_s: float) -> None:
+        self.w = float(prior_s)  # W: seconds observed
+        self.p = prior_rate * rho * self.w  # P: probes entered in them (the prior's expectation)
+        self.g = 0.0  # G: non-probes counted
+        self.e = 0.0  # E: the seconds they were counted over
+
+    def step(self, dt: float, probes: int, memory: float) -> None:
+        k = math.exp(-dt / memory)  # forgetting factor of the step
+        self.p = self.p * k + probes  # P <- k P + entries
+        self.w = self.w * k + dt  # W <- k W + dt
+        self.g *= k  # G <- k G
+        self.e *= k  # E <- k E
+
+    def exposure(self, rho: float) -> float:
+        """X = rho W / (1 - rho) + E: the seconds of observation, each probe worth (1 - rho) / rho vehicles."""
+        return rho * self.w / (1.0 - rho) + self.e
+
+    def copy_from(self, other: _Counts) -> None:
+        self.w, self.p, self.g, self.e = other.w, other.p, other.g, other.e
+
+
 class RateEstimate:
     """mu = lambda (1 - rho), the non-probe arrivals per second of one lane, learned online.
 
-    Two observations of it, exponentially forgotten with time constant ``memory_s``: P probes entered in W
-    seconds (each probe stands for 1/rho vehicles, so mu_1 = (1 - rho) P / (rho W)), and G non-probes
-    counted between pairs of queued probes that entered E seconds apart in all (mu_2 = G / E). Both are
-    Poisson counts, so their inverse-variance combination is ``mu = (P + G) / (rho W / (1 - rho) + E)``.
+    Two observations of it, exponentially forgotten: P probes entered in W seconds (each probe stands for
+    1/rho vehicles, so mu_1 = (1 - rho) P / (rho W)), and G non-probes counted (between queued probes, or
+    ahead of the first probe queued after a green that emptied the queue) in E seconds of entries
+    (mu_2 = G / E). Both are Poisson counts, so their inverse-variance combination is
+    ``mu = (P + G) / X`` with ``X = rho W / (1 - rho) + E``.
+
+    The memory adapts to the counts: a time constant of about ``counts`` counted vehicles (P + G), within
+    [MEMORY_MIN_S, MEMORY_MAX_S], or ``memory_s`` if ``counts`` is None. A second, fast estimate (``fast``
+    counted vehicles) watches for a change of demand: when the counts of its window are further than
+    ``CHANGE_Z`` Poisson sigmas from what the slow rate expects there, the slow estimate restarts from it.
 
     :param rho: the LMP assumed, in (0, 1].
-    :param memory_s: forgetting time constant (s).
+    :param memory_s: forgetting time constant (s) without ``counts``.
     :param prior_rate: prior lambda (veh/s), counted as ``prior_s`` seconds of probe observation.
     :param prior_s: weight of the prior (s).
+    :param counts: the memory in counted vehicles (None: ``memory_s``).
+    :param fast: the fast estimate's memory in counted vehicles (None: no change detection).
     """
 
     def __init__(self, rho: float, memory_s: float = MEMORY_S, prior_rate: float = PRIOR_RATE,
-                 prior_s: float = PRIOR_S) -> None:
+                 prior_s: float = PRIOR_S, counts: float | None = COUNTS, fast: float | None = FAST_COUNTS) -> None:
         self.rho = float(rho)
         self.memory_s = float(memory_s)
-        self.w = float(prior_s)  # W: seconds observed (forgotten)
-        self.p = prior_rate * self.rho * self.w  # P: probes entered in them, the prior's expectation
-        self.g = 0.0  # G: non-probes counted between queued probes
-        self.e = 0.0  # E: the seconds between those probes' entries
+        self.counts = counts
+        self.fast_counts = fast
+        self.slow = _Counts(self.rho, prior_rate, prior_s)
+        self.fast = _Counts(self.rho, prior_rate, prior_s)
+        self.changes = 0  # restarts on a change of demand
+
+    def _memory(self, c: _Counts, counts: float | None) -> float:
+        if counts is None:
+            return self.memory_s
+        return min(max(counts * c.w / max(c.p + c.g, 1e-9), MEMORY_MIN_S), MEMORY_MAX_S)  # ~counts vehicles
 
     def step(self, dt: float, probes: int) -> None:
         """One step of ``dt`` seconds in which ``probes`` probes entered the lane.
@@ -52,29 +94,36 @@ class RateEstimate:
         :param dt: the step (s).
         :param probes: probes that entered in it.
         """
-        k = math.exp(-dt / self.memory_s)  # forgetting factor of the step
-        self.p = self.p * k + probes  # P <- k P + entries
-        self.w = self.w * k + dt  # W <- k W + dt
-        self.g *= k  # G <- k G
-        self.e *= k  # E <- k E
+        self.slow.step(dt, probes, self._memory(self.slow, self.counts))
+        if self.fast_counts is None or self.rho >= 1.0:
+            return
+        self.fast.step(dt, probes, self._memory(self.fast, self.fast_counts))
+        expected = self.mu * self.fast.exposure(self.rho)  # the fast window's counts at the slow rate
+        seen = self.fast.p + self.fast.g
+        if abs(seen - expected) > CHANGE_Z * math.sqrt(expected + 1.0):  # Poisson z-score of the difference
+            self.slow.copy_from(self.fast)
+            self.changes += 1
 
     def gap(self, vehicles: float, seconds: float) -> None:
-        """``vehicles`` non-probes entered between two probes that entered ``seconds`` apart."""
+        """``vehicles`` non-probes entered in ``seconds`` seconds (between two probes, or after a cleared green)."""
         if seconds > 0:
-            self.g += vehicles  # G += vehicles counted
-            self.e += seconds  # E += their time span
+            for c in (self.slow, self.fast):
+                c.g += vehicles  # G += vehicles counted
+                c.e += seconds  # E += their time span
 
     @property
     def mu(self) -> float:
         """Non-probe arrivals per second (veh/s)."""
         if self.rho >= 1.0:
             return 0.0  # every vehicle is a probe
-        return (self.p + self.g) / (self.rho * self.w / (1.0 - self.rho) + self.e)  # (P + G) / (rho W/(1-rho) + E)
+        return (self.slow.p + self.slow.g) / self.slow.exposure(self.rho)  # (P + G) / X
 
     @property
     def lam(self) -> float:
-        """lambda, every vehicle's arrivals per second (veh/s): the probes' rate over rho."""
-        return self.p / (self.rho * self.w)  # P / (rho W)
+        """lambda, every vehicle's arrivals per second (veh/s): mu / (1 - rho), or the probes' rate at rho = 1."""
+        if self.rho >= 1.0:
+            return self.slow.p / self.slow.w  # P / W
+        return self.mu / (1.0 - self.rho)
 
 
 class TrajectoryEstimator:
