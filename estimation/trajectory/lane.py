@@ -21,7 +21,12 @@ Between those, the curves follow a point-queue model with the learned rates: non
 rate ``mu = lambda (1 - rho)`` (every non-probe arrival is unseen; each probe adds one), and the stop bar
 discharges, while green, at one vehicle per saturation headway ``h`` from a start-up lost time after
 the onset, but never a vehicle that entered less than the free travel time ``T_f`` ago
-(``d(t) <= a(t - T_f)``: the flow through when there is no queue).
+(``d(t) <= a(t - T_f)``: the flow through when there is no queue). At the end of a green, a residual
+queue that no probe is seen in is thinned (:meth:`LaneCurves.red`).
+
+The measured gaps, and the queue ahead of the first probe to stand after a green that emptied the queue,
+are counts of non-probes over known spans of entry times: the arrival rate learns from them
+(:class:`estimation.trajectory.streaming.RateEstimate`).
 """
 
 from __future__ import annotations
@@ -201,12 +206,15 @@ class LaneCurves:
         self.d = max(self.d, min(self.d + active / h_sat, cap))  # d += dt / h, not past a(t - T_f)
 
     def red(self, t: float, t_free: float) -> None:
-        """The stop bar stopped discharging at ``t``. A residual queue in which no probe is seen is cut to the
-        length that hides every probe at least half the time, ``ln(1/2) / ln(1 - rho)`` (the point queue,
-        driven by an arrival rate that lags the demand, would otherwise grow cycle after cycle unseen). If
-        the point queue has emptied (``d`` at its cap), every vehicle
-        that entered before ``t - T_f`` has left and none after: the vehicles standing ahead of the first probe
-        to queue in this red are then the arrivals since ``t - T_f``, a count of the arrival rate.
+        """The stop bar stopped discharging at ``t``.
+
+        A residual queue in which no probe is seen (no probe on the lane entered before ``t - T_f``) is thinned
+        as a Poisson count in which no probe was drawn, by ``1 - rho`` (its posterior mean), and cut to the
+        length that hides every probe at least half the time, ``ln(1/2) / ln(1 - rho)``: a point queue driven
+        by an arrival rate that lags the demand would otherwise grow cycle after cycle, unseen. If the point
+        queue has then emptied (``d`` at its cap), every vehicle that entered before ``t - T_f`` has left and
+        none after, so the vehicles standing ahead of the first probe to queue in this red are the arrivals
+        since ``t - T_f``: a count of the arrival rate (see :meth:`constrain`).
 
         :param t: the end of the green (s).
         :param t_free: free travel time T_f (s).
@@ -221,7 +229,7 @@ class LaneCurves:
         self._window = t - t_free if cleared else None
 
     def green(self) -> None:
-        """The stop bar started discharging: the red's arrival window closes."""
+        """The stop bar started discharging: the red's count of arrivals is closed."""
         self._window = None
 
     def constrain(self, t: float, discharging: bool) -> None:

@@ -14,41 +14,15 @@ if TYPE_CHECKING:
 
 ArrivalRate = Union[float, Sequence[float], Callable[[float, int], float]]
 
-MEMORY_S = 600.0  # time constant of the learned arrival rate (s)
-MEMORY_MIN_S, MEMORY_MAX_S = 150.0, 2400.0
-COUNTS: float | None = 8.0  # forget the rate over about this many counted vehicles (None: memory_s)
-FAST_COUNTS: float | None = 3.0  # the change detector's memory in counted vehicles
-CHANGE_Z = 2.5  # a change of demand: the fast counts this many Poisson sigmas from the slow rate's
+COUNTS: float | None = 8.0  # the learned arrival rate forgets over about this many counted vehicles
+MEMORY_MIN_S, MEMORY_MAX_S = 150.0, 2400.0  # within these time constants (s)
+MEMORY_S = 600.0  # the time constant without COUNTS (s)
 PRIOR_RATE = 0.05  # prior arrival rate of a lane (veh/s), worth PRIOR_S seconds of probe counts
 PRIOR_S = 120.0
 LOST_TIME_S = 2.0  # prior start-up lost time: onset to the first queued vehicle's crossing (s)
 HEADWAY_PRIOR_PAIRS = 3.0  # the configured saturation headway counts as this many measured headways
 FREE_PRIOR_PROBES = 3.0  # the free travel time length / speed limit counts as this many probes
 LEFT_NEAR_M = 15.0  # without an exit event, a probe that vanished this close to the stop bar crossed it
-
-
-class _Counts:
-    """Exponentially forgotten Poisson counts of one lane's arrivals (see :class:`RateEstimate`)."""
-
-    def __init__(self, rho: float, prior_rate: float, prior_s: float) -> None:
-        self.w = float(prior_s)  # W: seconds observed
-        self.p = prior_rate * rho * self.w  # P: probes entered in them (the prior's expectation)
-        self.g = 0.0  # G: non-probes counted
-        self.e = 0.0  # E: the seconds they were counted over
-
-    def step(self, dt: float, probes: int, memory: float) -> None:
-        k = math.exp(-dt / memory)  # forgetting factor of the step
-        self.p = self.p * k + probes  # P <- k P + entries
-        self.w = self.w * k + dt  # W <- k W + dt
-        self.g *= k  # G <- k G
-        self.e *= k  # E <- k E
-
-    def exposure(self, rho: float) -> float:
-        """X = rho W / (1 - rho) + E: the seconds of observation, each probe worth (1 - rho) / rho vehicles."""
-        return rho * self.w / (1.0 - rho) + self.e
-
-    def copy_from(self, other: _Counts) -> None:
-        self.w, self.p, self.g, self.e = other.w, other.p, other.g, other.e
 
 
 class RateEstimate:
@@ -60,33 +34,33 @@ class RateEstimate:
     (mu_2 = G / E). Both are Poisson counts, so their inverse-variance combination is
     ``mu = (P + G) / X`` with ``X = rho W / (1 - rho) + E``.
 
-    The memory adapts to the counts: a time constant of about ``counts`` counted vehicles (P + G), within
-    [MEMORY_MIN_S, MEMORY_MAX_S], or ``memory_s`` if ``counts`` is None. A second, fast estimate (``fast``
-    counted vehicles) watches for a change of demand: when the counts of its window are further than
-    ``CHANGE_Z`` Poisson sigmas from what the slow rate expects there, the slow estimate restarts from it.
+    The memory adapts to the counts: its time constant holds about ``counts`` counted vehicles (P + G),
+    within [MEMORY_MIN_S, MEMORY_MAX_S] (a busy lane follows a change of demand within minutes, a sparse one
+    keeps what little it has), or is ``memory_s`` if ``counts`` is None.
 
     :param rho: the LMP assumed, in (0, 1].
     :param memory_s: forgetting time constant (s) without ``counts``.
     :param prior_rate: prior lambda (veh/s), counted as ``prior_s`` seconds of probe observation.
     :param prior_s: weight of the prior (s).
     :param counts: the memory in counted vehicles (None: ``memory_s``).
-    :param fast: the fast estimate's memory in counted vehicles (None: no change detection).
     """
 
     def __init__(self, rho: float, memory_s: float = MEMORY_S, prior_rate: float = PRIOR_RATE,
-                 prior_s: float = PRIOR_S, counts: float | None = COUNTS, fast: float | None = FAST_COUNTS) -> None:
+                 prior_s: float = PRIOR_S, counts: float | None = COUNTS) -> None:
         self.rho = float(rho)
         self.memory_s = float(memory_s)
         self.counts = counts
-        self.fast_counts = fast
-        self.slow = _Counts(self.rho, prior_rate, prior_s)
-        self.fast = _Counts(self.rho, prior_rate, prior_s)
-        self.changes = 0  # restarts on a change of demand
+        self.w = float(prior_s)  # W: seconds observed
+        self.p = prior_rate * self.rho * self.w  # P: probes entered in them (the prior's expectation)
+        self.g = 0.0  # G: non-probes counted
+        self.e = 0.0  # E: the seconds they were counted over
 
-    def _memory(self, c: _Counts, counts: float | None) -> float:
-        if counts is None:
+    @property
+    def memory(self) -> float:
+        """The forgetting time constant now (s)."""
+        if self.counts is None:
             return self.memory_s
-        return min(max(counts * c.w / max(c.p + c.g, 1e-9), MEMORY_MIN_S), MEMORY_MAX_S)  # ~counts vehicles
+        return min(max(self.counts * self.w / max(self.p + self.g, 1e-9), MEMORY_MIN_S), MEMORY_MAX_S)
 
     def step(self, dt: float, probes: int) -> None:
         """One step of ``dt`` seconds in which ``probes`` probes entered the lane.
@@ -94,35 +68,30 @@ class RateEstimate:
         :param dt: the step (s).
         :param probes: probes that entered in it.
         """
-        self.slow.step(dt, probes, self._memory(self.slow, self.counts))
-        if self.fast_counts is None or self.rho >= 1.0:
-            return
-        self.fast.step(dt, probes, self._memory(self.fast, self.fast_counts))
-        expected = self.mu * self.fast.exposure(self.rho)  # the fast window's counts at the slow rate
-        seen = self.fast.p + self.fast.g
-        if abs(seen - expected) > CHANGE_Z * math.sqrt(expected + 1.0):  # Poisson z-score of the difference
-            self.slow.copy_from(self.fast)
-            self.changes += 1
+        k = math.exp(-dt / self.memory)  # forgetting factor of the step
+        self.p = self.p * k + probes  # P <- k P + entries
+        self.w = self.w * k + dt  # W <- k W + dt
+        self.g *= k  # G <- k G
+        self.e *= k  # E <- k E
 
     def gap(self, vehicles: float, seconds: float) -> None:
         """``vehicles`` non-probes entered in ``seconds`` seconds (between two probes, or after a cleared green)."""
         if seconds > 0:
-            for c in (self.slow, self.fast):
-                c.g += vehicles  # G += vehicles counted
-                c.e += seconds  # E += their time span
+            self.g += vehicles  # G += vehicles counted
+            self.e += seconds  # E += their time span
 
     @property
     def mu(self) -> float:
         """Non-probe arrivals per second (veh/s)."""
         if self.rho >= 1.0:
             return 0.0  # every vehicle is a probe
-        return (self.slow.p + self.slow.g) / self.slow.exposure(self.rho)  # (P + G) / X
+        return (self.p + self.g) / (self.rho * self.w / (1.0 - self.rho) + self.e)  # (P + G) / X
 
     @property
     def lam(self) -> float:
         """lambda, every vehicle's arrivals per second (veh/s): mu / (1 - rho), or the probes' rate at rho = 1."""
         if self.rho >= 1.0:
-            return self.slow.p / self.slow.w  # P / W
+            return self.p / self.w  # P / W
         return self.mu / (1.0 - self.rho)
 
 
@@ -130,9 +99,11 @@ class TrajectoryEstimator:
     """Vehicles on one stretch (a lane group) from probe reports: each lane's arrival and departure curves.
 
     Feed, every simulated second ``t``: the probe events at ``t`` (:meth:`probe_entered`,
-    :meth:`probe_exited`, :meth:`probe_left`), then :meth:`probe_position` for every probe on the stretch,
-    then :meth:`signal_changed` if the signal changed, then :meth:`advance` ``(t)``. :meth:`estimate` is the
-    count after the last ``advance``. The model is in :mod:`estimation.trajectory.lane`; this class adds
+    :meth:`probe_exited`, :meth:`probe_left`), :meth:`probe_position` for every probe on the stretch and
+    :meth:`signal_changed` if the signal changed, in any order, then :meth:`advance` ``(t)``, which works
+    through the second: a probe reported before and not now has left (across the stop bar if an exit event
+    matches its entry time), a new one has entered (or changed lanes). :meth:`estimate` is the count after
+    the last ``advance``, kept (O(1)); ``advance`` costs O(probes on the stretch + T_f). The model is in :mod:`estimation.trajectory.lane`; this class adds
     what every lane shares: the signal, the learned saturation headway, lost time and free travel time, and
     the arrival rate of each lane (or the true one, ``arrival_rate``, for the bound).
 
@@ -141,25 +112,28 @@ class TrajectoryEstimator:
     :param stretch: the road covered (its length, lanes and jam spacing).
     :param arrival_rate: the true arrival rate lambda per lane (veh/s), a number for every lane, one per lane,
         or ``rate(t, lane)``; default: learned from the probes.
-    :param memory_s: time constant of the learned arrival rate (s).
+    :param memory_counts: the learned arrival rate's memory in counted vehicles (None: ``memory_s``).
+    :param memory_s: the learned arrival rate's time constant without ``memory_counts`` (s).
     :param prior_rate: prior arrival rate of a lane (veh/s).
     :raises InputError: no stretch, or bad parameters.
     """
 
     def __init__(self, config: FilterConfig, start_time: float = 0.0, stretch: Stretch | None = None,
-                 arrival_rate: ArrivalRate | None = None, *, memory_s: float = MEMORY_S,
-                 prior_rate: float = PRIOR_RATE) -> None:
+                 arrival_rate: ArrivalRate | None = None, *, memory_counts: float | None = COUNTS,
+                 memory_s: float = MEMORY_S, prior_rate: float = PRIOR_RATE) -> None:
         if stretch is None:
             raise InputError("model 'trajectory' needs the stretch it covers (stretch=Stretch(length_m, lanes, ...))")
         if not (memory_s > 0 and prior_rate >= 0 and math.isfinite(memory_s) and math.isfinite(prior_rate)):
             raise InputError(f"memory_s must be > 0 and prior_rate >= 0, got {memory_s!r}, {prior_rate!r}")
+        if memory_counts is not None and not (math.isfinite(memory_counts) and memory_counts > 0):
+            raise InputError(f"memory_counts must be > 0 or None, got {memory_counts!r}")
         self.config = config
         self.stretch = stretch
         self.rho = float(config.rho)
         self.start_time = float(start_time)
         self.lanes = [LaneCurves(stretch.jam_spacing_m, stretch.length_m, self.start_time, self.rho)
                       for _ in range(stretch.lanes)]
-        self.rates = [RateEstimate(self.rho, memory_s, prior_rate) for _ in range(stretch.lanes)]
+        self.rates = [RateEstimate(self.rho, memory_s, prior_rate, counts=memory_counts) for _ in range(stretch.lanes)]
         self._true_rate = self._rate_function(arrival_rate, stretch.lanes)
         # the signal: unknown until told, then green (discharging) or red; the onset of the green
         self.green: bool | None = None
