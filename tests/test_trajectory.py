@@ -223,9 +223,9 @@ def test_estimate_and_reports_are_cheap():
 def test_in_the_environment_it_beats_the_paper_model_every_second(capsys):
     import json
 
-    from train.accuracy import _main
+    from train.accuracy import main
 
-    assert _main(["--lmp", "0.3", "--model", "paper", "trajectory", "--episodes", "1", "--seed", "77",
+    assert main(["--lmp", "0.3", "--model", "paper", "trajectory", "--episodes", "1", "--seed", "77",
                   "--episode-seconds", "1200", "--json"]) in (0, None)
     rows = json.loads(capsys.readouterr().out)
     rmse = {r["model"]: r["rmse_veh"] for r in rows if r["level"] == "approach"}
