@@ -103,9 +103,11 @@ class TrajectoryEstimator:
     :meth:`signal_changed` if the signal changed, in any order, then :meth:`advance` ``(t)``, which works
     through the second: a probe reported before and not now has left (across the stop bar if an exit event
     matches its entry time), a new one has entered (or changed lanes). :meth:`estimate` is the count after
-    the last ``advance``, kept (O(1)); ``advance`` costs O(probes on the stretch + T_f). The model is in :mod:`estimation.trajectory.lane`; this class adds
-    what every lane shares: the signal, the learned saturation headway, lost time and free travel time, and
-    the arrival rate of each lane (or the true one, ``arrival_rate``, for the bound).
+    the last ``advance``, kept (O(1)); ``advance`` costs O(probes on the stretch + T_f).
+
+    The model is in :mod:`estimation.trajectory.lane`; this class adds what every lane shares: the signal,
+    the learned saturation headway, lost time and free travel time, and the arrival rate of each lane (or
+    the true one, ``arrival_rate``, for the bound).
 
     :param config: the filter configuration (``rho``, the LMP assumed; ``sat_headway_s``, the headway prior).
     :param start_time: t_0 (s); the stretch starts empty.
