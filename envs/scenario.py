@@ -22,6 +22,13 @@ Demand: one flow per approach and movement, with a probability per second (so ar
 Bernoulli and drawn by SUMO's RNG, seeded from the environment's seed); two periods of
 equal length: N-S heavy, then E-W heavy.
 
+Drivers: the flows' type ``car`` is a ``vTypeDistribution`` of ``driver_types`` vTypes drawn
+around :data:`BASE_VTYPE` from :data:`ENV_DRIVERS` (``estimation.sim.network.DriverMix``)
+with ``numpy.random.default_rng(driver_seed)``; SUMO picks each vehicle's type with its own
+seeded RNG. Saturated discharge headways at the stop bars then spread as in the field (SD
+about 0.4-0.8 s, `python -m estimation.sim headways --scenario env`) instead of SUMO's
+near-constant ones; ``drivers=None`` gives the single vType of generator version 1.
+
 Nothing runs at import time. Generated files go to a cache folder keyed by a SHA-256 of
 the parameters and the SUMO version, written atomically (safe with SubprocVecEnv workers
 building at once). They are never committed.
@@ -37,7 +44,10 @@ import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from estimation.checks import InputError, number
+from estimation.sim.network import DriverMix, VehicleType
 
 APPROACHES = ("N", "E", "S", "W")
 MOVEMENTS = ("right", "through", "left")
@@ -54,7 +64,15 @@ TLS_ID = "C"
 SPEED_MS = 13.89  # 50 km/h
 FEEDER_M = 50.0
 EXIT_M = 200.0
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2  # 2: heterogeneous drivers (a vTypeDistribution)
+# The single vType of generator version 1 (``drivers=None``), as SUMO reads it.
+ONE_VTYPE_XML = '<vType id="car" length="5" minGap="2.5" accel="2.6" decel="4.5" sigma="0.5" speedDev="0.1"/>'
+# The base of the mix: version 1's driver with sigma 0.1 instead of 0.5 (the spread of tau below
+# raises the mean headway, less dawdling brings it back to about 2 s); SUMO's defaults otherwise.
+BASE_VTYPE = VehicleType(length=5.0, minGap=2.5, accel=2.6, decel=4.5, sigma=0.1, tau=1.0, speedDev=0.1)
+# tau at or above the env's 1 s step (Krauss needs tau >= step length), so its spread is a right
+# tail: a coefficient of variation of 0.9 before the floor.
+ENV_DRIVERS = DriverMix(tau_cv=0.9, accel_cv=0.3, decel_cv=0.1, min_gap_sd=0.5, speed_dev=0.1, tau_floor=1.0)
 
 
 @dataclass(frozen=True)
@@ -107,6 +125,10 @@ class ScenarioConfig:
     :param max_green: maximum green of the actuated program (s).
     :param yellow_time: yellow of the actuated program (s).
     :param all_red_time: all-red of the actuated program (s).
+    :param drivers: the driver mix of the vehicle types (:data:`ENV_DRIVERS`), or ``None`` for
+        one vType for every vehicle (generator version 1's).
+    :param driver_types: how many vTypes the distribution holds.
+    :param driver_seed: seed of the vTypes' attributes (``numpy.random.default_rng``).
     """
 
     approach_length_m: float = 400.0
@@ -118,8 +140,15 @@ class ScenarioConfig:
     max_green: float = 60.0
     yellow_time: float = 3.0
     all_red_time: float = 2.0
+    drivers: DriverMix | None = field(default=ENV_DRIVERS)
+    driver_types: int = 100
+    driver_seed: int = 0
 
     def __post_init__(self) -> None:
+        if self.drivers is not None and not isinstance(self.drivers, DriverMix):
+            raise InputError(f"drivers must be a DriverMix or None, got {type(self.drivers).__name__}")
+        number("driver_types", self.driver_types, 1, 10000, integer=True)
+        number("driver_seed", self.driver_seed, 0, integer=True)
         number("approach_length_m", self.approach_length_m, 20.0, 5000.0)
         if not self.periods or not all(isinstance(p, DemandPeriod) for p in self.periods):
             raise InputError("periods must be a non-empty tuple of DemandPeriod")
@@ -243,8 +272,17 @@ def _plain_xml(cfg: ScenarioConfig) -> dict[str, str]:
             "con.xml": "\n".join(cons) + "\n", "tll.xml": "\n".join(tll) + "\n"}
 
 
+def vtypes_xml(cfg: ScenarioConfig) -> list[str]:
+    """The ``car`` type: one vType, or a ``vTypeDistribution`` drawn from ``cfg.drivers``."""
+    if cfg.drivers is None:
+        return [ONE_VTYPE_XML]
+    drawn = cfg.drivers.draw(BASE_VTYPE, cfg.driver_types, np.random.default_rng(cfg.driver_seed))
+    return ['<vTypeDistribution id="car">', *(f"  {t.xml(f'car{i:03d}')}" for i, t in enumerate(drawn)),
+            "</vTypeDistribution>"]
+
+
 def _routes_xml(cfg: ScenarioConfig) -> str:
-    lines = ['<routes>', '  <vType id="car" length="5" minGap="2.5" accel="2.6" decel="4.5" sigma="0.5" speedDev="0.1"/>']
+    lines = ['<routes>', *(f"  {line}" for line in vtypes_xml(cfg))]
     for a in APPROACHES:
         for m in MOVEMENTS:
             dest = _DESTINATION[a][m]

@@ -7,8 +7,11 @@ inside worker processes that :func:`simulate_many` spawns.
 from estimation.sim.network import (
     CALIBRATED_VTYPE,
     CAPACITY_VEH_H,
+    HETEROGENEOUS_DRIVERS,
+    ONE_TYPE_VTYPE,
     PAPER_LENGTHS_M,
     SATURATION_FLOW_VEH_H,
+    DriverMix,
     SignalTiming,
     VehicleType,
     build_network,
@@ -30,6 +33,9 @@ from estimation.sim.run import (
 __all__ = [
     "CALIBRATED_VTYPE",
     "CAPACITY_VEH_H",
+    "DriverMix",
+    "HETEROGENEOUS_DRIVERS",
+    "ONE_TYPE_VTYPE",
     "PAPER_LENGTHS_M",
     "SATURATION_FLOW_VEH_H",
     "Scenario",

@@ -22,11 +22,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from estimation.checks import InputError
-from estimation.sim.network import CAPACITY_VEH_H, SATURATION_FLOW_VEH_H, SPEED_LIMIT_MS
+from estimation.sim.headways import QUEUE_SKIP, HeadwayStats, queue_headways
+from estimation.sim.network import CAPACITY_VEH_H, SATURATION_FLOW_VEH_H
 from estimation.sim.run import Scenario, simulate_scenario, vc_scenario
 from estimation.trips import Trips
-
-QUEUE_SKIP = 4  # headways counted from the 5th queued vehicle
 
 
 @dataclass(frozen=True)
@@ -62,35 +61,28 @@ class Calibration:
 
 def measure(trips: Trips, scenario: Scenario) -> Calibration:
     """Saturation flow and capacity at the downstream stop bar from a run's trips."""
+    return measure_with_headways(trips, scenario)[0]
+
+
+def measure_with_headways(trips: Trips, scenario: Scenario) -> tuple[Calibration, HeadwayStats]:
+    """:func:`measure` and the headways' statistics (:mod:`estimation.sim.headways`)."""
     timing = scenario.timing
-    free_flow_s = scenario.length_m / SPEED_LIMIT_MS
-    order = np.argsort(trips.exit, kind="stable")
-    exits = trips.exit[order]
-    entries = trips.entry[order]
-    headways: list[float] = []
-    queues: list[int] = []
     onsets = timing.green_starts(0.0, scenario.duration_s - timing.cycle_s)
-    for onset in onsets:
-        in_green = (exits >= onset) & (exits < onset + timing.green_s + timing.yellow_s)
-        queued = in_green & ((entries + free_flow_s) < onset)
-        idx = np.flatnonzero(queued)
-        queues.append(len(idx))
-        if len(idx) > QUEUE_SKIP + 1:
-            h = np.diff(exits[idx])
-            headways.extend(h[QUEUE_SKIP:].tolist())
+    headways, queues = queue_headways(trips, scenario.length_m, onsets, timing.green_s + timing.yellow_s, QUEUE_SKIP)
     if len(headways) < 10:
         raise InputError(
             f"{scenario.label()}: only {len(headways)} queue discharge headways; "
             "use an oversaturated demand on a long approach"
         )
     served = np.count_nonzero((trips.exit >= 0) & (trips.exit < scenario.duration_s))
-    return Calibration(
+    calibration = Calibration(
         saturation_flow_veh_h=3600.0 / float(np.mean(headways)),
         capacity_veh_h=served * 3600.0 / scenario.duration_s,
         headways=len(headways),
         cycles=len(onsets),
         mean_queue_at_onset=float(np.mean(queues)),
     )
+    return calibration, HeadwayStats.of(headways, len(onsets))
 
 
 def calibration_scenario(duration_s: float = 3600.0, seed: int = 1, **kwargs: object) -> Scenario:
@@ -104,3 +96,12 @@ def calibrate(
     """Simulate (or load) the calibration scenario and measure it."""
     scenario = calibration_scenario(duration_s, seed, **kwargs)
     return measure(simulate_scenario(scenario, cache_dir), scenario)
+
+
+def study_headways(
+    duration_s: float = 3600.0, seed: int = 1, vc: float = 1.2, cache_dir: str | os.PathLike | None = None,
+    **kwargs: object
+) -> tuple[Calibration, HeadwayStats]:
+    """Simulate (or load) 400 m at ``vc`` (the calibration run at 1.2) and measure its discharge headways."""
+    scenario = vc_scenario(400.0, vc, seed, duration_s=duration_s, **kwargs)
+    return measure_with_headways(simulate_scenario(scenario, cache_dir), scenario)

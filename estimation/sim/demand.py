@@ -8,7 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from estimation.checks import number
-from estimation.sim.network import ROUTE_EDGES, VehicleType
+from estimation.sim.network import ROUTE_EDGES, DriverMix, VehicleType
 
 
 def poisson_departures(flow_veh_h: float, horizon_s: float, seed: int) -> np.ndarray:
@@ -29,10 +29,28 @@ def poisson_departures(flow_veh_h: float, horizon_s: float, seed: int) -> np.nda
     return times[times < horizon_s]
 
 
-def routes_xml(departures: Sequence[float], vtype: VehicleType) -> str:
-    """A ``.rou.xml`` with one vehicle per departure time (sorted), ids ``v000000``..."""
-    lines = ["<routes>", "  " + vtype.xml("car"), f'  <route id="through" edges="{" ".join(ROUTE_EDGES)}"/>']
-    for i, t in enumerate(sorted(float(x) for x in departures)):
-        lines.append(f'  <vehicle id="v{i:06d}" type="car" route="through" depart="{t:.2f}" departSpeed="max" departLane="0"/>')
+DRIVER_STREAM = 7  # the drivers' draws use default_rng([seed, DRIVER_STREAM]), apart from the arrivals'
+
+
+def routes_xml(departures: Sequence[float], vtype: VehicleType, drivers: DriverMix | None = None,
+               seed: int = 0) -> str:
+    """A ``.rou.xml`` with one vehicle per departure time (sorted), ids ``v000000``...
+
+    Without ``drivers`` every vehicle has ``vtype``; with a :class:`DriverMix` each vehicle
+    ``v000123`` gets its own vType ``d000123`` drawn around ``vtype`` with
+    ``numpy.random.default_rng([seed, DRIVER_STREAM])`` (the same seed, the same drivers).
+    """
+    times = sorted(float(x) for x in departures)
+    lines = ["<routes>"]
+    if drivers is None:
+        lines.append("  " + vtype.xml("car"))
+        types = ["car"] * len(times)
+    else:
+        drawn = drivers.draw(vtype, len(times), np.random.default_rng([seed, DRIVER_STREAM]))
+        types = [f"d{i:06d}" for i in range(len(times))]
+        lines += ["  " + t.xml(name) for t, name in zip(drawn, types)]
+    lines.append(f'  <route id="through" edges="{" ".join(ROUTE_EDGES)}"/>')
+    for i, (t, type_id) in enumerate(zip(times, types)):
+        lines.append(f'  <vehicle id="v{i:06d}" type="{type_id}" route="through" depart="{t:.2f}" departSpeed="max" departLane="0"/>')
     lines.append("</routes>")
     return "\n".join(lines) + "\n"

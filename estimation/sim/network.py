@@ -47,7 +47,7 @@ import json
 import os
 import subprocess
 import tempfile
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 from estimation.checks import InputError, number
@@ -151,12 +151,93 @@ class VehicleType:
 # Calibrated with `python -m estimation.sim calibrate` (400 m, v/c 1.2, offset 90 s, 1 h
 # after a 16 min warm-up, step 0.5 s, SUMO 1.28.0). Only tau moved from SUMO's Krauss
 # defaults; length + minGap = 6.25 m is the paper's jam density, speedDev 0 makes 40 km/h
-# everybody's desired speed. Measured at the downstream stop bar (seeds 1 / 2):
+# everybody's desired speed. One vType for every vehicle (``Scenario(drivers=None)``),
+# measured at the downstream stop bar (seeds 1 / 2):
 #   tau 1.00: saturation flow 2135 veh/h, capacity 1003 veh/h (offset 0 s)
 #   tau 1.25: 1847 / 1847 veh/h, capacity 870 / 870 veh/h
-#   tau 1.30: 1800 / 1798 veh/h, capacity 862 / 862 veh/h   <- chosen (paper: 1800, 855)
+#   tau 1.30: 1800 / 1798 veh/h, capacity 862 / 862 veh/h   <- ONE_TYPE_VTYPE (paper: 1800, 855)
 #   tau 1.35: 1754 / 1753 veh/h, capacity 840 / 840 veh/h
-CALIBRATED_VTYPE = VehicleType(tau=1.3)
+# With the heterogeneous drivers (HETEROGENEOUS_DRIVERS, the default) tau is the mean of
+# the drivers' lognormal tau; `python -m estimation.sim headways` (30 min, seed 1): mean
+# tau 1.25 s gives 1800 veh/h, 1.30 s gives 1753 (capacity 846 and 832 veh/h).
+CALIBRATED_VTYPE = VehicleType(tau=1.25)
+ONE_TYPE_VTYPE = VehicleType(tau=1.3)
+
+
+def _lognormal(rng, mean: float, cv: float, size: int):
+    """Lognormal draws of mean ``mean`` and coefficient of variation ``cv`` (``cv = 0``: all ``mean``)."""
+    import numpy as np
+
+    if cv == 0.0:
+        return np.full(size, float(mean))
+    s = float(np.sqrt(np.log1p(cv * cv)))
+    return rng.lognormal(np.log(mean) - s * s / 2.0, s, size)
+
+
+@dataclass(frozen=True)
+class DriverMix:
+    """Heterogeneous drivers: each vehicle's vType drawn around a base :class:`VehicleType`.
+
+    SUMO's Krauss drivers of one vType discharge a standing queue at nearly constant headways
+    (standard deviation about 0.03 s); field saturation headways spread far more. A mix draws,
+    per vehicle, ``tau`` and ``accel`` (lognormal, coefficient of variation ``tau_cv`` and
+    ``accel_cv``, mean the base type's), ``decel`` (lognormal, ``decel_cv``), ``minGap``
+    (normal, ``min_gap_sd``, at least 0.5 m; ``length`` moves the other way so that
+    length + minGap, the jam spacing, keeps the base type's mean), ``startupDelay`` (gamma,
+    mean ``startup_delay_s`` and standard deviation ``startup_delay_sd``: the delay before a
+    stopped vehicle moves off) and ``speedFactor`` (normal, ``speed_dev``, in [0.8, 1.2]).
+    Every value comes from ``numpy.random.default_rng`` seeded by the caller.
+
+    :param tau_floor: smallest tau drawn (s); keep it at or above the step length.
+    """
+
+    tau_cv: float = 0.0
+    accel_cv: float = 0.0
+    decel_cv: float = 0.0
+    min_gap_sd: float = 0.0
+    startup_delay_s: float = 0.0
+    startup_delay_sd: float = 0.0
+    speed_dev: float = 0.0
+    tau_floor: float = 0.5
+
+    def __post_init__(self) -> None:
+        for name, value in asdict(self).items():
+            object.__setattr__(self, name, number(f"driver mix {name}", value, 0.0))
+        for name in ("tau_cv", "accel_cv", "decel_cv", "speed_dev"):
+            number(f"driver mix {name}", getattr(self, name), 0.0, 1.0)
+        if self.startup_delay_sd > 0 and self.startup_delay_s == 0:
+            raise InputError("driver mix startup_delay_sd needs startup_delay_s > 0")
+
+    def draw(self, base: VehicleType, size: int, rng) -> list[VehicleType]:
+        """``size`` vehicle types drawn around ``base`` with ``rng`` (a numpy Generator)."""
+        import numpy as np
+
+        tau = np.maximum(_lognormal(rng, base.tau, self.tau_cv, size), self.tau_floor)
+        accel = _lognormal(rng, base.accel, self.accel_cv, size)
+        decel = _lognormal(rng, base.decel, self.decel_cv, size)
+        spacing = base.length + base.minGap
+        gap = np.clip(base.minGap + self.min_gap_sd * rng.standard_normal(size), 0.5, spacing - 3.0)
+        if self.startup_delay_s > 0 and self.startup_delay_sd > 0:
+            shape = (self.startup_delay_s / self.startup_delay_sd) ** 2
+            delay = rng.gamma(shape, self.startup_delay_s / shape, size)
+        else:
+            delay = np.full(size, self.startup_delay_s + base.startupDelay)
+        speed = np.clip(base.speedFactor + self.speed_dev * rng.standard_normal(size), 0.8, 1.2)
+        return [
+            replace(base, tau=round(float(t), 3), accel=round(float(a), 3), decel=round(float(d), 3),
+                    emergencyDecel=max(base.emergencyDecel, round(float(d), 3)), minGap=round(float(g), 3),
+                    length=round(spacing - round(float(g), 3), 3), startupDelay=round(float(s), 3),
+                    speedFactor=round(float(f), 3), speedDev=0.0)
+            for t, a, d, g, s, f in zip(tau, accel, decel, gap, delay, speed)
+        ]
+
+
+# Drivers of the study's simulation (``Scenario.drivers``), chosen with
+# `python -m estimation.sim headways` (400 m, v/c 1.2, seed 1): saturated queue discharge
+# headways (5th queued vehicle on) of mean about 2 s and standard deviation in 0.4-0.8 s,
+# where one vType gives about 0.03 s. See docs/reproduction.md, "Heterogeneous drivers".
+HETEROGENEOUS_DRIVERS = DriverMix(tau_cv=0.5, accel_cv=0.2, decel_cv=0.1, min_gap_sd=0.3,
+                                  startup_delay_s=0.3, startup_delay_sd=0.3)
 
 
 def pypi_sumo_home() -> str:

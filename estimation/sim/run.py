@@ -45,6 +45,8 @@ from estimation.sim.network import (
     CALIBRATED_VTYPE,
     CAPACITY_VEH_H,
     DEFAULT_OFFSET_S,
+    HETEROGENEOUS_DRIVERS,
+    DriverMix,
     SignalTiming,
     VehicleType,
     build_network,
@@ -82,6 +84,9 @@ class Scenario:
     :param step_s: SUMO step length (s).
     :param offset_s: downstream green onset minus upstream green onset (s).
     :param vtype: vehicle type; the calibrated one by default.
+    :param drivers: the driver mix each vehicle's vType is drawn from around ``vtype``
+        (:data:`HETEROGENEOUS_DRIVERS` by default, drawn from ``seed``), or ``None`` for one
+        vType for every vehicle (SUMO's near-constant discharge headways).
     :param upstream_signal: whether the upstream signal meters arrivals (default) or the
         upstream node is unsignalized, so Poisson arrivals reach the approach directly.
     :param departures: explicit departure times in simulation time (s), replacing the
@@ -96,6 +101,7 @@ class Scenario:
     step_s: float = DEFAULT_STEP_S
     offset_s: float = DEFAULT_OFFSET_S
     vtype: VehicleType = field(default=CALIBRATED_VTYPE)
+    drivers: DriverMix | None = field(default=HETEROGENEOUS_DRIVERS)
     upstream_signal: bool = True
     departures: tuple[float, ...] | None = None
 
@@ -108,6 +114,8 @@ class Scenario:
         object.__setattr__(self, "step_s", number("step_s", self.step_s, 0.0, 1.0, low_open=True))
         if not isinstance(self.upstream_signal, bool):
             raise InputError(f"upstream_signal must be True or False, got {self.upstream_signal!r}")
+        if self.drivers is not None and not isinstance(self.drivers, DriverMix):
+            raise InputError(f"drivers must be a DriverMix or None, got {type(self.drivers).__name__}")
         if not isinstance(self.vtype, VehicleType):
             raise InputError(f"vtype must be a VehicleType, got {type(self.vtype).__name__}")
         if self.departures is None:
@@ -143,6 +151,8 @@ class Scenario:
         """Rebuild a scenario from :meth:`to_dict`."""
         data = dict(data)
         data["vtype"] = VehicleType(**data["vtype"])
+        if data.get("drivers") is not None:
+            data["drivers"] = DriverMix(**data["drivers"])
         if data.get("departures") is not None:
             data["departures"] = tuple(data["departures"])
         return cls(**data)
@@ -150,7 +160,8 @@ class Scenario:
     def label(self) -> str:
         """A short human-readable name."""
         demand = f"{len(self.departures)}veh" if self.departures is not None else f"{self.flow_veh_h:g}vph"
-        return f"L{self.length_m:g}-{demand}-seed{self.seed}-{self.duration_s:g}s"
+        kind = ("" if self.upstream_signal else "-unmetered") + ("" if self.drivers is not None else "-onetype")
+        return f"L{self.length_m:g}-{demand}{kind}-seed{self.seed}-{self.duration_s:g}s"
 
 
 def vc_scenario(length_m: float, vc: float, seed: int, **kwargs: object) -> Scenario:
@@ -314,7 +325,7 @@ def _run_sumo(scenario: Scenario, net: Path) -> dict:
 
     with tempfile.TemporaryDirectory(prefix="approach-run-") as tmp:
         routes = Path(tmp, "demand.rou.xml")
-        routes.write_text(routes_xml(departures, scenario.vtype))
+        routes.write_text(routes_xml(departures, scenario.vtype, scenario.drivers, scenario.seed))
         additional = Path(tmp, "detectors.add.xml")
         additional.write_text(detectors_xml(scenario.length_m))
         libsumo.start([
