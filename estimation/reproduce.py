@@ -1,8 +1,11 @@
-"""Reproduce the paper's tables: ``python -m estimation.reproduce TABLE [--samples S] [--seed K] [--json] [--out DIR]``.
+"""Reproduce the paper's tables: ``python -m estimation.reproduce TABLE [--samples S] [--seed K] [--json] [--out DIR]
+[--arrivals metered|unmetered] [--drivers mixed|one]``.
 
 Table I is the state equation alone (Eq. 9 and Eq. 15, no measurement update) chained
 from N+(0) = 5 on the paper's printed probe counts with rho = 0.1. Tables II to X and the
 improved model's ablation run on SUMO (estimation/study.py); ``all`` runs every one.
+``--arrivals unmetered`` runs the v/c scenarios (Tables VIII to X) without the upstream
+signal; ``--drivers one`` gives every vehicle one vType (the traffic before the driver mix).
 """
 
 from __future__ import annotations
@@ -123,7 +126,8 @@ DISCUSSION_MARKER = "<!-- discussion: kept when the report is regenerated -->"
 STUDY_TABLES = ["table2", "table3", "table4", "table5", "table6", "table7", "table8", "table9", "table10", "ablation"]
 
 
-def write_report(results: list[dict], figures: list[str], out: Path, command: str, timings: dict) -> Path:
+def write_report(results: list[dict], figures: list[str], out: Path, command: str, timings: dict,
+                 traffic: str = "") -> Path:
     """DIR/reproduction.md with every table and figure; the text below the marker is kept."""
     path = out / "reproduction.md"
     kept = "\n"
@@ -139,6 +143,8 @@ def write_report(results: list[dict], figures: list[str], out: Path, command: st
              "them (the last posterior carried forward by the state equation over the probe events since: what "
              "a controller reads at its decisions); the paper scored its instants only, so they have no paper "
              "value.", ""]
+    if traffic:
+        parts += [f"Traffic of every table below: {traffic}.", ""]
     if "simulation" in timings:
         parts += [f"Simulation: {timings['simulation']:.1f} s (0 when every scenario is cached).", ""]
     for r in results:
@@ -162,6 +168,10 @@ def _main(argv: Sequence[str] | None) -> int:
     parser.add_argument("--out", help="write DIR/reproduction.md and DIR/figures/*.png")
     parser.add_argument("--cache-dir", default=None, help="simulation cache (default results/cache)")
     parser.add_argument("--workers", type=positive_int("--workers"), default=2, help="parallel SUMO simulations (default 2)")
+    parser.add_argument("--arrivals", choices=["metered", "unmetered"], default="metered",
+                        help="v/c scenarios (Tables VIII-X): arrivals through the upstream signal (default) or unmetered")
+    parser.add_argument("--drivers", choices=["mixed", "one"], default="mixed",
+                        help="heterogeneous drivers (default) or one vehicle type for all")
     args = parser.parse_args(argv)
     if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
         raise InputError(f"--out: {args.out} exists and is not a folder")
@@ -171,7 +181,8 @@ def _main(argv: Sequence[str] | None) -> int:
     if any(n != "table1" for n in names) or args.out:
         from estimation.study import Context
 
-        ctx = Context(samples=args.samples, seed=args.seed, cache_dir=args.cache_dir, workers=args.workers)
+        ctx = Context(samples=args.samples, seed=args.seed, cache_dir=args.cache_dir, workers=args.workers,
+                      arrivals=args.arrivals, drivers=args.drivers)
         t = time.perf_counter()
         ctx.prepare([n for n in names if n != "table1"] + (["figures"] if args.out else []))
         timings["simulation"] = time.perf_counter() - t
@@ -200,7 +211,7 @@ def _main(argv: Sequence[str] | None) -> int:
         written = figures(ctx, out / "figures")
         timings["figures"] = time.perf_counter() - t
         command = "python -m estimation.reproduce " + " ".join(sys.argv[1:] if argv is None else argv)
-        path = write_report(results, written, out, command, timings)
+        path = write_report(results, written, out, command, timings, ctx.describe())
         if not args.json:
             print(f"wrote {path} and {len(written)} figures ({timings['figures']:.1f} s)")
     return 0

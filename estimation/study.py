@@ -19,10 +19,12 @@ from pathlib import Path
 import numpy as np
 
 from estimation.batch import BatchResult, draw_probes, run_batch
+from estimation.checks import InputError
 from estimation.config import FilterConfig
 from estimation.files import atomic_path
 from estimation.improved import DEFAULT_FEATURES
 from estimation.sim import PAPER_LENGTHS_M, Scenario, empirical_standin, simulate_many, vc_scenario
+from estimation.sim.network import ONE_TYPE_VTYPE
 from estimation.tables import paper_tables
 from estimation.trips import Trips
 
@@ -35,28 +37,72 @@ FIXED_INTERVALS = (15, 20, 30, 40, 50, 60, 120, 240)
 FUSION = ("entrance", "middle", "exit")
 
 
+ARRIVALS = ("metered", "unmetered")
+DRIVERS = ("mixed", "one")
+
+
 @dataclass
 class Context:
-    """What every table needs: samples, seed, and the simulated scenarios (cached)."""
+    """What every table needs: samples, seed, the traffic, and the simulated scenarios (cached).
+
+    :param arrivals: ``metered`` (the upstream signal meters the arrivals, the default) or
+        ``unmetered`` (no upstream signal: the Poisson arrivals reach the 400 m approach at the
+        demand rate, so its queue can grow to the approach's length at v/c > 1). It applies to
+        the v/c scenarios (Tables VIII to X, the ablation's 400 m case and Fig. 6); Tables II to
+        VII keep the upstream signal, whose offset was chosen to match the stand-in's counts.
+    :param drivers: ``mixed`` (the heterogeneous driver mix, default) or ``one`` (one vehicle type,
+        SUMO's near-constant discharge headways, the traffic before the mix).
+    Both are fields of every :class:`Scenario`, so they are in the simulation cache's key.
+    """
 
     samples: int = 100
     seed: int = 0
     cache_dir: str | None = None
     workers: int = 2
+    arrivals: str = "metered"
+    drivers: str = "mixed"
     _trips: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.arrivals not in ARRIVALS:
+            raise InputError(f"arrivals must be one of {', '.join(ARRIVALS)}, got {self.arrivals!r}")
+        if self.drivers not in DRIVERS:
+            raise InputError(f"drivers must be one of {', '.join(DRIVERS)}, got {self.drivers!r}")
+
+    def traffic(self, vc: bool = False) -> dict:
+        """The Scenario fields of this context's traffic (``vc``: for a v/c scenario of 400 m)."""
+        kwargs: dict = {}
+        if self.drivers == "one":
+            kwargs.update(drivers=None, vtype=ONE_TYPE_VTYPE)
+        if vc and self.arrivals == "unmetered":
+            kwargs["upstream_signal"] = False
+        return kwargs
+
+    def describe(self) -> str:
+        """The traffic in words, for the report."""
+        drivers = "heterogeneous drivers" if self.drivers == "mixed" else "one vehicle type"
+        return f"{drivers}, {self.arrivals} arrivals on the v/c scenarios, seed {self.seed}"
+
+    def vc(self, vc: float) -> Scenario:
+        return vc_scenario(400.0, vc, self.seed, **self.traffic(vc=True))
 
     def scenarios(self, table: str) -> list[Scenario]:
         s = self.seed
-        if table in ("table2", "table3", "table4", "table5", "table6", "figures"):
-            return [empirical_standin(s)]
+        standin = empirical_standin(s, **self.traffic())
+        if table in ("table2", "table3", "table4", "table5", "table6"):
+            return [standin]
+        if table == "figures":
+            return [standin, self.vc(1.1)]
         if table == "table7":
-            return [Scenario(length_m=L, flow_veh_h=STANDIN_FLOW, seed=s) for L in PAPER_LENGTHS_M]
+            return [Scenario(length_m=L, flow_veh_h=STANDIN_FLOW, seed=s, **self.traffic()) for L in PAPER_LENGTHS_M]
         if table == "table8":
-            return [vc_scenario(400.0, vc, s) for vc in VCS]
-        if table in ("table9", "ablation"):
-            return [vc_scenario(400.0, 1.1, s), empirical_standin(s)] if table == "ablation" else [vc_scenario(400.0, 1.1, s)]
+            return [self.vc(vc) for vc in VCS]
+        if table == "table9":
+            return [self.vc(1.1)]
+        if table == "ablation":
+            return [self.vc(1.1), standin]
         if table == "table10":
-            return [vc_scenario(400.0, vc, s) for vc in (0.2, 0.5, 1.1)]
+            return [self.vc(vc) for vc in (0.2, 0.5, 1.1)]
         return []
 
     def prepare(self, tables: list[str]) -> None:
@@ -333,7 +379,7 @@ def figures(ctx: Context, out: Path) -> list[str]:
 
     out.mkdir(parents=True, exist_ok=True)
     written = []
-    standin = ctx.scenarios("figures")[0]
+    standin, vc11 = ctx.scenarios("figures")
     trips = ctx.trips(standin)
 
     # Fig. 1: the state equation alone, with and without rho_min, at 10 % LMP
@@ -368,7 +414,7 @@ def figures(ctx: Context, out: Path) -> list[str]:
 
     # Figs. 5 and 6: estimates vs actual at several LMPs
     for name, sc, n in (("fig5_estimates_standin.png", standin, EMPIRICAL_N),
-                        ("fig6_estimates_400m_vc1.1.png", vc_scenario(400.0, 1.1, ctx.seed), SIMULATED_N)):
+                        ("fig6_estimates_400m_vc1.1.png", vc11, SIMULATED_N)):
         tr = ctx.trips(sc)
         lmps = (0.1, 0.5, 0.9)
         probes, rho = ctx.probes(tr, lmps, 105)
