@@ -71,8 +71,10 @@ ONE_VTYPE_XML = '<vType id="car" length="5" minGap="2.5" accel="2.6" decel="4.5"
 # raises the mean headway, less dawdling brings it back to about 2 s); SUMO's defaults otherwise.
 BASE_VTYPE = VehicleType(length=5.0, minGap=2.5, accel=2.6, decel=4.5, sigma=0.1, tau=1.0, speedDev=0.1)
 # tau at or above the env's 1 s step (Krauss needs tau >= step length), so its spread is a right
-# tail: a coefficient of variation of 0.9 before the floor.
-ENV_DRIVERS = DriverMix(tau_cv=0.9, accel_cv=0.3, decel_cv=0.1, min_gap_sd=0.5, speed_dev=0.1, tau_floor=1.0)
+# tail: a coefficient of variation of 0.9 before the floor. `python -m estimation.sim headways
+# --scenario env --seed K`, K = 0..5: mean 2.01-2.10 s, SD 0.42-0.54 s (one vType, seed 0: 1.97 and 0.18).
+ENV_DRIVERS = DriverMix(tau_cv=0.9, accel_cv=0.3, decel_cv=0.1, min_gap_sd=0.5, startup_delay_s=0.3,
+                        startup_delay_sd=0.3, speed_dev=0.1, tau_floor=1.0)
 
 
 @dataclass(frozen=True)

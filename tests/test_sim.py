@@ -14,13 +14,16 @@ import pytest
 
 from estimation.sim import run as sim_run
 from estimation.sim.calibrate import calibrate
-from estimation.sim.demand import poisson_departures
+from estimation.sim.demand import poisson_departures, routes_xml
+from estimation.sim.headways import HeadwayStats, queue_headways
 from estimation.sim.network import (
     CALIBRATED_VTYPE,
     CAPACITY_VEH_H,
     FEEDER_M,
+    HETEROGENEOUS_DRIVERS,
     SATURATION_FLOW_VEH_H,
     SPEED_LIMIT_MS,
+    DriverMix,
     build_network,
     downstream_timing,
 )
@@ -72,7 +75,7 @@ def test_free_flow_trips_match_length_over_speed(tmp_path: Path) -> None:
     """Three vehicles released on green at 40 km/h: times are exactly L/v apart."""
     departures = (0.0, 4.0, 8.0)
     length = 150.0
-    scenario = Scenario(length, 0, seed=1, duration_s=60, warmup_s=0, offset_s=0,
+    scenario = Scenario(length, 0, seed=1, duration_s=60, warmup_s=0, offset_s=0, drivers=None,
                         vtype=replace(CALIBRATED_VTYPE, sigma=0.0), departures=departures)
     trips = simulate_scenario(scenario, tmp_path)
     assert list(trips.vehicle_id) == ["v000000", "v000001", "v000002"]  # every vehicle, once
@@ -92,7 +95,7 @@ def test_free_flow_trips_match_length_over_speed(tmp_path: Path) -> None:
 @pytest.mark.slow
 def test_red_light_holds_vehicle_until_green(tmp_path: Path) -> None:
     """A vehicle reaching the stop bar on red crosses it only after the downstream green starts."""
-    scenario = Scenario(150, 0, seed=1, duration_s=200, warmup_s=0, offset_s=0,
+    scenario = Scenario(150, 0, seed=1, duration_s=200, warmup_s=0, offset_s=0, drivers=None,
                         vtype=replace(CALIBRATED_VTYPE, sigma=0.0), departures=(25.0,))
     trips = simulate_scenario(scenario, tmp_path)
     # up: green until 57, so it enters at ~52 s; down: red 60-120, so it waits at the stop bar
@@ -157,6 +160,9 @@ def test_cache_returns_identical_trips_without_simulating(tmp_path: Path, monkey
     assert trips_path(replace(scenario, seed=3), tmp_path) != path
     assert trips_path(replace(scenario, vtype=replace(scenario.vtype, tau=1.2)), tmp_path) != path
     assert trips_path(replace(scenario, step_s=1.0), tmp_path) != path
+    assert trips_path(replace(scenario, drivers=None), tmp_path) != path
+    assert trips_path(replace(scenario, upstream_signal=False), tmp_path) != path
+    assert trips_path(replace(scenario, drivers=replace(scenario.drivers, tau_cv=0.4)), tmp_path) != path
     with pytest.raises(AssertionError):
         simulate_scenario(replace(scenario, seed=3), tmp_path)
 
@@ -195,6 +201,9 @@ def test_poisson_demand_is_seeded_and_at_the_requested_rate() -> None:
         (lambda: Scenario(400, 500, 1, offset_s=120), "offset"),
         (lambda: vc_scenario(400, 3, 1), "v/c"),
         (lambda: replace(CALIBRATED_VTYPE, sigma=2), "sigma"),
+        (lambda: DriverMix(tau_cv=-0.1), "tau_cv"),
+        (lambda: DriverMix(startup_delay_sd=0.2), "startup_delay_sd"),
+        (lambda: Scenario(400, 500, 1, drivers="mixed"), "drivers"),
         (lambda: simulate_many([Scenario(400, 500, 1)], workers=0), "workers"),
     ],
 )
@@ -216,3 +225,84 @@ def test_calibrate_command_prints_paper_next_to_sumo(tmp_path: Path) -> None:
     bad = subprocess.run([sys.executable, "-m", "estimation.sim", "simulate", "--length", "1", "--vc", "1"],
                          cwd=tmp_path, capture_output=True, text=True, env=env)
     assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "approach length" in bad.stderr
+
+
+def test_driver_mix_is_drawn_from_the_seed_and_keeps_the_jam_spacing() -> None:
+    a = HETEROGENEOUS_DRIVERS.draw(CALIBRATED_VTYPE, 2000, np.random.default_rng([3, 7]))
+    assert a == HETEROGENEOUS_DRIVERS.draw(CALIBRATED_VTYPE, 2000, np.random.default_rng([3, 7]))
+    assert a != HETEROGENEOUS_DRIVERS.draw(CALIBRATED_VTYPE, 2000, np.random.default_rng([4, 7]))
+    tau = np.array([t.tau for t in a])
+    spacing = np.array([t.length + t.minGap for t in a])
+    assert tau.min() >= HETEROGENEOUS_DRIVERS.tau_floor and tau.std() > 0.3
+    assert tau.mean() == pytest.approx(CALIBRATED_VTYPE.tau, rel=0.05)
+    assert spacing == pytest.approx(CALIBRATED_VTYPE.length + CALIBRATED_VTYPE.minGap, abs=2e-3)  # the jam density
+    assert len({t.minGap for t in a}) > 100 and min(t.minGap for t in a) >= 0.5
+
+
+def test_routes_give_each_vehicle_its_own_driver_or_one_type() -> None:
+    one = ET.fromstring(routes_xml([1.0, 2.0, 3.0], CALIBRATED_VTYPE))
+    assert [v.get("id") for v in one.iter("vType")] == ["car"]
+    mixed = ET.fromstring(routes_xml([1.0, 2.0, 3.0], CALIBRATED_VTYPE, HETEROGENEOUS_DRIVERS, seed=5))
+    types = {t.get("id"): t for t in mixed.iter("vType")}
+    vehicles = list(mixed.iter("vehicle"))
+    assert [v.get("type") for v in vehicles] == ["d000000", "d000001", "d000002"] and set(types) == {
+        v.get("type") for v in vehicles}
+    assert len({t.get("tau") for t in types.values()}) == 3
+    again = routes_xml([1.0, 2.0, 3.0], CALIBRATED_VTYPE, HETEROGENEOUS_DRIVERS, seed=5)
+    assert again == routes_xml([1.0, 2.0, 3.0], CALIBRATED_VTYPE, HETEROGENEOUS_DRIVERS, seed=5)
+    assert again != routes_xml([1.0, 2.0, 3.0], CALIBRATED_VTYPE, HETEROGENEOUS_DRIVERS, seed=6)
+
+
+def test_queue_headways_skip_the_start_up_and_pool_the_greens(synthetic) -> None:
+    trips = synthetic(seed=3, vehicles=900, headway_s=2.2, discharge_s=2.0, step=0.001)  # oversaturated
+    onsets = [k * 120.0 for k in range(1, 15)]
+    h, queues = queue_headways(trips, 36.0 * SPEED_LIMIT_MS, onsets, 57.0)
+    assert len(queues) == len(onsets) and min(queues) > 10
+    assert len(h) == sum(q - 5 for q in queues)  # the first four queued vehicles' headways are left out
+    stats = HeadwayStats.of(h, len(onsets))
+    assert stats.mean_s == pytest.approx(2.0, abs=0.01) and stats.sd_s < 0.01 and stats.count == len(h)
+    with pytest.raises(InputError, match="only 3"):
+        HeadwayStats.of([2.0, 2.0, 2.0], 1)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--scenario", "env", "--vc", "1.1"], "--vc applies to the study"),
+    (["--seed", "-1"], "--seed: must be an integer"),
+    (["--vc", "0"], "--vc: must be"),
+    (["--duration", "10"], "--duration: must be"),
+    (["--scenario", "city"], "invalid choice"),
+    (["--drivers", "some"], "invalid choice"),
+])
+def test_headways_command_bad_arguments_are_one_line_exit_2(args, message) -> None:
+    proc = subprocess.run([sys.executable, "-m", "estimation.sim", "headways", *args], cwd=ROOT, capture_output=True,
+                          text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert len(proc.stderr.strip().splitlines()) == 1 and message in proc.stderr
+
+
+def headways_json(tmp_path: Path, *args: str) -> dict:
+    import json
+
+    proc = subprocess.run([sys.executable, "-m", "estimation.sim", "headways", "--json", "--cache-dir", str(tmp_path),
+                           *args], cwd=tmp_path, capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout)
+
+
+@pytest.mark.slow
+def test_study_headways_spread_as_in_the_field_and_one_type_does_not(tmp_path: Path) -> None:
+    mixed = headways_json(tmp_path, "--seed", "2", "--vc", "1.1", "--duration", "1800")
+    assert mixed["count"] >= 200
+    assert 0.4 <= mixed["sd_s"] <= 0.8, mixed
+    assert 1.85 <= mixed["mean_s"] <= 2.15, mixed  # about 1800 veh/h/lane
+    assert mixed["median_s"] < mixed["mean_s"]  # right-skewed, as field headways
+    one = headways_json(tmp_path, "--seed", "2", "--vc", "1.1", "--duration", "1800", "--drivers", "one")
+    assert one["sd_s"] < 0.1 and one["mean_s"] == pytest.approx(2.0, abs=0.05)
+
+
+@pytest.mark.slow
+def test_env_default_scenario_headways_spread_as_in_the_field(tmp_path: Path) -> None:
+    env = headways_json(tmp_path, "--scenario", "env", "--seed", "3")
+    assert env["count"] >= 200 and set(env["lanes"]) == {"N2C_0", "E2C_0", "S2C_0", "W2C_0"}
+    assert 0.4 <= env["sd_s"] <= 0.8, env
+    assert 1.85 <= env["mean_s"] <= 2.2, env

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from estimation.checks import InputError
 from estimation.reproduce import DISCUSSION_MARKER, STUDY_TABLES, main, write_report
 from estimation.sim import vc_scenario
 from estimation.study import TABLES, Context, per_lmp, run
@@ -114,3 +115,26 @@ def test_bad_arguments_are_one_line_and_exit_2(args, message):
                           cwd=ROOT)
     assert proc.returncode == 2 and proc.stdout == ""
     assert len(proc.stderr.strip().splitlines()) == 1 and message in proc.stderr
+
+
+def test_unmetered_arrivals_and_one_type_reach_the_scenarios_and_their_keys():
+    metered, unmetered, one = Context(), Context(arrivals="unmetered"), Context(drivers="one")
+    for table in ("table8", "table9", "table10"):
+        assert all(sc.upstream_signal for sc in metered.scenarios(table))
+        assert not any(sc.upstream_signal for sc in unmetered.scenarios(table))
+        assert {sc.key() for sc in metered.scenarios(table)}.isdisjoint(sc.key() for sc in unmetered.scenarios(table))
+    # the stand-in and the lengths keep the upstream signal their offset was chosen with
+    assert all(sc.upstream_signal for t in ("table5", "table7") for sc in unmetered.scenarios(t))
+    assert [sc.upstream_signal for sc in unmetered.scenarios("ablation")] == [False, True]
+    assert all(sc.drivers is not None for sc in metered.scenarios("table7"))
+    assert all(sc.drivers is None for t in ("table5", "table9") for sc in one.scenarios(t))
+    assert "unmetered" in unmetered.describe() and "one vehicle type" in one.describe()
+    with pytest.raises(InputError, match="arrivals"):
+        Context(arrivals="free")
+
+
+def test_bad_arrivals_option_is_one_line_and_exit_2():
+    proc = subprocess.run([sys.executable, "-m", "estimation.reproduce", "table9", "--arrivals", "free"],
+                          capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 2 and proc.stdout == "" and "invalid choice" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
