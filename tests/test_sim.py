@@ -266,14 +266,14 @@ def test_queue_headways_skip_the_start_up_and_pool_the_greens(synthetic) -> None
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--scenario", "env", "--vc", "1.1"], "--vc applies to the study"),
     (["--seed", "-1"], "--seed: must be an integer"),
     (["--vc", "0"], "--vc: must be"),
     (["--duration", "10"], "--duration: must be"),
-    (["--scenario", "city"], "invalid choice"),
+    (["--scenario", "env"], "unrecognized arguments"),
     (["--drivers", "some"], "invalid choice"),
 ])
 def test_headways_command_bad_arguments_are_one_line_exit_2(args, message) -> None:
+    """``estimation.sim headways`` measures the study's approach only (the env's: ``train.headways``)."""
     proc = subprocess.run([sys.executable, "-m", "estimation.sim", "headways", *args], cwd=ROOT, capture_output=True,
                           text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))
     assert proc.returncode == 2 and proc.stdout == ""
@@ -302,7 +302,10 @@ def test_study_headways_spread_as_in_the_field_and_one_type_does_not(tmp_path: P
 
 @pytest.mark.slow
 def test_env_default_scenario_headways_spread_as_in_the_field(tmp_path: Path) -> None:
-    env = headways_json(tmp_path, "--scenario", "env", "--seed", "3")
+    proc = subprocess.run([sys.executable, "-m", "train.headways", "--json", "--cache-dir", str(tmp_path), "--seed", "3"],
+                          cwd=tmp_path, capture_output=True, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert proc.returncode == 0, proc.stderr
+    env = __import__("json").loads(proc.stdout)
     assert env["count"] >= 200 and set(env["lanes"]) == {"N2C_0", "E2C_0", "S2C_0", "W2C_0"}
     assert 0.4 <= env["sd_s"] <= 0.8, env
     assert 1.85 <= env["mean_s"] <= 2.2, env

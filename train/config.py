@@ -19,7 +19,7 @@ from estimation.checks import InputError, number
 EVAL_SEED = 10_000  # the first held-out traffic seed by default
 # what training does beyond PPOConfig's fields (reward, training seeds, env behaviour): bump it when that changes,
 # so that a comparison does not reuse a policy trained by other code
-TRAINING_VERSION = 2
+TRAINING_VERSION = 3  # 3: the default scenario's heterogeneous drivers and the lane-group probe feed
 SEED_SPACE = 2**32  # evaluation reset seeds are in [0, SEED_SPACE), training reset seeds at or above it
 
 

@@ -15,13 +15,12 @@
 ``python -m estimation.sim bench [--length L] [--vc X] [--duration S]``
     Time one scenario from an empty (temporary) cache.
 
-``python -m estimation.sim headways [--scenario study|env] [--seed K] [--vc X] [--duration S]
+``python -m estimation.sim headways [--seed K] [--vc X] [--duration S]
 [--arrivals metered|unmetered] [--drivers mixed|one] [--json] [--cache-dir DIR]``
     Measure the saturated queue discharge headways at the stop bar (the 5th queued vehicle on,
-    every green) and print their mean, SD and count: on the study's 400 m approach at v/c
-    ``X`` (default 1.2, the calibration run; cached like every scenario), or on the env's
-    default scenario (``--scenario env``: its four through-and-right lanes, one hour, SUMO
-    ``--seed K``, run in this process).
+    every green) and print their mean, SD and count, on the study's 400 m approach at v/c
+    ``X`` (default 1.2, the calibration run; cached like every scenario). The env's default
+    scenario: ``python -m train.headways``.
 
 Errors are one line on stderr with exit status 2.
 """
@@ -116,29 +115,23 @@ _DRIVERS = {"mixed": "heterogeneous drivers", "one": "one vehicle type"}
 def _headways(args: argparse.Namespace) -> int:
     import json
 
-    if args.scenario == "env":
-        for option, value in (("--vc", args.vc), ("--arrivals", args.arrivals), ("--duration", args.duration)):
-            if value is not None:
-                raise InputError(f"{option} applies to the study's scenario only (--scenario study)")
-        stats, per_lane, label = _env_headways(args.seed if args.seed is not None else 0, args.drivers, args.cache_dir)
-    else:
-        from estimation.sim.calibrate import study_headways
+    from estimation.sim.calibrate import study_headways
 
-        seed = args.seed if args.seed is not None else 1
-        vc = args.vc if args.vc is not None else 1.2
-        duration = args.duration if args.duration is not None else 3600.0
-        arrivals = args.arrivals or "metered"
-        options = {"upstream_signal": arrivals == "metered"}
-        if args.drivers == "one":
-            from estimation.sim.network import ONE_TYPE_VTYPE
+    seed = args.seed if args.seed is not None else 1
+    vc = args.vc if args.vc is not None else 1.2
+    duration = args.duration if args.duration is not None else 3600.0
+    arrivals = args.arrivals or "metered"
+    options = {"upstream_signal": arrivals == "metered"}
+    if args.drivers == "one":
+        from estimation.sim.network import ONE_TYPE_VTYPE
 
-            options.update(drivers=None, vtype=ONE_TYPE_VTYPE)
-        calibration, stats = study_headways(duration, seed, vc, cache_dir=args.cache_dir, **options)
-        per_lane = {"approach_0": {"mean_s": stats.mean_s, "sd_s": stats.sd_s, "count": stats.count}}
-        label = (f"study: 400 m, v/c {vc:g}, {arrivals} arrivals, {_DRIVERS[args.drivers]}, {duration:g} s after "
-                 f"warm-up, seed {seed}; capacity {calibration.capacity_veh_h:.0f} veh/h")
+        options.update(drivers=None, vtype=ONE_TYPE_VTYPE)
+    calibration, stats = study_headways(duration, seed, vc, cache_dir=args.cache_dir, **options)
+    per_lane = {"approach_0": {"mean_s": stats.mean_s, "sd_s": stats.sd_s, "count": stats.count}}
+    label = (f"study: 400 m, v/c {vc:g}, {arrivals} arrivals, {_DRIVERS[args.drivers]}, {duration:g} s after "
+             f"warm-up, seed {seed}; capacity {calibration.capacity_veh_h:.0f} veh/h")
     if args.json:
-        print(json.dumps({"scenario": args.scenario, "label": label, **stats.to_dict(), "lanes": per_lane}))
+        print(json.dumps({"scenario": "study", "label": label, **stats.to_dict(), "lanes": per_lane}))
     else:
         print(label)
         print(f"saturated discharge headways (5th queued vehicle on): {stats.line()}")
@@ -146,22 +139,6 @@ def _headways(args: argparse.Namespace) -> int:
             for lane, s in per_lane.items():
                 print(f"  {lane}: mean {s['mean_s']:.3f} s, SD {s['sd_s']:.3f} s, {s['count']} headways")
     return 0
-
-
-def _env_headways(seed: int, drivers: str, cache_dir: str | None):
-    """The env's default scenario (built by envs.scenario, the command's edge: the library itself never imports envs)."""
-    from envs.scenario import APPROACHES, ScenarioConfig, approach_edge, build_scenario, default_cache_dir
-    from estimation.sim.headways import measure_sumo_headways
-
-    cfg = ScenarioConfig() if drivers == "mixed" else ScenarioConfig(drivers=None)
-    folder = default_cache_dir() if cache_dir is None else f"{cache_dir}/env"
-    files = build_scenario(cfg, folder)
-    lanes = [f"{approach_edge(a)}_0" for a in APPROACHES]
-    stats, per_lane = measure_sumo_headways(files.net_file, files.route_file, lanes, seed=seed,
-                                            end_s=cfg.begin_time + cfg.episode_seconds, begin_s=cfg.begin_time)
-    label = (f"env default scenario: through-and-right lanes {', '.join(lanes)}, its actuated program, "
-             f"{_DRIVERS[drivers]}, {cfg.episode_seconds:g} s, SUMO seed {seed}")
-    return stats, per_lane, label
 
 
 def _main(argv: Sequence[str] | None) -> int:
@@ -201,16 +178,14 @@ def _main(argv: Sequence[str] | None) -> int:
     p.set_defaults(func=_bench)
 
     p = sub.add_parser("headways", help="measure the saturated discharge headways at the stop bar")
-    p.add_argument("--scenario", choices=["study", "env"], default="study",
-                   help="the study's 400 m approach (default) or the env's default scenario")
     p.add_argument("--seed", type=number_arg("--seed", 0, 2**32 - 1, integer=True), default=None,
-                   help="seed of the arrivals, drivers and SUMO (default 1 for study, 0 for env)")
+                   help="seed of the arrivals, drivers and SUMO (default 1)")
     p.add_argument("--vc", type=number_arg("--vc", 0.0, 2.0, low_open=True), default=None,
-                   help="study: demand as v/c of 855 veh/h (default 1.2)")
+                   help="demand as v/c of 855 veh/h (default 1.2)")
     p.add_argument("--duration", type=number_arg("--duration", 600.0, 86400.0), default=None,
-                   help="study: measured window in s (default 3600)")
+                   help="measured window in s (default 3600)")
     p.add_argument("--arrivals", choices=["metered", "unmetered"], default=None,
-                   help="study: arrivals through the upstream signal (default) or straight onto the approach")
+                   help="arrivals through the upstream signal (default) or straight onto the approach")
     p.add_argument("--drivers", choices=["mixed", "one"], default="mixed",
                    help="the heterogeneous driver mix (default) or one vehicle type for all")
     p.add_argument("--json", action="store_true", help="print one JSON object")
