@@ -1,9 +1,10 @@
-"""Writing files atomically, the one way the project writes its outputs.
+"""Writing files atomically, the one way the project writes its outputs, and reading CSV input.
 
 A file is written to a temporary name in its own folder and renamed onto its path when
 complete, so a reader never sees a partial file and a failed or interrupted write leaves
 the previous file (or none) in place. :func:`atomic_path` is the primitive, for writers that
-want a path (``model.save``); the others write text, JSON and CSV through it.
+want a path (``model.save``); the others write text, JSON and CSV through it. :func:`csv_records`
+reads a CSV file's rows with the checks every input CSV shares.
 """
 
 from __future__ import annotations
@@ -17,6 +18,8 @@ from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
+
+from estimation.checks import InputError
 
 
 @contextmanager
@@ -78,3 +81,42 @@ def write_csv(path: str | os.PathLike, header: list[str], rows: Iterable[list]) 
             writer.writerow(header)
             writer.writerows(rows)
     return Path(path)
+
+
+def csv_records(path: str, required: Iterable[str], kind: str = "a CSV file",
+                header_hint: str = "") -> Iterator[tuple[int, list[str], dict[str, int]]]:
+    """The rows of a CSV file with a header, as ``(line number, cells, column index by name)``.
+
+    A BOM is allowed and blank rows are skipped. One-line :class:`InputError` naming the file and the line:
+    an empty file, a missing required column, a row with another number of cells than the header, text that
+    is not UTF-8 or not CSV.
+
+    :param path: the file.
+    :param required: the columns it must have.
+    :param kind: what the file should be, for the not-UTF-8 message (``"a CSV file"``).
+    :param header_hint: how the expected header is named in the empty-file message (default the required columns).
+    """
+    required = tuple(required)
+    reader = None
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as handle:
+            reader = csv.reader(handle)
+            try:
+                header = [h.strip() for h in next(reader)]
+            except StopIteration:
+                raise InputError(f"{path}:1: empty file, expected a header with {header_hint or ', '.join(required)}") from None
+            for column in required:
+                if column not in header:
+                    raise InputError(f"{path}:1: missing column {column!r} (header: {','.join(header)})")
+            index = {name: header.index(name) for name in header}
+            for line, row in enumerate(reader, start=2):
+                if not row or all(not cell.strip() for cell in row):
+                    continue
+                if len(row) != len(header):
+                    raise InputError(f"{path}:{line}: expected {len(header)} columns, found {len(row)}")
+                yield line, row, index
+    except UnicodeDecodeError:
+        raise InputError(f"{path}: not UTF-8 text; expected {kind}") from None
+    except csv.Error as exc:
+        raise InputError(f"{path}:{reader.line_num if reader else 1}: not a CSV file ({exc})") from None
+

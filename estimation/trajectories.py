@@ -36,7 +36,6 @@ The clock of the file must be the one of TRIPS.csv (no shift is applied).
 
 from __future__ import annotations
 
-import csv
 import math
 import os
 from collections import Counter
@@ -49,6 +48,7 @@ import numpy as np
 from estimation.batch import GRID_STEP_S, GridScore
 from estimation.checks import InputError
 from estimation.config import FilterConfig, Stretch
+from estimation.files import csv_records
 from estimation.streaming import make_estimator
 from estimation.trips import Trips
 
@@ -180,43 +180,23 @@ def read_trajectories(path: str | os.PathLike, trips: Trips, keep: np.ndarray, *
 
 def _read_csv(path: str, trips: Trips, keep: np.ndarray, lanes: int) -> Trajectories:
     rows = _Collector(path, trips, keep)
-    try:
-        with open(path, newline="", encoding="utf-8-sig") as handle:
-            reader = csv.reader(handle)
-            try:
-                header = [h.strip() for h in next(reader)]
-            except StopIteration:
-                raise InputError(f"{path}:1: empty file, expected a header with {','.join(CSV_COLUMNS)}[,lane]") from None
-            for column in CSV_COLUMNS:
-                if column not in header:
-                    raise InputError(f"{path}:1: missing column {column!r} (header: {','.join(header)})")
-            col = {name: header.index(name) for name in header}
-            has_lane = "lane" in col
-            for line, row in enumerate(reader, start=2):
-                if not row or all(not cell.strip() for cell in row):
-                    continue
-                where = f"{path}:{line}"
-                if len(row) != len(header):
-                    raise InputError(f"{where}: expected {len(header)} columns, found {len(row)}")
-                vid = row[col["vehicle_id"]].strip()
-                i = rows.vehicle(vid, line)
-                t = _number(row[col["time"]], where, "column 'time'")
-                d = _number(row[col["distance_to_stop_bar"]], where, "column 'distance_to_stop_bar'", 0.0)
-                v = _number(row[col["speed"]], where, "column 'speed'", 0.0)
-                lane = 0
-                if has_lane:
-                    text = row[col["lane"]].strip()
-                    if not text.isdigit() or int(text) >= lanes:
-                        raise InputError(f"{where}: column 'lane': expected a lane index 0 to {lanes - 1} of the "
-                                         f"{lanes}-lane stretch (--lanes), found {text!r}")
-                    lane = int(text)
-                rows.time_order(vid, t, line)
-                if keep[i]:
-                    rows.kept.setdefault(i, []).append((t, d, v, lane))
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not UTF-8 text; expected a CSV or SUMO FCD file") from None
-    except csv.Error as exc:
-        raise InputError(f"{path}:{reader.line_num}: not a CSV file ({exc})") from None
+    for line, row, col in csv_records(path, CSV_COLUMNS, "a CSV or SUMO FCD file", ",".join(CSV_COLUMNS) + "[,lane]"):
+        where = f"{path}:{line}"
+        vid = row[col["vehicle_id"]].strip()
+        i = rows.vehicle(vid, line)
+        t = _number(row[col["time"]], where, "column 'time'")
+        d = _number(row[col["distance_to_stop_bar"]], where, "column 'distance_to_stop_bar'", 0.0)
+        v = _number(row[col["speed"]], where, "column 'speed'", 0.0)
+        lane = 0
+        if "lane" in col:
+            text = row[col["lane"]].strip()
+            if not text.isdigit() or int(text) >= lanes:
+                raise InputError(f"{where}: column 'lane': expected a lane index 0 to {lanes - 1} of the "
+                                 f"{lanes}-lane stretch (--lanes), found {text!r}")
+            lane = int(text)
+        rows.time_order(vid, t, line)
+        if keep[i]:
+            rows.kept.setdefault(i, []).append((t, d, v, lane))
     if rows.rows == 0:
         raise InputError(f"{path}:2: no rows in the file")
     return Trajectories(source=path, tracks=_tracks(rows.kept, trips), rows=rows.rows)

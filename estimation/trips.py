@@ -10,7 +10,6 @@ CSV columns: ``vehicle_id,entry_time,exit_time`` plus optional ``is_probe`` (0/1
 
 from __future__ import annotations
 
-import csv
 import math
 import os
 from dataclasses import dataclass, field
@@ -19,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from estimation.checks import InputError
-from estimation.files import write_csv
+from estimation.files import csv_records, write_csv
 
 REQUIRED_COLUMNS = ("vehicle_id", "entry_time", "exit_time")
 OPTIONAL_COLUMNS = ("is_probe", "middle_time")
@@ -110,49 +109,31 @@ def read_trips_csv(path: str | os.PathLike) -> Trips:
     probe: list[bool] = []
     middle: list[float] = []
     seen: dict[str, int] = {}
-    try:
-        with open(path, newline="", encoding="utf-8-sig") as handle:  # a BOM is allowed
-            reader = csv.reader(handle)
-            try:
-                header = [h.strip() for h in next(reader)]
-            except StopIteration:
-                raise InputError(f"{path}:1: empty file, expected a header with {', '.join(REQUIRED_COLUMNS)}") from None
-            for column in REQUIRED_COLUMNS:
-                if column not in header:
-                    raise InputError(f"{path}:1: missing column {column!r} (header: {','.join(header)})")
-            index = {name: header.index(name) for name in header}
-            has_probe = "is_probe" in index
-            has_middle = "middle_time" in index
-            for line, row in enumerate(reader, start=2):
-                if not row or all(not cell.strip() for cell in row):
-                    continue
-                if len(row) != len(header):
-                    raise InputError(f"{path}:{line}: expected {len(header)} columns, found {len(row)}")
-                vid = row[index["vehicle_id"]].strip()
-                if vid in seen:
-                    raise InputError(f"{path}:{line}: column 'vehicle_id': duplicate vehicle id {vid!r} (first on line {seen[vid]})")
-                seen[vid] = line
-                t_in = _parse_float(row[index["entry_time"]], path, line, "entry_time")
-                t_out = _parse_float(row[index["exit_time"]], path, line, "exit_time")
-                if t_out < t_in:
-                    raise InputError(f"{path}:{line}: column 'exit_time': exit {t_out:g} is before entry {t_in:g}")
-                if has_probe:
-                    flag = row[index["is_probe"]].strip()
-                    if flag not in ("0", "1"):
-                        raise InputError(f"{path}:{line}: column 'is_probe': expected 0 or 1, found {flag!r}")
-                    probe.append(flag == "1")
-                if has_middle:
-                    t_mid = _parse_float(row[index["middle_time"]], path, line, "middle_time")
-                    if not t_in <= t_mid <= t_out:
-                        raise InputError(f"{path}:{line}: column 'middle_time': {t_mid:g} is not between entry and exit")
-                    middle.append(t_mid)
-                ids.append(vid)
-                entry.append(t_in)
-                exit_.append(t_out)
-    except UnicodeDecodeError:
-        raise InputError(f"{path}: not UTF-8 text; expected a CSV file") from None
-    except csv.Error as exc:
-        raise InputError(f"{path}:{reader.line_num}: not a CSV file ({exc})") from None
+    has_probe = has_middle = False
+    for line, row, index in csv_records(path, REQUIRED_COLUMNS):
+        has_probe = "is_probe" in index
+        has_middle = "middle_time" in index
+        vid = row[index["vehicle_id"]].strip()
+        if vid in seen:
+            raise InputError(f"{path}:{line}: column 'vehicle_id': duplicate vehicle id {vid!r} (first on line {seen[vid]})")
+        seen[vid] = line
+        t_in = _parse_float(row[index["entry_time"]], path, line, "entry_time")
+        t_out = _parse_float(row[index["exit_time"]], path, line, "exit_time")
+        if t_out < t_in:
+            raise InputError(f"{path}:{line}: column 'exit_time': exit {t_out:g} is before entry {t_in:g}")
+        if has_probe:
+            flag = row[index["is_probe"]].strip()
+            if flag not in ("0", "1"):
+                raise InputError(f"{path}:{line}: column 'is_probe': expected 0 or 1, found {flag!r}")
+            probe.append(flag == "1")
+        if has_middle:
+            t_mid = _parse_float(row[index["middle_time"]], path, line, "middle_time")
+            if not t_in <= t_mid <= t_out:
+                raise InputError(f"{path}:{line}: column 'middle_time': {t_mid:g} is not between entry and exit")
+            middle.append(t_mid)
+        ids.append(vid)
+        entry.append(t_in)
+        exit_.append(t_out)
     if not ids:
         raise InputError(f"{path}:2: no trips in the file")
     return Trips(
