@@ -236,6 +236,11 @@ BAD = [
     ("-m train.compare", ["--bogus"], "unrecognized"),
     ("train/trace.py", ["--controller", "webster"], "controller"),
     ("train/trace.py", ["--controller", "actuated", "--approach", "4", "--episode-seconds", "30"], "--approach"),
+    ("-m train.trace", ["--controller", "actuated", "--granularity", "lane"], "--granularity"),
+    ("-m train.accuracy", ["--granularity", "lanes"], "--granularity"),
+    ("-m train.headways", ["--seed", "-3"], "--seed"),
+    ("-m train.evaluate", ["--controller", "fixed", "--approach-length", "0"], "--approach-length"),
+    ("-m train.evaluate", ["--controller", "fixed", "--sumocfg", "/no/such.sumocfg"], "sumocfg"),
 ]
 
 

@@ -4,8 +4,11 @@
 python -m train.trace --controller max-pressure|fixed|longest-queue|actuated|ppo:PATH|dqn:PATH
        [--observation estimated] [--lmp P] [--seed S] [--approach A] [--json]
        [scenario options: --net-file --route-file --tls-id --begin-time --episode-seconds
-       --delta-time --sample-size --rho-source --model]
+       --delta-time --sample-size --rho-source --model ...]
 ```
+
+The environment runs with one estimator per approach (``--granularity approach``, the trace's
+default and only choice): the filter of the paper's setting.
 
 Runs one episode (reset seed S) with the controller and prints, for every estimation instant
 t_k of approach A's streaming estimator: the interval, the probe arrivals A and departures
@@ -23,6 +26,7 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
+from dataclasses import replace
 from typing import Any
 
 from estimation.checks import InputError
@@ -114,6 +118,11 @@ def _main(argv: Sequence[str] | None) -> int:
     from train.options import set_single_thread
 
     controller, config = controller_and_env(args)
+    if args.granularity is None:  # one approach's filter, as the paper's
+        config = replace(config, granularity="approach")
+    elif config.granularity != "approach":
+        raise InputError("--granularity: the trace follows one approach's filter; give --granularity approach "
+                         "(its default)")
     set_single_thread()
     result = trace(controller, config, args.seed, args.approach)
     if args.json:
