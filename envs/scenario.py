@@ -26,7 +26,7 @@ Drivers: the flows' type ``car`` is a ``vTypeDistribution`` of ``driver_types`` 
 around :data:`BASE_VTYPE` from :data:`ENV_DRIVERS` (``estimation.sim.network.DriverMix``)
 with ``numpy.random.default_rng(driver_seed)``; SUMO picks each vehicle's type with its own
 seeded RNG. Saturated discharge headways at the stop bars then spread as in the field (SD
-about 0.4-0.8 s, `python -m estimation.sim headways --scenario env`) instead of SUMO's
+about 0.4-0.8 s, `python -m train.headways`) instead of SUMO's
 near-constant ones; ``drivers=None`` gives the single vType of generator version 1.
 
 Nothing runs at import time. Generated files go to a cache folder keyed by a SHA-256 of
@@ -71,8 +71,8 @@ ONE_VTYPE_XML = '<vType id="car" length="5" minGap="2.5" accel="2.6" decel="4.5"
 # raises the mean headway, less dawdling brings it back to about 2 s); SUMO's defaults otherwise.
 BASE_VTYPE = VehicleType(length=5.0, minGap=2.5, accel=2.6, decel=4.5, sigma=0.1, tau=1.0, speedDev=0.1)
 # tau at or above the env's 1 s step (Krauss needs tau >= step length), so its spread is a right
-# tail: a coefficient of variation of 0.9 before the floor. `python -m estimation.sim headways
-# --scenario env --seed K`, K = 0..5: mean 2.01-2.10 s, SD 0.42-0.54 s (one vType, seed 0: 1.97 and 0.18).
+# tail: a coefficient of variation of 0.9 before the floor. `python -m train.headways
+# --seed K`, K = 0..5: mean 2.01-2.10 s, SD 0.42-0.54 s (one vType, seed 0: 1.97 and 0.18).
 ENV_DRIVERS = DriverMix(tau_cv=0.9, accel_cv=0.3, decel_cv=0.1, min_gap_sd=0.5, startup_delay_s=0.3,
                         startup_delay_sd=0.3, speed_dev=0.1, tau_floor=1.0)
 
