@@ -156,7 +156,6 @@ class TrajectoryEstimator:
         self._advanced = False  # whether advance(self._t) has run
         self._last_event = -math.inf
         self._reports: dict[int, tuple[float, float, int]] = {}  # probe -> (distance, speed, lane) this step
-        self._entries = 0
         self._exit_entries: list[float] = []
         self._lefts = 0
         self._tracks: dict[int, tuple[int, ProbeTrack]] = {}  # probe -> (lane, track)
@@ -211,9 +210,8 @@ class TrajectoryEstimator:
         return t
 
     def probe_entered(self, t: float) -> None:
-        """A probe entered the stretch at ``t`` (its reports follow)."""
+        """A probe entered the stretch at ``t``: its reports follow, and tell where it is."""
         self._check_time(t)
-        self._entries += 1
 
     def probe_exited(self, t: float, entry_time: float, middle_time: float | None = None) -> None:
         """A probe that entered at ``entry_time`` crossed the stop bar at ``t``."""
@@ -294,7 +292,7 @@ class TrajectoryEstimator:
         self._estimate = total
         self._t, self._advanced = now, True
         self._reports = {}
-        self._entries, self._exit_entries, self._lefts = 0, [], 0
+        self._exit_entries, self._lefts = [], 0
 
     def estimate(self) -> float:
         """The vehicles on the stretch after the last :meth:`advance` (veh)."""
@@ -339,12 +337,14 @@ class TrajectoryEstimator:
         self._last_queued = (green, rank, now)
 
     def _appeared(self, now: float) -> list[int]:
-        """New probes (the entering ones first, farthest upstream) and lane changes; their reports kept."""
+        """New probes and lane changes; their reports kept. A new probe within a second's travel of the upstream
+        end entered there; one further down came from another lane group (or departed on the stretch) and is
+        put among the vehicles by its distance (:meth:`LaneCurves.add_probe`)."""
         entered = [0] * len(self.lanes)
         new = sorted((p for p in self._reports if p not in self._tracks), key=lambda p: -self._reports[p][0])
-        for k, probe in enumerate(new):
+        for probe in new:
             x, v, lane = self._reports[probe]
-            entering = k < self._entries or x >= self.stretch.length_m - LEFT_NEAR_M - v
+            entering = x >= self.stretch.length_m - LEFT_NEAR_M - v  # at the upstream end, else mid-stretch
             track = self.lanes[lane].add_probe(now, x, v, entering)
             self._tracks[probe] = (lane, track)
             entered[lane] += int(entering)
