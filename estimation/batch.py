@@ -13,7 +13,7 @@ position ``searchsorted(sorted_times, t, side="right")``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -306,7 +306,8 @@ def run_batch(
     if grid_step is not None:
         lo = t0 if score_from is None else max(t0, float(score_from))
         hi = t_end if grid_end is None else float(grid_end)
-        grid = score_grid(data, model, valid, posterior, rho_row, np.arange(lo, hi + 1e-9, float(grid_step)), keep_grid)
+        grid = score_grid(data, model, iv, valid, posterior, rho_row, np.arange(lo, hi + 1e-9, float(grid_step)),
+                          keep_grid)
     return BatchResult(
         time=times, interval=dt, probe_arrivals=arrivals, probe_departures=departures,
         travel_time=travel_time, prior=out_t["prior"].T, posterior=posterior,
@@ -314,12 +315,14 @@ def run_batch(
         rho_h=base.rho_h, valid=valid, score_from=-np.inf if score_from is None else float(score_from), grid=grid)
 
 
-def score_grid(data: BatchData, model, valid: np.ndarray, posterior: np.ndarray, rho_row: np.ndarray,
+def score_grid(data: BatchData, model, iv: Interval, valid: np.ndarray, posterior: np.ndarray, rho_row: np.ndarray,
                grid: np.ndarray, keep: bool = False) -> GridScore:
     """The estimate at every grid time: the posterior of the sample's last instant at or before it
-    (``n0`` before the first) carried forward by the model's state equation over the probe arrivals
+    (``n0`` before the first) carried forward by the model's ``predict`` over the probe arrivals
     and departures since that instant (the interval semantics of the runners: an event at an instant
-    belongs to the interval it closes; before the first instant, events from t_0 on count).
+    belongs to the interval it closes; before the first instant, events from t_0 on count), given the
+    grid time, the instant's time (t_0 before the first) and the model's interval ``iv`` of that instant
+    (each field 0 before the first).
 
     Computed ``GRID_ROWS`` samples at a time; each sample's valid instants are a prefix of its row.
     """
@@ -341,13 +344,31 @@ def score_grid(data: BatchData, model, valid: np.ndarray, posterior: np.ndarray,
         ext_since = np.take_along_axis(_before(data.ext_k[rows], data.ext_start[rows]), k, axis=1)
         arrivals = data.cum_ent[rows][:, g_ent] - ent_since
         departures = data.cum_ext[rows][:, g_ext] - ext_since
-        est = model.predict(cfg, n_post, arrivals, departures, rho_row[rows, None])
+        since = np.take_along_axis(_before(times[rows], data.t0), k, axis=1)
+        est = model.predict(cfg, n_post, arrivals, departures, rho_row[rows, None], now=grid[None, :], since=since,
+                            last=_at_reads(iv, rows, k))
         e = est - truth[None, :]
         sq_err[rows] = (e * e).sum(axis=1)
         err[rows] = e.sum(axis=1)
         if keep:
             estimates[rows] = est
     return GridScore(time=grid, truth=truth, sq_err=sq_err, err=err, estimate=estimates)
+
+
+def _at_reads(iv: Interval, rows: slice, k: np.ndarray) -> Interval:
+    """The interval fields of each read's last instant: (S, K) and (S, K, B) fields gathered at ``k`` (0 before the
+    first instant), other fields as they are."""
+    gathered = {}
+    for f in fields(iv):
+        value = getattr(iv, f.name)
+        if np.ndim(value) == 2:
+            value = np.take_along_axis(_before(np.asarray(value)[rows], 0.0), k, axis=1)
+        elif np.ndim(value) == 3:  # a vector per instant (the last axis)
+            value = np.asarray(value)[rows]
+            lead = np.zeros((value.shape[0], 1, value.shape[2]))
+            value = np.take_along_axis(np.concatenate([lead, value], axis=1), k[..., None], axis=1)
+        gathered[f.name] = value
+    return type(iv)(**gathered)
 
 
 def _before(values: np.ndarray, first: float | np.ndarray) -> np.ndarray:

@@ -45,9 +45,17 @@ class Model(Protocol):
         """The state-independent part of one interval."""
 
     def predict(self, config: FilterConfig, n_post: Number, arrivals: Number, departures: Number,
-                rho: Number | None = None) -> Number:
-        """The estimate between instants: the last posterior carried forward by the model's state equation
-        over the probe ``arrivals`` and ``departures`` since (what a controller reads at a decision)."""
+                rho: Number | None = None, now: Number | None = None, since: Number | None = None,
+                last: Interval | None = None) -> Number:
+        """The estimate between instants (what a controller reads at a decision): the last posterior ``n_post``
+        carried forward over the probe ``arrivals`` and ``departures`` since.
+
+        :param now: the time of the read (s); arrays of the reads' shape in the batch grid.
+        :param since: the time of the last instant t_k (t_0 before the first).
+        :param last: the model's interval of that instant (:meth:`batch_interval`'s fields gathered per read in
+            the batch grid, each 0 before the first instant; ``None`` in a streaming estimator before it).
+        A model may ignore the three (``None``: the read's time is not known).
+        """
 
     def stream(self, config: FilterConfig, start_time: float) -> StreamState:
         """A fresh streaming state."""
@@ -80,8 +88,9 @@ class PaperModel:
         return paper_plan(config, iv, rho)
 
     def predict(self, config: FilterConfig, n_post: Number, arrivals: Number, departures: Number,
-                rho: Number | None = None) -> Number:
-        """Eq. 15 (:func:`estimation.kalman.propagate`)."""
+                rho: Number | None = None, now: Number | None = None, since: Number | None = None,
+                last: Interval | None = None) -> Number:
+        """Eq. 15 (:func:`estimation.kalman.propagate`); the read's time is not used."""
         return propagate(config, n_post, arrivals, departures, rho)
 
     def stream(self, config: FilterConfig, start_time: float) -> PaperStream:

@@ -69,6 +69,8 @@ class StreamingEstimator:
         self._loop_probes = 0
         self._pending: float | None = None  # variable interval: t_k found, not yet closed
         self._k = 0
+        self._now = self.start_time  # the latest time the estimator has been told of (events, advance)
+        self._last_interval: Interval | None = None  # the model's interval of the last instant
         self.model = get_model(config.model)
         self.state = self.model.stream(config, self.start_time)  # what the model keeps of the probe events
 
@@ -82,6 +84,7 @@ class StreamingEstimator:
             raise ValueError(f"event at {t} is not after the last estimation instant {self._last_boundary}")
         self._close_before(t)
         self._last_event = t
+        self._now = max(self._now, t)
 
     def probe_entered(self, t: float) -> None:
         """A probe passed the approach's upstream observer at time ``t`` (``>= start_time``)."""
@@ -156,6 +159,7 @@ class StreamingEstimator:
     def advance(self, now: float) -> list[UpdateRecord]:
         """Declare every event with time <= ``now`` fed; run the updates due by then."""
         now = float(now)
+        self._now = max(self._now, now)
         before = len(self.records)
         if self.config.variable:
             if self._pending is not None and self._pending <= now:
@@ -165,9 +169,12 @@ class StreamingEstimator:
                 self._close(self._next_fixed())
         return self.records[before:]
 
-    def estimate(self) -> float:
-        """The current estimate: the last posterior carried forward by the model's state equation."""
-        return float(self.model.predict(self.config, self.n_post, self._arrivals, self._departures))
+    def estimate(self, now: float | None = None) -> float:
+        """The estimate at ``now`` (default: the latest time fed, by an event or :meth:`advance`): the last
+        posterior carried forward by the model's ``predict`` over the probe events since the last instant."""
+        now = self._now if now is None else float(now)
+        return float(self.model.predict(self.config, self.n_post, self._arrivals, self._departures, now=now,
+                                        since=self._last_boundary, last=self._last_interval))
 
     # -- internals ------------------------------------------------------------------------
     def _next_fixed(self) -> float:
@@ -189,6 +196,7 @@ class StreamingEstimator:
         base = Interval(dt=t_k - self._last_boundary, arrivals=float(self._arrivals), departures=float(self._departures),
                         tt_sum=self._tt_total - self._tt_at_boundary, rho_h=self.rho_h)
         iv = self.state.interval(base, t_k, self._last_boundary, self.probes_on_approach)
+        self._last_interval = iv
         plan = self.model.plan(cfg, iv)
         prior, posterior, gain, variance = apply_plan(plan, self.n_post, self.p_post)
         self.n_post = float(posterior)

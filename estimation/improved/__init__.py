@@ -46,18 +46,27 @@ the fixed historic rho and what a controller knows of its own signal (the cycle,
   round(dx / h) - 1 vehicles between them (h the configured prior), so the headway is the sum of
   their dx over the sum of round(dx / h), over the pairs seen so far (the prior before any).
 - ``clip``: the posterior is kept >= 0.
+- ``follow_signal``: between instants (what a controller reads at a decision) the estimate is not the
+  posterior carried forward by the probe counts alone but a point queue that follows the signal: from
+  N+ at t_k the count grows at the learned arrival rate in red and falls at the learned saturation flow in
+  green while a queue remains, corrected by the probes seen since (:mod:`~estimation.improved.prediction`).
+  Without the cycle and green times it is off (the state equation over the probe counts, as before).
 
 The modules: :mod:`~estimation.improved.measurements` (the interval fields, the measurements and
-the plan), :mod:`~estimation.improved.streaming` (the state the streaming estimator keeps) and
-:mod:`~estimation.improved.batch` (the same fields for many probe samples at once).
+the plan), :mod:`~estimation.improved.streaming` (the state the streaming estimator keeps),
+:mod:`~estimation.improved.batch` (the same fields for many probe samples at once) and
+:mod:`~estimation.improved.prediction` (the estimate between instants).
 """
 
 from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from estimation.improved.batch import improved_interval
 from estimation.improved.measurements import DEFAULT_FEATURES, FEATURES, ImprovedInterval, improved_drift, improved_plan
+from estimation.improved.prediction import follows_signal, signal_prediction
 from estimation.improved.streaming import ImprovedStream
 from estimation.kalman import Interval, Number, Plan
 
@@ -76,10 +85,18 @@ class ImprovedModel:
         return improved_plan(config, iv, rho)
 
     def predict(self, config: FilterConfig, n_post: Number, arrivals: Number, departures: Number,
-                rho: Number | None = None) -> Number:
-        """The improved state equation: the probe counts over rho (over max(rho, rho_min) without
+                rho: Number | None = None, now: Number | None = None, since: Number | None = None,
+                last: ImprovedInterval | None = None) -> Number:
+        """With ``follow_signal`` and the signal known, the point queue that follows it from the last instant
+        ``since`` to ``now`` (:func:`signal_prediction`, where ``last`` has seen an instant: ``headway > 0``);
+        else the improved state equation: the probe counts over rho (over max(rho, rho_min) without
         ``unbounded_rho``)."""
-        return n_post + improved_drift(config, arrivals, departures, rho)
+        carried = n_post + improved_drift(config, arrivals, departures, rho)
+        if now is None or since is None or last is None or not follows_signal(config):
+            return carried
+        rho = float(config.rho) if rho is None else np.asarray(rho, dtype=float)
+        return np.where(np.asarray(last.headway) > 0,
+                        signal_prediction(config, n_post, arrivals, departures, rho, now, since, last), carried)
 
     def stream(self, config: FilterConfig, start_time: float) -> ImprovedStream:
         """The state a streaming estimator keeps for this model."""

@@ -23,6 +23,7 @@ from estimation.improved.measurements import (
     queue_share,
     queue_slot,
 )
+from estimation.improved.prediction import PROFILE_BINS, bin_of, bin_start, follows_signal, profile_rates
 from estimation.kalman import Interval, safe_div
 
 if TYPE_CHECKING:
@@ -72,10 +73,47 @@ def improved_interval(data: BatchData, base: Interval) -> ImprovedInterval:
         hist_sq += c_j * c_j
         cycles += inside
     out.update(hist_arrivals=hist, hist_sq=hist_sq, hist_cycles=cycles)
+    # follow_signal: the arrival profile, the headway and the fastest probe's travel time
+    if follows_signal(cfg):
+        out["arrival_profile"] = arrival_profile(data, count)
+    out["headway"] = np.full(times.shape, float(cfg.sat_headway_s))
+    fastest = np.minimum.accumulate(np.where(data.p_ext & (data.ext_sorted >= t0)[None, :], data.tt_ext[None, :], np.inf),
+                                    axis=1)
+    fastest = np.take_along_axis(np.concatenate([np.full((n_samples, 1), np.inf), fastest], axis=1), data.i_ext, axis=1)
+    out["free_flow"] = np.where(np.isfinite(fastest), fastest, 0.0)
     if "queue" in cfg.features and cfg.cycle_s is not None and cfg.green_s is not None \
             and data.trips.middle is not None:
         out.update(queue_fields(data))
     return ImprovedInterval(**out)
+
+
+def arrival_profile(data: BatchData, count) -> np.ndarray:
+    """``follow_signal``'s probe arrival rate per phase bin (S, K, B): the probe entries of each bin of the K cycles
+    before the bin holding t_k (only bins that start at or after t_0), over the time they cover.
+
+    :param count: probes entered by each time, for (S, .) arrays of times.
+    """
+    cfg, times, t0 = data.config, data.times, data.t0
+    n_bins, k_cyc = PROFILE_BINS, cfg.profile_cycles
+    first = bin_of(t0, cfg) + 1  # the first bin that starts at or after t_0
+    i_k = np.vectorize(lambda t: bin_of(t, cfg), otypes=[np.int64])(times)
+    last = int(i_k.max()) if times.size else first
+    bounds = bin_start(np.arange(first, max(last, first) + 1, dtype=float), cfg)
+    per_bin = np.diff(count(np.broadcast_to(bounds, (times.shape[0], bounds.size))), axis=1)  # (S, bins), bin first + j
+    # cum[:, j]: bin j's count plus those of the bins one, two, ... cycles before it
+    cum = np.zeros(per_bin.shape)
+    for r in range(n_bins):
+        cum[:, r::n_bins] = np.cumsum(per_bin[:, r::n_bins], axis=1)
+    cum = np.concatenate([np.zeros((cum.shape[0], 1)), cum], axis=1)  # column 0: before the first bin
+    out = np.zeros(times.shape + (n_bins,))
+    for d in range(1, n_bins + 1):
+        j = i_k - d - first  # local index of the bin d before t_k's
+        ok = j >= 0
+        total = np.take_along_axis(cum, np.where(ok, j + 1, 0), axis=1) \
+            - np.take_along_axis(cum, np.where(ok & (j - k_cyc * n_bins >= 0), j - k_cyc * n_bins + 1, 0), axis=1)
+        cycles = np.where(ok, np.minimum(k_cyc, j // n_bins + 1), 0)
+        np.put_along_axis(out, ((i_k - d) % n_bins)[..., None], profile_rates(total, cycles, cfg)[..., None], axis=2)
+    return out
 
 
 @dataclass
@@ -211,5 +249,5 @@ def queue_fields(data: BatchData) -> dict[str, np.ndarray]:
     hist, hist_sq, cycles, greens, late_n = (np.zeros(times.shape) for _ in range(5))
     for arr, row in zip((hist, hist_sq, cycles, greens, late_n), acc):
         arr.ravel()[sel] = row
-    return {"queue_now": now.astype(float), "queue_left": left, "queue_hist": hist, "queue_sq": hist_sq,
+    return {"headway": h_k, "queue_now": now.astype(float), "queue_left": left, "queue_hist": hist, "queue_sq": hist_sq,
             "queue_cycles": cycles, "queue_greens": greens, "queue_late": late_n}

@@ -14,9 +14,9 @@ if TYPE_CHECKING:
 
 
 FEATURES = ("unbounded_rho", "binomial_q", "travel_time", "cycle_flow", "tt_noise", "fifo", "dispersion", "clip", "queue",
-            "learn_headway")
+            "learn_headway", "follow_signal")
 # the parts that help on the simulated study (docs/reproduction.md has the ablation)
-DEFAULT_FEATURES = ("binomial_q", "fifo", "dispersion", "queue", "learn_headway", "clip")
+DEFAULT_FEATURES = ("binomial_q", "fifo", "dispersion", "queue", "learn_headway", "clip", "follow_signal")
 
 
 @dataclass
@@ -40,6 +40,11 @@ class ImprovedInterval(Interval):
     :param queue_cycles: how many cycles gave a Z_j.
     :param queue_greens: how many previous greens were looked at.
     :param queue_late: how many of those greens had a queued probe leave in their last five slots.
+    :param arrival_profile: ``follow_signal``'s probe arrival rate (probes/s) in each phase bin of the cycle over the
+        K cycles before the bin holding t_k (B values per instant: the last axis).
+    :param headway: the saturation headway learned by t_k (the prior without ``learn_headway``); 0 before any
+        instant (a read's interval in the batch grid).
+    :param free_flow: T_ff, the fastest travel time of a probe that left by t_k (s; 0 before any).
     """
 
     on_approach: Number = 0.0
@@ -55,6 +60,9 @@ class ImprovedInterval(Interval):
     queue_cycles: Number = 0.0
     queue_greens: Number = 0.0
     queue_late: Number = 0.0
+    arrival_profile: Number = 0.0
+    headway: Number = 0.0
+    free_flow: Number = 0.0
 
 
 DISPERSION_PRIOR_PROBES = 20.0

@@ -10,6 +10,8 @@ from collections import deque
 from dataclasses import fields
 from typing import TYPE_CHECKING
 
+import numpy as np
+
 from estimation.improved.measurements import (
     QUEUE_DELAY_HEADWAYS,
     QUEUE_LATE_SLOTS,
@@ -19,6 +21,7 @@ from estimation.improved.measurements import (
     queue_share,
     queue_slot,
 )
+from estimation.improved.prediction import PROFILE_BINS, bin_of, follows_signal, profile_rates
 from estimation.kalman import Interval
 
 if TYPE_CHECKING:
@@ -41,6 +44,10 @@ class ImprovedStream:
         self._tt_sq_total = 0.0
         self._tt_sq_at_boundary = 0.0
         self._max_exited_entry = -math.inf
+        self._fastest = math.inf  # follow_signal: the fastest travel time of a probe that left
+        self._profile = follows_signal(config)  # ... and the probe entries by global phase bin
+        self._first_bin = bin_of(self.start_time, config) + 1 if self._profile else 0
+        self._bins: dict[int, int] = {}
         # the queue measurement: queued probes of the last greens, by green, as sorted (entry, slot)
         self._queue = "queue" in config.features and config.cycle_s is not None and config.green_s is not None
         self._q_free = math.inf  # free-flow time: twice the fastest probe time to the middle observer
@@ -58,6 +65,9 @@ class ImprovedStream:
         if self._track_window:
             self._window.append(t)
         self._entries.append(t)
+        if self._profile:
+            i = bin_of(t, self.config)
+            self._bins[i] = self._bins.get(i, 0) + 1
 
     def exited(self, t: float, entry: float, middle: float | None) -> None:
         """A probe that entered at ``entry`` (and passed the middle at ``middle``, if known) crossed the stop bar at ``t``."""
@@ -65,6 +75,7 @@ class ImprovedStream:
             self._queue_exit(t, entry, middle)
         self._tt_sq_total += (t - entry) ** 2
         self._max_exited_entry = max(self._max_exited_entry, entry)
+        self._fastest = min(self._fastest, t - entry)
         if self._track_window:
             self._window.append(t)
 
@@ -124,6 +135,10 @@ class ImprovedStream:
                 hist_sq += c_j * c_j
                 cycles += 1
         iv.hist_arrivals, iv.hist_cycles, iv.hist_sq = hist, cycles, hist_sq
+        if self._profile:
+            iv.arrival_profile = self._arrival_profile(t_k)
+        iv.headway = self.headway
+        iv.free_flow = self._fastest if math.isfinite(self._fastest) else 0.0
         # later stretches start after e* - K C (e* never decreases): older entries are not needed
         if seen:
             del self._entries[: bisect_right(self._entries, e_star - cfg.profile_cycles * cfg.period)]
@@ -131,6 +146,21 @@ class ImprovedStream:
         if self._queue:
             self._queue_fields(iv, t_k)
         return iv
+
+    def _arrival_profile(self, t_k: float) -> np.ndarray:
+        """The probe arrival rate per phase bin over the K cycles before the bin holding t_k (as the batch's)."""
+        cfg, n_bins, k_cyc = self.config, PROFILE_BINS, self.config.profile_cycles
+        i_k = bin_of(t_k, cfg)
+        out = np.zeros(n_bins)
+        for d in range(1, n_bins + 1):
+            i = i_k - d
+            j = i - self._first_bin
+            total = sum(self._bins.get(i - c * n_bins, 0) for c in range(k_cyc) if j - c * n_bins >= 0)
+            cycles = min(k_cyc, j // n_bins + 1) if j >= 0 else 0
+            out[i % n_bins] = profile_rates(float(total), cycles, cfg)
+        for i in [i for i in self._bins if i < i_k - (k_cyc + 1) * n_bins]:  # never looked at again
+            del self._bins[i]
+        return out
 
     def _window_flow(self, t_k: float, last_boundary: float) -> float:
         cycle = self.config.cycle_s
