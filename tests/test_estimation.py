@@ -333,3 +333,34 @@ def test_a_probe_entering_at_t0_is_counted_in_the_first_interval():
     est.probe_entered(0.0)
     est.advance(0.0)
     assert est.estimate() == 6.0
+
+
+def test_the_improved_grid_follows_the_signal_and_falls_back_without_it(approach):
+    """``follow_signal``: between instants the improved estimate depends on the read's time (streaming == batch is the
+    grid test above); without the greens, or without the feature, it is the state equation over the probe counts."""
+    probe = approach.is_probe
+    t0 = float(approach.entry.min())
+    cfg = FilterConfig(rho=0.3, model="improved", cycle_s=120.0, green_s=60.0)
+    assert "follow_signal" in cfg.features
+    follow = run_batch(approach, probe, cfg, score_from=t0 + 300.0, keep_grid=True).grid.estimate[0]
+    off = FilterConfig(rho=0.3, model="improved", cycle_s=120.0, green_s=60.0,
+                       features=tuple(f for f in cfg.features if f != "follow_signal"))
+    carried = run_batch(approach, probe, off, score_from=t0 + 300.0, keep_grid=True).grid.estimate[0]
+    assert np.abs(follow - carried).max() > 1.0
+    # a streaming read between instants: the same counts, later in the signal, give another estimate
+    est = StreamingEstimator(cfg, start_time=t0)
+    for t, kind, i in sorted([(float(approach.entry[i]), 0, i) for i in np.flatnonzero(probe)]
+                             + [(float(approach.exit[i]), 1, i) for i in np.flatnonzero(probe)]):
+        if t > t0 + 1200.0:
+            break
+        if kind == 0:
+            est.probe_entered(t)
+        else:
+            est.probe_exited(t, approach.entry[i], approach.middle[i])
+        est.advance(t)
+    reads = [est.estimate(t0 + 1200.0 + s) for s in (0.0, 30.0, 60.0, 90.0)]
+    assert len(set(np.round(reads, 9))) > 1
+    # the paper's model ignores the time: Eq. 15 at any read
+    paper = StreamingEstimator(FilterConfig(rho=0.3, cycle_s=120.0, green_s=60.0), start_time=0.0)
+    paper.probe_entered(1.0)
+    assert paper.estimate(1.0) == paper.estimate(500.0) == pytest.approx(5.0 + 1 / 0.5)
