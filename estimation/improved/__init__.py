@@ -49,13 +49,13 @@ the fixed historic rho and what a controller knows of its own signal (the cycle,
 - ``follow_signal``: between instants (what a controller reads at a decision) the estimate is not the
   posterior carried forward by the probe counts alone but a point queue that follows the signal: from
   N+ at t_k the count grows at the learned arrival rate in red and falls at the learned saturation flow in
-  green while a queue remains, corrected by the probes seen since (:mod:`~estimation.improved.prediction`).
+  green while a queue remains, corrected by the probes seen since (:func:`~estimation.improved.measurements.signal_prediction`).
   Without the cycle and green times it is off (the state equation over the probe counts, as before).
 
 The modules: :mod:`~estimation.improved.measurements` (the interval fields, the measurements and
 the plan), :mod:`~estimation.improved.streaming` (the state the streaming estimator keeps),
-:mod:`~estimation.improved.batch` (the same fields for many probe samples at once) and
-:mod:`~estimation.improved.prediction` (the estimate between instants).
+:mod:`~estimation.improved.batch` (the same fields for many probe samples at once); the estimate between instants
+is in measurements too.
 """
 
 from __future__ import annotations
@@ -65,8 +65,15 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from estimation.improved.batch import improved_interval
-from estimation.improved.measurements import DEFAULT_FEATURES, FEATURES, ImprovedInterval, improved_drift, improved_plan
-from estimation.improved.prediction import follows_signal, signal_prediction
+from estimation.improved.measurements import (
+    DEFAULT_FEATURES,
+    FEATURES,
+    ImprovedInterval,
+    follows_signal,
+    improved_drift,
+    improved_plan,
+    signal_prediction,
+)
 from estimation.improved.streaming import ImprovedStream
 from estimation.kalman import Interval, Number, Plan
 

@@ -15,15 +15,19 @@ import numpy as np
 
 from estimation.counting import cumulative
 from estimation.improved.measurements import (
+    PROFILE_BINS,
     QUEUE_DELAY_HEADWAYS,
     QUEUE_LATE_SLOTS,
     QUEUE_PAIR_FROM_HEADWAYS,
     QUEUE_PAIR_HEADWAYS,
     ImprovedInterval,
+    bin_of,
+    bin_start,
+    follows_signal,
+    profile_rates,
     queue_share,
     queue_slot,
 )
-from estimation.improved.prediction import PROFILE_BINS, bin_of, bin_start, follows_signal, profile_rates
 from estimation.kalman import Interval, safe_div
 
 if TYPE_CHECKING:
