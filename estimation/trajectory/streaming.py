@@ -294,8 +294,12 @@ class TrajectoryEstimator:
         self._reports = {}
         self._exit_entries, self._lefts = [], 0
 
-    def estimate(self) -> float:
-        """The vehicles on the stretch after the last :meth:`advance` (veh)."""
+    def estimate(self, now: float | None = None) -> float:
+        """The vehicles on the stretch after the last :meth:`advance` (veh).
+
+        :param now: the time of the read (as :meth:`estimation.streaming.StreamingEstimator.estimate` takes it);
+            the count is the one at the last ``advance``, which the environment calls every simulated second.
+        """
         return self._estimate
 
     def lane_counts(self) -> list[float]:
