@@ -13,6 +13,9 @@ from hypothesis import strategies as st
 from estimation.batch import draw_probes, run_batch
 from estimation.config import FilterConfig
 from estimation.models import MODELS
+
+# the models both runners run (a model with its own streaming class, built on probe positions, has no batch run)
+BATCH_MODELS = [name for name, model in MODELS.items() if getattr(model, "streaming", None) is None]
 from estimation.reproduce import table1
 from estimation.streaming import StreamingEstimator
 from estimation.tables import paper_tables
@@ -85,7 +88,7 @@ def feed_streaming(trips: Trips, probe: np.ndarray, cfg: FilterConfig, t0: float
     return est
 
 
-@pytest.mark.parametrize("model", list(MODELS))
+@pytest.mark.parametrize("model", BATCH_MODELS)
 @pytest.mark.parametrize("interval", ["variable", 15.0, 60.0])
 @pytest.mark.parametrize("rho_source", ["fixed", "entrance", "middle", "exit"])
 def test_streaming_and_batch_give_identical_estimates(approach, interval, rho_source, model):
@@ -160,7 +163,7 @@ def test_queue_share_counts_a_saturated_platoon_from_probe_slots():
         assert abs(z - truth) <= 0.5, (u, z, truth)
 
 
-@pytest.mark.parametrize("model", list(MODELS))
+@pytest.mark.parametrize("model", BATCH_MODELS)
 @pytest.mark.parametrize("interval", ["variable", 30.0])
 def test_the_grid_estimate_is_what_the_streaming_estimator_reports_at_every_second(approach, model, interval):
     """What a controller reads at a decision: the batch grid equals the streaming estimate() at each grid time."""
