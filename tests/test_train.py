@@ -192,9 +192,10 @@ def test_comparison_runs_end_to_end_with_tiny_settings(tmp_path):
     assert ("max-pressure", "true", "-", "") in labels and ("ppo", "true", "-", "") in labels
     for lmp in ("0.3000", "0.9000"):
         for who in (("max-pressure", "estimated", "paper"), ("max-pressure", "estimated", "improved"),
-                    ("ppo", "estimated", "paper"), ("ppo-trained-true", "estimated", "paper")):
+                    ("max-pressure", "estimated", "trajectory"), ("ppo", "estimated", "paper"),
+                    ("ppo-trained-true", "estimated", "paper")):
             assert (*who, lmp) in labels
-    assert len(rows) == 3 + 2 * 2 + 1 + 2 + 2
+    assert len(rows) == 3 + 3 * 2 + 1 + 2 + 2
     for r in rows:
         assert float(r["mean_delay_s_ci_low"]) <= float(r["mean_delay_s"]) <= float(r["mean_delay_s_ci_high"])
         assert r["episodes"] == "2"

@@ -12,8 +12,8 @@ python -m train.compare [--quick] [--out results] [--runs runs/compare] [--times
    workers. A trained model whose configuration is already in ``--runs`` is reused.
 2. Evaluates on the same K held-out traffic seeds (``S .. S+K-1``, never used in training):
    fixed time (Webster), SUMO's actuated program, max pressure on the true counts and on the
-   estimated counts at each LMP (the ``paper`` estimator, and the ``improved`` one unless
-   ``--no-improved``), PPO on true counts, PPO on estimated counts at each LMP, and the PPO
+   estimated counts at each LMP (the ``paper`` estimator, and the registry's other models, ``improved``
+   and ``trajectory``, unless ``--no-improved``), PPO on true counts, PPO on estimated counts at each LMP, and the PPO
    policy trained on true counts run on the estimated counts at each LMP (the estimates'
    effect without the training's). The cells are :mod:`train.cells`.
 3. Records one episode of estimated (both models) against true counts at three LMPs (under the
@@ -88,16 +88,16 @@ def trace_counts(cfg: CompareConfig, seed: int) -> dict[str, Any]:
     """One episode per LMP of :data:`TRACE_LMPS` and estimator model under the actuated program
     (the same traffic in every episode): estimated and true counts.
 
-    :return: ``{"seed", "approaches", "lmps": {lmp: {"time", "true_counts", "estimated_counts",
-        "improved_counts"}}}``.
+    :return: ``{"seed", "approaches", "lmps": {lmp: {"time", "true_counts", "estimated": {model: counts}}}}``.
     """
     from agents import ActuatedController
+    from estimation.models import MODELS
     from train.rollouts import make_env, run_episode
 
     out: dict[str, Any] = {"seed": seed, "lmps": {}}
     for lmp in TRACE_LMPS:
         episodes = {}
-        for model in ("paper", "improved"):
+        for model in (MODELS if cfg.improved else ("paper",)):
             controller = ActuatedController()
             env = make_env(controller, cfg.env("estimated", lmp, model))
             try:
@@ -107,8 +107,7 @@ def trace_counts(cfg: CompareConfig, seed: int) -> dict[str, Any]:
                 env.close()
         ep = episodes["paper"]
         out["lmps"][lmp] = {"time": ep["time"], "true_counts": ep["true_counts"],
-                            "estimated_counts": ep["estimated_counts"],
-                            "improved_counts": episodes["improved"]["estimated_counts"]}
+                            "estimated": {m: e["estimated_counts"] for m, e in episodes.items()}}
     return out
 
 
@@ -171,7 +170,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episode-seconds", type=positive_float("--episode-seconds"),
                    help="episode length (s, default 3600; --quick 1200)")
     p.add_argument("--workers", type=positive_int("--workers"), help=f"evaluation processes (default {d.workers})")
-    p.add_argument("--no-improved", action="store_true", help="leave out max pressure on the improved estimator")
+    p.add_argument("--no-improved", action="store_true", help="leave out max pressure on the estimators other than the paper's")
     return p
 
 

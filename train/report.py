@@ -61,6 +61,7 @@ def plot(out: Path, cfg: CompareConfig, results: Results, trace: dict[str, Any])
     fig, ax = plt.subplots(figsize=(7.5, 4.8))
     series = [("max-pressure", "paper", "max pressure, estimated (paper KF)", "tab:blue", "max-pressure"),
               ("max-pressure", "improved", "max pressure, estimated (improved KF)", "tab:cyan", None),
+              ("max-pressure", "trajectory", "max pressure, estimated (trajectory model)", "tab:purple", None),
               ("ppo", "paper", "PPO, estimated (paper KF)", "tab:red", "ppo"),
               ("ppo-trained-true", "paper", "PPO trained on true counts, run on estimated (paper KF)", "tab:orange",
                None)]
@@ -100,16 +101,15 @@ def plot(out: Path, cfg: CompareConfig, results: Results, trace: dict[str, Any])
     for ax, (lmp, tr) in zip(axes, lm.items()):
         t = [x / 60 for x in tr["time"]]
         true = [c[approach] for c in tr["true_counts"]]
-        est = [c[approach] for c in tr["estimated_counts"]]
-        imp = [c[approach] for c in tr["improved_counts"]]
-        rmse = math.sqrt(sum((a - b) ** 2 for a, b in zip(true, est)) / len(true))
-        rmse_i = math.sqrt(sum((a - b) ** 2 for a, b in zip(true, imp)) / len(true))
         ax.plot(t, true, color="black", linewidth=1.2, label="true")
-        ax.plot(t, est, color="tab:red", linewidth=1, label="KF estimate (paper)")
-        ax.plot(t, imp, color="tab:cyan", linewidth=1, label="KF estimate (improved)")
+        rmses = []
+        for model, counts in tr["estimated"].items():
+            est = [c[approach] for c in counts]
+            rmses.append(f"{model} {math.sqrt(sum((a - b) ** 2 for a, b in zip(true, est)) / len(true)):.1f}")
+            ax.plot(t, est, color=TRACE_COLOURS.get(model), linewidth=1, label=f"estimate ({model})")
         ax.set_ylabel("vehicles")
-        ax.set_title(f"approach {trace['approaches'][approach]}, LMP {lmp:g}: RMSE paper {rmse:.1f} veh, "
-                     f"improved {rmse_i:.1f} veh", fontsize=9)
+        ax.set_title(f"approach {trace['approaches'][approach]}, LMP {lmp:g}: RMSE (veh) " + ", ".join(rmses),
+                     fontsize=9)
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8, loc="upper right")
     axes[-1].set_xlabel("minutes (SUMO actuated control, reset seed %d)" % trace["seed"])
@@ -121,15 +121,18 @@ def plot(out: Path, cfg: CompareConfig, results: Results, trace: dict[str, Any])
     return [p1, p2]
 
 
-def trace_rmse(trace: dict[str, Any], key: str = "estimated_counts") -> dict[float, float]:
-    """RMSE (veh) of an estimate over all approaches and decisions, per LMP of the trace.
+TRACE_COLOURS = {"paper": "tab:red", "improved": "tab:cyan", "trajectory": "tab:purple"}
 
-    :param trace: from :func:`trace_counts`.
-    :param key: ``"estimated_counts"`` (paper model) or ``"improved_counts"``.
+
+def trace_rmse(trace: dict[str, Any], model: str = "paper") -> dict[float, float]:
+    """RMSE (veh) of a model's estimate over all approaches and decisions, per LMP of the trace.
+
+    :param trace: from :func:`train.compare.trace_counts`.
+    :param model: the estimator model.
     """
     out = {}
     for lmp, tr in trace["lmps"].items():
-        sq = [(a - b) ** 2 for ts, es in zip(tr["true_counts"], tr[key]) for a, b in zip(ts, es)]
+        sq = [(a - b) ** 2 for ts, es in zip(tr["true_counts"], tr["estimated"][model]) for a, b in zip(ts, es)]
         out[lmp] = math.sqrt(sum(sq) / len(sq))
     return out
 
@@ -182,7 +185,8 @@ def write_report(path: Path, cfg: CompareConfig, results: Results, trace: dict[s
     for g in goals(cfg, results):
         met = "-" if g.met is None else ("yes" if g.met else "no")
         lines.append(f"| {g.goal} | {g.measured} | {met} |")
-    rmse, rmse_i = trace_rmse(trace), trace_rmse(trace, "improved_counts")
+    models = list(next(iter(trace["lmps"].values()))["estimated"])
+    rmse = {m: trace_rmse(trace, m) for m in models}
     lines += ["", "## Figures", "",
               "![delay against LMP](figures/comparison_delay_vs_lmp.png)", "",
               "Mean delay per vehicle against the LMP for the estimated-count controllers; dashed lines: the "
@@ -190,6 +194,7 @@ def write_report(path: Path, cfg: CompareConfig, results: Results, trace: dict[s
               "![estimated vs true counts](figures/comparison_counts.png)", "",
               f"Estimated and true counts on one approach over one episode (seed {trace['seed']}, SUMO actuated "
               f"control, the same traffic at every LMP). RMSE over all four approaches and every decision, "
-              f"paper / improved model: "
-              + ", ".join(f"LMP {lmp:g}: {rmse[lmp]:.2f} / {rmse_i[lmp]:.2f} veh" for lmp in rmse) + ".", ""]
+              f"{' / '.join(models)} model: "
+              + ", ".join(f"LMP {lmp:g}: " + " / ".join(f"{rmse[m][lmp]:.2f}" for m in models) + " veh"
+                          for lmp in rmse["paper"]) + ".", ""]
     write_text(path, "\n".join(lines))
