@@ -405,7 +405,7 @@ class ProbeCountIntersectionEnv(gym.Env):
         begin = float(self.config.begin_time)
         factory = self.config.factory
         if factory is None:
-            estimators = [make_estimator(self.filter_config, begin, self._stretch(u)) for u in self.units]
+            estimators = [make_estimator(self.filter_config, begin, self.stretch_of(u)) for u in self.units]
         else:  # bring your own: one per unit (lane group or approach), fed the same probe data
             estimators = [factory(begin, unit) for unit in self.units]
         if not all(isinstance(e, Estimator) for e in estimators):
@@ -427,7 +427,8 @@ class ProbeCountIntersectionEnv(gym.Env):
         obs, info = self._observe(self.monitor.measures)
         return obs, info
 
-    def _stretch(self, unit: LaneGroup | Approach) -> Any:
+    def stretch_of(self, unit: LaneGroup | Approach) -> Any:
+        """The :class:`estimation.config.Stretch` an estimator of ``unit`` (a lane group or an approach) covers."""
         from estimation.config import Stretch
 
         return Stretch(length_m=float(unit.length), lanes=len(unit.lanes), jam_spacing_m=float(self.config.jam_spacing_m),

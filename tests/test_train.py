@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 
 from envs.config import EnvConfig
+from estimation.checks import InputError
 from train.config import SEED_SPACE, PPOConfig, training_seed
 from train.rollouts import evaluate
 from train.stats import mean_ci, t_quantile
@@ -363,3 +364,22 @@ def test_configs_round_trip_through_json_as_training_runs_save_them():
         EnvConfig.from_dict({"lmpp": 0.3})
     with pytest.raises(ValueError, match="unknown PPO setting"):
         PPOConfig.from_json({"timestep": 5})
+
+
+@pytest.mark.slow
+def test_the_accuracy_bound_is_given_each_lane_groups_demand_and_refuses_an_unknown_one(tmp_path, byo):
+    from train.accuracy import BOUND, TrueRateFactory, accuracy
+
+    config = EnvConfig(episode_seconds=900.0, lmp=0.1, cache_dir=str(tmp_path))
+    factory = TrueRateFactory(config)
+    north_through, north_left = factory.layout.lane_groups[:2]
+    first, second = factory.periods
+    rate = factory.rate(north_through)
+    assert rate(first["begin"], 0) == pytest.approx(sum(first["demand"]["N2C"][m] for m in ("right", "through")) / 3600)
+    assert factory.rate(north_left)(second["begin"] + 1, 0) == pytest.approx(second["demand"]["N2C"]["left"] / 3600)
+    rows = accuracy("actuated", config, [0.1], ["trajectory", BOUND], episodes=1, seed=4, warmup_s=300.0)
+    by = {(r["model"], r["level"]): r for r in rows}
+    # the true rate can only help: the vehicles behind the last probe are what the learned rate misses
+    assert by[(BOUND, "approach")]["rmse_veh"] < by[("trajectory", "approach")]["rmse_veh"]
+    with pytest.raises(InputError, match="--bound: needs the default scenario"):
+        TrueRateFactory(EnvConfig(net_file=byo["net_file"], route_file=byo["route_file"], cache_dir=str(tmp_path)))

@@ -1,7 +1,7 @@
 """How good the environment's estimates are where a controller reads them: every simulated second.
 
 ```
-python -m train.accuracy [--controller actuated] [--lmp 0.1 0.3 0.6 0.9] [--model paper improved]
+python -m train.accuracy [--controller actuated] [--lmp 0.1 0.3 0.6 0.9] [--model paper improved trajectory] [--bound]
        [--episodes K] [--seed S] [--warmup 300] [--figure PATH] [--json] [scenario options]
 ```
 
@@ -14,8 +14,10 @@ and level: RMSE, RRMSE (100 RMSE / mean true count), bias (mean estimate minus t
 mean true count over every approach-second (and lane-group-second, when the env counts lane
 groups, its default), with the RRMSE of each episode and a 95% interval over episodes. The
 approach level sums an approach's lane groups' estimates; ``--granularity approach`` runs one
-estimator per approach instead (the paper's level). ``--figure`` draws one episode's estimates against the truth on one
-approach.
+estimator per approach instead (the paper's level). ``--bound`` adds the ``trajectory`` model
+given the true arrival rate (the default scenario's demand of each lane group in each period):
+a bound on what the vehicles behind the last probe cost. ``--figure`` draws one episode's
+estimates against the truth on one approach.
 """
 
 from __future__ import annotations
@@ -31,12 +33,58 @@ import numpy as np
 
 from estimation.checks import InputError
 from estimation.cli import Parser, lmp_arg, number_arg, positive_int, run_command
-from estimation.config import MODELS
+from estimation.config import MODELS, FilterConfig
 from train.config import EVAL_SEED, SEED_SPACE, check_eval_seeds
 from train.options import add_scenario_options
 from train.stats import mean_ci
 
 LEVELS = ("approach", "lane")
+BOUND = "trajectory+true-rate"  # the trajectory model given the demand's true arrival rate (``--bound``)
+
+
+class TrueRateFactory:
+    """Estimators of the ``trajectory`` model given the true arrival rate of each lane group: the scenario's
+    demand in the period of the read (what the vehicles behind the last probe cost, as a bound).
+
+    :param config: the environment's configuration (the default scenario: its demand is known).
+    :raises InputError: a scenario of your own (its demand is not known).
+    """
+
+    def __init__(self, config: Any) -> None:
+        from envs.intersection import ProbeCountIntersectionEnv
+
+        env = ProbeCountIntersectionEnv(config)  # reads the scenario; starts no SUMO
+        try:
+            self.periods = env.period_demand_veh_h
+            self.layout = env.layout
+            self.stretch_of = env.stretch_of
+        finally:
+            env.close()
+        if self.periods is None:
+            raise InputError("--bound: needs the default scenario, whose demand (the true arrival rate) is known")
+        self.filter = FilterConfig(rho=float(config.lmp), model="trajectory")
+
+    def rate(self, unit: Any) -> Any:
+        """``rate(t, lane)``: the unit's demand per lane (veh/s) in the period holding ``t``."""
+        from envs.network import LaneGroup
+
+        groups = [unit] if isinstance(unit, LaneGroup) else [g for g in self.layout.lane_groups
+                                                             if self.layout.approaches[g.approach].edge == unit.edge]
+        edge = self.layout.approaches[groups[0].approach].edge
+        movements = {m for g in groups for m in g.movements}
+        lanes = sum(len(g.lanes) for g in groups)
+        periods = [(p["begin"], p["end"], sum(p["demand"][edge].get(m, 0.0) for m in movements) / 3600.0 / lanes)
+                   for p in self.periods]
+
+        def rate(t: float, lane: int) -> float:
+            return next((r for b, e, r in periods if b <= t < e), periods[-1][2])
+
+        return rate
+
+    def __call__(self, start_time: float, unit: Any) -> Any:
+        from estimation.trajectory import TrajectoryEstimator
+
+        return TrajectoryEstimator(self.filter, start_time, self.stretch_of(unit), arrival_rate=self.rate(unit))
 
 
 @dataclass
@@ -135,6 +183,7 @@ def accuracy(controller: Any, base: Any, lmps: Sequence[float], models: Sequence
     """Every model x LMP; rows of ``{"model", "lmp", "level", <figures>}`` (and a trace per row with ``trace``).
 
     :param controller: a controller (reset at every episode), or its command-line name.
+    :param models: estimator models, and :data:`BOUND` for the trajectory model given the true arrival rate.
     """
     if isinstance(controller, str):
         from agents import make_controller
@@ -144,7 +193,10 @@ def accuracy(controller: Any, base: Any, lmps: Sequence[float], models: Sequence
     for model in models:
         for lmp in lmps:
             at = base.at_lmp(lmp)
-            config = replace(at, estimator=replace(at.filter_config, model=model))
+            if model == BOUND:
+                config = replace(at, estimator=TrueRateFactory(at))
+            else:
+                config = replace(at, estimator=replace(at.filter_config, model=model))
             result = measure(controller, config, episodes, seed, warmup_s, trace_approach=0 if trace else None)
             for level in (lv for lv in LEVELS if lv in result):
                 row = {"model": model, "lmp": lmp, "level": level, **result[level]}
@@ -169,7 +221,7 @@ def plot(path: str, rows: list[dict[str, Any]], lmps: Sequence[float], warmup_s:
     from estimation.files import atomic_path
 
     fig, axes = plt.subplots(len(lmps), 1, figsize=(8, 2.3 * len(lmps)), sharex=True, squeeze=False)
-    colours = {"paper": "tab:red", "improved": "tab:cyan", "trajectory": "tab:green"}
+    colours = {"paper": "tab:red", "improved": "tab:cyan", "trajectory": "tab:green", BOUND: "tab:gray"}
     for ax, lmp in zip(axes[:, 0], lmps):
         drawn_truth = False
         for r in (r for r in rows if r["lmp"] == lmp and r["level"] == "approach"):
@@ -202,6 +254,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"S: episode i resets with seed S+i (default {EVAL_SEED})")
     p.add_argument("--warmup", type=number_arg("--warmup", 0.0), default=300.0,
                    help="seconds not scored at the start of each episode (default 300)")
+    p.add_argument("--bound", action="store_true",
+                   help="also the trajectory model given the true arrival rate (the default scenario's demand): "
+                        f"rows {BOUND!r}")
     p.add_argument("--figure", help="also draw the first episode's estimates on approach 0 (a .png path)")
     p.add_argument("--json", action="store_true", help="print the rows as JSON")
     add_scenario_options(p, without=("model",))  # --model above is a list
@@ -215,7 +270,7 @@ def _main(argv: Sequence[str] | None) -> int:
 
     args = build_parser().parse_args(argv)
     check_eval_seeds("--seed", args.seed, args.episodes)
-    models = list(dict.fromkeys(args.model))
+    models = list(dict.fromkeys(args.model)) + ([BOUND] if args.bound else [])
     lmps = list(dict.fromkeys(args.lmp))
     if args.figure and not args.figure.lower().endswith(".png"):
         raise InputError(f"--figure: expected a .png path, got {args.figure!r}")
