@@ -50,7 +50,9 @@ PROBE_DATA_METHODS = ("probe_left", "probe_position", "signal_changed")
 has all three): ``probe_left(t)``, a probe left the stretch without crossing its stop bar (it moved to another
 lane group); ``probe_position(t, probe, distance_m, speed_mps, lane)``, every probe's report every simulated
 second (an anonymous probe number, its distance to the stop bar, its speed, its lane of the stretch, 0 the
-rightmost); ``signal_changed(t, green)``, the stretch's stop bar started or stopped discharging."""
+rightmost); ``signal_changed(t, green)``, the stretch's stop bar started or stopped discharging. An estimator with
+``probe_positions(t, reports)`` gets a second's reports in one call instead, ``(probe, distance_m, speed_mps, lane)``
+each."""
 
 
 def load_factory(name: str) -> Callable:

@@ -436,7 +436,7 @@ class ProbeCountIntersectionEnv(gym.Env):
 
     def _feed_signal(self, t: float) -> None:
         """Tell the estimators that use it which units' stop bars discharge, when the signal state changed."""
-        if not self._feed.signals:
+        if not self._feed.wants_signal:
             return
         state = self.signal.state()
         if state != self._signal_state:
@@ -517,7 +517,7 @@ class ProbeCountIntersectionEnv(gym.Env):
                 self._time = t
                 after_step(t, dt)
                 tick(dt)
-                if self._feed.signals:
+                if self._feed.wants_signal:
                     self._feed_signal(t)
                 if self.every_step is not None:  # an observer of every simulation step (accuracy, traces)
                     self._feed.advance(t)

@@ -98,10 +98,12 @@ class ProbeFeed:
         self.unit_of_group = list(unit_of_group)
         self.record = record
         self.events: list[tuple] = []
-        self.positions = any(_uses(e, "probe_position") for e in estimators)
-        self.signals = any(_uses(e, "signal_changed") for e in estimators)
+        self.wants_positions = any(_uses(e, "probe_position") for e in estimators)
+        self.wants_signal = any(_uses(e, "signal_changed") for e in estimators)
         self._left = [e.probe_left if callable(getattr(e, "probe_left", None)) else None for e in estimators]
         self._position = [e.probe_position if _uses(e, "probe_position") else None for e in estimators]
+        self._positions = [getattr(e, "probe_positions", None) if fn is not None else None
+                           for e, fn in zip(estimators, self._position)]
         self._signal = [e.signal_changed if _uses(e, "signal_changed") else None for e in estimators]
         self._green: list[bool | None] = [None] * len(estimators)
 
@@ -149,19 +151,22 @@ class ProbeFeed:
         if new is not None:
             self.entered(new, t, vehicle)
 
-    def position(self, group: int, t: float, probe: int, distance_m: float, speed_mps: float, lane: int) -> None:
-        """A probe's report: its distance to the stop bar, speed and lane of the unit.
+    def positions(self, t: float, reports: dict[int, list[tuple[int, float, float, int]]]) -> None:
+        """The probes' reports at ``t``, by unit: ``(probe number, distance to the stop bar (m), speed (m/s),
+        lane of the unit)`` each; one ``probe_positions(t, reports)`` call per unit for an estimator that has it,
+        else one ``probe_position`` per report.
 
-        :param group: its lane group.
-        :param t: time of the report (s).
-        :param probe: its anonymous number.
-        :param distance_m: distance to the stop bar (m).
-        :param speed_mps: speed (m/s).
-        :param lane: its lane of the unit (0: the rightmost).
+        :param t: time of the reports (s).
+        :param reports: per unit, its probes' reports.
         """
-        fn = self._position[self.unit_of_group[group]]
-        if fn is not None:
-            fn(t, probe, distance_m, speed_mps, lane)
+        for u, unit_reports in reports.items():
+            batch = self._positions[u]
+            if batch is not None:
+                batch(t, unit_reports)
+            elif self._position[u] is not None:
+                fn = self._position[u]
+                for probe, distance, speed, lane in unit_reports:
+                    fn(t, probe, distance, speed, lane)
 
     def signal(self, t: float, green: list[bool]) -> None:
         """The signal as each unit sees it: whether its stop bar discharges (a call per unit that changed).
@@ -273,14 +278,14 @@ class ApproachMonitor:
         self.lane_units = bool(lane_units)
         self.unit_of_group = [g if lane_units else grp.approach for g, grp in enumerate(layout.lane_groups)]
         self.approach_of_group = [grp.approach for grp in layout.lane_groups]
-        # every stretch lane: (approach, group, lane of the unit, distance to the stop bar at the lane's start)
-        self.stretch_lane: dict[str, tuple[int, int, int, float]] = {}
+        # every stretch lane: (approach, group, lane of the unit, distance to the stop bar at the lane's start, unit)
+        self.stretch_lane: dict[str, tuple[int, int, int, float, int]] = {}
         for i, ap in enumerate(layout.approaches):
             for sl in ap.stretch:
                 grp = layout.lane_groups[sl.group]
                 stop_lane = grp.lanes[sl.group_lane]
                 unit_lane = sl.group_lane if lane_units else ap.lanes.index(stop_lane)
-                self.stretch_lane[sl.lane] = (i, sl.group, unit_lane, sl.offset + sl.length)
+                self.stretch_lane[sl.lane] = (i, sl.group, unit_lane, sl.offset + sl.length, self.unit_of_group[sl.group])
         self.edge_approach = {e: i for i, ap in enumerate(layout.approaches) for e in (ap.edges or (ap.edge,))}
         # a probe's lane is read every second when it can change unit or leave the stretch on its way
         self.track_lanes = self.lane_units or any(len(ap.edges) > 1 for ap in layout.approaches)
@@ -498,7 +503,7 @@ class ApproachMonitor:
             gone = self._teleporting()
             if gone:
                 self._forget(gone)
-        if on_stretch and (self.track_lanes or feed.positions):  # after the arrived: they are gone from SUMO
+        if on_stretch and (self.track_lanes or feed.wants_positions):  # after the arrived: they are gone from SUMO
             self._track(t)
         rows = self._read_edges()
         self._edge_rows = rows
@@ -547,20 +552,31 @@ class ApproachMonitor:
     def _track(self, t: float) -> None:
         """Every probe on a stretch: its lane (a change of group, or off the stretch), and its report."""
         lane_of, stretch_lane, feed = self._lane, self.stretch_lane, self.feed
-        positions = feed.positions
-        for vid, rec in list(self.on_stretch.items()):
+        positions = feed.wants_positions
+        reports: dict[int, list] = {}
+        lane_pos, speed = self._lane_pos, self._speed
+        gone = []
+        for vid, rec in self.on_stretch.items():
             lane = lane_of(vid)
             info = stretch_lane.get(lane)
             if info is None or info[0] != rec[0]:
-                if lane.startswith(":"):  # crossing a junction inside the stretch
-                    continue
-                self._remove(vid, rec)
-                feed.moved(rec[1], None, t, vid)
+                if not lane.startswith(":"):  # not crossing a junction inside the stretch: off it
+                    gone.append((vid, rec))
                 continue
             if info[1] != rec[1]:
                 self._move(vid, rec, info[1], t)
             if positions:
-                feed.position(info[1], t, rec[3], info[3] - self._lane_pos(vid), self._speed(vid), info[2])
+                entry = (rec[3], info[3] - lane_pos(vid), speed(vid), info[2])
+                unit_reports = reports.get(info[4])
+                if unit_reports is None:
+                    reports[info[4]] = [entry]
+                else:
+                    unit_reports.append(entry)
+        for vid, rec in gone:
+            self._remove(vid, rec)
+            feed.moved(rec[1], None, t, vid)
+        if reports:
+            feed.positions(t, reports)
 
     def _enter(self, i: int, g: int, t: float, vid: str) -> None:
         self._numbers += 1

@@ -128,6 +128,33 @@ def test_steady_arrivals_give_rate_times_travel_time():
     assert est.free_time == pytest.approx(28.8, abs=1.5)
 
 
+def test_a_seconds_reports_in_one_call_are_the_same_as_one_by_one():
+    """probe_positions (the environment's one call per unit and second) feeds what probe_position does."""
+
+    class Batched(TrajectoryEstimator):
+        def probe_position(self, t, probe, distance_m, speed_mps, lane=0):
+            self._pending.append((probe, distance_m, speed_mps, lane))
+
+        def advance(self, now):
+            if self._pending:
+                self.probe_positions(now, self._pending)
+            self._pending = []
+            super().advance(now)
+
+    cfg, stretch = FilterConfig(rho=0.3, model="trajectory"), Stretch(400.0, 1, JAM, 13.89)
+    one, many = TrajectoryEstimator(cfg, 0.0, stretch), Batched(cfg, 0.0, stretch)
+    many._pending = []
+    green = lambda t: t % 90 < 40  # noqa: E731
+    arrivals = [6.1 * i for i in range(300)]  # below capacity: the queue stays on the stretch
+    a, b = Lane(one, arrivals, lambda k: k % 3 == 0, green), Lane(many, arrivals, lambda k: k % 3 == 0, green)
+    seen = []
+    for t in range(0, 1200):
+        a.step(float(t))
+        b.step(float(t))
+        seen.append((one.estimate(), many.estimate()))
+    assert all(x == y for x, y in seen) and max(x for x, _ in seen) > 5
+
+
 def test_red_accumulates_and_green_discharges():
     """60 s red, then green: the estimate rises through the red and falls back once the queue has gone."""
     est = estimator(0.2)
@@ -191,6 +218,9 @@ def test_the_true_arrival_rate_overrides_the_learned_one():
     lambda e: (e.advance(5.0), e.probe_entered(5.0)),  # after the advance to 5
     lambda e: (e.advance(5.0), e.advance(4.0)),
     lambda e: e.probe_exited(1.0, math.inf),
+    lambda e: e.probe_positions(1.0, [(1, 3.0, 1.0, 0), (2, -1.0, 1.0, 0)]),
+    lambda e: e.probe_positions(1.0, [(1, 3.0, math.inf, 0)]),
+    lambda e: e.probe_positions(1.0, [(1, 3.0, 1.0, 1)]),
 ])
 def test_invalid_input_raises(bad):
     with pytest.raises(ValueError):

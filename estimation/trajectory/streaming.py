@@ -242,6 +242,21 @@ class TrajectoryEstimator:
             raise ValueError(f"lane must be in 0..{len(self.lanes) - 1}, got {lane}")
         self._reports[probe] = (distance, speed, lane)
 
+    def probe_positions(self, t: float, reports: list[tuple[int, float, float, int]]) -> None:
+        """Every probe's report at ``t`` at once, ``(probe, distance_m, speed_mps, lane)`` each: the same as
+        :meth:`probe_position` for each, at one time check (what the environment calls every second).
+
+        :raises ValueError: as :meth:`probe_position`.
+        """
+        self._check_time(t)
+        n_lanes = len(self.lanes)
+        store = self._reports
+        for probe, distance, speed, lane in reports:
+            if not (0.0 <= distance < math.inf and 0.0 <= speed < math.inf and 0 <= lane < n_lanes):
+                raise ValueError(f"probe distance and speed must be finite and >= 0 and the lane in 0..{n_lanes - 1}, "
+                                 f"got {distance}, {speed}, {lane}")
+            store[probe] = (float(distance), float(speed), int(lane))
+
     def signal_changed(self, t: float, green: bool) -> None:
         """The stop bar starts (``green``, yellow included) or stops discharging at ``t``."""
         t = self._check_time(t)
