@@ -498,11 +498,11 @@ class ApproachMonitor:
                 feed.loop(u, t, vehicles, n_probes)
         arrived = self._arrived()
         if arrived:
-            self._forget(arrived)
+            self._forget(arrived, t)
         if self.track_teleports:
             gone = self._teleporting()
             if gone:
-                self._forget(gone)
+                self._forget(gone, t)
         if on_stretch and (self.track_lanes or feed.wants_positions):  # after the arrived: they are gone from SUMO
             self._track(t)
         rows = self._read_edges()
@@ -596,12 +596,14 @@ class ApproachMonitor:
         self.probe_count[rec[0]] -= 1
         self.probe_group_count[rec[1]] -= 1
 
-    def _forget(self, vehicles) -> None:
-        """Probes that left the network without crossing a stop bar (arrived or teleported)."""
+    def _forget(self, vehicles, t: float) -> None:
+        """Probes that left the network from a stretch without crossing its stop bar (their trip ended there, or
+        they were teleported): they leave their unit (``probe_left``)."""
         for vid in vehicles:
             rec = self.on_stretch.get(vid)
             if rec is not None:
                 self._remove(vid, rec)
+                self.feed.moved(rec[1], None, t, vid)
 
     @property
     def lane_counts(self) -> np.ndarray:

@@ -69,7 +69,9 @@ class Approach:
     :param speed_limit: the edge's speed limit (m/s).
     :param edges: the edges of the stretch, the stop-bar edge first.
     :param stretch: every lane of the stretch (with the internal lanes of the junctions inside it).
-    :param entries: the upstream observers, ``(lane, position)``.
+    :param entries: the upstream observers, ``(lane, position)``: where the stretch begins, and the start of a
+        lane of it that a way the walk does not follow leads onto (a U-turn; a vehicle already on the stretch
+        that passes one is not entering).
     """
 
     edge: str
@@ -375,14 +377,16 @@ def _approaches(net, order: list[str], lanes_of: dict[str, list], links: list[Li
             reach = offset + length
             node = ln.getEdge().getFromNode()
             preds = []
+            skipped = False  # a way onto the lane the walk does not follow (a U-turn, the intersection's own exit)
             if start == 0.0 and reach < limit - LENGTH_TOLERANCE_M and node.getType() not in TLS_NODE_TYPES:
                 conns = sorted(ln.getIncomingConnections(), key=lambda c: (c.getDirection() != "s", c.getFromLane().getID()))
                 for c in conns:
                     up = c.getFromLane()
                     up_edge = up.getEdge()
-                    if c.getDirection() in ("t", "T") or up_edge.getFunction() in ("internal", "crossing", "walkingarea") \
-                            or not _is_vehicle_lane(up) or up_edge.getID() in stop_bar_edges \
-                            or up_edge.getID() in out_edges:
+                    if up_edge.getFunction() in ("internal", "crossing", "walkingarea") or not _is_vehicle_lane(up):
+                        continue
+                    if c.getDirection() in ("t", "T") or up_edge.getID() in stop_bar_edges or up_edge.getID() in out_edges:
+                        skipped = True
                         continue
                     via = c.getViaLaneID()
                     via_length = float(net.getLane(via).getLength()) if via else 0.0
@@ -391,7 +395,7 @@ def _approaches(net, order: list[str], lanes_of: dict[str, list], links: list[Li
                     preds.append((up, via_length))
             if preds:
                 frontier.extend((reach + via, up.getIndex(), up, (g, gl)) for up, via in preds)
-            else:
+            if not preds or skipped:  # the stretch begins here, for all its traffic or for the skipped ways in
                 entries.append((lane_id, start))
         lanes_in = tuple(stretch.values())
         edges = []
