@@ -33,10 +33,10 @@ def resolve_model_path(path: str | os.PathLike) -> Path:
     raise InputError(f"{path}: no such model file")
 
 
-def run_interface(model_path: Path) -> tuple[str, str]:
-    """The observation features and actions a model was trained with, from its run's
-    ``config.json`` (the model's folder, or the run folder above ``checkpoints/``);
-    ``("none", "phase")`` (the environment's own spaces) without one.
+def run_interface(model_path: Path) -> tuple[str, str, str | None]:
+    """The observation features, actions and count granularity a model was trained with, from its run's
+    ``config.json`` (the model's folder, or the run folder above ``checkpoints/``): a run written before lane
+    groups existed counted approaches. ``("none", "phase", None)`` (the environment's own spaces) without one.
 
     :param model_path: the model file.
     """
@@ -47,10 +47,12 @@ def run_interface(model_path: Path) -> tuple[str, str]:
         if cfg.is_file():
             try:
                 ppo = json.loads(cfg.read_text())["ppo"]
-                return str(ppo.get("features", "none")), str(ppo.get("actions", "phase"))
+                env = ppo.get("env") or {}
+                return (str(ppo.get("features", "none")), str(ppo.get("actions", "phase")),
+                        str(env.get("granularity", "approach")))
             except (ValueError, KeyError, TypeError, AttributeError):
                 break
-    return "none", "phase"
+    return "none", "phase", None
 
 
 class SB3Controller:
@@ -74,7 +76,7 @@ class SB3Controller:
         self.name = f"{algo}:{path}"
         from agents.features import ACTIONS, FEATURES
 
-        saved_features, saved_actions = run_interface(self.path)
+        saved_features, saved_actions, self.granularity = run_interface(self.path)
         self.features = saved_features if features is None else features
         self.actions = saved_actions if actions is None else actions
         choice("features", self.features, FEATURES)
@@ -90,11 +92,15 @@ class SB3Controller:
             raise InputError(f"{path}: cannot load a {algo.upper()} model ({type(exc).__name__}: {exc})") from None
 
     def env_overrides(self, config: Any) -> dict[str, Any]:
-        """The agent sets the greens.
+        """The agent sets the greens, and the counts are those the policy was trained on (lane groups or
+        approaches, from its run's ``config.json``).
 
         :param config: the :class:`envs.config.EnvConfig` the environment would get.
         """
-        return {"signal_control": "agent"}
+        out: dict[str, Any] = {"signal_control": "agent"}
+        if self.granularity is not None:
+            out["granularity"] = self.granularity
+        return out
 
     def reset(self, env: Any) -> None:
         """Check that the policy fits the environment.

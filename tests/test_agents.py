@@ -388,3 +388,19 @@ def test_importing_the_controllers_and_commands_starts_nothing():
                           cwd=Path(__file__).resolve().parents[1])
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "[]"
+
+
+def test_a_policy_runs_on_the_counts_it_was_trained_on(tmp_path):
+    """A run's config.json names its granularity; one written before lane groups counted approaches."""
+    import json
+
+    from agents.sb3 import run_interface
+
+    model = tmp_path / "run" / "model.zip"
+    model.parent.mkdir()
+    assert run_interface(model) == ("none", "phase", None)  # no config: the environment's own
+    (model.parent / "config.json").write_text(json.dumps({"ppo": {"features": "green-memory", "actions": "cycle",
+                                                                   "env": {"lmp": 0.3}}}))
+    assert run_interface(model) == ("green-memory", "cycle", "approach")
+    (model.parent / "config.json").write_text(json.dumps({"ppo": {"env": {"granularity": "lane"}}}))
+    assert run_interface(model) == ("none", "phase", "lane")
