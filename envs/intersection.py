@@ -507,6 +507,7 @@ class ProbeCountIntersectionEnv(gym.Env):
         dt = self._dt
         begin = float(self.config.begin_time)
         sim_step, after_step, tick = self._sim.raw_step, self.monitor.after_step, self.signal.after_step
+        every_second = self._feed.wants_positions or self._feed.wants_signal
         k = self._k
         t = self._time
         try:  # every SUMO call of the step: a SUMO error closes SUMO and becomes a SumoError
@@ -517,8 +518,11 @@ class ProbeCountIntersectionEnv(gym.Env):
                 self._time = t
                 after_step(t, dt)
                 tick(dt)
-                if self._feed.wants_signal:
-                    self._feed_signal(t)
+                if every_second:
+                    if self._feed.wants_signal:
+                        self._feed_signal(t)
+                    # a second's probe data are complete: estimators that read positions work through each second
+                    self._feed.advance(t)
                 if self.every_step is not None:  # an observer of every simulation step (accuracy, traces)
                     self._feed.advance(t)
                     self.every_step(self, t)

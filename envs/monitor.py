@@ -194,7 +194,9 @@ class ProbeFeed:
             self.events.append(("loop", unit, t, vehicles, probes))
 
     def advance(self, t: float) -> None:
-        """Every event up to ``t`` has been fed: run the updates due.
+        """Every event up to ``t`` has been fed: run the updates due. The environment calls it every simulated
+        second when an estimator uses positions or the signal (a second's reports are complete then), else at
+        each decision (and every second for an observer of every step).
 
         :param t: the current time (s).
         """

@@ -215,3 +215,19 @@ def test_counts_and_probe_distances_on_a_stretch_of_several_edges(make_env, tmp_
     for _, _, probe, distance, _, _ in last:
         assert distance == pytest.approx(api.vehicle.getDrivingDistance(by_number[probe], "n2_J", stop_bar), abs=3.0)
     env.close()
+
+
+@pytest.mark.parametrize("model", ["paper", "trajectory"])
+def test_what_a_controller_reads_at_its_decisions_does_not_depend_on_an_observer_of_every_second(make_env, model):
+    """A model that reads positions works through every second (its reports are complete then), whether or not
+    something watches every step: the estimates at the decisions are the same both ways."""
+    runs = []
+    for watch in (False, True):
+        env = make_env(episode_seconds=600, lmp=0.6, signal_control="sumo", estimator={"model": model})
+        env.reset(seed=8)
+        if watch:
+            env.unwrapped.every_step = lambda u, t: u.unit_estimates()
+        runs.append([env.step(0)[4]["estimated_lane_counts"] for _ in range(120)])
+        env.close()
+    assert all(np.array_equal(a, b) for a, b in zip(*runs))
+    assert max(float(e.sum()) for e in runs[0]) > 5
