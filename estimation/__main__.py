@@ -35,6 +35,7 @@ from estimation.checks import InputError
 from estimation.cli import Parser, lmp_arg, number_arg, positive_int, run_command, subparsers
 from estimation.config import MODELS, RHO_SOURCES, FilterConfig, Stretch
 from estimation.files import json_safe, write_csv
+from estimation.models import get_model
 from estimation.trajectories import SignalPlan, StreamingRun, read_trajectories, run_streaming
 from estimation.trips import read_trips_csv
 
@@ -115,6 +116,8 @@ def run(args: argparse.Namespace) -> tuple[dict, BatchResult | StreamingRun]:
         for name in TRAJECTORY_OPTIONS:
             if getattr(args, name) is not None:
                 raise InputError(f"--{name.replace('_', '-')}: needs --trajectories (the stretch of a streaming run)")
+        if getattr(get_model(args.model), "streaming", None) is not None:
+            raise InputError(f"--model {args.model}: is built on probe positions; give them with --trajectories FILE")
     if args.lmp is None and args.samples != 1:
         raise InputError("--samples: needs --lmp (the file's is_probe column is one probe set)")
     if args.out and args.samples != 1:

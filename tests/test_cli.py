@@ -94,6 +94,7 @@ BAD_INPUTS = [
     (HEADER + "a,1,5,1\nb,2,6,1\n", ["--lmp", "0.5", "--seed", "-1"], "--seed: must be an integer >= 0"),
     (HEADER + "a,1,5,1\nb,2,6,1\n", ["--interval", "100"], "--interval 100 s is longer than the trips"),
     ("vehicle_id,entry_time,exit_time\n\"" + "x" * 200_000 + "\",1,5\n", [], ":2: not a CSV file"),
+    (HEADER + "a,1,5,1\nb,2,6,1\n", ["--model", "trajectory"], "--model trajectory: is built on probe positions"),
 ]
 
 
