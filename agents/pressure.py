@@ -114,7 +114,7 @@ class _CountController:
     def scores(self, counts: np.ndarray) -> np.ndarray:
         """Score of each green (pressure or queue).
 
-        :param counts: per-approach counts.
+        :param counts: the observed counts, per lane group or approach.
         """
         raise NotImplementedError
 
@@ -144,7 +144,7 @@ class _CountController:
 
 
 class MaxPressureController(_CountController):
-    """Max pressure on the observation's approach counts (estimated or true).
+    """Max pressure on the observation's counts (lane groups or approaches, estimated or true).
 
     :param switch_threshold: vehicles by which another green's pressure must exceed the current one's.
     :param max_red_s: serve a green not shown for this long (s) that has vehicles; ``None``: off.
@@ -156,13 +156,13 @@ class MaxPressureController(_CountController):
     def scores(self, counts: np.ndarray) -> np.ndarray:
         """``pressure[p] = sum_a w[p][a] * counts[a]`` (downstream taken as empty).
 
-        :param counts: per-approach counts.
+        :param counts: the observed counts, per lane group or approach.
         """
         return self.weights @ np.asarray(counts, dtype=np.float64)
 
 
 class LongestQueueController(_CountController):
-    """Longest queue first on the observation's approach counts (estimated or true).
+    """Longest queue first on the observation's counts (lane groups or approaches, estimated or true).
 
     :param switch_threshold: vehicles by which another green's queue must exceed the current one's.
     :param max_red_s: serve a green not shown for this long (s) that has vehicles; ``None``: off.
@@ -174,6 +174,6 @@ class LongestQueueController(_CountController):
     def scores(self, counts: np.ndarray) -> np.ndarray:
         """``queue[p] = max_a w[p][a] * counts[a]``.
 
-        :param counts: per-approach counts.
+        :param counts: the observed counts, per lane group or approach.
         """
         return (self.weights * np.asarray(counts, dtype=np.float64)[None, :]).max(axis=1)

@@ -5,9 +5,9 @@ Geometry (every leg alike, shown for the north leg)::
     N0 --feeder (50 m)--> N1 --approach N2C (400 m, 2 lanes)--> C --C2N (200 m, 2 lanes)--> N2
 
 The approach's lane 0 (rightmost) carries through and right-turning traffic, lane 1 is a
-left-turn lane (over the whole 400 m: the layout keeps one approach = one edge, which is
-what the estimator observes). Vehicles start on the feeder and cross the approach's
-upstream boundary, the paper's upstream observer, at speed.
+left-turn lane (over the whole 400 m: each lane is a lane group of its own, and an approach
+is one edge). Vehicles start on the feeder and cross the approach's upstream boundary, the
+paper's upstream observer, at speed.
 
 Signal plan (4 greens; yellow 3 s and all-red 2 s are inserted between them)::
 
