@@ -319,6 +319,9 @@ class ApproachMonitor:
         self.probe_count = np.zeros(self.n, dtype=np.int64)
         self.probe_group_count = np.zeros(self.n_groups, dtype=np.int64)
         self._numbers = 0
+        self._track_ids: list[str] | None = None  # the probes on the stretches, in the order of _track_lanes
+        self._track_lanes: list[str | None] = []  # their lanes at the last second (None: not read yet)
+        self._track_last_ids: list[str] = []  # the probes those lanes are of
         self._lane_truth: np.ndarray | None = None
         self.probes: set[str] = set()
         self.drawn = 0
@@ -552,14 +555,31 @@ class ApproachMonitor:
         return waiting - len(self._not_due_loaded.intersection(self._pending()))
 
     def _track(self, t: float) -> None:
-        """Every probe on a stretch: its lane (a change of group, or off the stretch), and its report."""
-        lane_of, stretch_lane, feed = self._lane, self.stretch_lane, self.feed
-        positions = feed.wants_positions
+        """Every probe on a stretch: its lane (a change of group, or off the stretch), and its report.
+
+        The lanes are read in one pass over the probes and compared with the last second's as a whole: a
+        second in which no probe changed lane costs no more Python than that comparison (unless positions
+        are reported).
+        """
+        if self._track_ids is None:  # a probe entered or left since: the lanes of the others are kept
+            last = dict(zip(self._track_last_ids, self._track_lanes))
+            self._track_ids = list(self.on_stretch)
+            self._track_lanes = list(map(last.get, self._track_ids))
+        ids = self._track_ids
+        lanes = list(map(self._lane, ids))
+        positions = self.feed.wants_positions
+        if lanes == self._track_lanes and not positions:
+            return
+        before = self._track_lanes
+        self._track_lanes, self._track_last_ids = lanes, ids
+        stretch_lane, feed, on_stretch = self.stretch_lane, self.feed, self.on_stretch
         reports: dict[int, list] = {}
         lane_pos, speed = self._lane_pos, self._speed
         gone = []
-        for vid, rec in self.on_stretch.items():
-            lane = lane_of(vid)
+        for vid, lane, old in zip(ids, lanes, before):
+            if lane == old and not positions:
+                continue
+            rec = on_stretch[vid]
             info = stretch_lane.get(lane)
             if info is None or info[0] != rec[0]:
                 if not lane.startswith(":"):  # not crossing a junction inside the stretch: off it
@@ -583,6 +603,7 @@ class ApproachMonitor:
     def _enter(self, i: int, g: int, t: float, vid: str) -> None:
         self._numbers += 1
         self.on_stretch[vid] = [i, g, t, self._numbers]
+        self._track_ids = None
         self.probe_count[i] += 1
         self.probe_group_count[g] += 1
         self.feed.entered(g, t, vid)
@@ -595,6 +616,7 @@ class ApproachMonitor:
 
     def _remove(self, vid: str, rec: list) -> None:
         del self.on_stretch[vid]
+        self._track_ids = None
         self.probe_count[rec[0]] -= 1
         self.probe_group_count[rec[1]] -= 1
 
