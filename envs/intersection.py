@@ -453,9 +453,7 @@ class ProbeCountIntersectionEnv(gym.Env):
     def estimated_counts(self) -> np.ndarray:
         """The estimated count of each approach now, clamped at 0 (with lane groups: the sum of its groups')."""
         est = self.unit_estimates()
-        if self.config.granularity == "approach":
-            return est
-        return np.bincount(self.monitor.approach_of_group, weights=est, minlength=self.n_approaches)
+        return est if self.config.granularity == "approach" else self.monitor.approach_sums(est)
 
     def _observe(self, measures) -> tuple[np.ndarray, dict]:
         mon = self.monitor
@@ -463,7 +461,7 @@ class ProbeCountIntersectionEnv(gym.Env):
         true_lane = mon.lane_counts
         true = mon.counts
         unit_est = self.unit_estimates()
-        est = unit_est if not lane else np.bincount(mon.approach_of_group, weights=unit_est, minlength=self.n_approaches)
+        est = mon.approach_sums(unit_est) if lane else unit_est
         probe = mon.probe_count.astype(np.float64)
         probe_lane = mon.probe_group_count.astype(np.float64)
         mode = self.config.observation
@@ -524,7 +522,8 @@ class ProbeCountIntersectionEnv(gym.Env):
                     # a second's probe data are complete: estimators that read positions work through each second
                     self._feed.advance(t)
                 if self.every_step is not None:  # an observer of every simulation step (accuracy, traces)
-                    self._feed.advance(t)
+                    if not every_second:
+                        self._feed.advance(t)
                     self.every_step(self, t)
             self.signal.sync()
         except Exception as exc:  # noqa: BLE001 - libsumo and TraCI raise their own exception classes

@@ -646,7 +646,11 @@ class ApproachMonitor:
     @property
     def counts(self) -> np.ndarray:
         """Vehicles on each approach's stretch after the last step (a fresh array)."""
-        return np.bincount(self.approach_of_group, weights=self.lane_counts, minlength=self.n).astype(np.float64)
+        return self.approach_sums(self.lane_counts)
+
+    def approach_sums(self, per_group: np.ndarray) -> np.ndarray:
+        """Each approach's sum of a per-lane-group array (a fresh float array)."""
+        return np.bincount(self.approach_of_group, weights=per_group, minlength=self.n).astype(np.float64)
 
     def queue(self) -> float:
         """Halting vehicles on the approaches after the last step."""
