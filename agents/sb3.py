@@ -55,6 +55,24 @@ def run_interface(model_path: Path) -> tuple[str, str, str | None]:
     return "none", "phase", None
 
 
+def run_algorithm(model_path: Path) -> str | None:
+    """The algorithm (``"ppo"`` or ``"dqn"``) a model's training run used, from its run's ``config.json`` (a run
+    written before DQN existed is PPO); ``None`` without a readable one.
+
+    :param model_path: the model file.
+    """
+    import json
+
+    for folder in (model_path.parent, model_path.parent.parent):
+        cfg = folder / "config.json"
+        if cfg.is_file():
+            try:
+                return str(json.loads(cfg.read_text())["ppo"].get("algorithm", "ppo"))
+            except (ValueError, KeyError, TypeError, AttributeError):
+                return None
+    return None
+
+
 class SB3Controller:
     """A saved stable-baselines3 policy (``PPO`` or ``DQN``), deterministic actions.
 
@@ -83,6 +101,9 @@ class SB3Controller:
         choice("actions", self.actions, ACTIONS)
         self._n_greens = 0
         self._memory = None
+        trained = run_algorithm(self.path)
+        if trained is not None and trained != algo:
+            raise InputError(f"{path}: the run trained {trained.upper()}, not {algo.upper()} (use {trained}:{path})")
         from stable_baselines3 import DQN, PPO
 
         cls = PPO if algo == "ppo" else DQN

@@ -97,6 +97,7 @@ def test_the_papers_filter_depends_on_nothing_of_the_project_and_the_improved_mo
 
 COMMANDS = {"probecount-estimate": "estimation.__main__", "probecount-reproduce": "estimation.reproduce",
             "probecount-sim": "estimation.sim.__main__", "probecount-train": "train.ppo",
+            "probecount-dqn": "train.dqn",
             "probecount-evaluate": "train.evaluate", "probecount-compare": "train.compare",
             "probecount-trace": "train.trace", "probecount-accuracy": "train.accuracy",
             "probecount-headways": "train.headways"}

@@ -12,8 +12,9 @@ from estimation.files import atomic_path, write_text
 
 class Checkpoints:
     """Checkpoints of a run in ``DIR/checkpoints``: ``ckpt_<steps>.zip`` (+ ``vecnormalize_<steps>.pkl``),
-    the last as ``latest.zip`` and ``latest.json``. Files are written atomically, so a run killed while
-    saving leaves the previous checkpoint intact.
+    the last as ``latest.zip`` and ``latest.json``; an off-policy model's (DQN's) replay buffer too, for the
+    last checkpoint only (``replay_buffer_<steps>.pkl``, the one before deleted once ``latest.json`` names the
+    new one). Files are written atomically, so a run killed while saving leaves the previous checkpoint intact.
 
     :param folder: the run folder.
     """
@@ -24,7 +25,7 @@ class Checkpoints:
     def save(self, model: Any, venv: Any) -> Path:
         """Save the model (and the reward normaliser's statistics) at its current step count.
 
-        :param model: the PPO model.
+        :param model: the PPO or DQN model.
         :param venv: the training VecEnv (a VecNormalize is saved with the model).
         """
         from stable_baselines3.common.vec_env import VecNormalize
@@ -40,19 +41,30 @@ class Checkpoints:
                 venv.save(str(tmp))
         with atomic_path(self.folder / "latest.zip") as tmp:
             model.save(str(tmp))
-        info = {"steps": steps, "model": path.name, "vecnormalize": norm.name if norm else None}
+        buffer = None
+        if getattr(model, "replay_buffer", None) is not None:
+            buffer = self.folder / f"replay_buffer_{steps}.pkl"
+            with atomic_path(buffer) as tmp:
+                model.save_replay_buffer(tmp)
+        before = self.latest()
+        info = {"steps": steps, "model": path.name, "vecnormalize": norm.name if norm else None,
+                "replay_buffer": buffer.name if buffer else None}
         write_text(self.folder / "latest.json", json.dumps(info))
+        old = before.get("replay_buffer") if before else None
+        if old and Path(old).name != (buffer.name if buffer else None):
+            Path(old).unlink(missing_ok=True)
         return path
 
     def latest(self) -> dict[str, Any] | None:
-        """``{"steps", "model", "vecnormalize"}`` of the last checkpoint (paths absolute), or ``None``."""
+        """``{"steps", "model", "vecnormalize", "replay_buffer"}`` of the last checkpoint (paths absolute; the
+        last two ``None`` when there are none), or ``None``."""
         meta = self.folder / "latest.json"
         if not meta.is_file():
             return None
         info = json.loads(meta.read_text())
         info["model"] = str(self.folder / info["model"])
-        if info.get("vecnormalize"):
-            info["vecnormalize"] = str(self.folder / info["vecnormalize"])
+        for name in ("vecnormalize", "replay_buffer"):
+            info[name] = str(self.folder / info[name]) if info.get(name) else None
         return info
 
 

@@ -1,4 +1,4 @@
-"""One PPO training run's configuration, and the seeds of training and evaluation.
+"""One training run's configuration (PPO or DQN), and the seeds of training and evaluation.
 
 Seeds: an evaluation episode resets with a seed below :data:`SEED_SPACE` (2^32); a training
 environment's reset seeds are at or above it (:func:`training_seed`), so training never meets
@@ -21,6 +21,7 @@ EVAL_SEED = 10_000  # the first held-out traffic seed by default
 # so that a comparison does not reuse a policy trained by other code
 TRAINING_VERSION = 3  # 3: the default scenario's heterogeneous drivers and the lane-group probe feed
 SEED_SPACE = 2**32  # evaluation reset seeds are in [0, SEED_SPACE), training reset seeds at or above it
+ALGORITHMS = ("ppo", "dqn")  # stable-baselines3's PPO and DQN
 
 
 def training_seed(seed: int, steps_done: int) -> int:
@@ -47,26 +48,41 @@ def check_eval_seeds(name: str, seed: int, episodes: int) -> int:
 
 @dataclass(frozen=True)
 class PPOConfig:
-    """One training run: environment, PPO hyperparameters, budget and evaluation.
+    """One training run: environment, algorithm and its hyperparameters, budget and evaluation.
+
+    The name stays ``PPOConfig`` (:data:`TrainConfig` is the same class): ``algorithm`` chooses PPO or DQN.
+    The fields from ``n_steps`` to ``ent_coef`` are PPO's, those from ``buffer_size`` on DQN's (SB3's names
+    and meanings); the rest are shared. DQN's defaults are set for this environment beside RESCO's IDQN
+    (docs/training.md lists both and SB3's own).
 
     :param env: the training environments' configuration.
     :param timesteps: total environment steps (decisions) to train for.
-    :param seed: seeds PPO, and (through :func:`training_seed`) the training environments.
+    :param seed: seeds the algorithm, and (through :func:`training_seed`) the training environments.
     :param n_envs: training environments, one SUMO process each (SubprocVecEnv; 1: in process).
-    :param n_steps: steps per environment per PPO update.
-    :param batch_size: minibatch size.
-    :param n_epochs: passes over each rollout.
+    :param algorithm: ``"ppo"`` or ``"dqn"`` (stable-baselines3's); a ``config.json`` without it is PPO.
+    :param n_steps: PPO: steps per environment per update.
+    :param batch_size: minibatch size (PPO: of each epoch's pass over the rollout; DQN: replayed transitions
+        per gradient step).
+    :param n_epochs: PPO: passes over each rollout.
     :param learning_rate: Adam step size.
     :param gamma: discount factor (per decision).
     :param gae_lambda: GAE lambda.
     :param clip_range: PPO clip range.
     :param ent_coef: entropy bonus.
-    :param net_arch: hidden layer sizes of the policy and value networks.
+    :param net_arch: hidden layer sizes of the policy and value networks (DQN: of the Q network).
     :param features: extra observation features (:mod:`agents.features`): ``"green-memory"`` or ``"none"``.
     :param actions: the policy's actions (:mod:`agents.features`): ``"cycle"`` (keep/advance in plan order)
         or ``"phase"`` (the environment's).
     :param normalize_reward: scale rewards by a running estimate of the return's spread (VecNormalize,
-        observations untouched).
+        observations untouched; DQN's replay buffer keeps the raw rewards and scales a sampled batch by the
+        statistics of the moment).
+    :param buffer_size: DQN: replay buffer size (transitions, all workers together).
+    :param learning_starts: DQN: transitions collected before the first gradient step.
+    :param exploration_fraction: DQN: share of ``timesteps`` over which epsilon falls linearly from 1.
+    :param exploration_final_eps: DQN: epsilon after that.
+    :param target_update_interval: DQN: transitions between copies of the Q network to the target network.
+    :param train_freq: DQN: vec-env steps (each ``n_envs`` transitions) between gradient phases.
+    :param gradient_steps: DQN: gradient steps per phase.
     :param checkpoint_every: steps between checkpoints.
     :param eval_episodes: held-out episodes evaluated at the end (0: none).
     :param eval_seed: first held-out reset seed.
@@ -76,6 +92,7 @@ class PPOConfig:
     timesteps: int = 100_000
     seed: int = 0
     n_envs: int = 2
+    algorithm: str = "ppo"
     n_steps: int = 360
     batch_size: int = 120
     n_epochs: int = 10
@@ -88,6 +105,13 @@ class PPOConfig:
     features: str = "green-memory"
     actions: str = "cycle"
     normalize_reward: bool = True
+    buffer_size: int = 50_000
+    learning_starts: int = 1_000
+    exploration_fraction: float = 0.3
+    exploration_final_eps: float = 0.02
+    target_update_interval: int = 1_000
+    train_freq: int = 1
+    gradient_steps: int = 1
     checkpoint_every: int = 10_000
     eval_episodes: int = 5
     eval_seed: int = EVAL_SEED
@@ -99,7 +123,9 @@ class PPOConfig:
         if not isinstance(self.env, EnvConfig):
             raise InputError(f"env must be an EnvConfig, got {type(self.env).__name__}")
         object.__setattr__(self, "net_arch", tuple(self.net_arch))
-        for name in ("timesteps", "n_envs", "n_steps", "batch_size", "n_epochs", "checkpoint_every"):
+        choice("algorithm", self.algorithm, ALGORITHMS)
+        for name in ("timesteps", "n_envs", "n_steps", "batch_size", "n_epochs", "checkpoint_every", "buffer_size",
+                     "target_update_interval", "train_freq", "gradient_steps"):
             number(name, getattr(self, name), 1, integer=True)
         number("seed", self.seed, 0, SEED_SPACE - 1, integer=True)  # SB3 seeds numpy, which takes 32 bits
         number("eval_episodes", self.eval_episodes, 0, integer=True)
@@ -108,8 +134,14 @@ class PPOConfig:
             number(name, getattr(self, name), 0.0, 1.0, low_open=True)
         number("clip_range", self.clip_range, 0.0, 10.0, low_open=True)
         number("ent_coef", self.ent_coef, 0.0, 10.0)
-        if (self.n_steps * self.n_envs) % self.batch_size != 0:
+        number("learning_starts", self.learning_starts, 0, integer=True)
+        number("exploration_fraction", self.exploration_fraction, 0.0, 1.0, low_open=True)
+        number("exploration_final_eps", self.exploration_final_eps, 0.0, 1.0)
+        if self.algorithm == "ppo" and (self.n_steps * self.n_envs) % self.batch_size != 0:
             raise InputError(f"batch_size ({self.batch_size}) must divide n_steps * n_envs ({self.n_steps * self.n_envs})")
+        if self.algorithm == "dqn" and self.buffer_size < max(self.batch_size, self.n_envs):
+            raise InputError(f"buffer_size ({self.buffer_size}) must hold at least batch_size ({self.batch_size}) "
+                             f"and n_envs ({self.n_envs}) transitions")
         if not self.net_arch:
             raise InputError("net_arch must have at least one layer")
         for width in self.net_arch:
@@ -128,7 +160,7 @@ class PPOConfig:
     def from_json(cls, data: dict[str, Any]) -> PPOConfig:
         """The configuration saved by :meth:`to_json`.
 
-        :param data: the parsed ``config.json`` (its ``ppo`` entry).
+        :param data: the parsed ``config.json`` (its ``ppo`` entry; one written before ``algorithm`` existed is PPO).
         :raises InputError: an unknown or a bad field.
         """
         names = {f.name for f in dataclasses.fields(cls)}
@@ -138,3 +170,6 @@ class PPOConfig:
         data = dict(data)
         data["env"] = EnvConfig.from_dict(data.get("env", {}))
         return cls(**data)
+
+
+TrainConfig = PPOConfig  # the same class: PPOConfig names it from the time it held PPO's settings only

@@ -1,16 +1,18 @@
-"""PPO (stable-baselines3) on ProbeCountIntersection-v0, one SUMO per worker process.
+"""PPO or DQN (stable-baselines3) on ProbeCountIntersection-v0, one SUMO per worker process.
 
 ```
-python -m train.ppo [--observation estimated|true|probe] [--lmp 0.3] [--timesteps N] [--seed K]
-       [--n-envs E] [--out DIR] [--checkpoint-every STEPS] [--eval-episodes K] [--eval-seed S]
-       [PPO options] [scenario options]
+python -m train.ppo [--algorithm ppo|dqn] [--observation estimated|true|probe] [--lmp 0.3] [--timesteps N]
+       [--seed K] [--n-envs E] [--out DIR] [--checkpoint-every STEPS] [--eval-episodes K] [--eval-seed S]
+       [--net-arch 64,64] [PPO options] [DQN options] [scenario options]
 python -m train.ppo --resume DIR [--timesteps N]
 ```
 
-(also ``python train/ppo.py`` and the ``probecount-train`` entry point). Writes into ``DIR``:
+(also ``python train/ppo.py`` and the ``probecount-train`` entry point; ``python -m train.dqn`` and
+``probecount-dqn`` are the same command with ``--algorithm dqn`` the default). Writes into ``DIR``:
 ``config.json`` (the run's exact configuration), ``tb/`` (TensorBoard logs), ``checkpoints/``
 (every ``--checkpoint-every`` steps, the last one also as ``latest.zip`` with ``latest.json``),
-and at the end ``model.zip`` (with ``vecnormalize.pkl``), ``summary.json`` (steps, wall time)
+and at the end ``model.zip`` (with ``vecnormalize.pkl``; DQN's checkpoints also keep the replay buffer),
+``summary.json`` (steps, wall time)
 and ``eval.json`` (the policy and the fixed-time plan on held-out traffic seeds
 ``S .. S+K-1``, which training never uses: training environments reset with seeds of their
 own, :func:`train.config.training_seed`).
@@ -34,18 +36,42 @@ from agents.features import ACTIONS, FEATURES
 from estimation.checks import InputError
 from estimation.cli import Parser, lmp_arg, number_arg, positive_float, positive_int, run_command
 from estimation.files import write_json
-from train.config import EVAL_SEED, SEED_SPACE, PPOConfig
+from train.config import ALGORITHMS, EVAL_SEED, SEED_SPACE, PPOConfig
 from train.options import OBSERVATION_CHOICES, add_scenario_options, check_layout, env_config, given_options
 
-RUN_OPTIONS = ("observation", "lmp", "seed", "n_envs", "out", "checkpoint_every", "eval_episodes", "eval_seed",
-               "n_steps", "batch_size", "n_epochs", "learning_rate", "gamma", "ent_coef", "features", "actions")
+DQN_FIELDS = ("buffer_size", "learning_starts", "exploration_fraction", "exploration_final_eps",
+              "target_update_interval", "train_freq", "gradient_steps")
+RUN_OPTIONS = ("algorithm", "observation", "lmp", "seed", "n_envs", "out", "checkpoint_every", "eval_episodes",
+               "eval_seed", "n_steps", "batch_size", "n_epochs", "learning_rate", "gamma", "ent_coef", "features",
+               "actions", "net_arch", *DQN_FIELDS)
 PPO_FIELDS = ("timesteps", "seed", "n_envs", "checkpoint_every", "eval_episodes", "eval_seed", "n_steps",
-              "batch_size", "n_epochs", "learning_rate", "gamma", "ent_coef", "features", "actions")
+              "batch_size", "n_epochs", "learning_rate", "gamma", "ent_coef", "features", "actions", "net_arch",
+              *DQN_FIELDS)
+PPO_ONLY = ("n_steps", "n_epochs", "ent_coef")
+DQN_DEFAULTS = PPOConfig(algorithm="dqn")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def net_arch_arg(text: str) -> tuple[int, ...]:
+    """``--net-arch 128,128``: hidden layer widths, comma-separated."""
+    try:
+        widths = tuple(int(x) for x in text.split(","))
+    except ValueError:
+        widths = ()
+    if not widths or min(widths) < 1:
+        raise argparse.ArgumentTypeError(f"must be layer widths >= 1 separated by commas, got {text!r}")
+    return widths
+
+
+def build_parser(prog: str = "python -m train.ppo", algorithm: str = "ppo") -> argparse.ArgumentParser:
+    """The command's parser.
+
+    :param prog: the command's name in its messages.
+    :param algorithm: ``--algorithm``'s default.
+    """
     d = PPOConfig()
-    p = Parser(prog="python -m train.ppo", description=__doc__.split("\n\n")[0])
+    dqn = DQN_DEFAULTS
+    p = Parser(prog=prog, description=__doc__.split("\n\n")[0])
+    p.add_argument("--algorithm", choices=ALGORITHMS, help=f"stable-baselines3's PPO or DQN (default {algorithm})")
     p.add_argument("--observation", choices=OBSERVATION_CHOICES, help="counts the policy sees (default estimated)")
     p.add_argument("--lmp", type=lmp_arg(), help="probe share (default 0.3)")
     p.add_argument("--timesteps", type=positive_int("--timesteps"), help=f"total steps (default {d.timesteps})")
@@ -60,6 +86,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-seed", type=number_arg("--eval-seed", 0, SEED_SPACE - 1, integer=True),
                    help=f"first held-out seed (default {EVAL_SEED})")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--net-arch", type=net_arch_arg, help="hidden layer widths of the networks, comma-separated "
+                   f"(default {','.join(map(str, d.net_arch))})")
     g = p.add_argument_group("PPO")
     g.add_argument("--n-steps", type=positive_int("--n-steps"), help=f"steps per env per update (default {d.n_steps})")
     g.add_argument("--batch-size", type=positive_int("--batch-size"), help=f"minibatch (default {d.batch_size})")
@@ -71,6 +99,22 @@ def build_parser() -> argparse.ArgumentParser:
                    help=f"extra observation features (default {d.features}; see agents/features.py)")
     g.add_argument("--actions", choices=ACTIONS,
                    help=f"keep/advance in plan order, or the env's next-green choice (default {d.actions})")
+    q = p.add_argument_group("DQN (with --algorithm dqn; --batch-size, --learning-rate, --gamma are shared)")
+    q.add_argument("--buffer-size", type=positive_int("--buffer-size"),
+                   help=f"replay buffer, transitions (default {dqn.buffer_size})")
+    q.add_argument("--learning-starts", type=number_arg("--learning-starts", 0, integer=True),
+                   help=f"transitions before the first update (default {dqn.learning_starts})")
+    q.add_argument("--exploration-fraction", type=number_arg("--exploration-fraction", 0.0, 1.0, low_open=True),
+                   help=f"share of the steps over which epsilon falls from 1 (default {dqn.exploration_fraction:g})")
+    q.add_argument("--exploration-final-eps", type=number_arg("--exploration-final-eps", 0.0, 1.0),
+                   help=f"final epsilon (default {dqn.exploration_final_eps:g})")
+    q.add_argument("--target-update-interval", type=positive_int("--target-update-interval"),
+                   help=f"transitions between target network updates (default {dqn.target_update_interval})")
+    q.add_argument("--train-freq", type=positive_int("--train-freq"),
+                   help=f"vec-env steps between gradient phases (default {dqn.train_freq})")
+    q.add_argument("--gradient-steps", type=positive_int("--gradient-steps"),
+                   help=f"gradient steps per phase (default {dqn.gradient_steps})")
+    p.set_defaults(default_algorithm=algorithm)
     add_scenario_options(p)
     return p
 
@@ -81,14 +125,19 @@ def config_from_args(args: argparse.Namespace) -> tuple[PPOConfig, Path]:
     :param args: parsed arguments.
     :raises InputError: inconsistent arguments.
     """
+    algorithm = args.algorithm or args.default_algorithm
+    given = {name: getattr(args, name) for name in PPO_FIELDS if getattr(args, name) is not None}
+    other = PPO_ONLY if algorithm == "dqn" else DQN_FIELDS
+    wrong = [f"--{n.replace('_', '-')}" for n in other if n in given]
+    if wrong:
+        raise InputError(f"{wrong[0]} is not a {algorithm.upper()} option (--algorithm {algorithm})")
     env = env_config(args, observation=args.observation or "estimated", lmp=args.lmp or 0.3)
     check_layout(env)
-    fields = {name: getattr(args, name) for name in PPO_FIELDS if getattr(args, name) is not None}
-    cfg = PPOConfig(env=env, **fields)
+    cfg = PPOConfig(env=env, algorithm=algorithm, **given)
     if args.out:
         out = Path(args.out)
     else:
-        out = Path("runs") / f"ppo-{env.observation}-lmp{env.lmp:g}-seed{cfg.seed}"
+        out = Path("runs") / f"{algorithm}-{env.observation}-lmp{env.lmp:g}-seed{cfg.seed}"
     if (out / "checkpoints" / "latest.json").is_file() or (out / "model.zip").is_file():
         raise InputError(f"--out {out}: a run is already there (continue it with --resume {out}, or choose another folder)")
     return cfg, out
@@ -117,8 +166,8 @@ def resume_config(args: argparse.Namespace) -> tuple[PPOConfig, Path]:
     return cfg, out
 
 
-def _main(argv: Sequence[str] | None) -> int:
-    args = build_parser().parse_args(argv)
+def _main(argv: Sequence[str] | None, prog: str = "python -m train.ppo", algorithm: str = "ppo") -> int:
+    args = build_parser(prog, algorithm).parse_args(argv)
     cfg, out = resume_config(args) if args.resume else config_from_args(args)
     from train.checkpoints import Checkpoints
     from train.options import set_single_thread
@@ -127,14 +176,14 @@ def _main(argv: Sequence[str] | None) -> int:
     set_single_thread()  # torch is imported here, before the line below: a Ctrl-C after it meets no import
     write_config(out, cfg, {"resumed": True} if args.resume else None)
     env = cfg.env
-    print(f"PPO on ProbeCountIntersection-v0 ({env.observation} counts, LMP {env.lmp:g}, "
+    print(f"{cfg.algorithm.upper()} on ProbeCountIntersection-v0 ({env.observation} counts, LMP {env.lmp:g}, "
           f"{env.filter_config.model} estimator), {cfg.timesteps} steps, {cfg.n_envs} SUMO worker(s), run folder {out}",
           flush=True)
     try:
         summary = train(cfg, out, resume=bool(args.resume), progress_bar=not args.no_progress)
     except KeyboardInterrupt:
         if Checkpoints(out).latest() is not None:
-            print(f"stopped; continue with: python -m train.ppo --resume {out}", file=sys.stderr)
+            print(f"stopped; continue with: {prog} --resume {out}", file=sys.stderr)
         else:
             print("stopped before the first training step; nothing to resume", file=sys.stderr)
         exit_watchdog()
@@ -163,6 +212,16 @@ def exit_watchdog(seconds: float = 60.0) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m train.ppo``; returns the exit status."""
     return run_command(_main, argv)
+
+
+def main_with(argv: Sequence[str] | None, prog: str, algorithm: str) -> int:
+    """The command under another name, with another default ``--algorithm`` (``python -m train.dqn``).
+
+    :param argv: the arguments (default ``sys.argv[1:]``).
+    :param prog: the command's name in its messages.
+    :param algorithm: ``--algorithm``'s default.
+    """
+    return run_command(lambda a: _main(a, prog, algorithm), argv)
 
 
 if __name__ == "__main__":

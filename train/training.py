@@ -1,8 +1,12 @@
-"""Training a PPO policy on ProbeCountIntersection-v0, and evaluating the saved policy.
+"""Training a PPO or DQN policy on ProbeCountIntersection-v0, and evaluating the saved policy.
 
-A run folder holds ``config.json`` (the run's exact configuration), ``tb/`` (TensorBoard logs),
-``checkpoints/`` (:class:`train.checkpoints.Checkpoints`), and at the end ``model.zip`` (with
-``vecnormalize.pkl``, the reward normaliser's statistics), ``summary.json`` and ``eval.json``.
+A run folder holds ``config.json`` (the run's exact configuration, its algorithm included), ``tb/``
+(TensorBoard logs), ``checkpoints/`` (:class:`train.checkpoints.Checkpoints`; a DQN run's also hold its
+replay buffer), and at the end ``model.zip`` (with ``vecnormalize.pkl``, the reward normaliser's statistics),
+``summary.json`` and ``eval.json``.
+
+Both algorithms train on the same environments (:func:`train.vec.make_vec_env`, one SUMO per worker), the
+same reward normalisation, seeds, checkpoints and Ctrl-C handling.
 """
 
 from __future__ import annotations
@@ -37,7 +41,7 @@ def write_config(out: Path, cfg: PPOConfig, extra: dict[str, Any] | None = None)
             versions[pkg] = version(pkg)
         except Exception:  # noqa: BLE001
             versions[pkg] = "unknown"
-    data = {"algorithm": "PPO", "env_id": "ProbeCountIntersection-v0", "ppo": cfg.to_json(), "versions": versions,
+    data = {"algorithm": cfg.algorithm.upper(), "env_id": "ProbeCountIntersection-v0", "ppo": cfg.to_json(), "versions": versions,
             "training_version": TRAINING_VERSION, **(extra or {})}
     write_json(Path(out) / CONFIG_FILE, data)
 
@@ -76,7 +80,6 @@ def train(cfg: PPOConfig, out: Path, resume: bool = False, progress_bar: bool = 
 
 def _start(cfg: PPOConfig, out: Path, resume: bool, log: Any, stop: StopRequest) -> tuple[Any, Any, int]:
     """The model and its training environments, new or from the last checkpoint, and their first reset seed."""
-    from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
 
     try:
@@ -96,18 +99,48 @@ def _start(cfg: PPOConfig, out: Path, resume: bool, log: Any, stop: StopRequest)
             venv.training = True
         else:
             venv = VecNormalize(venv, norm_obs=False, norm_reward=True, gamma=cfg.gamma)
+    cls = algorithm_class(cfg.algorithm)
     if latest is not None:
-        model = PPO.load(latest["model"], env=venv, device="cpu", tensorboard_log=str(out / "tb"))
+        model = cls.load(latest["model"], env=venv, device="cpu", tensorboard_log=str(out / "tb"))
+        if latest.get("replay_buffer"):
+            model.load_replay_buffer(latest["replay_buffer"])
         log(f"resuming from {latest['model']} at step {model.num_timesteps}")
     else:
-        model = PPO("MlpPolicy", venv, n_steps=cfg.n_steps, batch_size=cfg.batch_size, n_epochs=cfg.n_epochs,
-                    learning_rate=cfg.learning_rate, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda,
-                    clip_range=cfg.clip_range, ent_coef=cfg.ent_coef, seed=cfg.seed, device="cpu",
-                    policy_kwargs={"net_arch": list(cfg.net_arch)}, tensorboard_log=str(out / "tb"), verbose=0)
+        model = new_model(cfg, venv, str(out / "tb"))
     # after the model: SB3 seeds its environments with the model's seed; training seeds are never held-out ones
     first = training_seed(cfg.seed, int(model.num_timesteps))
     venv.seed(first)
     return model, venv, first
+
+
+def algorithm_class(algorithm: str) -> Any:
+    """stable-baselines3's class of ``algorithm`` (``"ppo"`` or ``"dqn"``)."""
+    from stable_baselines3 import DQN, PPO
+
+    return {"ppo": PPO, "dqn": DQN}[algorithm]
+
+
+def new_model(cfg: PPOConfig, venv: Any, tensorboard_log: str | None) -> Any:
+    """A new, untrained model of ``cfg.algorithm`` with ``cfg``'s hyperparameters on ``venv``.
+
+    :param cfg: the configuration.
+    :param venv: the training VecEnv.
+    :param tensorboard_log: the TensorBoard folder (``None``: no logs).
+    """
+    common = {"learning_rate": cfg.learning_rate, "gamma": cfg.gamma, "batch_size": cfg.batch_size, "seed": cfg.seed,
+              "device": "cpu", "policy_kwargs": {"net_arch": list(cfg.net_arch)}, "tensorboard_log": tensorboard_log,
+              "verbose": 0}
+    if cfg.algorithm == "dqn":
+        from stable_baselines3 import DQN
+
+        return DQN("MlpPolicy", venv, buffer_size=cfg.buffer_size, learning_starts=cfg.learning_starts,
+                   exploration_fraction=cfg.exploration_fraction, exploration_final_eps=cfg.exploration_final_eps,
+                   target_update_interval=cfg.target_update_interval, train_freq=cfg.train_freq,
+                   gradient_steps=cfg.gradient_steps, **common)
+    from stable_baselines3 import PPO
+
+    return PPO("MlpPolicy", venv, n_steps=cfg.n_steps, n_epochs=cfg.n_epochs, gae_lambda=cfg.gae_lambda,
+               clip_range=cfg.clip_range, ent_coef=cfg.ent_coef, **common)
 
 
 def _train(cfg: PPOConfig, out: Path, resume: bool, progress_bar: bool, log: Any, stop: StopRequest) -> dict[str, Any]:
@@ -123,7 +156,7 @@ def _train(cfg: PPOConfig, out: Path, resume: bool, progress_bar: bool, log: Any
     try:
         if remaining > 0 and not stop.requested:
             model.learn(total_timesteps=remaining, reset_num_timesteps=False, callback=callback,
-                        tb_log_name="PPO", progress_bar=progress_bar)
+                        tb_log_name=cfg.algorithm.upper(), progress_bar=progress_bar)
     except KeyboardInterrupt:  # a second Ctrl-C: the workers may be mid-message, leave them to exit
         path = checkpoints.save(model, venv)
         log(f"interrupted at step {model.num_timesteps}: checkpoint {path}")
@@ -147,23 +180,25 @@ def _train(cfg: PPOConfig, out: Path, resume: bool, progress_bar: bool, log: Any
 
 
 def evaluate_run(out: Path, cfg: PPOConfig, log: Any = print) -> dict[str, Any]:
-    """Evaluate the saved policy and the fixed-time plan on the held-out seeds; writes ``eval.json``.
+    """Evaluate the saved policy and the fixed-time plan on the held-out seeds; writes ``eval.json`` (the
+    policy's figures under ``cfg.algorithm``, ``"ppo"`` or ``"dqn"``, the plan's under ``"fixed"``).
 
     :param out: the run folder (``model.zip`` is evaluated).
-    :param cfg: the configuration (its environment and evaluation settings).
+    :param cfg: the configuration (its algorithm, environment and evaluation settings).
     :param log: where the result line goes.
     """
     from agents import FixedTimeController, make_controller
     from train.rollouts import evaluate
 
-    ppo = evaluate(make_controller(f"ppo:{Path(out) / 'model.zip'}"), cfg.env, cfg.eval_episodes, cfg.eval_seed)
+    ppo = evaluate(make_controller(f"{cfg.algorithm}:{Path(out) / 'model.zip'}"), cfg.env, cfg.eval_episodes,
+                   cfg.eval_seed)
     fixed = evaluate(FixedTimeController(), cfg.env, cfg.eval_episodes, cfg.eval_seed)
     gain = 1.0 - ppo["mean_delay_s"] / fixed["mean_delay_s"] if fixed["mean_delay_s"] > 0 else math.nan
-    result = {"ppo": ppo, "fixed": fixed, "delay_reduction_vs_fixed": gain,
+    result = {cfg.algorithm: ppo, "fixed": fixed, "delay_reduction_vs_fixed": gain,
               "seeds": list(range(cfg.eval_seed, cfg.eval_seed + cfg.eval_episodes))}
     write_json(Path(out) / "eval.json", result)
-    log(f"held-out seeds {cfg.eval_seed}..{cfg.eval_seed + cfg.eval_episodes - 1}: PPO mean delay "
-        f"{ppo['mean_delay_s']:.1f} s [{ppo['mean_delay_s_ci_low']:.1f}, {ppo['mean_delay_s_ci_high']:.1f}], "
+    log(f"held-out seeds {cfg.eval_seed}..{cfg.eval_seed + cfg.eval_episodes - 1}: {cfg.algorithm.upper()} "
+        f"mean delay {ppo['mean_delay_s']:.1f} s [{ppo['mean_delay_s_ci_low']:.1f}, {ppo['mean_delay_s_ci_high']:.1f}], "
         f"fixed time {fixed['mean_delay_s']:.1f} s [{fixed['mean_delay_s_ci_low']:.1f}, "
         f"{fixed['mean_delay_s_ci_high']:.1f}]: {100 * gain:+.1f}% delay reduction")
     return result
