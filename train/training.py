@@ -41,8 +41,8 @@ def write_config(out: Path, cfg: PPOConfig, extra: dict[str, Any] | None = None)
             versions[pkg] = version(pkg)
         except Exception:  # noqa: BLE001
             versions[pkg] = "unknown"
-    data = {"algorithm": cfg.algorithm.upper(), "env_id": "ProbeCountIntersection-v0", "ppo": cfg.to_json(), "versions": versions,
-            "training_version": TRAINING_VERSION, **(extra or {})}
+    data = {"algorithm": cfg.algorithm.upper(), "env_id": "ProbeCountIntersection-v0", "ppo": cfg.to_json(),
+            "versions": versions, "training_version": TRAINING_VERSION, **(extra or {})}
     write_json(Path(out) / CONFIG_FILE, data)
 
 
