@@ -6,8 +6,9 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test test-fast bench
+.PHONY: install demo test test-fast bench sumo19
 BENCH_VENV := .venv-bench
+SUMO19_VENV := .venv-sumo19
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -38,3 +39,12 @@ bench: $(STAMP) $(BENCH_VENV)/.installed
 	$(PY) -m pip install -q -e '.[bench]'
 	$(PY) benchmarks/estimator.py
 	$(PY) benchmarks/env_throughput.py --network both --sumo-rl-python $(BENCH_VENV)/bin/python
+
+# SUMO 1.9.2, the version RESCO was tested with (docs/resco.md): only its `sumo` binary is used, through
+# EnvConfig.sumo_binary (--sumo-binary $(SUMO19_VENV)/bin/sumo), which drives it over TraCI.
+$(SUMO19_VENV)/.installed:
+	$(PYTHON) -m venv $(SUMO19_VENV)
+	$(SUMO19_VENV)/bin/python -m pip install -q eclipse-sumo==1.9.2
+	touch $@
+
+sumo19: $(SUMO19_VENV)/.installed

@@ -151,6 +151,22 @@ class EnvConfig:
     :param cache_dir: folder for generated files (default ``results/cache/env``).
     :param render_mode: ``None`` or ``"rgb_array"``.
     :param sumo_options: extra SUMO command-line options, appended last.
+    :param scenario: ``"resco:NAME"``, one of RESCO's maps with RESCO's settings (:mod:`envs.resco`; needs
+        the optional extra ``probecount[resco]``). It sets ``net_file``, ``route_file``, ``tls_id`` (the
+        single-intersection maps'), ``begin_time``, ``episode_seconds``, ``delta_time``, ``yellow_time``,
+        ``all_red_time`` (0), ``min_green`` (0), ``max_green`` (the window), ``approach_length_m`` (200),
+        ``time_to_teleport`` (-1) and ``tripinfo`` (on). Rule: a field given a value other than its default
+        here keeps that value (the run then departs from RESCO's settings), and so does one named in
+        ``scenario_overrides`` (to keep a default value); any other takes the scenario's. ``net_file`` and
+        ``route_file`` may only repeat the scenario's files, ``sumocfg`` not be given.
+    :param scenario_overrides: fields the scenario sets that keep the value given even when it is the default
+        (the command line names the options given).
+    :param sumo_binary: path of a ``sumo`` binary to run (another SUMO version, e.g. 1.9.2); forces the TraCI
+        backend (libsumo is the installed SUMO's).
+    :param tripinfo: write SUMO's tripinfo (``--tripinfo-output``, unfinished vehicles included) to a temporary
+        file per episode and report RESCO's delay from it at the episode's end (``resco_delay_s`` of
+        :meth:`envs.intersection.ProbeCountIntersectionEnv.episode_summary`); SUMO is then closed at the
+        episode's end (the next reset starts it again) so that the file is complete.
     """
 
     observation: str = "estimated"
@@ -181,8 +197,24 @@ class EnvConfig:
     cache_dir: str | None = None
     render_mode: str | None = None
     sumo_options: tuple[str, ...] = ()
+    scenario: str | None = None
+    scenario_overrides: tuple[str, ...] = ()
+    sumo_binary: str | None = None
+    tripinfo: bool = False
 
     def __post_init__(self) -> None:
+        if self.scenario is not None:
+            self._fill_scenario()
+        if self.sumo_binary is not None:
+            binary = os.path.abspath(os.path.expanduser(str(self.sumo_binary)))
+            if not (os.path.isfile(binary) and os.access(binary, os.X_OK)):
+                raise InputError(f"sumo_binary: not an executable file: {self.sumo_binary}")
+            if self.backend == "libsumo":
+                raise InputError("sumo_binary: runs over TraCI; backend 'libsumo' is the installed SUMO's "
+                                 "(use backend 'auto' or 'traci')")
+            object.__setattr__(self, "sumo_binary", binary)
+        if not isinstance(self.tripinfo, bool):
+            raise InputError(f"tripinfo must be true or false; got {self.tripinfo!r}")
         choice("observation", self.observation, OBSERVATIONS)
         choice("granularity", self.granularity, GRANULARITIES)
         number("lmp", self.lmp, 0.0, 1.0, low_open=True)
@@ -242,6 +274,35 @@ class EnvConfig:
         if self.tls_id is not None and not isinstance(self.tls_id, str):
             raise InputError(f"tls_id must be a string; got {self.tls_id!r}")
 
+    def _fill_scenario(self) -> None:
+        """Set the fields of ``scenario`` (the rule is in the class docstring)."""
+        from envs.resco import SCENARIO_FIELDS, scenario_fields
+
+        overrides = tuple(str(n) for n in ([self.scenario_overrides] if isinstance(self.scenario_overrides, str)
+                                           else self.scenario_overrides))
+        for name in overrides:
+            if name not in SCENARIO_FIELDS or name in ("net_file", "route_file"):
+                raise InputError(f"scenario_overrides: {name!r} is not a field the scenario sets "
+                                 f"({', '.join(n for n in SCENARIO_FIELDS if n not in ('net_file', 'route_file'))})")
+        object.__setattr__(self, "scenario_overrides", overrides)
+        if not isinstance(self.scenario, str):
+            raise InputError(f"scenario must be a string like 'resco:cologne1'; got {self.scenario!r}")
+        values = scenario_fields(self.scenario)
+        if self.sumocfg is not None:
+            raise InputError(f"sumocfg: scenario {self.scenario!r} brings its own network and routes; give one of them")
+        defaults = {f.name: f.default for f in fields(self)}
+        for name, value in values.items():
+            given = getattr(self, name)
+            if name in ("net_file", "route_file"):
+                if given is not None and _files(name, given) != _files(name, value):
+                    raise InputError(f"{name}: scenario {self.scenario!r} brings its own network and routes; "
+                                     f"drop {name} or the scenario")
+                object.__setattr__(self, name, value)
+            elif given == defaults[name] and name not in overrides:
+                object.__setattr__(self, name, value)
+        if self.tripinfo is False:
+            object.__setattr__(self, "tripinfo", True)
+
     @property
     def factory(self) -> Callable[[float, Any], Estimator] | None:
         """A bring-your-own estimator factory, if ``estimator`` is one."""
@@ -272,9 +333,11 @@ class EnvConfig:
             data["estimator"] = asdict(self.estimator)
         elif self.estimator is not None:
             data["estimator"] = factory_name(self.estimator)
-        for key in ("route_file", "sumo_options"):
+        for key in ("route_file", "sumo_options", "scenario_overrides"):
             if isinstance(data[key], tuple):
                 data[key] = list(data[key])
+        if self.scenario is not None:  # the scenario's files are found again where it is installed
+            data["net_file"] = data["route_file"] = None
         return data
 
     @classmethod
@@ -294,6 +357,7 @@ class EnvConfig:
         if isinstance(est, dict) and "features" in est:
             est = {**est, "features": tuple(est["features"])}
         data["estimator"] = est
-        if isinstance(data.get("sumo_options"), list):
-            data["sumo_options"] = tuple(data["sumo_options"])
+        for key in ("sumo_options", "scenario_overrides"):
+            if isinstance(data.get(key), list):
+                data[key] = tuple(data[key])
         return cls(**data)

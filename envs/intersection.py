@@ -232,7 +232,10 @@ class ProbeCountIntersectionEnv(gym.Env):
         self.record_events = False  # set True before reset() to keep the probe event stream
         # called with (env, time) after every simulation step, the estimators' updates due by then run first
         self.every_step: Callable[[ProbeCountIntersectionEnv, float], None] | None = None
-        self._sim: SumoSimulation | None = SumoSimulation(config.backend, self)
+        self._sim: SumoSimulation | None = SumoSimulation(config.backend, self, binary=config.sumo_binary)
+        # config.tripinfo: SUMO's tripinfo of the current episode (a temporary file), removed once read unless kept
+        self.keep_tripinfo = False  # set True to keep the files (tripinfo_path names the last one)
+        self.tripinfo_path: str | None = None
         self._steps_per_action = int(round(config.delta_time / config.step_length))
         self._dt = float(config.step_length)
         self._k = 0
@@ -385,7 +388,43 @@ class ProbeCountIntersectionEnv(gym.Env):
             "--no-warnings", "true",
             "--duration-log.disable", "true",
         ]
+        if c.tripinfo and self.tripinfo_path is not None:
+            args += ["--tripinfo-output", self.tripinfo_path, "--tripinfo-output.write-unfinished", "true"]
         return args + list(c.sumo_options)
+
+    def _new_tripinfo(self) -> str | None:
+        """A fresh temporary file for the coming episode's tripinfo (the previous one's path is returned)."""
+        import tempfile
+
+        previous = self.tripinfo_path
+        if self.config.tripinfo:
+            fd, path = tempfile.mkstemp(prefix="probecount-tripinfo-", suffix=".xml")
+            os.close(fd)
+            self.tripinfo_path = path
+        return previous
+
+    def _drop_tripinfo(self, path: str | None) -> None:
+        if path is not None and not self.keep_tripinfo:
+            try:
+                os.unlink(path)
+            except OSError:
+                pass
+
+    def _resco_delay(self, summary: dict[str, Any]) -> dict[str, float]:
+        """RESCO's delay of the episode that just ended: SUMO is closed (it writes the unfinished vehicles'
+        tripinfo then), the file read. RESCO (``utils/readXML.py``) averages ``timeLoss + departDelay`` over the
+        tripinfo entries and the vehicles never inserted (each delayed from its departure time to the end); the
+        same here, the latter the vehicles still waiting to be inserted at the end (``undeparted_*``)."""
+        from envs.resco import read_tripinfo_delay
+
+        self._sim.stop()
+        mean, n = read_tripinfo_delay(self.tripinfo_path)
+        total = mean * n if n else 0.0
+        pending, pending_delay = summary["undeparted_veh"], summary["undeparted_delay_s"]
+        self._drop_tripinfo(self.tripinfo_path)
+        due = n + pending
+        return {"resco_delay_s": (total + pending_delay) / due if due else math.nan,
+                "tripinfo_delay_s": mean, "tripinfo_entries": int(n)}
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
         """Start (or reload) SUMO and begin an episode.
@@ -397,8 +436,11 @@ class ProbeCountIntersectionEnv(gym.Env):
         if self._closed or self._sim is None:
             raise RuntimeError("the environment is closed")
         self.sumo_seed = int(self.np_random.integers(0, 2**31 - 1))
+        previous_tripinfo = self._new_tripinfo()
         self.sumo_args = self._sumo_args(self.sumo_seed)
         self._sim.start(self.sumo_args)
+        if previous_tripinfo != self.tripinfo_path:  # a reload wrote the previous episode's file: not read
+            self._drop_tripinfo(previous_tripinfo)
         api = self._sim.api
         from estimation.streaming import make_estimator
 
@@ -538,7 +580,10 @@ class ProbeCountIntersectionEnv(gym.Env):
         reward = self._reward(measures, info)
         truncated = t >= self._end - 1e-9
         if truncated:
-            self._episode_summary = self.episode_summary()
+            summary = self.episode_summary()
+            if self.config.tripinfo:
+                summary.update(self._resco_delay(summary))
+            self._episode_summary = summary
             info["episode_summary"] = dict(self._episode_summary)
         return obs, float(reward), False, bool(truncated), info
 
@@ -566,7 +611,10 @@ class ProbeCountIntersectionEnv(gym.Env):
         approaches, time-averaged), ``throughput_veh`` (vehicles that crossed a stop bar),
         ``total_delay_s`` and ``total_waiting_s`` (vehicle-seconds on the approaches, every vehicle
         including those still there), ``vehicles_in_network``, ``vehicles_waiting_to_depart``,
-        ``probe_share``, ``sim_seconds``. Means over no vehicle are NaN.
+        ``probe_share``, ``sim_seconds``; ``undeparted_veh`` and ``undeparted_delay_s``, the vehicles not yet
+        inserted and their summed departure delay. With ``tripinfo`` (on for RESCO's scenarios), the last
+        step's summary also has ``resco_delay_s``, RESCO's delay (:meth:`_resco_delay`), ``tripinfo_delay_s``
+        (the mean over the tripinfo entries alone) and ``tripinfo_entries``. Means over no vehicle are NaN.
         """
         if self._sim is None or not self._sim.running:
             if self._episode_summary is not None:
@@ -575,21 +623,29 @@ class ProbeCountIntersectionEnv(gym.Env):
         api = self._sim.api
 
         def param(key: str) -> float:
-            return float(api.simulation.getParameter("", key))
+            value = api.simulation.getParameter("", key)
+            return float(value) if value != "" else math.nan  # "": an older SUMO (1.9) without the statistic
 
-        completed = int(param("device.tripinfo.count"))
+        count = param("device.tripinfo.count")
+        legacy = math.isnan(count)  # no trip statistics, nor vehicle.getTimeLoss: only tripinfo's figures
+        completed = 0 if legacy else int(count)
 
         def mean(key: str) -> float:
             return param(key) if completed else math.nan
 
         # the vehicles not finished: one pass over them, once per summary (not per step)
-        unfinished_delay, unfinished = 0.0, 0
-        for vid in api.vehicle.getIDList():
+        unfinished_delay, unfinished = (math.nan, api.vehicle.getIDCount()) if legacy else (0.0, 0)
+        for vid in () if legacy else api.vehicle.getIDList():
             unfinished_delay += float(api.vehicle.getTimeLoss(vid)) + float(api.vehicle.getDepartDelay(vid))
             unfinished += 1
+        undeparted_delay, undeparted = 0.0, 0
+        now = float(api.simulation.getTime())
         for vid in api.simulation.getPendingVehicles():
-            unfinished_delay += max(0.0, float(api.vehicle.getDepartDelay(vid)))
-            unfinished += 1
+            delay = now - self._route_departs().get(vid, math.nan) if legacy else float(api.vehicle.getDepartDelay(vid))
+            undeparted_delay += max(0.0, delay) if not math.isnan(delay) else math.nan
+            undeparted += 1
+        unfinished_delay += undeparted_delay
+        unfinished += undeparted
         completed_delay = completed * (mean("device.tripinfo.timeLoss") + mean("device.tripinfo.departDelay")) \
             if completed else 0.0
         due = completed + unfinished
@@ -597,7 +653,7 @@ class ProbeCountIntersectionEnv(gym.Env):
         pending = self.monitor.measures
         seconds = self.monitor.seconds
         waiting = total.waiting_s + pending.waiting_s
-        return {
+        out = {
             "mean_delay_s": mean("device.tripinfo.timeLoss"),
             "mean_travel_time_s": mean("device.tripinfo.duration"),
             "mean_waiting_time_s": mean("device.tripinfo.waitingTime"),
@@ -606,16 +662,35 @@ class ProbeCountIntersectionEnv(gym.Env):
             "mean_delay_all_s": (completed_delay + unfinished_delay) / due if due else math.nan,
             "unfinished_veh": unfinished,
             "unfinished_delay_s": unfinished_delay,
+            "undeparted_veh": undeparted,
+            "undeparted_delay_s": undeparted_delay,
             "mean_queue_veh": waiting / seconds if seconds > 0 else 0.0,
             "throughput_veh": int(total.served + pending.served),
             "total_delay_s": float(total.delay_s + pending.delay_s),
             "total_waiting_s": float(waiting),
             "due_waiting_s": float(total.due_waiting_s + pending.due_waiting_s),
             "vehicles_in_network": int(api.vehicle.getIDCount()),
-            "vehicles_waiting_to_depart": int(param("stats.vehicles.waiting")),
+            "vehicles_waiting_to_depart": undeparted if legacy else int(param("stats.vehicles.waiting")),
             "probe_share": float(self.monitor.probe_share()),
             "sim_seconds": float(seconds),
         }
+        if legacy:
+            out["completed_trips"] = math.nan
+        return out
+
+    def _route_departs(self) -> dict[str, float]:
+        """Each vehicle's and trip's departure time in the route files (read once; for a SUMO without
+        ``vehicle.getDepartDelay`` of a vehicle not yet inserted: SUMO 1.9)."""
+        if getattr(self, "_departs", None) is None:
+            departs: dict[str, float] = {}
+            for path in self.route_files:
+                for _event, el in ET.iterparse(path):
+                    if el.tag in ("vehicle", "trip") and el.get("depart", "").replace(".", "", 1).isdigit():
+                        departs[el.get("id")] = float(el.get("depart"))
+                    if el.tag in ("vehicle", "trip", "flow"):
+                        el.clear()
+            self._departs = departs
+        return self._departs
 
     def render(self) -> np.ndarray | None:
         """``rgb_array``: an HxWx3 uint8 picture of the intersection (probes in orange), each observed unit (lane
@@ -647,4 +722,5 @@ class ProbeCountIntersectionEnv(gym.Env):
             self._renderer = None
         if self._sim is not None:
             self._sim.close()
+        self._drop_tripinfo(self.tripinfo_path if self.config.tripinfo else None)
         self._closed = True

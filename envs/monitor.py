@@ -232,13 +232,13 @@ def loop_detectors_xml(layout: IntersectionLayout, fusion: str | None) -> str:
     lines = ["<additional>"]
     for ap in layout.approaches:
         for lane, pos in ap.entries:
-            lines.append(f'  <inductionLoop id="pc_in_{lane}" lane="{lane}" pos="{pos:.2f}" period="100000" file="NUL"/>')
+            lines.append(f'  <inductionLoop id="pc_in_{lane}" lane="{lane}" pos="{pos:.2f}" period="100000" freq="100000" file="NUL"/>')
     kinds = ["out"] + ([FUSION_KIND[fusion]] if fusion in ("entrance", "middle") else [])
     for kind in kinds:
         for ids, ap in zip(loop_detector_ids(layout, kind), layout.approaches):
             for det, lane, length in zip(ids, ap.lanes, ap.lane_lengths):
                 pos = {"out": length, "mid": length / 2, "ent": min(10.0, length / 4)}[kind]
-                lines.append(f'  <inductionLoop id="{det}" lane="{lane}" pos="{pos:.2f}" period="100000" file="NUL"/>')
+                lines.append(f'  <inductionLoop id="{det}" lane="{lane}" pos="{pos:.2f}" period="100000" freq="100000" file="NUL"/>')
     lines.append("</additional>")
     return "\n".join(lines) + "\n"
 
@@ -305,6 +305,7 @@ class ApproachMonitor:
         # the true counts: the stretch lanes it covers whole, (lane, group); those it covers in part, (lane, start, group)
         self._truth_whole = [(sl.lane, sl.group) for ap in layout.approaches for sl in ap.stretch if sl.start == 0]
         self._truth_part = [(sl.lane, sl.start, sl.group) for ap in layout.approaches for sl in ap.stretch if sl.start > 0]
+        self._cut_at = {lane: start for lane, start, _g in self._truth_part}  # a probe departing before it enters later
         self._fusion_kind = {None: -1, "exit": 1}.get(fusion, 2)
         self.due = due_edges is not None
         self.upstream = tuple(due_edges or ())
@@ -495,8 +496,10 @@ class ApproachMonitor:
                         c[1] += vid in probes
         for vid in new_probes:  # a probe departing on a stretch enters it at its departure
             if vid not in on_stretch:
-                info = self.stretch_lane.get(self._lane(vid))
-                if info is not None:
+                lane = self._lane(vid)
+                info = self.stretch_lane.get(lane)
+                cut = self._cut_at.get(lane)
+                if info is not None and (cut is None or self.api.vehicle.getLanePosition(vid) >= cut):
                     self._enter(info[0], info[1], t, vid)
         if fusion_counts is not None:
             for u, (vehicles, n_probes) in fusion_counts.items():
@@ -549,7 +552,8 @@ class ApproachMonitor:
         one are the waiting vehicles' ids read (a backlog of hundreds costs a getter a step, not a
         list of ids).
         """
-        waiting = int(float(self._waiting_count("", "stats.vehicles.waiting")))
+        value = self._waiting_count("", "stats.vehicles.waiting")
+        waiting = int(float(value)) if value != "" else len(self._pending())  # "": SUMO 1.9 has no such statistic
         if not waiting or not self._not_due_loaded:
             return waiting
         return waiting - len(self._not_due_loaded.intersection(self._pending()))

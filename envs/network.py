@@ -372,7 +372,9 @@ def _approaches(net, order: list[str], lanes_of: dict[str, list], links: list[Li
             if lane_id in stretch:
                 continue
             length = float(ln.getLength())
-            start = max(0.0, offset + length - limit) if offset > 0 else 0.0
+            start = max(0.0, offset + length - limit)  # a stop-bar lane longer than the limit is cut too
+            if start <= LENGTH_TOLERANCE_M:
+                start = 0.0
             stretch[lane_id] = StretchLane(lane_id, start, length, offset, g, gl)
             reach = offset + length
             node = ln.getEdge().getFromNode()

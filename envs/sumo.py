@@ -68,9 +68,16 @@ class SumoSimulation:
 
     :param backend: ``"auto"``, ``"libsumo"`` or ``"traci"`` (see the module docstring).
     :param owner: the object the libsumo slot is held for (weakly referenced), e.g. the environment.
+    :param binary: a ``sumo`` binary to run instead of the installed one's (TraCI only: ``backend`` must not
+        be ``"libsumo"``; ``"auto"`` means TraCI then).
     """
 
-    def __init__(self, backend: str, owner: object) -> None:
+    def __init__(self, backend: str, owner: object, binary: str | None = None) -> None:
+        if binary is not None:
+            if backend == "libsumo":
+                raise ValueError("a sumo binary of its own runs over TraCI, not libsumo")
+            backend = "traci"
+        self.binary = binary
         self.requested = backend
         self.backend: str | None = None  # the backend in use once started: "libsumo" or "traci"
         self._label: str | None = None
@@ -144,7 +151,7 @@ class SumoSimulation:
             if self._running:
                 self.api.load(args)
                 return
-            binary = sumo_binary("sumo")
+            binary = self.binary or sumo_binary("sumo")
             if self.backend == "libsumo":
                 import libsumo
 
@@ -201,6 +208,10 @@ class SumoSimulation:
         self.api = None
         if self.backend == "libsumo":
             self._free_libsumo()
+
+    def stop(self) -> None:
+        """Close the running SUMO (its output files are then complete); the next :meth:`start` starts it again."""
+        self._force_close()
 
     def close(self) -> None:
         """Close SUMO and free the libsumo slot. Idempotent."""

@@ -3,7 +3,7 @@
 ```
 python -m train.evaluate --controller fixed|max-pressure|longest-queue|actuated|ppo:PATH|dqn:PATH
        [--observation estimated|true|probe] [--lmp P] [--episodes K] [--seed S] [--json]
-       [--greens G1,G2,...] [scenario options: --net-file --route-file --tls-id --begin-time
+       [--greens G1,G2,...] [scenario options: --scenario resco:NAME --sumo-binary PATH --net-file --route-file --tls-id --begin-time
        --episode-seconds --delta-time --sample-size --rho-source --model]
 ```
 
@@ -97,8 +97,10 @@ def _main(argv: Sequence[str] | None) -> int:
     labels = {"mean_delay_s": "mean delay per vehicle (s)", "mean_delay_completed_s": "  of completed trips only (s)",
               "mean_travel_time_s": "travel time, completed trips (s)",
               "mean_queue_veh": "mean queue (veh)", "throughput_veh": "throughput (veh)",
-              "unfinished_veh": "still waiting at the end (veh)"}
+              "unfinished_veh": "still waiting at the end (veh)", "resco_delay_s": "RESCO's delay (s)"}
     for key, label in labels.items():
+        if key == "resco_delay_s" and not env.tripinfo:
+            continue
         print(f"  {label:32s} {result[key]:9.2f}   95% CI [{result[key + '_ci_low']:.2f}, {result[key + '_ci_high']:.2f}]")
     return 0
 

@@ -18,7 +18,7 @@ from estimation.cli import number_arg, positive_float, positive_int
 
 OBSERVATION_CHOICES = OBSERVATIONS
 ENV_OPTIONS = ("net_file", "route_file", "sumocfg", "tls_id", "begin_time", "episode_seconds", "delta_time",
-               "granularity", "approach_length_m")
+               "granularity", "approach_length_m", "scenario", "sumo_binary")
 ESTIMATOR_OPTIONS = ("sample_size", "rho_source", "model")
 
 
@@ -35,9 +35,14 @@ def add_scenario_options(parser: argparse.ArgumentParser, without: tuple[str, ..
     :param parser: the parser to extend.
     :param without: options the command defines itself (``"model"`` ...).
     """
+    from envs.resco import SCENARIOS
     from estimation.config import MODELS, RHO_SOURCES
 
     g = parser.add_argument_group("scenario (ProbeCountIntersection-v0 arguments)")
+    g.add_argument("--scenario", choices=SCENARIOS,
+                   help="one of RESCO's maps with RESCO's settings (needs: pip install 'probecount[resco]'); "
+                        "other scenario options given override them (docs/resco.md)")
+    g.add_argument("--sumo-binary", help="path of a sumo binary to run over TraCI (another SUMO version, e.g. 1.9.2)")
     g.add_argument("--net-file", help="bring your own network (.net.xml); needs --route-file")
     g.add_argument("--route-file", help="route file(s) for --net-file (comma-separated)")
     g.add_argument("--sumocfg", help="bring your own scenario as a SUMO configuration (instead of --net-file)")
@@ -75,6 +80,10 @@ def env_config(args: argparse.Namespace, **fields: Any) -> Any:
                  if isinstance(getattr(args, n, None), (int, float, str))}  # a command's own --model list is not one
     if estimator:
         env["estimator"] = estimator  # its rho follows the LMP
+    if env.get("scenario") is not None:  # the options given win over the scenario's settings, default or not
+        from envs.resco import SCENARIO_FIELDS
+
+        env["scenario_overrides"] = tuple(n for n in env if n in SCENARIO_FIELDS)
     try:
         return EnvConfig(**{**fields, **env})
     except TypeError as exc:

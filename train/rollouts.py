@@ -10,12 +10,14 @@ every vehicle due in the episode (``mean_delay_all_s``: a controller that never 
 movement cannot hide the vehicles it keeps waiting), the same over completed trips only
 (SUMO's mean timeLoss), mean travel time of the completed trips, mean queue (halting vehicles
 on the approaches, time-averaged), throughput (vehicles that crossed a stop bar) and the
-vehicles still waiting at the end (in the network or not yet inserted). Each is reported as the
+vehicles still waiting at the end (in the network or not yet inserted), and, with the env's ``tripinfo``
+(RESCO's scenarios), RESCO's delay (``resco_delay_s``; NaN otherwise). Each is reported as the
 mean over episodes with a 95% confidence interval from the t distribution.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from typing import Any
@@ -24,7 +26,7 @@ from envs.config import EnvConfig
 from train.stats import mean_ci
 
 METRICS = ("mean_delay_s", "mean_delay_completed_s", "mean_travel_time_s", "mean_queue_veh", "throughput_veh",
-           "unfinished_veh")
+           "unfinished_veh", "resco_delay_s")
 
 
 def episode_metrics(summary: dict[str, Any]) -> dict[str, float]:
@@ -39,6 +41,7 @@ def episode_metrics(summary: dict[str, Any]) -> dict[str, float]:
         "mean_queue_veh": float(summary["mean_queue_veh"]),
         "throughput_veh": float(summary["throughput_veh"]),
         "unfinished_veh": float(summary["vehicles_in_network"] + summary["vehicles_waiting_to_depart"]),
+        "resco_delay_s": float(summary.get("resco_delay_s", math.nan)),  # with the env's tripinfo only
         "completed_trips": float(summary["completed_trips"]),
         "probe_share": float(summary["probe_share"]),
     }
