@@ -101,6 +101,7 @@ class TrafficSignal:
         self._stage = ""
         self._state = ""
         self._program_matches = True
+        self._legacy = False  # the SUMO has no trafficlight.getSpentDuration (1.9)
 
     @property
     def n_observations(self) -> int:
@@ -226,7 +227,21 @@ class TrafficSignal:
                 self.in_transition = True
         else:
             self.green, self.in_transition = phase.green, not phase.is_green
-        self.elapsed = 0.0 if self.in_transition else float(api.trafficlight.getSpentDuration(self.tls_id))
+        self.elapsed = 0.0 if self.in_transition else self._spent(api)
+
+    def _spent(self, api: Any) -> float:
+        """Seconds the current phase has been shown (SUMO before 1.14 has no getSpentDuration: from the
+        phase's duration and its next switch, exact for a static program)."""
+        if not self._legacy:
+            try:
+                return float(api.trafficlight.getSpentDuration(self.tls_id))
+            except Exception as exc:  # noqa: BLE001 - TraCI's exception class
+                if type(exc).__module__.split(".")[0] != "traci":
+                    raise
+                self._legacy = True
+        now = float(api.simulation.getTime())
+        left = float(api.trafficlight.getNextSwitch(self.tls_id)) - now
+        return max(0.0, float(api.trafficlight.getPhaseDuration(self.tls_id)) - left)
 
     def state(self) -> str:
         """The signal state shown now (agent mode: the one last set; sumo mode: read from SUMO)."""

@@ -1,0 +1,136 @@
+"""RESCO's maps as scenarios (envs/resco.py), the sumo_binary option and RESCO's delay from tripinfo."""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import os
+import stat
+
+import pytest
+
+from envs import resco
+from envs.config import EnvConfig
+from estimation.checks import InputError
+
+HAS_SUMO_RL = importlib.util.find_spec("sumo_rl") is not None
+needs_maps = pytest.mark.skipif(not HAS_SUMO_RL, reason="the optional extra probecount[resco] (sumo-rl) is not installed")
+
+
+def test_registry_has_every_map_with_rescos_timing():
+    assert set(resco.MAPS) == {"cologne1", "ingolstadt1", "cologne3", "cologne8", "ingolstadt7", "ingolstadt21",
+                               "grid4x4", "arterial4x4"}
+    for m in resco.MAPS.values():
+        assert m.episode_seconds == 3600.0 and m.detection_m == 200.0
+        assert (m.delta_time, m.yellow_time) == ((5.0, 2.0) if m.name == "arterial4x4" else (10.0, 3.0))
+    assert (resco.MAPS["cologne1"].begin, resco.MAPS["ingolstadt1"].begin) == (25200.0, 57600.0)
+    assert len(resco.MAPS["ingolstadt21"].lights) == 21 and len(resco.MAPS["ingolstadt7"].lights) == 7
+    assert [m.name for m in resco.MAPS.values() if m.single] == ["cologne1", "ingolstadt1"]
+
+
+@needs_maps
+def test_registry_resolves_the_installed_files():
+    for m in resco.MAPS.values():
+        net, route = m.files()
+        assert os.path.isfile(net) and os.path.isfile(route) and net.endswith(m.net)
+
+
+def test_missing_extra_names_it(monkeypatch):
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "sumo_rl" else real(name, *a))
+    with pytest.raises(InputError, match=r"scenario 'resco:cologne1' needs the optional extra: "
+                                         r"pip install 'probecount\[resco\]'"):
+        EnvConfig(scenario="resco:cologne1")
+
+
+def test_unknown_scenario():
+    with pytest.raises(InputError, match="scenario must be one of resco:cologne1"):
+        EnvConfig(scenario="resco:nowhere")
+
+
+@needs_maps
+def test_scenario_fields_overrides_and_round_trip():
+    c = EnvConfig(scenario="resco:cologne1")
+    assert (c.begin_time, c.episode_seconds, c.delta_time, c.yellow_time, c.all_red_time, c.min_green) == \
+        (25200.0, 3600.0, 10.0, 3.0, 0.0, 0.0)
+    assert c.approach_length_m == 200.0 and c.time_to_teleport == -1 and c.tripinfo
+    assert c.tls_id == "GS_cluster_357187_359543" and c.net_file.endswith("cologne1.net.xml")
+    assert EnvConfig.from_dict(c.to_dict()) == c and c.to_dict()["net_file"] is None
+    short = EnvConfig(scenario="resco:cologne1", episode_seconds=300.0)  # not the default: it wins
+    assert short.episode_seconds == 300.0 and short.delta_time == 10.0
+    kept = EnvConfig(scenario="resco:cologne1", delta_time=5.0, scenario_overrides=("delta_time",))
+    assert kept.delta_time == 5.0 and EnvConfig.from_dict(kept.to_dict()) == kept
+    assert EnvConfig(scenario="resco:cologne1", delta_time=5.0).delta_time == 10.0  # the default: the scenario's
+    with pytest.raises(InputError, match="net_file: scenario 'resco:cologne1' brings its own network"):
+        EnvConfig(scenario="resco:cologne1", net_file=resco.MAPS["ingolstadt1"].files()[0],
+                  route_file=resco.MAPS["ingolstadt1"].files()[1])
+    with pytest.raises(InputError, match="scenario_overrides: 'lmp'"):
+        EnvConfig(scenario="resco:cologne1", scenario_overrides=("lmp",))
+
+
+@needs_maps
+def test_command_line_scenario_options():
+    from estimation.cli import Parser
+    from train.options import add_scenario_options, env_config
+
+    p = Parser()
+    add_scenario_options(p)
+    c = env_config(p.parse_args(["--scenario", "resco:ingolstadt1", "--delta-time", "5"]), observation="true")
+    assert (c.begin_time, c.delta_time, c.tls_id, c.scenario_overrides) == (57600.0, 5.0, "gneJ207", ("delta_time",))
+
+
+def test_sumo_binary_must_be_executable(tmp_path):
+    script = tmp_path / "sumo"
+    script.write_text("#!/bin/sh\n")
+    with pytest.raises(InputError, match="sumo_binary: not an executable file"):
+        EnvConfig(sumo_binary=str(script))
+    script.chmod(script.stat().st_mode | stat.S_IXUSR)
+    assert EnvConfig(sumo_binary=str(script)).sumo_binary == str(script)
+    with pytest.raises(InputError, match="sumo_binary: runs over TraCI"):
+        EnvConfig(sumo_binary=str(script), backend="libsumo")
+
+
+@needs_maps
+def test_approaches_end_200_m_upstream():
+    from envs.network import read_layout
+
+    net, _ = resco.MAPS["cologne1"].files()
+    long = read_layout(net, "GS_cluster_357187_359543", 7.5, 400.0)
+    short = read_layout(net, "GS_cluster_357187_359543", 7.5, 200.0)
+    assert max(a.length for a in long.approaches) > 300  # a 351 m stop-bar edge
+    assert max(a.length for a in short.approaches) == pytest.approx(200.0)
+    cut = [sl for a in short.approaches for sl in a.stretch if sl.offset == 0 and sl.start > 0]
+    assert cut and all(sl.length - sl.start == pytest.approx(200.0) for sl in cut)
+
+
+@needs_maps
+@pytest.mark.slow
+def test_short_cologne1_episode_reports_rescos_delay_from_tripinfo():
+    import gymnasium as gym
+
+    import envs
+
+    env = gym.make(envs.ENV_ID, scenario="resco:cologne1", episode_seconds=300.0, observation="true")
+    u = env.unwrapped
+    u.keep_tripinfo = True
+    try:
+        env.reset(seed=20000)
+        truncated, k = False, 0
+        while not truncated:
+            _obs, _r, _term, truncated, info = env.step((k // 3) % u.action_space.n)
+            k += 1
+        s = info["episode_summary"]
+        path = u.tripinfo_path
+        mean, n = resco.read_tripinfo_delay(path)
+        assert n == s["tripinfo_entries"] > 50 and math.isfinite(s["resco_delay_s"])
+        assert s["resco_delay_s"] == pytest.approx((mean * n + s["undeparted_delay_s"]) / (n + s["undeparted_veh"]))
+        # every vehicle of the episode is an entry or waits to be inserted, as in the env's own all-vehicles delay
+        assert n == s["completed_trips"] + s["vehicles_in_network"]
+        assert s["resco_delay_s"] == pytest.approx(s["mean_delay_all_s"], rel=0.02)
+        env.reset(seed=20001)  # SUMO was closed at the end: it starts again
+        assert u.tripinfo_path != path
+        os.unlink(path)
+        u.keep_tripinfo = False
+    finally:
+        env.close()
+    assert not os.path.exists(u.tripinfo_path)
