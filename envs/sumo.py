@@ -15,6 +15,8 @@ simulation starts.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import itertools
 import os
 import subprocess
@@ -164,7 +166,8 @@ class SumoSimulation:
                 import traci
 
                 self._label = f"probecount-{os.getpid()}-{next(_LABELS)}"
-                traci.start([binary] + args, label=self._label, stdout=subprocess.DEVNULL)
+                with contextlib.redirect_stdout(io.StringIO()):  # traci prints " Retrying in 1 seconds" there
+                    traci.start([binary] + args, label=self._label, stdout=subprocess.DEVNULL)
                 self.api = traci.getConnection(self._label)
                 self._step = self.api.simulationStep
             self._running = True

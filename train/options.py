@@ -18,7 +18,7 @@ from estimation.cli import number_arg, positive_float, positive_int
 
 OBSERVATION_CHOICES = OBSERVATIONS
 ENV_OPTIONS = ("net_file", "route_file", "sumocfg", "tls_id", "begin_time", "episode_seconds", "delta_time",
-               "granularity", "approach_length_m", "scenario", "sumo_binary")
+               "granularity", "approach_length_m", "scenario", "sumo_binary", "min_green", "max_green")
 ESTIMATOR_OPTIONS = ("sample_size", "rho_source", "model")
 
 
@@ -43,6 +43,8 @@ def add_scenario_options(parser: argparse.ArgumentParser, without: tuple[str, ..
                    help="one of RESCO's maps with RESCO's settings (needs: pip install 'probecount[resco]'); "
                         "other scenario options given override them (docs/resco.md)")
     g.add_argument("--sumo-binary", help="path of a sumo binary to run over TraCI (another SUMO version, e.g. 1.9.2)")
+    g.add_argument("--min-green", type=number_arg("--min-green", 0.0), help="shortest green (s, default 10)")
+    g.add_argument("--max-green", type=positive_float("--max-green"), help="longest green (s, default 60)")
     g.add_argument("--net-file", help="bring your own network (.net.xml); needs --route-file")
     g.add_argument("--route-file", help="route file(s) for --net-file (comma-separated)")
     g.add_argument("--sumocfg", help="bring your own scenario as a SUMO configuration (instead of --net-file)")
