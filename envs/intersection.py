@@ -141,6 +141,8 @@ class ProbeCountIntersectionEnv(gym.Env):
     | `demand_scale` | `1` | default scenario |
     | `jam_spacing_m` | `7.5` | space per vehicle at jam density (m) |
     | `cache_dir`, `render_mode`, `sumo_options` | `None`, `None`, `()` | generated files, `"rgb_array"`, extra SUMO options |
+    | `scenario`, `scenario_overrides` | `None`, `()` | `"resco:NAME"`: one of RESCO's maps with RESCO's settings (docs/resco.md) |
+    | `sumo_binary`, `tripinfo` | `None`, `False` | another `sumo` run over TraCI; RESCO's delay from SUMO's tripinfo (on for RESCO's maps) |
 
     All are fields of :class:`envs.config.EnvConfig`, checked before SUMO starts.
 
@@ -156,7 +158,7 @@ class ProbeCountIntersectionEnv(gym.Env):
 
     ## Version History
 
-    * v0 (unreleased): counts per lane group by default (`granularity`), lane-level `info`; approaches
+    * v0 (unreleased): RESCO's maps (`scenario`), `sumo_binary`, `tripinfo` and `resco_delay_s`; counts per lane group by default (`granularity`), lane-level `info`; approaches
       across short edges up to `approach_length_m`; the probe feed (lane-group moves, positions, speeds,
       the signal) for estimators that use it; `estimator` also takes a factory of your own; frames label
       each lane group with its estimated and true count; `every_step`, `estimated_counts()` and
