@@ -62,8 +62,7 @@ def resco_delay(tripinfo: str, route_file: str, end_time: float) -> float:
 
 def _worker(args: argparse.Namespace) -> None:
     """Under RESCO's venv: run the episodes and print their delays as JSON."""
-    pkg = os.path.join(args.resco, "resco_benchmark")
-    sys.path[:0] = [args.resco, pkg]
+    pkg = os.path.join(args.resco, "resco_benchmark")  # on PYTHONPATH, with the checkout (main's environment)
     from resco_benchmark.config.map_config import map_configs
 
     cfg = map_configs[args.map]
@@ -128,11 +127,12 @@ def main(argv: list[str] | None = None) -> int:
     home = subprocess.run([args.python, "-c", "import importlib.util as u; print(u.find_spec('sumo').submodule_search_locations[0])"],
                           capture_output=True, text=True).stdout.strip()
     env = {**os.environ, "SUMO_BINARY": os.path.abspath(binary), "SUMO_HOME": home}  # RESCO's imports ask for SUMO_HOME
-    env.pop("PYTHONPATH", None)
+    resco = os.path.abspath(args.resco)  # RESCO imports itself both as resco_benchmark.* and by module name
+    env["PYTHONPATH"] = os.pathsep.join([resco, os.path.join(resco, "resco_benchmark")])
     results = []
     for m in args.map:
         for a in args.agent:
-            out = subprocess.run([args.python, os.path.abspath(__file__), "--worker", "--resco", args.resco, "--python",
+            out = subprocess.run([args.python, os.path.abspath(__file__), "--worker", "--resco", resco, "--python",
                                   args.python, "--map", m, "--agent", a, "--episodes", str(args.episodes), "--seed",
                                   str(args.seed)], env=env, capture_output=True, text=True)
             line = [ln for ln in out.stdout.splitlines() if ln.startswith("RESULT ")]
