@@ -15,6 +15,8 @@ simulation starts.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import itertools
 import os
 import subprocess
@@ -68,9 +70,16 @@ class SumoSimulation:
 
     :param backend: ``"auto"``, ``"libsumo"`` or ``"traci"`` (see the module docstring).
     :param owner: the object the libsumo slot is held for (weakly referenced), e.g. the environment.
+    :param binary: a ``sumo`` binary to run instead of the installed one's (TraCI only: ``backend`` must not
+        be ``"libsumo"``; ``"auto"`` means TraCI then).
     """
 
-    def __init__(self, backend: str, owner: object) -> None:
+    def __init__(self, backend: str, owner: object, binary: str | None = None) -> None:
+        if binary is not None:
+            if backend == "libsumo":
+                raise ValueError("a sumo binary of its own runs over TraCI, not libsumo")
+            backend = "traci"
+        self.binary = binary
         self.requested = backend
         self.backend: str | None = None  # the backend in use once started: "libsumo" or "traci"
         self._label: str | None = None
@@ -144,7 +153,7 @@ class SumoSimulation:
             if self._running:
                 self.api.load(args)
                 return
-            binary = sumo_binary("sumo")
+            binary = self.binary or sumo_binary("sumo")
             if self.backend == "libsumo":
                 import libsumo
 
@@ -157,7 +166,8 @@ class SumoSimulation:
                 import traci
 
                 self._label = f"probecount-{os.getpid()}-{next(_LABELS)}"
-                traci.start([binary] + args, label=self._label, stdout=subprocess.DEVNULL)
+                with contextlib.redirect_stdout(io.StringIO()):  # traci prints " Retrying in 1 seconds" there
+                    traci.start([binary] + args, label=self._label, stdout=subprocess.DEVNULL)
                 self.api = traci.getConnection(self._label)
                 self._step = self.api.simulationStep
             self._running = True
@@ -201,6 +211,10 @@ class SumoSimulation:
         self.api = None
         if self.backend == "libsumo":
             self._free_libsumo()
+
+    def stop(self) -> None:
+        """Close the running SUMO (its output files are then complete); the next :meth:`start` starts it again."""
+        self._force_close()
 
     def close(self) -> None:
         """Close SUMO and free the libsumo slot. Idempotent."""
