@@ -224,7 +224,7 @@ class ProbeCountIntersectionEnv(gym.Env):
                                     jam_capacities=[u.jam_capacity for u in self.units])
         self.monitor = ApproachMonitor(self.layout, config.lmp, fusion, track_teleports=config.time_to_teleport >= 0,
                                        due_edges=self.layout.upstream_edges if config.reward != "pressure" else None,
-                                       lane_units=lane)
+                                       lane_units=lane, outgoing_m=config.approach_length_m)
         self.n_approaches = len(self.layout.approaches)
         self.action_space = spaces.Discrete(self.signal.n_greens)
         low, high = self.signal.observation_bounds()
@@ -300,6 +300,21 @@ class ProbeCountIntersectionEnv(gym.Env):
     def phase_lane_share(self) -> tuple[tuple[float, ...], ...]:
         """``[phase][approach]``: share of the approach's lanes that phase serves."""
         return self.layout.phase_lane_share
+
+    @property
+    def outgoing_lanes(self) -> tuple[str, ...]:
+        """The outgoing lanes the signal's vehicle links feed, in the order of ``info["outgoing_counts"]``."""
+        return tuple(lane for lane, _length in self.layout.out_lanes)
+
+    @property
+    def unit_movements(self) -> tuple[tuple[tuple[int, str, int], ...], ...]:
+        """For each observed unit (lane group or approach, in observation order), its links as ``(link index in the
+        signal state, stop-bar lane, index of the outgoing lane it feeds in`` :attr:`outgoing_lanes` ``)``: the
+        static map that pairs ``info["outgoing_counts"]`` with the counts."""
+        index = {lane: k for k, lane in enumerate(self.outgoing_lanes)}
+        lanes = [set(u.lanes) for u in self.units]
+        return tuple(tuple((lk.index, lk.in_lane, index[lk.out_lane]) for lk in self.layout.links
+                           if lk.approach >= 0 and lk.in_lane in unit) for unit in lanes)
 
     @property
     def demand_veh_h(self) -> dict[str, dict[str, float]] | None:
@@ -489,6 +504,18 @@ class ProbeCountIntersectionEnv(gym.Env):
         }
         if lane:
             info["estimated_lane_counts"] = unit_est
+        # downstream occupancy and stop-bar departures (docs/env.md: "Outgoing lanes and departures")
+        out_true, out_probe = mon.outgoing()
+        crossed, probe_crossed = mon.take_crossings()
+        if not lane:
+            crossed, probe_crossed = mon.approach_sums(crossed), mon.approach_sums(probe_crossed)
+        rho = float(self.filter_config.rho)
+        info["true_outgoing_counts"] = out_true
+        info["probe_outgoing_counts"] = out_probe
+        info["outgoing_counts"] = out_true.copy() if mode == "true" else out_probe / rho
+        info["detector_departures"] = crossed
+        info["probe_departures"] = probe_crossed
+        info["departures"] = crossed.copy() if mode == "true" else probe_crossed / rho
         return obs, info
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:

@@ -264,11 +264,12 @@ class ApproachMonitor:
     :param due_edges: the edges upstream of the approaches, whose halting vehicles and the vehicles not yet
         inserted onto them also count in :attr:`StepMeasures.due_waiting_s`; ``None``: not measured.
     :param lane_units: the estimators are one per lane group (else one per approach).
+    :param outgoing_m: how far downstream of the stop bar the outgoing lanes are read (m, from each lane's start).
     """
 
     def __init__(self, layout: IntersectionLayout, lmp: float, fusion: str | None,
                  track_teleports: bool = False, due_edges: tuple[str, ...] | None = None,
-                 lane_units: bool = True) -> None:
+                 lane_units: bool = True, outgoing_m: float = 400.0) -> None:
         self.layout = layout
         self.lmp = float(lmp)
         self.n = len(layout.approaches)
@@ -306,6 +307,9 @@ class ApproachMonitor:
         self._truth_whole = [(sl.lane, sl.group) for ap in layout.approaches for sl in ap.stretch if sl.start == 0]
         self._truth_part = [(sl.lane, sl.start, sl.group) for ap in layout.approaches for sl in ap.stretch if sl.start > 0]
         self._fusion_kind = {None: -1, "exit": 1}.get(fusion, 2)
+        # the outgoing lanes, read from their start up to outgoing_m: (lane, cut or None when read whole)
+        self.out_lanes = [(lane, None if length <= outgoing_m + 1e-9 else float(outgoing_m))
+                          for lane, length in layout.out_lanes]
         self.due = due_edges is not None
         self.upstream = tuple(due_edges or ())
         self._due_first_edges = set(self.edges) | set(self.upstream)
@@ -323,6 +327,9 @@ class ApproachMonitor:
         self._track_lanes: list[str | None] = []  # their lanes at the last second (None: not read yet)
         self._track_last_ids: list[str] = []  # the probes those lanes are of
         self._lane_truth: np.ndarray | None = None
+        self._outgoing: tuple[np.ndarray, np.ndarray] | None = None
+        self.crossed = [0] * self.n_groups  # vehicles that crossed each group's stop bar since take_crossings()
+        self.probe_crossed = [0] * self.n_groups  # probes among them
         self.probes: set[str] = set()
         self.drawn = 0
         self.drawn_probes = 0
@@ -450,6 +457,7 @@ class ApproachMonitor:
         feed = self.feed
         probes = self.probes
         self._lane_truth = None
+        self._outgoing = None
         departed = self._departed()
         new_probes = ()
         if departed:
@@ -476,7 +484,9 @@ class ApproachMonitor:
                         continue
                     if kind == 1:  # stop bar
                         m.served += 1
+                        self.crossed[g] += 1
                         if vid in probes:
+                            self.probe_crossed[g] += 1
                             rec = on_stretch.get(vid)
                             if rec is not None and rec[0] == i:
                                 if rec[1] != g:  # it changed group since its lane was last read
@@ -642,6 +652,32 @@ class ApproachMonitor:
                 out[g] += sum(1 for vid in self._lane_ids(lane) if pos(vid) >= start)
             self._lane_truth = out
         return self._lane_truth.copy()
+
+    def outgoing(self) -> tuple[np.ndarray, np.ndarray]:
+        """Vehicles, and probes among them, on each outgoing lane (:attr:`IntersectionLayout.out_lanes`) after the
+        last step, from the lane's start up to ``outgoing_m`` (fresh arrays).
+
+        One vehicle-id getter per outgoing lane (and, on a lane longer than that, its vehicles' positions).
+        """
+        if self._outgoing is None:
+            n = len(self.out_lanes)
+            true, probe = np.zeros(n), np.zeros(n)
+            ids_of, pos, probes = self._lane_ids, self._lane_pos, self.probes
+            for k, (lane, cut) in enumerate(self.out_lanes):
+                ids = ids_of(lane)
+                if cut is not None:
+                    ids = [vid for vid in ids if pos(vid) <= cut]
+                true[k] = len(ids)
+                probe[k] = sum(1 for vid in ids if vid in probes)
+            self._outgoing = (true, probe)
+        return self._outgoing[0].copy(), self._outgoing[1].copy()
+
+    def take_crossings(self) -> tuple[np.ndarray, np.ndarray]:
+        """Vehicles, and probes among them, that crossed each lane group's stop bar since the last call."""
+        out = np.array(self.crossed, dtype=np.float64), np.array(self.probe_crossed, dtype=np.float64)
+        self.crossed = [0] * self.n_groups
+        self.probe_crossed = [0] * self.n_groups
+        return out
 
     @property
     def counts(self) -> np.ndarray:

@@ -162,6 +162,9 @@ class IntersectionLayout:
     :param upstream_edges: ids of the vehicle edges that lead onto the approaches without passing another
         signal (walked upstream from each approach up to :data:`UPSTREAM_WALK_M` of road or the network's
         edge), where vehicles due at the intersection wait when an approach is full.
+    :param lane_groups: the lane groups (see the module docstring).
+    :param out_lanes: the outgoing lanes the vehicle links feed, ``(lane id, length in m)``, in order of their
+        first link.
     """
 
     tls_id: str
@@ -173,6 +176,7 @@ class IntersectionLayout:
     out_edges: tuple[str, ...]
     upstream_edges: tuple[str, ...] = ()
     lane_groups: tuple[LaneGroup, ...] = ()
+    out_lanes: tuple[tuple[str, float], ...] = ()
 
     @property
     def n_links(self) -> int:
@@ -281,6 +285,7 @@ def read_layout(net_file: str | Path, tls_id: str | None, jam_spacing_m: float =
     links = []
     seen = set()
     out_edges: list[str] = []
+    out_lane_length: dict[str, float] = {}
     for in_lane, out_lane, index in connections:
         if index in seen:
             continue
@@ -292,6 +297,8 @@ def read_layout(net_file: str | Path, tls_id: str | None, jam_spacing_m: float =
                 movement = DIRECTION_NAMES.get(conn.getDirection(), "through")
                 break
         links.append(Link(index=index, in_lane=in_lane.getID(), out_lane=out_lane.getID(), approach=ai, movement=movement))
+        if ai >= 0 and out_lane.getID() not in out_lane_length:
+            out_lane_length[out_lane.getID()] = float(out_lane.getLength())
         if ai >= 0 and out_lane.getEdge().getID() not in out_edges:
             out_edges.append(out_lane.getEdge().getID())
     # sumolib gives one entry per (in, out) pair; keep one per link index, in index order
@@ -336,6 +343,8 @@ def read_layout(net_file: str | Path, tls_id: str | None, jam_spacing_m: float =
         out_edges=tuple(out_edges),
         upstream_edges=_upstream_edges(net, [ap.edge for ap in approaches], out_edges),
         lane_groups=groups,
+        out_lanes=tuple(sorted(out_lane_length.items(), key=lambda kv: min(lk.index for lk in links
+                                                                             if lk.out_lane == kv[0]))),
     )
 
 
