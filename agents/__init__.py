@@ -1,6 +1,8 @@
 """Traffic-signal controllers behind one interface (:class:`agents.base.Controller`).
 
-``make_controller(spec)`` builds one from a command-line name: ``fixed``, ``max-pressure``,
+``make_controller(spec)`` builds one from a command-line name: ``fixed-oracle`` (Webster from the
+scenario's demand; ``fixed`` is the same class, also for given greens or a user's network's program),
+``fixed-detector`` and ``fixed-probe`` (Webster re-timed from measured flows), ``max-pressure``,
 ``longest-queue``, ``actuated``, ``ppo:PATH`` or ``dqn:PATH``. Importing this package starts
 nothing and does not import torch (the SB3 controller imports it when it loads a model).
 """
@@ -11,13 +13,23 @@ from typing import Any
 
 from agents.actuated import ActuatedController
 from agents.base import Controller, counts_from_obs, green_elapsed_s
-from agents.fixed import FixedTimeController, critical_ratios, webster_plan
-from agents.pressure import LongestQueueController, MaxPressureController, phase_weights
+from agents.fixed import (
+    DetectorFixedTimeController,
+    FixedTimeController,
+    MeasuredFixedTimeController,
+    ProbeFixedTimeController,
+    critical_ratios,
+    measured_ratios,
+    webster_plan,
+)
+from agents.pressure import LongestQueueController, MaxPressureController, downstream_weights, phase_weights
 from agents.sb3 import ALGORITHMS
 from estimation.checks import InputError
 
 # the one registry of rule-based controllers: name -> class (learned ones are "ppo:PATH" and "dqn:PATH")
-CONTROLLER_CLASSES: dict[str, type] = {"fixed": FixedTimeController, "max-pressure": MaxPressureController,
+CONTROLLER_CLASSES: dict[str, type] = {"fixed": FixedTimeController, "fixed-oracle": FixedTimeController,
+                                       "fixed-detector": DetectorFixedTimeController,
+                                       "fixed-probe": ProbeFixedTimeController, "max-pressure": MaxPressureController,
                                        "longest-queue": LongestQueueController, "actuated": ActuatedController}
 LEARNED = ALGORITHMS  # "ppo:PATH", "dqn:PATH": a saved stable-baselines3 policy
 CONTROLLERS = (*CONTROLLER_CLASSES, *(f"{algo}:PATH" for algo in LEARNED))
@@ -26,7 +38,7 @@ CONTROLLERS = (*CONTROLLER_CLASSES, *(f"{algo}:PATH" for algo in LEARNED))
 def make_controller(spec: str, **kwargs: Any) -> Controller:
     """A controller from its command-line name.
 
-    :param spec: ``fixed``, ``max-pressure``, ``longest-queue``, ``actuated``, ``ppo:PATH`` or ``dqn:PATH``.
+    :param spec: a name of :data:`CONTROLLER_CLASSES`, ``ppo:PATH`` or ``dqn:PATH``.
     :param kwargs: the controller class's arguments.
     :raises ValueError: an unknown name, or a model that cannot be loaded.
     """
@@ -43,7 +55,8 @@ def make_controller(spec: str, **kwargs: Any) -> Controller:
 
 
 __all__ = [
-    "CONTROLLERS", "CONTROLLER_CLASSES", "ActuatedController", "Controller", "FixedTimeController", "LongestQueueController",
-    "MaxPressureController", "counts_from_obs", "critical_ratios", "green_elapsed_s", "make_controller",
-    "phase_weights", "webster_plan",
+    "CONTROLLERS", "CONTROLLER_CLASSES", "ActuatedController", "Controller", "DetectorFixedTimeController",
+    "FixedTimeController", "LongestQueueController", "MaxPressureController", "MeasuredFixedTimeController",
+    "ProbeFixedTimeController", "counts_from_obs", "critical_ratios", "downstream_weights", "green_elapsed_s",
+    "make_controller", "measured_ratios", "phase_weights", "webster_plan",
 ]

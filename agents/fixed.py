@@ -29,7 +29,8 @@ Y_CAP = 0.95  # Webster's formula diverges as Y -> 1: beyond this the cycle is M
 
 
 def webster_plan(critical_ratios: Sequence[float], lost_time_s: float, min_green: float, max_green: float,
-                 step: float = 1.0, max_cycle: float = MAX_CYCLE_S) -> tuple[float, tuple[float, ...]]:
+                 step: float = 1.0, max_cycle: float = MAX_CYCLE_S,
+                 cycle: float | None = None) -> tuple[float, tuple[float, ...]]:
     """Webster's cycle and greens for the given critical flow ratios.
 
     :param critical_ratios: ``y_p`` of each phase, in phase order (>= 0).
@@ -38,6 +39,7 @@ def webster_plan(critical_ratios: Sequence[float], lost_time_s: float, min_green
     :param max_green: longest green (s).
     :param step: greens are rounded to a multiple of this (the decision interval).
     :param max_cycle: cycle used when ``Y`` reaches :data:`Y_CAP`, and the cycle's upper bound.
+    :param cycle: split this cycle instead of Webster's optimum (held to the same bounds).
     :return: the cycle (lost time plus the rounded greens) and the greens (s).
     """
     y = np.asarray(critical_ratios, dtype=np.float64)
@@ -47,10 +49,8 @@ def webster_plan(critical_ratios: Sequence[float], lost_time_s: float, min_green
         raise InputError(f"min_green ({min_green}) must be <= max_green ({max_green})")
     total = float(y.sum())
     n = len(y)
-    if total >= Y_CAP:
-        cycle = max_cycle
-    else:
-        cycle = (1.5 * lost_time_s + 5.0) / (1.0 - total)
+    if cycle is None:
+        cycle = max_cycle if total >= Y_CAP else (1.5 * lost_time_s + 5.0) / (1.0 - total)
     cycle = min(max(cycle, lost_time_s + n * min_green), max(max_cycle, lost_time_s + n * min_green))
     effective = cycle - lost_time_s
     weights = y if total > 0 else np.ones(n)
@@ -194,3 +194,178 @@ class FixedTimeController:
         if green_elapsed_s(obs, self._max_green) >= greens[g] - 1e-3 * self._max_green:
             return (g + 1) % self._n
         return g
+
+
+def measured_ratios(flows_veh_h: Sequence[float], unit_lanes: Sequence[int], served: np.ndarray,
+                    saturation_flow_veh_h: float) -> list[float]:
+    """``y_p`` of each green from measured flows: the highest flow per lane among the units it serves, over the
+    saturation flow per lane.
+
+    :param flows_veh_h: the flow measured at each unit's stop bar (veh/h).
+    :param unit_lanes: each unit's stop-bar lanes (its flow is shared equally by them).
+    :param served: ``served[p][u]`` > 0 where green ``p`` serves unit ``u`` (as :func:`agents.pressure.phase_weights`).
+    :param saturation_flow_veh_h: saturation flow per lane (veh/h).
+    """
+    q = np.asarray(flows_veh_h, dtype=np.float64) / np.asarray(unit_lanes, dtype=np.float64)
+    served = np.asarray(served)
+    return [float(max((q[u] for u in range(len(q)) if served[p, u] > 0), default=0.0)) / saturation_flow_veh_h
+            for p in range(served.shape[0])]
+
+
+SOURCES = ("detector", "probe")
+MEASURES = ("arrivals", "departures")
+
+
+class MeasuredFixedTimeController:
+    """Fixed time re-timed every period by Webster from the flows measured in the previous period.
+
+    The flows are each unit's vehicles counted during the period, per hour. ``source="detector"`` counts
+    every vehicle, as loop detectors do: ``measure="departures"``, those that crossed the stop bar
+    (``info["detector_departures"]``), ``"arrivals"``, those that passed the loops where the unit's stretch
+    begins, ``approach_length_m`` upstream (``info["detector_arrivals"]``; vehicles inserted on the stretch
+    itself are not seen). ``"probe"`` counts the probes only, scaled by 1 / rho (``info["probe_departures"]``,
+    or ``info["probe_arrivals"]``: probes entering the stretch; and the env's ``filter_config.rho``, the LMP
+    the estimators assume). A unit's flow is shared equally by its stop-bar lanes; a green's critical ratio
+    is the highest lane flow it serves over ``saturation_flow_veh_h`` (:func:`measured_ratios`), then
+    :func:`webster_plan`. Departures at a green that cannot clear its queue measure its capacity, not its
+    demand, and a plan timed on them shortens the greens of the saturated movements again (the next
+    period's departures are smaller still): that is why ``arrivals`` is the default. The first period runs
+    the starting plan (``start_greens``). Plans change at period boundaries (the green shown then is held
+    to the new plan's duration). Reads no demand, no turning share and no count of the observation.
+
+    :param source: ``"detector"`` or ``"probe"``.
+    :param measure: ``"arrivals"`` (at the stretch's upstream end) or ``"departures"`` (at the stop bar).
+    :param period_s: the re-timing period (s): 180 s by measurement on traffic seeds 20000-20003 (detector
+        arrivals, estimated mode: 62 s mean delay at 180 s, 74 s at 300 s, 127 s at 450 s; the default scenario's
+        demand turns at half time, and a longer period runs the last half-hour's plan longer),
+        `python benchmarks/rule_controllers.py --seed 20000 --episodes 4 --observation estimated --variant
+        'fixed-detector:{"period_s": 180}' ...`.
+    :param start_greens: the first period's greens (s), one per green phase; ``None``: 20 s each.
+    :param saturation_flow_veh_h: saturation flow per lane assumed (veh/h): HCM's nominal 1,800 by default
+        (the default scenario's drivers discharge about 1,720, `python -m train.headways`).
+    :param max_cycle: upper bound of Webster's cycle (s).
+    :param target_saturation: the highest degree of saturation ``y_p C / g_p`` a green may be planned at: where
+        Webster's optimum cycle, its greens held to ``min_green`` and rounded to the decision interval, plans
+        a green above it, the cycle is lengthened a decision interval at a time (up to ``max_cycle``) until
+        none is (a practical cycle; 0.9 is the textbook value, not tuned here).
+    """
+
+    def __init__(self, source: str = "detector", measure: str = "arrivals", period_s: float = 180.0,
+                 start_greens: Sequence[float] | None = None, saturation_flow_veh_h: float = 1800.0,
+                 max_cycle: float = MAX_CYCLE_S, target_saturation: float = 0.9) -> None:
+        choice("source", source, SOURCES)
+        choice("measure", measure, MEASURES)
+        number("period_s", period_s, 0.0, low_open=True)
+        number("saturation_flow_veh_h", saturation_flow_veh_h, 0.0, low_open=True)
+        number("max_cycle", max_cycle, 0.0, low_open=True)
+        number("target_saturation", target_saturation, 0.0, 1.0, low_open=True)
+        self.target_saturation = float(target_saturation)
+        if start_greens is not None:
+            start_greens = tuple(number("start_greens", g, 0.0, low_open=True) for g in start_greens)
+        self.source = source
+        self.measure = measure
+        self.name = f"fixed-{source}"
+        self.period_s = float(period_s)
+        self.start_greens = start_greens
+        self.saturation_flow = float(saturation_flow_veh_h)
+        self.max_cycle = float(max_cycle)
+        self.plans: list[tuple[float, tuple[float, ...], tuple[float, ...]]] = []  # (begin, greens, flows veh/h)
+        self._greens: tuple[float, ...] = ()
+        self._counted = np.zeros(0)
+        self._next = math.inf
+        self._scale = 1.0
+        self._lanes: list[int] = []
+        self._served = np.zeros((0, 0))
+        self._timing: dict[str, float] = {}
+        self._n = 0
+
+    def env_overrides(self, config: Any) -> dict[str, Any]:
+        """The agent sets the greens.
+
+        :param config: the :class:`envs.config.EnvConfig` the environment would get.
+        """
+        return {"signal_control": "agent"}
+
+    def reset(self, env: Any) -> None:
+        """Start on the starting plan; read the units' lanes, the greens' lane shares and the timing.
+
+        :param env: the environment, right after ``reset()``.
+        """
+        from agents.pressure import phase_weights
+
+        u = env.unwrapped
+        self._timing = dict(u.timing)
+        self._n = len(u.green_states)
+        greens = self.start_greens if self.start_greens is not None else (20.0,) * self._n
+        if len(greens) != self._n:
+            raise InputError(f"start_greens: {len(greens)} durations given for {self._n} green phases")
+        self._lanes = [len({lane for _i, lane, _k in links}) for links in u.unit_movements]
+        self._served = phase_weights(u)
+        self._scale = 1.0 if self.source == "detector" else 1.0 / float(u.filter_config.rho)
+        self._counted = np.zeros(len(self._lanes))
+        t0 = float(u.sim_time)
+        self._greens = tuple(float(g) for g in greens)
+        self._next = t0 + self.period_s
+        self.plans = [(t0, self._greens, ())]
+
+    def plan_from(self, departures: np.ndarray) -> tuple[float, tuple[float, ...]]:
+        """Webster's cycle and greens from one period's departures per unit.
+
+        :param departures: vehicles (or probes / rho) that crossed each unit's stop bar in a period.
+        """
+        flows = np.asarray(departures, dtype=np.float64) * 3600.0 / self.period_s
+        y = measured_ratios(flows, self._lanes, self._served, self.saturation_flow)
+        timing = self._timing
+        lost = self._n * (timing["yellow_time"] + timing["all_red_time"])
+        step = float(timing["delta_time"])
+        cycle, greens = webster_plan(y, lost, timing["min_green"], timing["max_green"], step=step,
+                                     max_cycle=self.max_cycle)
+        trial = cycle
+        while not self._within_saturation(y, cycle, greens) and trial < self.max_cycle:
+            trial = min(trial + step, self.max_cycle)
+            cycle, greens = webster_plan(y, lost, timing["min_green"], timing["max_green"], step=step,
+                                         max_cycle=self.max_cycle, cycle=trial)
+        return cycle, greens
+
+    def _within_saturation(self, y: Sequence[float], cycle: float, greens: Sequence[float]) -> bool:
+        """Whether every green's degree of saturation ``y_p C / g_p`` is at most :attr:`target_saturation`."""
+        return all(yp * cycle <= self.target_saturation * g + 1e-9 for yp, g in zip(y, greens))
+
+    def act(self, obs: np.ndarray, info: dict[str, Any]) -> int:
+        """Count the departures; at a period's end re-time; keep the green until its planned duration.
+
+        :param obs: the observation (its time-in-phase entry is read).
+        :param info: the info (``phase``, ``in_transition``, ``sim_time``, and ``<source>_<measure>``: one of
+            ``detector_arrivals``, ``detector_departures``, ``probe_arrivals``, ``probe_departures``).
+        """
+        key = f"{self.source}_{self.measure}"
+        self._counted += np.asarray(info[key], dtype=np.float64) * self._scale
+        t = float(info["sim_time"])
+        if t >= self._next - 1e-9:
+            _cycle, self._greens = self.plan_from(self._counted)
+            self.plans.append((t, self._greens, tuple((self._counted * 3600.0 / self.period_s).tolist())))
+            self._counted[:] = 0.0
+            self._next += self.period_s
+        g = int(info["phase"])
+        if info["in_transition"]:
+            return g
+        max_green = float(self._timing["max_green"])
+        if green_elapsed_s(obs, max_green) >= self._greens[g] - 1e-3 * max_green:
+            return (g + 1) % self._n
+        return g
+
+
+class DetectorFixedTimeController(MeasuredFixedTimeController):
+    """``fixed-detector``: :class:`MeasuredFixedTimeController` on loop-detector counts (every vehicle)."""
+
+    def __init__(self, measure: str = "arrivals", period_s: float = 180.0, start_greens: Sequence[float] | None = None,
+                 saturation_flow_veh_h: float = 1800.0, max_cycle: float = MAX_CYCLE_S) -> None:
+        super().__init__("detector", measure, period_s, start_greens, saturation_flow_veh_h, max_cycle)
+
+
+class ProbeFixedTimeController(MeasuredFixedTimeController):
+    """``fixed-probe``: :class:`MeasuredFixedTimeController` on the probes' counts / rho."""
+
+    def __init__(self, measure: str = "arrivals", period_s: float = 180.0, start_greens: Sequence[float] | None = None,
+                 saturation_flow_veh_h: float = 1800.0, max_cycle: float = MAX_CYCLE_S) -> None:
+        super().__init__("probe", measure, period_s, start_greens, saturation_flow_veh_h, max_cycle)

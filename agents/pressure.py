@@ -1,29 +1,40 @@
-"""Max pressure and longest-queue-first on the counts of the observation.
+"""Max pressure and greedy (longest queue) on the counts of the observation, in the lane-level form
+of Varaiya (2013) and RESCO: no demand, no turning shares, no other scenario truth.
 
-The observation carries one count per lane group (``granularity="lane"``, the default) or per
-approach (estimated or true, by the environment's ``observation`` mode), and a green serves
-movements. A lane group's lanes share the same greens, so a group's count goes to the greens that
-serve its links: ``w[p][g]``, the share of group ``g``'s links green in ``p``
-(``env.phase_group_share``). One approach can feed several greens (the default scenario's
-left-turn lane and its through lane are one approach), so an approach count is split over the
-greens by turning shares: ``w[p][a]``, the share of approach ``a``'s demand whose movements green
-``p`` serves (from ``env.demand_veh_h``), or, when the scenario's demand is unknown (a user's
-network), the share of ``a``'s lanes that ``p`` serves. Exit edges are not observed, so the
-downstream term of the pressure is taken as zero (they are assumed not to be congested).
+The observation carries one count ``x[u]`` per unit: a lane group (``granularity="lane"``, the
+default) or an approach, estimated or true by the environment's ``observation`` mode; ``info``
+carries ``y[k]``, the vehicles on each outgoing lane the signal's links feed
+(``info["outgoing_counts"]``, in the same mode: docs/env.md), and ``env.unit_movements`` pairs the
+two: each unit's links, each with its stop-bar lane and the outgoing lane it feeds.
 
-- Max pressure (Varaiya 2013): ``pressure[p] = sum_a w[p][a] * count[a]``; ask for the
-  green of largest pressure.
-- Longest queue first: ``queue[p] = max_a w[p][a] * count[a]``; ask for the green with the
-  longest queue.
+Nothing tells a controller how a lane's vehicles split over its movements, so each unit's count is
+shared equally by its stop-bar lanes and each lane's share equally by its links (the lane shares):
+link ``i`` of unit ``u``, from a lane with ``k`` links, carries ``x[u] / (n_u k)`` of the unit's
+``n_u`` lanes. Varaiya's weight of a movement is its queue minus the queue downstream of it; per
+link, ``w_i = x[u] / n_u - y[out_i]`` (vehicles per stop-bar lane upstream, vehicles on the lane it
+feeds), weighted by the link's share ``1 / k`` of its lane (Varaiya's saturation flow of the movement,
+a lane's capacity split over its links). Summed over a green's links:
 
-Both respect the signal's constraints: no switch is asked before ``min_green`` (the
-environment would refuse it anyway), ``max_green`` is enforced by the environment. Two
-practical guards, both on by default and both set by the default scenario's measurements
-(docs/comparison.md): a switch needs the other green's score to exceed the current one's
-by ``switch_threshold`` vehicles (a switch costs yellow + all-red of lost time), and a
-green not shown for ``max_red_s`` seconds that has vehicles waiting is served first (with
-counts split by fixed shares, a left turn's queue can hide behind its approach's through
-traffic for ever).
+- Max pressure: ``pressure[p] = sum_u W[p][u] x[u] - sum_k D[p][k] y[k]`` with ``W[p][u]`` the share of
+  unit ``u`` that green ``p`` serves (:func:`phase_weights`; with lane groups, all of a group's lanes
+  share its greens) and ``D[p][k]`` the lane share of the links green in ``p`` that feed outgoing lane
+  ``k`` (:func:`downstream_weights`); ask for the green of largest pressure. With every outgoing lane
+  empty it is the upstream sum alone.
+- Greedy, RESCO's "max wave": ``score[p] = sum_u W[p][u] x[u]``, the vehicles the green's links serve
+  (no downstream term). RESCO reads its greedy's vehicles within 50 m of the stop bar and its max
+  pressure's halted vehicles within 200 m; here both read the observation's counts, which cover each
+  unit's whole stretch (``approach_length_m``).
+
+Both respect the signal's constraints: no switch is asked before ``min_green`` (the environment
+would refuse it anyway), ``max_green`` is enforced by the environment. Two optional guards:
+a switch needs the other green's score to exceed the current one's by ``switch_threshold``
+vehicles (a switch costs yellow + all-red of lost time), and a green not shown for ``max_red_s``
+seconds that has at least ``min_waiting`` vehicles is served first. Their defaults were chosen by
+measurement on traffic seeds 20000+ (docs/comparison.md; the held-out seeds 10000+ only report).
+
+What they read: the observation's counts and time in phase, ``info["outgoing_counts"]`` (max
+pressure only), the signal fields of ``info`` (``phase``, ``in_transition``, ``sim_time``) and the
+env's static ``unit_movements``, ``green_states``, ``jam_capacities`` and ``timing``.
 """
 
 from __future__ import annotations
@@ -35,50 +46,69 @@ import numpy as np
 from agents.base import counts_from_obs, green_elapsed_s
 from estimation.checks import number
 
+GREEN = "Gg"
+
+
+def _link_shares(env: Any) -> list[list[tuple[int, int, float, int]]]:
+    """Per unit, its links as ``(link index, outgoing lane index, share of the unit, lanes of the unit)``: each
+    stop-bar lane an equal share of the unit, split equally over the lane's links."""
+    out = []
+    for links in env.unwrapped.unit_movements:
+        per_lane: dict[str, int] = {}
+        for _i, lane, _k in links:
+            per_lane[lane] = per_lane.get(lane, 0) + 1
+        n = len(per_lane)
+        out.append([(i, k, 1.0 / (n * per_lane[lane]), n) for i, lane, k in links])
+    return out
+
 
 def phase_weights(env: Any) -> np.ndarray:
-    """``w[p][u]``: the share of observed unit ``u``'s traffic that green ``p`` serves.
-
-    Lane groups: the share of the group's links green in ``p``. Approaches: from the scenario's
-    demand where known (``env.demand_veh_h``), else the lane shares (``env.phase_lane_share``).
+    """``W[p][u]``: the share of observed unit ``u`` (lane group or approach) that green ``p`` serves, from the
+    lane shares (each stop-bar lane an equal share of its unit, each lane's share split equally over its
+    links); no demand or turning share is read.
 
     :param env: the environment (``env.unwrapped`` is read).
     """
     u = env.unwrapped
-    if getattr(u, "granularity", "approach") == "lane":
-        return np.asarray(u.phase_group_share, dtype=np.float64)
-    ids = u.approach_ids
-    demand = u.demand_veh_h
-    w = np.asarray(u.phase_lane_share, dtype=np.float64)
-    if not demand:
-        return w
-    w = np.zeros((len(u.phase_movements), len(ids)))
-    for p, phase in enumerate(u.phase_movements):
-        moves: dict[int, set[str]] = {}
-        for a, move, _in, _out in phase:
-            moves.setdefault(a, set()).add(move)
-        for a, served in moves.items():
-            flows = demand.get(ids[a], {})
-            total = sum(flows.values())
-            if total > 0:
-                w[p, a] = sum(flows.get(m, 0.0) for m in served) / total
-            else:
-                w[p, a] = float(u.phase_lane_share[p][a])
+    greens = u.green_states
+    shares = _link_shares(u)
+    w = np.zeros((len(greens), len(shares)))
+    for p, state in enumerate(greens):
+        for unit, links in enumerate(shares):
+            w[p, unit] = sum(share for i, _k, share, _n in links if state[i] in GREEN)
     return w
+
+
+def downstream_weights(env: Any) -> np.ndarray:
+    """``D[p][k]``: how much of outgoing lane ``k``'s vehicles green ``p``'s pressure subtracts: the sum, over
+    the links green in ``p`` that feed ``k``, of the link's share of its stop-bar lane (``1 / k`` of a lane
+    with ``k`` links).
+
+    :param env: the environment (``env.unwrapped`` is read).
+    """
+    u = env.unwrapped
+    greens = u.green_states
+    d = np.zeros((len(greens), len(u.outgoing_lanes)))
+    for p, state in enumerate(greens):
+        for links in _link_shares(u):
+            for i, k, share, n in links:
+                if state[i] in GREEN:
+                    d[p, k] += share * n
+    return d
 
 
 class _CountController:
     """Shared logic of the count-based controllers (see the module docstring).
 
     :param switch_threshold: vehicles by which another green's score must exceed the current one's.
-    :param max_red_s: serve a green not shown for this long (s) if its score is at least
+    :param max_red_s: serve a green not shown for this long (s) if its links' vehicles are at least
         ``min_waiting``; ``None`` turns the guard off.
     :param min_waiting: vehicles a starving green needs for the ``max_red_s`` guard.
     """
 
     name = "count"
 
-    def __init__(self, switch_threshold: float = 5.0, max_red_s: float | None = 120.0, min_waiting: float = 0.5) -> None:
+    def __init__(self, switch_threshold: float = 10.0, max_red_s: float | None = 120.0, min_waiting: float = 0.5) -> None:
         number("switch_threshold", switch_threshold, 0.0)
         if max_red_s is not None:
             number("max_red_s", max_red_s, 0.0, low_open=True)
@@ -87,6 +117,7 @@ class _CountController:
         self.max_red_s = None if max_red_s is None else float(max_red_s)
         self.min_waiting = float(min_waiting)
         self.weights = np.zeros((0, 0))
+        self.downstream = np.zeros((0, 0))
         self._jam = np.zeros(0)
         self._last_shown = np.zeros(0)
         self._min_green = 0.0
@@ -100,21 +131,23 @@ class _CountController:
         return {"signal_control": "agent"}
 
     def reset(self, env: Any) -> None:
-        """Read the turning shares and the signal's timing.
+        """Read the lane shares, the outgoing lanes and the signal's timing.
 
         :param env: the environment, right after ``reset()``.
         """
         u = env.unwrapped
         self.weights = phase_weights(u)
+        self.downstream = downstream_weights(u)
         self._jam = np.asarray(u.jam_capacities, dtype=np.float64)
         self._min_green = float(u.timing["min_green"])
         self._max_green = float(u.timing["max_green"])
         self._last_shown = np.full(len(self.weights), float(u.sim_time))
 
-    def scores(self, counts: np.ndarray) -> np.ndarray:
+    def scores(self, counts: np.ndarray, outgoing: np.ndarray) -> np.ndarray:
         """Score of each green (pressure or queue).
 
         :param counts: the observed counts, per lane group or approach.
+        :param outgoing: the vehicles on each outgoing lane (``info["outgoing_counts"]``).
         """
         raise NotImplementedError
 
@@ -122,7 +155,7 @@ class _CountController:
         """Ask for the green with the highest score, within the guards.
 
         :param obs: the observation (counts and time in phase are read).
-        :param info: the info (``phase``, ``in_transition``, ``sim_time``).
+        :param info: the info (``phase``, ``in_transition``, ``sim_time``, ``outgoing_counts``).
         """
         g = int(info["phase"])
         t = float(info["sim_time"])
@@ -131,10 +164,12 @@ class _CountController:
         self._last_shown[g] = t
         if green_elapsed_s(obs, self._max_green) < self._min_green - 1e-6:
             return g
-        s = self.scores(counts_from_obs(obs, self._jam))
+        counts = counts_from_obs(obs, self._jam)
+        s = self.scores(counts, np.asarray(info["outgoing_counts"], dtype=np.float64))
         if self.max_red_s is not None:
+            waiting = self.weights @ counts  # the vehicles each green would serve
             starving = [(t - self._last_shown[q], q) for q in range(len(s))
-                        if q != g and t - self._last_shown[q] > self.max_red_s and s[q] >= self.min_waiting]
+                        if q != g and t - self._last_shown[q] > self.max_red_s and waiting[q] >= self.min_waiting]
             if starving:
                 return max(starving)[1]
         best = int(np.argmax(s))
@@ -144,7 +179,8 @@ class _CountController:
 
 
 class MaxPressureController(_CountController):
-    """Max pressure on the observation's counts (lane groups or approaches, estimated or true).
+    """Max pressure (Varaiya 2013) on the observation's counts and the outgoing lanes' occupancy (lane groups or
+    approaches, estimated or true).
 
     :param switch_threshold: vehicles by which another green's pressure must exceed the current one's.
     :param max_red_s: serve a green not shown for this long (s) that has vehicles; ``None``: off.
@@ -153,27 +189,30 @@ class MaxPressureController(_CountController):
 
     name = "max-pressure"
 
-    def scores(self, counts: np.ndarray) -> np.ndarray:
-        """``pressure[p] = sum_a w[p][a] * counts[a]`` (downstream taken as empty).
+    def scores(self, counts: np.ndarray, outgoing: np.ndarray) -> np.ndarray:
+        """``pressure[p] = sum_u W[p][u] counts[u] - sum_k D[p][k] outgoing[k]``.
 
         :param counts: the observed counts, per lane group or approach.
+        :param outgoing: the vehicles on each outgoing lane.
         """
-        return self.weights @ np.asarray(counts, dtype=np.float64)
+        return self.weights @ np.asarray(counts, dtype=np.float64) - self.downstream @ outgoing
 
 
 class LongestQueueController(_CountController):
-    """Longest queue first on the observation's counts (lane groups or approaches, estimated or true).
+    """Greedy, RESCO's max wave: the green whose links serve the most vehicles, on the observation's counts
+    (lane groups or approaches, estimated or true); no downstream term.
 
-    :param switch_threshold: vehicles by which another green's queue must exceed the current one's.
+    :param switch_threshold: vehicles by which another green's score must exceed the current one's.
     :param max_red_s: serve a green not shown for this long (s) that has vehicles; ``None``: off.
     :param min_waiting: vehicles a starving green needs for the ``max_red_s`` guard.
     """
 
     name = "longest-queue"
 
-    def scores(self, counts: np.ndarray) -> np.ndarray:
-        """``queue[p] = max_a w[p][a] * counts[a]``.
+    def scores(self, counts: np.ndarray, outgoing: np.ndarray) -> np.ndarray:
+        """``score[p] = sum_u W[p][u] counts[u]``.
 
         :param counts: the observed counts, per lane group or approach.
+        :param outgoing: unused (greedy has no downstream term).
         """
-        return (self.weights * np.asarray(counts, dtype=np.float64)[None, :]).max(axis=1)
+        return self.weights @ np.asarray(counts, dtype=np.float64)

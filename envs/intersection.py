@@ -506,9 +506,10 @@ class ProbeCountIntersectionEnv(gym.Env):
             info["estimated_lane_counts"] = unit_est
         # downstream occupancy and stop-bar departures (docs/env.md: "Outgoing lanes and departures")
         out_true, out_probe = mon.outgoing()
-        crossed, probe_crossed = mon.take_crossings()
+        crossed, probe_crossed, arrived, probe_arrived = mon.take_crossings()
         if not lane:
             crossed, probe_crossed = mon.approach_sums(crossed), mon.approach_sums(probe_crossed)
+            arrived, probe_arrived = mon.approach_sums(arrived), mon.approach_sums(probe_arrived)
         rho = float(self.filter_config.rho)
         info["true_outgoing_counts"] = out_true
         info["probe_outgoing_counts"] = out_probe
@@ -516,6 +517,9 @@ class ProbeCountIntersectionEnv(gym.Env):
         info["detector_departures"] = crossed
         info["probe_departures"] = probe_crossed
         info["departures"] = crossed.copy() if mode == "true" else probe_crossed / rho
+        info["detector_arrivals"] = arrived
+        info["probe_arrivals"] = probe_arrived
+        info["arrivals"] = arrived.copy() if mode == "true" else probe_arrived / rho
         return obs, info
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:

@@ -330,6 +330,8 @@ class ApproachMonitor:
         self._outgoing: tuple[np.ndarray, np.ndarray] | None = None
         self.crossed = [0] * self.n_groups  # vehicles that crossed each group's stop bar since take_crossings()
         self.probe_crossed = [0] * self.n_groups  # probes among them
+        self.arrived = [0] * self.n_groups  # vehicles that passed each group's upstream loops since take_crossings()
+        self.probe_arrived = [0] * self.n_groups  # probes that entered each group's stretch (loop or departure)
         self.probes: set[str] = set()
         self.drawn = 0
         self.drawn_probes = 0
@@ -494,6 +496,7 @@ class ApproachMonitor:
                                 self._remove(vid, rec)
                                 feed.exited(g, t, rec[2], vid)
                     elif kind == 0:  # upstream observer
+                        self.arrived[g] += 1
                         if vid in probes and vid not in on_stretch:
                             self._enter(i, g, t, vid)
                     if kind == fusion_kind:
@@ -612,6 +615,7 @@ class ApproachMonitor:
 
     def _enter(self, i: int, g: int, t: float, vid: str) -> None:
         self._numbers += 1
+        self.probe_arrived[g] += 1
         self.on_stretch[vid] = [i, g, t, self._numbers]
         self._track_ids = None
         self.probe_count[i] += 1
@@ -672,11 +676,16 @@ class ApproachMonitor:
             self._outgoing = (true, probe)
         return self._outgoing[0].copy(), self._outgoing[1].copy()
 
-    def take_crossings(self) -> tuple[np.ndarray, np.ndarray]:
-        """Vehicles, and probes among them, that crossed each lane group's stop bar since the last call."""
-        out = np.array(self.crossed, dtype=np.float64), np.array(self.probe_crossed, dtype=np.float64)
+    def take_crossings(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per lane group, since the last call: vehicles that crossed its stop bar, probes among them, vehicles
+        that passed its upstream loops, and probes that entered its stretch (at an upstream loop or departing
+        on it)."""
+        out = tuple(np.array(c, dtype=np.float64) for c in (self.crossed, self.probe_crossed, self.arrived,
+                                                             self.probe_arrived))
         self.crossed = [0] * self.n_groups
         self.probe_crossed = [0] * self.n_groups
+        self.arrived = [0] * self.n_groups
+        self.probe_arrived = [0] * self.n_groups
         return out
 
     @property

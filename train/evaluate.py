@@ -1,7 +1,7 @@
 """Evaluate a controller on held-out traffic seeds (the library is :mod:`train.rollouts`).
 
 ```
-python -m train.evaluate --controller fixed|max-pressure|longest-queue|actuated|ppo:PATH|dqn:PATH
+python -m train.evaluate --controller fixed-oracle|fixed-detector|fixed-probe|max-pressure|longest-queue|actuated|ppo:PATH|dqn:PATH
        [--observation estimated|true|probe] [--lmp P] [--episodes K] [--seed S] [--json]
        [--greens G1,G2,...] [scenario options: --net-file --route-file --tls-id --begin-time
        --episode-seconds --delta-time --sample-size --rho-source --model]
@@ -78,7 +78,7 @@ def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     check_eval_seeds("--seed", args.seed, args.episodes)
     greens = _greens(args.greens)
-    if greens is not None and args.controller != "fixed":
+    if greens is not None and args.controller not in ("fixed", "fixed-oracle"):
         raise InputError("--greens: only for --controller fixed")
     controller, env = controller_and_env(args, **({"greens": greens} if greens else {}))
     from train.options import set_single_thread
