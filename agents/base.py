@@ -7,11 +7,15 @@ action at every decision with that decision's observation and info. Evaluation
 (:mod:`train.evaluate`) treats every controller alike through this interface.
 
 What a controller may read: the observation (in estimated mode it carries the KF
-estimates, in true mode the true counts), the signal fields of ``info`` (``phase``,
-``in_transition``, ``sim_time``) and the environment's static scenario facts
-(``approach_ids``, ``jam_capacities``, ``phase_movements``, ``demand_veh_h``, ``timing``
-...). Never ``info["true_counts"]`` or the other truth fields: a controller fed
-estimated counts must see estimated counts only.
+estimates, in true mode the true counts), the fields of ``info`` that follow the observation
+mode (``outgoing_counts``, ``departures``, ``arrivals``), the probe fields (``probe_departures``,
+``probe_arrivals``), the signal fields of ``info`` (``phase``, ``in_transition``, ``sim_time``)
+and the environment's static facts (``approach_ids``, ``jam_capacities``, ``unit_movements``,
+``outgoing_lanes``, ``green_states``, ``timing`` ...). A controller that declares it reads loop
+detectors may read ``detector_departures`` and ``detector_arrivals`` (every vehicle, as a loop
+counts); only ``fixed-oracle`` reads the scenario's demand (``demand_veh_h``), and says so in
+its name. Never ``info["true_counts"]`` or the other truth fields: a controller fed estimated
+counts must see estimated counts only (docs/env.md lists what each controller reads).
 """
 
 from __future__ import annotations

@@ -1,5 +1,7 @@
-"""Fixed-time control: Webster's cycle and splits from the scenario's demand, or given greens,
-or (with a user's network) the network's own static program.
+"""Fixed-time control: Webster's cycle and splits re-timed from measured flows (``fixed-detector``,
+``fixed-probe``: :class:`MeasuredFixedTimeController`), or from the scenario's demand (the oracle,
+``fixed-oracle``, also ``fixed``: :class:`FixedTimeController`), or given greens, or (with a user's
+network) the network's own static program.
 
 Webster (1958): with the critical flow ratio ``y_p`` of each phase (the highest lane flow
 it serves over the lane's saturation flow), ``Y = sum(y_p)`` and the lost time ``L`` (per
@@ -8,9 +10,10 @@ effective green ``C - L`` is split in proportion to ``y_p``. Greens are then hel
 ``[min_green, max_green]`` (the excess or shortfall is shared by the other phases) and
 rounded to the decision interval, since the controller can only switch at decisions.
 
-On the default scenario the plan is a time-of-day plan by default: one Webster plan per
-demand period (``env.period_demand_veh_h``), as practitioners time a signal for its peak
-periods. ``plan="average"`` times one plan on the episode-average demand instead.
+The oracle, on the default scenario, is a time-of-day plan by default: one Webster plan per
+demand period (``env.period_demand_veh_h``: the scenario's own demand, which no controller in the
+field knows), timed with the nominal 1,800 veh/h per lane. ``plan="average"`` times one plan on the
+episode-average demand instead.
 """
 
 from __future__ import annotations
@@ -101,10 +104,10 @@ def critical_ratios(env: Any, demand: dict[str, dict[str, float]]) -> list[float
 
 
 class FixedTimeController:
-    """Fixed-time signal plan, cycling through the greens in plan order.
+    """Fixed-time signal plan, cycling through the greens in plan order (``fixed-oracle``, ``fixed``).
 
     :param greens: green durations (s), one per green phase, in plan order; ``None``:
-        Webster from the scenario's demand (default scenario), or the network's own
+        Webster from the scenario's demand (default scenario: an oracle), or the network's own
         program (a user's network, which has no demand the controller knows of).
     :param plan: with Webster: ``"periods"`` (one plan per demand period, default) or
         ``"average"`` (one plan for the episode-average demand).

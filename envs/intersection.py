@@ -95,6 +95,10 @@ class ProbeCountIntersectionEnv(gym.Env):
     below zero); `"true"` the ground truth; `"probe"` probes in the unit / rho. `info` has
     them per approach (`true_counts`, `estimated_counts`, `probe_counts`) and per lane group
     (`true_lane_counts`, `probe_lane_counts`, and with lane groups `estimated_lane_counts`).
+    It also has, in the same mode, the vehicles on each outgoing lane the links feed
+    (`outgoing_counts`; `env.unwrapped.outgoing_lanes`, `unit_movements`) and each unit's stop-bar
+    departures and stretch arrivals of the step (`departures`, `arrivals`), with their detector
+    (every vehicle), probe and true versions (docs/env.md, "Outgoing lanes and departures").
 
     ## Rewards
 
@@ -156,7 +160,8 @@ class ProbeCountIntersectionEnv(gym.Env):
 
     ## Version History
 
-    * v0 (unreleased): counts per lane group by default (`granularity`), lane-level `info`; approaches
+    * v0 (unreleased): `info` has the outgoing lanes' occupancy and each unit's departures and arrivals;
+      counts per lane group by default (`granularity`), lane-level `info`; approaches
       across short edges up to `approach_length_m`; the probe feed (lane-group moves, positions, speeds,
       the signal) for estimators that use it; `estimator` also takes a factory of your own; frames label
       each lane group with its estimated and true count; `every_step`, `estimated_counts()` and

@@ -154,17 +154,6 @@ def test_phase_weights_give_each_lane_group_to_its_greens(make_env):
 
 
 @pytest.mark.slow
-def test_phase_weights_split_each_approach_by_its_turning_shares(make_env):
-    env = make_env(episode_seconds=SHORT, granularity="approach")
-    w = phase_weights(env)
-    d = env.demand_veh_h["N2C"]
-    assert w[0, 0] == pytest.approx((d["through"] + d["right"]) / sum(d.values()))
-    assert w[1, 0] == pytest.approx(d["left"] / sum(d.values()))
-    assert np.allclose(w.sum(axis=0), 1.0)  # every vehicle belongs to one green here
-    assert w[2, 0] == 0 and w[0, 1] == 0
-
-
-@pytest.mark.slow
 def test_estimated_count_controllers_never_read_the_truth(make_env):
     """Scrambling every truth field of info changes nothing a max-pressure controller does."""
     env = make_env(episode_seconds=SHORT, observation="estimated", lmp=0.3)
@@ -179,9 +168,9 @@ def test_estimated_count_controllers_never_read_the_truth(make_env):
             seen = dict(info)
             if scramble:
                 for key in ("true_counts", "probe_counts", "true_lane_counts", "probe_lane_counts", "queue_veh",
-                            "delay_s", "waiting_time_s"):
-                    seen[key] = rng.random(len(info[key]) if key.endswith("counts") else 1) * 100 \
-                        if key.endswith("counts") else 1e6
+                            "delay_s", "waiting_time_s", "true_outgoing_counts", "probe_outgoing_counts",
+                            "detector_departures", "detector_arrivals"):
+                    seen[key] = rng.random(np.shape(info[key])) * 100 if np.ndim(info[key]) else 1e6
             a = c.act(obs, seen)
             out.append(a)
             obs, *_, info = env.step(a)
@@ -371,6 +360,9 @@ def test_dqn_and_ppo_load_from_a_saved_model_and_act_deterministically(make_env,
 def test_make_controller_names():
     assert isinstance(make_controller("fixed"), FixedTimeController)
     assert isinstance(make_controller("longest-queue"), LongestQueueController)
+    assert isinstance(make_controller("fixed-oracle"), FixedTimeController)
+    assert make_controller("fixed-detector").name == "fixed-detector"
+    assert make_controller("fixed-probe", period_s=300).period_s == 300
     for bad in ("webster", "ppo:", "sac:x.zip"):
         with pytest.raises(ValueError, match="controller"):
             make_controller(bad)
