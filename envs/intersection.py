@@ -95,6 +95,10 @@ class ProbeCountIntersectionEnv(gym.Env):
     below zero); `"true"` the ground truth; `"probe"` probes in the unit / rho. `info` has
     them per approach (`true_counts`, `estimated_counts`, `probe_counts`) and per lane group
     (`true_lane_counts`, `probe_lane_counts`, and with lane groups `estimated_lane_counts`).
+    It also has, in the same mode, the vehicles on each outgoing lane the links feed
+    (`outgoing_counts`; `env.unwrapped.outgoing_lanes`, `unit_movements`) and each unit's stop-bar
+    departures and stretch arrivals of the step (`departures`, `arrivals`), with their detector
+    (every vehicle), probe and true versions (docs/env.md, "Outgoing lanes and departures").
 
     ## Rewards
 
@@ -158,7 +162,9 @@ class ProbeCountIntersectionEnv(gym.Env):
 
     ## Version History
 
-    * v0 (unreleased): RESCO's maps (`scenario`), `sumo_binary`, `tripinfo` and `resco_delay_s`; counts per lane group by default (`granularity`), lane-level `info`; approaches
+    * v0 (unreleased): RESCO's maps (`scenario`), `sumo_binary`, `tripinfo` and `resco_delay_s`; `info` has the
+      outgoing lanes' occupancy and each unit's departures and arrivals; counts per lane group by default
+      (`granularity`), lane-level `info`; approaches
       across short edges up to `approach_length_m`; the probe feed (lane-group moves, positions, speeds,
       the signal) for estimators that use it; `estimator` also takes a factory of your own; frames label
       each lane group with its estimated and true count; `every_step`, `estimated_counts()` and
@@ -226,7 +232,7 @@ class ProbeCountIntersectionEnv(gym.Env):
                                     jam_capacities=[u.jam_capacity for u in self.units])
         self.monitor = ApproachMonitor(self.layout, config.lmp, fusion, track_teleports=config.time_to_teleport >= 0,
                                        due_edges=self.layout.upstream_edges if config.reward != "pressure" else None,
-                                       lane_units=lane)
+                                       lane_units=lane, outgoing_m=config.approach_length_m)
         self.n_approaches = len(self.layout.approaches)
         self.action_space = spaces.Discrete(self.signal.n_greens)
         low, high = self.signal.observation_bounds()
@@ -305,6 +311,21 @@ class ProbeCountIntersectionEnv(gym.Env):
     def phase_lane_share(self) -> tuple[tuple[float, ...], ...]:
         """``[phase][approach]``: share of the approach's lanes that phase serves."""
         return self.layout.phase_lane_share
+
+    @property
+    def outgoing_lanes(self) -> tuple[str, ...]:
+        """The outgoing lanes the signal's vehicle links feed, in the order of ``info["outgoing_counts"]``."""
+        return tuple(lane for lane, _length in self.layout.out_lanes)
+
+    @property
+    def unit_movements(self) -> tuple[tuple[tuple[int, str, int], ...], ...]:
+        """For each observed unit (lane group or approach, in observation order), its links as ``(link index in the
+        signal state, stop-bar lane, index of the outgoing lane it feeds in`` :attr:`outgoing_lanes` ``)``: the
+        static map that pairs ``info["outgoing_counts"]`` with the counts."""
+        index = {lane: k for k, lane in enumerate(self.outgoing_lanes)}
+        lanes = [set(u.lanes) for u in self.units]
+        return tuple(tuple((lk.index, lk.in_lane, index[lk.out_lane]) for lk in self.layout.links
+                           if lk.approach >= 0 and lk.in_lane in unit) for unit in lanes)
 
     @property
     def demand_veh_h(self) -> dict[str, dict[str, float]] | None:
@@ -533,6 +554,22 @@ class ProbeCountIntersectionEnv(gym.Env):
         }
         if lane:
             info["estimated_lane_counts"] = unit_est
+        # downstream occupancy and stop-bar departures (docs/env.md: "Outgoing lanes and departures")
+        out_true, out_probe = mon.outgoing()
+        crossed, probe_crossed, arrived, probe_arrived = mon.take_crossings()
+        if not lane:
+            crossed, probe_crossed = mon.approach_sums(crossed), mon.approach_sums(probe_crossed)
+            arrived, probe_arrived = mon.approach_sums(arrived), mon.approach_sums(probe_arrived)
+        rho = float(self.filter_config.rho)
+        info["true_outgoing_counts"] = out_true
+        info["probe_outgoing_counts"] = out_probe
+        info["outgoing_counts"] = out_true.copy() if mode == "true" else out_probe / rho
+        info["detector_departures"] = crossed
+        info["probe_departures"] = probe_crossed
+        info["departures"] = crossed.copy() if mode == "true" else probe_crossed / rho
+        info["detector_arrivals"] = arrived
+        info["probe_arrivals"] = probe_arrived
+        info["arrivals"] = arrived.copy() if mode == "true" else probe_arrived / rho
         return obs, info
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
