@@ -1,0 +1,200 @@
+"""A sweep's cells: one training run and its evaluation, or one evaluation, and what a cell does when it runs.
+
+A :class:`Cell` is typed and complete: its :meth:`Cell.key` hashes every field that changes its numbers (the
+environment, the training run, the evaluation seeds) with :data:`train.config.TRAINING_VERSION`, so a stored
+result is reused only by the same cell. :func:`expand` turns a :class:`~train.sweeps.spec.SweepSpec` into
+its cells; :func:`run_cell` runs one in this process (Ray's tasks call it too), in a scratch folder, and
+returns what the store keeps (:class:`CellOutput`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from envs.config import EnvConfig
+from train.config import TRAINING_VERSION, PPOConfig
+from train.sweeps.spec import LEARNED, SweepSpec, reads_counts
+
+KINDS = ("evaluate", "train", "transfer")
+# the files a training cell keeps: the policy and what loads it (python -m train.evaluate --controller ppo:DIR)
+MODEL_FILES = ("model.zip", "vecnormalize.pkl", "config.json", "summary.json")
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One task of a sweep.
+
+    :param kind: ``"evaluate"`` (a rule-based controller), ``"train"`` (train a policy, then evaluate it on its
+        own environment) or ``"transfer"`` (evaluate the policy of ``source``, trained on true counts, on the
+        estimated counts of ``env``).
+    :param controller: ``ppo``, ``dqn`` or a rule-based controller's name.
+    :param observation: ``"-"`` (the controller reads no counts), ``"true"``, ``"estimated"`` or
+        ``"true-on-estimated"``.
+    :param lmp: the LMP of the estimated counts (``None``: none are read).
+    :param model: the estimator model of the estimated counts (``"-"``: none).
+    :param train_seed: the training seed (``None``: nothing is trained).
+    :param env: the evaluation environment.
+    :param episodes: K, held-out episodes.
+    :param eval_seed: S, the first held-out reset seed.
+    :param training: the training run (``train`` cells).
+    :param source: the cell whose policy is evaluated (``transfer`` cells).
+    """
+
+    kind: str
+    controller: str
+    observation: str
+    lmp: float | None
+    model: str
+    train_seed: int | None
+    env: EnvConfig
+    episodes: int
+    eval_seed: int
+    training: PPOConfig | None = None
+    source: Cell | None = field(default=None, compare=False)
+
+    def to_json(self) -> dict[str, Any]:
+        """Every field, as plain data (the source as its key)."""
+        return {"kind": self.kind, "controller": self.controller, "observation": self.observation, "lmp": self.lmp,
+                "model": self.model, "train_seed": self.train_seed, "env": self.env.to_dict(),
+                "episodes": self.episodes, "eval_seed": self.eval_seed,
+                "training": self.training.to_json() if self.training else None,
+                "source": self.source.key if self.source else None, "training_version": TRAINING_VERSION}
+
+    @property
+    def key(self) -> str:
+        """The cell's store key: a hash of :meth:`to_json` (its full configuration and the training code's version)."""
+        text = json.dumps(self.to_json(), sort_keys=True, default=str)
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+    @property
+    def group(self) -> tuple[str, str, float | None, str]:
+        """What the summary groups by: everything but the training seed."""
+        return self.controller, self.observation, self.lmp, self.model
+
+    @property
+    def label(self) -> str:
+        """A short name for logs: ``ppo-estimated-lmp0.3-paper-seed1``."""
+        parts = [self.controller] + ([self.observation] if self.observation != "-" else [])
+        parts += [f"lmp{self.lmp:g}"] if self.lmp is not None else []
+        parts += [self.model] if self.model != "-" else []
+        parts += [f"seed{self.train_seed}"] if self.train_seed is not None else []
+        return "-".join(parts)
+
+    @property
+    def cpus(self) -> int:
+        """CPUs the cell's task asks for: a training cell's SUMO workers (``n_envs``), else 1."""
+        return self.training.n_envs if self.training is not None and self.training.n_envs > 1 else 1
+
+
+def expand(spec: SweepSpec) -> list[Cell]:
+    """The cells of a spec, training cells before the cells that evaluate their policies.
+
+    Rule-based controllers: ``fixed`` and ``actuated`` read no counts, one cell; the others one cell on true
+    counts and one per LMP and model on estimated counts (``true-on-estimated`` is the same for them, so it
+    adds none). Learned ones: a training cell per observation (true counts; estimated at each LMP and model)
+    and training seed, and with ``true-on-estimated`` the true-count policy of each seed evaluated at each LMP
+    and model.
+    """
+    k, s = spec.eval_episodes, spec.eval_seed
+    estimated = [(lmp, model) for lmp in spec.lmps for model in spec.models]
+    out: list[Cell] = []
+    for c in spec.controllers:
+        if c in LEARNED:
+            continue
+        if not reads_counts(c):
+            out.append(Cell("evaluate", c, "-", None, "-", None, spec.env("true"), k, s))
+            continue
+        if "true" in spec.observations:
+            out.append(Cell("evaluate", c, "true", None, "-", None, spec.env("true"), k, s))
+        if "estimated" in spec.observations or "true-on-estimated" in spec.observations:
+            out += [Cell("evaluate", c, "estimated", lmp, m, None, spec.env("estimated", lmp, m), k, s)
+                    for lmp, m in estimated]
+    transfers: list[Cell] = []
+    for c in spec.controllers:
+        if c not in LEARNED:
+            continue
+        if "true" in spec.observations or "true-on-estimated" in spec.observations:
+            env = spec.env("true")
+            for seed in spec.seeds_at(None):
+                trained = Cell("train", c, "true", None, "-", seed, env, k, s, spec.ppo_config(env, seed, c))
+                out.append(trained)
+                if "true-on-estimated" in spec.observations:
+                    transfers += [Cell("transfer", c, "true-on-estimated", lmp, m, seed,
+                                       spec.env("estimated", lmp, m), k, s, source=trained) for lmp, m in estimated]
+        if "estimated" in spec.observations:
+            for lmp, m in estimated:
+                env = spec.env("estimated", lmp, m)
+                out += [Cell("train", c, "estimated", lmp, m, seed, env, k, s, spec.ppo_config(env, seed, c))
+                        for seed in spec.seeds_at(lmp)]
+    return out + transfers
+
+
+@dataclass(frozen=True)
+class CellOutput:
+    """What a cell hands back to the store.
+
+    :param figures: :func:`train.rollouts.summarize`'s figures of its evaluation.
+    :param training: the training run's summary (``train`` cells), else ``None``.
+    :param files: files to keep in the cell's folder (a training cell's policy), by name.
+    :param wall_s: the cell's wall time.
+    :param host: where it ran.
+    """
+
+    figures: dict[str, Any]
+    training: dict[str, Any] | None
+    files: dict[str, bytes]
+    wall_s: float
+    host: str
+
+
+def _policy(cell: Cell, folder: Path) -> str:
+    return f"{cell.controller}:{folder / 'model.zip'}"
+
+
+def run_cell(cell: Cell, workdir: Path, source_files: dict[str, bytes] | None = None) -> CellOutput:
+    """Run one cell here: train (``train`` cells) and evaluate.
+
+    :param cell: the cell.
+    :param workdir: an empty scratch folder (the training run's folder).
+    :param source_files: a ``transfer`` cell's policy: its training cell's files.
+    :raises ValueError: a ``transfer`` cell without ``source_files``.
+    """
+    import socket
+
+    from train.options import set_single_thread
+    from train.rollouts import evaluate
+
+    set_single_thread()
+    t0 = time.perf_counter()
+    workdir = Path(workdir)
+    workdir.mkdir(parents=True, exist_ok=True)
+    training = None
+    files: dict[str, bytes] = {}
+    if cell.kind == "evaluate":
+        figures = evaluate(cell.controller, cell.env, cell.episodes, cell.eval_seed)
+    elif cell.kind == "train":
+        from estimation.files import write_json
+        from train.training import train, write_config
+
+        assert cell.training is not None
+        write_config(workdir, cell.training, {"sweep_cell": cell.key})
+        training = train(cell.training, workdir, progress_bar=False, log=lambda *a: None)
+        write_json(workdir / "summary.json", training)
+        figures = evaluate(_policy(cell, workdir), cell.env, cell.episodes, cell.eval_seed)
+        files = {name: (workdir / name).read_bytes() for name in MODEL_FILES if (workdir / name).is_file()}
+    elif cell.kind == "transfer":
+        if not source_files or "model.zip" not in source_files:
+            raise ValueError(f"cell {cell.label}: no policy from its training cell")
+        policy = workdir / "policy"
+        policy.mkdir(exist_ok=True)
+        for name, data in source_files.items():
+            (policy / name).write_bytes(data)
+        figures = evaluate(_policy(cell, policy), cell.env, cell.episodes, cell.eval_seed)
+    else:
+        raise ValueError(f"unknown cell kind {cell.kind!r}")
+    return CellOutput(figures, training, files, time.perf_counter() - t0, socket.gethostname())
