@@ -99,7 +99,8 @@ COMMANDS = {"probecount-estimate": "estimation.__main__", "probecount-reproduce"
             "probecount-sim": "estimation.sim.__main__", "probecount-train": "train.ppo",
             "probecount-evaluate": "train.evaluate", "probecount-compare": "train.compare",
             "probecount-trace": "train.trace", "probecount-accuracy": "train.accuracy",
-            "probecount-headways": "train.headways", "probecount-sweep": "train.sweep"}
+            "probecount-headways": "train.headways", "probecount-sweep": "train.sweep",
+            "probecount-tune": "train.tune"}
 
 
 @pytest.mark.parametrize("script,module", sorted(COMMANDS.items()))

@@ -254,8 +254,49 @@ def test_a_cell_whose_worker_is_killed_mid_cell_is_retried_and_the_sweep_ends_wi
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert killed is not None, "no cell was seen running"
+    assert killed is not None, ("no cell was seen running", proc.returncode, stderr[-2000:])
     assert proc.returncode == 0, stderr
     assert json.loads(stdout)["failed"] == 0
     assert json.loads((killed / "started.json").read_text())["starts"] == 2
     assert figures(out) == {training.key: sequential[training.key]}
+
+
+BAD_TUNE = [
+    ("[tune]\ntrials = 0\n", "[tune] trials"),
+    ("[tune]\nvalidation_seed = 10000\n", "[tune] validation_seed"),
+    ("[tune]\nlearning_rate = [0.01, 0.001]\n", "[tune] learning_rate"),
+    ("[tune]\nn_steps = [100]\nbatch_size = [64]\n", "[tune] batch_size"),
+    ("[tune]\nwidth = [3]\n", "[tune] width"),
+    ("[tune]\n[ppo]\nlearning_rate = 0.1\n", "[ppo] learning_rate"),
+]
+
+
+@pytest.mark.parametrize("text,word", BAD_TUNE, ids=[w for _, w in BAD_TUNE])
+def test_a_wrong_search_is_one_line_exit_2(tmp_path, capsys, text, word):
+    from train.tune import main as tune_main
+
+    spec = write_spec(tmp_path, text)
+    assert tune_main([str(spec), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and word in err[0], err
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.slow
+def test_tune_writes_the_best_trial_as_a_ppo_table_a_sweep_spec_takes(tmp_path, capsys):
+    import tomllib
+
+    from train.sweeps.spec import from_toml
+    from train.tune import main as tune_main
+
+    spec = write_spec(tmp_path, "[tune]\ntrials = 2\nbudgets = [60]\nn_steps = [60]\nbatch_size = [30, 60]\n"
+                                "report_every = 60\ngrace_period = 60\nvalidation_episodes = 1\n"
+                                "[scenario]\nepisode_seconds = 120\n[ppo]\nn_envs = 1\nn_epochs = 1\n")
+    assert tune_main([str(spec), "--out", str(tmp_path / "out"), "--workers", "2", "--json"]) == 0
+    found = json.loads(capsys.readouterr().out)
+    assert len(found["trials"]) == 2 and all(t["error"] is None for t in found["trials"])
+    assert found["best_validation_delay_s"] == min(t["validation_delay_s"] for t in found["trials"])
+    table = tomllib.loads((tmp_path / "out" / "best.toml").read_text())["ppo"]
+    assert table["batch_size"] == found["best"]["batch_size"] and table["n_steps"] == 60
+    swept = from_toml({"sweep": {"controllers": ["ppo"]}, "ppo": table})
+    assert swept.ppo.learning_rate == pytest.approx(found["best"]["learning_rate"])

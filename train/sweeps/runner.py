@@ -115,6 +115,7 @@ def run(cells: list[Cell], store: Store, engine: Engine, update: Update | None =
     if update:
         update(len(out.results), 0, len(todo))
     if todo:
+        store.cells.mkdir(parents=True, exist_ok=True)  # the workers on this machine note their starts in it
         (_sequential if engine.sequential else _ray)(todo, store, engine, out, update)
     out.ran = len(out.results) - out.skipped
     out.wall_s = time.perf_counter() - t0

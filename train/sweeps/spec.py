@@ -194,15 +194,25 @@ class SweepSpec:
             raise InputError(f"[ppo] {exc}") from None
 
 
-def _table(where: str, table: dict[str, Any], cls: type, own: tuple[str, ...], what: str) -> Any:
+def table(where: str, values: dict[str, Any], cls: type, own: tuple[str, ...], what: str) -> Any:
+    """``cls(**values)``, a TOML table as a config: a key in ``own`` (set by the sweep) or not a field of ``cls``
+    is an error naming it, and so is a value ``cls`` refuses.
+
+    :param where: the table, for messages (``"[ppo]"``).
+    :param values: its keys and values.
+    :param cls: the config class (``EnvConfig``, ``PPOConfig``).
+    :param own: keys the caller sets itself.
+    :param what: what a key is, for messages.
+    :raises InputError: ``<where> <key>: ...``.
+    """
     names = {f.name for f in dataclasses.fields(cls)}
-    for key in table:
+    for key in values:
         if key in own:
             raise InputError(f"{where} {key}: set by the sweep ([sweep]), not here")
         if key not in names:
             raise InputError(f"{where} {key}: unknown {what}")
     try:
-        return cls(**table)
+        return cls(**values)
     except (InputError, TypeError) as exc:
         raise InputError(f"{where} {exc}") from None
 
@@ -214,11 +224,11 @@ def from_toml(data: dict[str, Any], where: str = "spec") -> SweepSpec:
     :param where: the file, for messages.
     :raises InputError: a wrong table, key or value.
     """
-    for table in data:
-        if table not in TABLES:
-            raise InputError(f"{where}: unknown table [{table}] (tables: {', '.join(TABLES)})")
-        if not isinstance(data[table], dict):
-            raise InputError(f"{where}: {table} must be a table ([{table}])")
+    for name in data:
+        if name not in TABLES:
+            raise InputError(f"{where}: unknown table [{name}] (tables: {', '.join(TABLES)})")
+        if not isinstance(data[name], dict):
+            raise InputError(f"{where}: {name} must be a table ([{name}])")
     sweep = data.get("sweep")
     if sweep is None:
         raise InputError(f"{where}: no [sweep] table")
@@ -229,8 +239,8 @@ def from_toml(data: dict[str, Any], where: str = "spec") -> SweepSpec:
         raise InputError(f"{where}: [sweep] controllers: missing")
     args = {k: (tuple(v) if isinstance(v, list) else v) for k, v in sweep.items()}
     try:
-        scenario = _table("[scenario]", data.get("scenario", {}), EnvConfig, SCENARIO_OWN, "environment argument")
-        ppo = _table("[ppo]", data.get("ppo", {}), PPOConfig, PPO_OWN, "PPO setting")
+        scenario = table("[scenario]", data.get("scenario", {}), EnvConfig, SCENARIO_OWN, "environment argument")
+        ppo = table("[ppo]", data.get("ppo", {}), PPOConfig, PPO_OWN, "PPO setting")
         return SweepSpec(**args, scenario=scenario, ppo=ppo)
     except InputError as exc:
         raise InputError(f"{where}: {exc}") from None
