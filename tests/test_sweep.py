@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -175,12 +176,12 @@ def test_embedded_ray_with_two_workers_gives_the_sequential_numbers_and_a_rerun_
     for name in ("summary.csv", "summary.md"):
         assert (out / name).read_text().count("true-on-estimated") >= 2
     # the stored policy is evaluable by the evaluate command
-    proc = subprocess.run([PY, "-m", "train.evaluate", "--controller", f"ppo:{trained}", "--observation", "true",
-                           "--episodes", "1", "--episode-seconds", "120", "--json"], capture_output=True, text=True,
-                          cwd=ROOT, timeout=120, env={**os.environ, "PYTHONPATH": str(ROOT)})
-    assert proc.returncode == 0, proc.stderr
+    from train.evaluate import main as evaluate_main
+
+    assert evaluate_main(["--controller", f"ppo:{trained}", "--observation", "true", "--episodes", "1",
+                          "--episode-seconds", "120", "--json"]) == 0
     stored = json.loads((trained / "result.json").read_text())["figures"]
-    assert json.loads(proc.stdout)["mean_delay_s"] == pytest.approx(stored["mean_delay_s"])
+    assert json.loads(capsys.readouterr().out)["mean_delay_s"] == pytest.approx(stored["mean_delay_s"])
 
 
 def free_port() -> int:
@@ -202,17 +203,18 @@ def test_a_head_started_here_on_the_loopback_runs_the_same_spec_joined_by_its_ad
     try:
         spec = write_spec(tmp_path, TINY.format(lmps="0.3"))
         deadline = time.time() + 60
-        while True:  # the head is up when a driver can join it
-            code = main([str(spec), "--address", f"127.0.0.1:{port}", "--out", str(tmp_path / "out")])
-            if code == 0 or time.time() > deadline:
-                break
-            time.sleep(2)
+        while time.time() < deadline:  # the head is up when its GCS port answers
+            with socket.socket() as probe:
+                if probe.connect_ex(("127.0.0.1", port)) == 0:
+                    break
+            time.sleep(0.5)
+        code = main([str(spec), "--address", f"127.0.0.1:{port}", "--out", str(tmp_path / "out")])
         assert code == 0
         assert figures(tmp_path / "out") == sequential
     finally:  # stop this head only (ray stop would stop every Ray on the machine)
         os.killpg(head.pid, signal.SIGTERM)
         try:
-            head.wait(10)
+            head.wait(3)
         except subprocess.TimeoutExpired:
             pass
         try:
@@ -220,6 +222,7 @@ def test_a_head_started_here_on_the_loopback_runs_the_same_spec_joined_by_its_ad
         except ProcessLookupError:
             pass
         head.wait(10)
+        shutil.rmtree(temp, ignore_errors=True)
 
 
 @pytest.mark.slow

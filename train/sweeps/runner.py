@@ -37,12 +37,14 @@ class Engine:
     :param workers: embedded Ray's CPUs (default: all of this machine's).
     :param sequential: run the cells one by one in this process, without Ray.
     :param max_retries: times a cell whose worker died is run again.
+    :param fresh_workers: every cell in a fresh worker process (``max_calls=1``); else workers are reused.
     """
 
     address: str | None = None
     workers: int | None = None
     sequential: bool = False
     max_retries: int = 3
+    fresh_workers: bool = True
 
     def __post_init__(self) -> None:
         if self.workers is not None and self.address is not None:
@@ -184,7 +186,7 @@ def _ray(todo: list[Cell], store: Store, engine: Engine, out: Outcome, update: U
         if need > cpus:
             raise InputError(f"[ppo] n_envs: a training cell asks for {need} CPUs (one per SUMO worker); "
                              f"Ray has {cpus} (--workers)")
-        task = ray.remote(max_calls=1)(cell_task)  # a fresh worker process per cell
+        task = ray.remote(max_calls=1 if engine.fresh_workers else 0)(cell_task)
         refs: dict[str, Any] = {}
         stored: dict[str, Any] = {}
         for cell in todo:
