@@ -169,8 +169,9 @@ def run_cell(cell: Cell, workdir: Path, source_files: dict[str, bytes] | None = 
     from train.options import set_single_thread
     from train.rollouts import evaluate
 
-    set_single_thread()
     t0 = time.perf_counter()
+    if cell.controller in LEARNED:  # torch, one thread; a rule-based cell does not import it
+        set_single_thread()
     workdir = Path(workdir)
     workdir.mkdir(parents=True, exist_ok=True)
     training = None
