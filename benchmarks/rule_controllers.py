@@ -20,10 +20,8 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from estimation.checks import InputError  # noqa: E402
-from estimation.cli import run_command  # noqa: E402
+from estimation.checks import InputError
+from estimation.cli import run_command
 
 
 def parse_variant(text: str) -> tuple[str, dict]:
