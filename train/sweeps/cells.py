@@ -67,8 +67,15 @@ class Cell:
 
     @property
     def key(self) -> str:
-        """The cell's store key: a hash of :meth:`to_json` (its full configuration and the training code's version)."""
-        text = json.dumps(self.to_json(), sort_keys=True, default=str)
+        """The cell's store key: a hash of :meth:`to_json` (its full configuration and the training code's version),
+        the environment's and the training's fields at their defaults left out, so that a field added to the code
+        with a default that changes nothing keeps the stored cells."""
+        data = self.to_json()
+        data["env"] = _lean(data["env"], _env_defaults())
+        if data["training"] is not None:
+            data["training"] = {**_lean(data["training"], _training_defaults()),
+                                "env": _lean(data["training"]["env"], _env_defaults())}
+        text = json.dumps(data, sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     @property
@@ -89,6 +96,19 @@ class Cell:
     def cpus(self) -> int:
         """CPUs the cell's task asks for: a training cell's SUMO workers (``n_envs``), else 1."""
         return self.training.n_envs if self.training is not None and self.training.n_envs > 1 else 1
+
+
+def _lean(data: dict[str, Any], defaults: dict[str, Any]) -> dict[str, Any]:
+    """``data`` without the entries equal to their default."""
+    return {k: v for k, v in data.items() if k not in defaults or defaults[k] != v}
+
+
+def _env_defaults() -> dict[str, Any]:
+    return EnvConfig().to_dict()
+
+
+def _training_defaults() -> dict[str, Any]:
+    return {k: v for k, v in PPOConfig().to_json().items() if k != "env"}
 
 
 def expand(spec: SweepSpec) -> list[Cell]:
