@@ -181,33 +181,38 @@ def test_ctrl_c_saves_a_checkpoint_and_the_run_resumes_from_it(tmp_path):
 
 # -- the comparison ----------------------------------------------------------------------------------
 @pytest.mark.slow
-def test_comparison_runs_end_to_end_with_tiny_settings(tmp_path):
-    out, runs = tmp_path / "results", tmp_path / "runs"
+def test_comparison_runs_end_to_end_through_sweeps_and_reuses_its_exported_policies(tmp_path):
+    out, sweeps, lib = tmp_path / "results", tmp_path / "sweeps", tmp_path / "models"
     args = ["-m", "train.compare", "--quick", "--timesteps", "128", "--episodes", "2", "--episode-seconds", "300",
-            "--lmps", "0.3,0.9", "--out", str(out), "--runs", str(runs)]
-    proc = run_cli(*args, timeout=600)
+            "--lmps", "0.3,0.9", "--out", str(out), "--policies", str(lib), "--sequential"]
+    proc = run_cli(*args, "--sweeps", str(sweeps), "--export-policies", timeout=600)
     assert proc.returncode == 0, proc.stderr
     rows = list(csv.DictReader((out / "comparison.csv").open()))
     labels = {(r["controller"], r["observation"], r["estimator"], r["lmp"]) for r in rows}
-    assert ("fixed", "-", "-", "") in labels and ("actuated", "-", "-", "") in labels
-    assert ("max-pressure", "true", "-", "") in labels and ("ppo", "true", "-", "") in labels
-    for lmp in ("0.3000", "0.9000"):
-        for who in (("max-pressure", "estimated", "paper"), ("max-pressure", "estimated", "improved"),
-                    ("max-pressure", "estimated", "trajectory"), ("ppo", "estimated", "paper"),
-                    ("ppo-trained-true", "estimated", "paper")):
-            assert (*who, lmp) in labels
-    assert len(rows) == 3 + 3 * 2 + 1 + 2 + 2
+    expected = {("fixed-oracle", "-", "-", ""), ("actuated", "-", "-", ""), ("max-pressure", "true", "-", ""),
+                ("ppo", "true", "-", "")}
+    for lmp in ("0.3", "0.9"):
+        expected |= {("max-pressure", "estimated", "paper", lmp), ("ppo", "estimated", "paper", lmp),
+                     ("ppo", "true-on-estimated", "paper", lmp)}
+    assert labels == expected
     for r in rows:
-        assert float(r["mean_delay_s_ci_low"]) <= float(r["mean_delay_s"]) <= float(r["mean_delay_s_ci_high"])
-        assert r["episodes"] == "2"
+        if r["mean_delay_s_ci_low"]:
+            assert float(r["mean_delay_s_ci_low"]) <= float(r["mean_delay_s"]) <= float(r["mean_delay_s_ci_high"])
+        assert r["n"] == ("1" if r["controller"] == "ppo" else "2")  # one training seed; rule-based: 2 episodes
     report = (out / "comparison.md").read_text()
     assert report.count("\n| ") >= len(rows) + 2 and "## Goals, measured" in report
-    assert "PPO trained on true counts and fed the estimated counts at LMP 0.3" in report
-    for fig in ("comparison_delay_vs_lmp.png", "comparison_counts.png"):
+    assert "LMP 0.3: the better estimated-count PPO recipe" in report
+    for fig in ("comparison_delay_vs_lmp.png", "comparison_loss_vs_lmp.png", "comparison_counts.png"):
         assert (out / "figures" / fig).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    # a second run reuses the trained policies and gives the same table
-    again = run_cli(*args, timeout=600)
-    assert again.returncode == 0 and again.stdout.count("reusing") == 3
+    names = sorted(p.name for p in lib.iterdir())
+    assert names == ["ppo-estimated-lmp0.3-seed0", "ppo-estimated-lmp0.9-seed0", "ppo-true-seed0"]
+    assert all((lib / n / "model.zip").is_file() and (lib / n / "config.json").is_file() for n in names)
+    # a new sweep folder with the same library trains nothing, and gives the same table
+    again = run_cli(*args, "--sweeps", str(tmp_path / "sweeps2"), timeout=600)
+    assert again.returncode == 0, again.stderr
+    results = [json.loads(p.read_text()) for p in (tmp_path / "sweeps2").glob("*/cells/*/result.json")]
+    trained = [r for r in results if r["training"] is not None]
+    assert len(trained) == 3 and all(r["training"]["reused"] for r in trained)
     assert list(csv.DictReader((out / "comparison.csv").open())) == rows
 
 
@@ -234,6 +239,8 @@ BAD = [
     ("-m train.accuracy", ["--warmup", "400", "--episode-seconds", "300"], "--warmup"),
     ("-m train.accuracy", ["--figure", "accuracy.txt"], "--figure"),
     ("-m train.compare", ["--lmps", "0.3,1.5"], "--lmps"),
+    ("-m train.compare", ["--spec", "/no/such/spec.toml"], "--spec"),
+    ("-m train.compare", ["--quick", "--spec", "train/specs/demo.toml"], "--quick"),
     ("-m train.compare", ["--episodes", "0"], "--episodes"),
     ("-m train.compare", ["--bogus"], "unrecognized"),
     ("train/trace.py", ["--controller", "webster"], "controller"),

@@ -1,39 +1,39 @@
-"""The comparison, the project's main job: control on KF-estimated counts against control on true counts.
+"""The comparison, the project's main job: control on KF-estimated counts against control on true counts,
+run as sweeps (:mod:`train.sweeps`) and reported.
 
 ```
-python -m train.compare [--quick] [--out results] [--runs runs/compare] [--timesteps N]
-       [--episodes K] [--seed S] [--lmps 0.1,0.3,0.6,0.9] [--workers W] [--no-improved]
+python -m train.compare [--spec FILE ...] [--quick] [--out results] [--sweeps runs/sweeps]
+       [--policies results/models] [--export-policies] [--workers N] [--address ADDR] [--sequential]
+       [--timesteps N] [--episodes K] [--seed S] [--lmps 0.1,0.3] [--episode-seconds T] [--no-trace]
 ```
 
 (also the ``probecount-compare`` entry point).
 
-1. Trains PPO (:class:`train.config.PPOConfig`'s defaults, ``--timesteps`` each) on the true
-   counts and on the estimated counts at each LMP, one after the other, each with two SUMO
-   workers. A trained model whose configuration is already in ``--runs`` is reused.
-2. Evaluates on the same K held-out traffic seeds (``S .. S+K-1``, never used in training):
-   fixed time (Webster), SUMO's actuated program, max pressure on the true counts and on the
-   estimated counts at each LMP (the ``paper`` estimator, and the registry's other models, ``improved``
-   and ``trajectory``, unless ``--no-improved``), PPO on true counts, PPO on estimated counts at each LMP, and the PPO
-   policy trained on true counts run on the estimated counts at each LMP (the estimates'
-   effect without the training's). The cells are :mod:`train.cells`.
-3. Records one episode of estimated (both models) against true counts at three LMPs (under the
-   actuated program, so the traffic is the same).
-4. Writes ``OUT/comparison.md`` (the table with 95% confidence intervals, the goals measured:
-   :mod:`train.goals`), ``OUT/comparison.csv``, ``OUT/comparison.json`` and
-   ``OUT/figures/comparison_delay_vs_lmp.png``, ``OUT/figures/comparison_counts.png``
+1. Runs each spec (default ``train/specs/demo.toml``, what ``make demo`` runs; ``--quick``:
+   ``train/specs/quick.toml``; the report of docs/comparison.md is ``--spec train/specs/compare.toml --spec
+   train/specs/compare-models.toml``) through the sweep runner: every cell a Ray task, stored under
+   ``SWEEPS/<spec name>/`` and skipped when it is there. A training cell whose run is in the policy library
+   (``--policies``, default ``results/models``: the comparison's trained policies, committed) is evaluated,
+   not trained again; ``--export-policies`` copies the policies trained here into the library, named
+   ``ppo-true-seed<K>``, ``ppo-estimated-lmp<P>-seed<K>``.
+2. Records one episode of estimated (every model) against true counts at three LMPs under the actuated
+   program (the same traffic in every episode).
+3. Writes ``OUT/comparison.md`` (the table: learned controllers as the mean over training seeds with its
+   95% interval over seeds and each seed's value, rule-based ones over the held-out episodes; the goals
+   measured, :mod:`train.goals`), ``OUT/comparison.csv``, ``OUT/comparison.json``,
+   ``OUT/figures/comparison_delay_vs_lmp.png``, ``OUT/figures/comparison_loss_vs_lmp.png`` (delay lost
+   against the LMP per recipe, beside the published band) and ``OUT/figures/comparison_counts.png``
    (:mod:`train.report`).
 
-``--quick`` is a first look in about two minutes: short training, 3 episodes of 20 minutes each;
-its PPO policies are barely trained and its numbers are not the study's.
+``--timesteps``, ``--episodes``, ``--seed``, ``--lmps`` and ``--episode-seconds`` override every spec's
+(``--quick``'s numbers are a first look, not the study's).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import hashlib
-import json
-import shutil
+import shlex
 import sys
 import time
 from collections.abc import Sequence
@@ -42,184 +42,226 @@ from typing import Any
 
 from estimation.checks import InputError
 from estimation.cli import Parser, lmp_arg, number_arg, positive_float, positive_int, run_command
-from estimation.files import write_json
-from train.cells import CompareConfig, Policy, Result, Results, policies, ppo_config, rows
-from train.config import SEED_SPACE, TRAINING_VERSION
+from estimation.files import json_safe, write_json
+from train.config import SEED_SPACE
 
-QUICK = CompareConfig(timesteps=8_000, episodes=3, episode_seconds=1200.0, checkpoint_every=8_000)
-TRACE_LMPS = (0.1, 0.3, 0.9)
 ROOT = Path(__file__).resolve().parent.parent
+SPECS = Path(__file__).resolve().parent / "specs"
+DEFAULT_SPEC = SPECS / "demo.toml"
+QUICK_SPEC = SPECS / "quick.toml"
+TRACE_LMPS = (0.1, 0.3, 0.9)
 
 
-def train_policies(cfg: CompareConfig, runs_dir: Path, log: Any = print) -> dict[Policy, dict[str, Any]]:
-    """Train (or reuse) every PPO policy; returns ``{policy: {"path", "train_wall_s", "reused"}}``.
+@dataclasses.dataclass(frozen=True)
+class Sweep:
+    """One spec of the comparison, run: its spec, cells, store and summary groups.
 
-    :param cfg: the comparison's settings.
-    :param runs_dir: where the training runs live (one folder per configuration, by its hash).
-    :param log: where progress lines go.
+    :param path: the spec file.
+    :param spec: the spec (with the command line's overrides).
+    :param cells: its cells.
+    :param groups: the summary's groups (:func:`train.sweeps.summary.groups`).
+    :param outcome: what the run did (:class:`train.sweeps.runner.Outcome`).
+    :param store: where its cells are.
     """
-    from train.training import train, write_config
 
-    out = {}
-    for policy in policies(cfg):
-        ppo = ppo_config(cfg, policy)
-        key = hashlib.sha256(json.dumps({"ppo": ppo.to_json(), "training_version": TRAINING_VERSION},
-                                        sort_keys=True).encode()).hexdigest()[:10]
-        folder = runs_dir / f"{policy.label}-{key}"
-        model = folder / "model.zip"
-        if model.is_file():
-            log(f"{policy.label}: reusing {model}")
-            summary = folder / "summary.json"
-            wall = json.loads(summary.read_text()).get("train_wall_s") if summary.is_file() else None
-            out[policy] = {"path": str(model), "train_wall_s": wall, "reused": True}
-            continue
-        if folder.exists():  # an interrupted earlier attempt: start it again cleanly
-            shutil.rmtree(folder)
-        write_config(folder, ppo)
-        log(f"{policy.label}: training {cfg.timesteps} steps -> {folder}")
-        summary = train(ppo, folder, progress_bar=False, log=log)
-        write_json(folder / "summary.json", summary)
-        log(f"{policy.label}: {summary['train_wall_s']:.0f} s ({summary['steps_per_s']:.0f} steps/s)")
-        out[policy] = {"path": str(model), "train_wall_s": summary["train_wall_s"], "reused": False}
+    path: Path
+    spec: Any
+    cells: list
+    groups: list
+    outcome: Any
+    store: Any
+
+
+def override(spec: Any, args: argparse.Namespace) -> Any:
+    """``spec`` with the command line's ``--timesteps``, ``--episodes``, ``--seed``, ``--lmps``, ``--episode-seconds``.
+
+    :raises InputError: the spec refuses them.
+    """
+    changes: dict[str, Any] = {}
+    if args.timesteps is not None:
+        changes["timesteps"] = args.timesteps
+    if args.episodes is not None:
+        changes["eval_episodes"] = args.episodes
+    if args.seed is not None:
+        changes["eval_seed"] = args.seed
+    if args.lmps is not None:
+        changes["lmps"] = args.lmps
+        changes["lmp_train_seeds"] = {k: v for k, v in spec.lmp_train_seeds.items() if k in args.lmps}
+    if args.episode_seconds is not None:
+        try:
+            changes["scenario"] = dataclasses.replace(spec.scenario, episode_seconds=args.episode_seconds)
+        except InputError as exc:
+            raise InputError(f"--episode-seconds: {exc}") from None
+    return dataclasses.replace(spec, **changes) if changes else spec
+
+
+def run_sweeps(paths: list[Path], args: argparse.Namespace, log: Any = print) -> list[Sweep]:
+    """Run every spec through the sweep runner (each spec's store under ``--sweeps``); returns them run.
+
+    :raises InputError: a bad spec (before anything runs), or cells that failed.
+    """
+    from train.sweeps import spec as specs
+    from train.sweeps.cells import expand
+    from train.sweeps.runner import Engine, run
+    from train.sweeps.store import Store
+    from train.sweeps.summary import groups, write
+
+    loaded = [(p, override(specs.load(p), args)) for p in paths]  # every spec checked before any runs
+    engine = Engine(address=args.address, workers=args.workers, sequential=args.sequential)
+    out = []
+    for path, spec in loaded:
+        cells = expand(spec)
+        store = Store(Path(args.sweeps) / path.stem, library=None if args.no_policies else args.policies)
+        n = len({c.key for c in cells})
+        log(f"{path.name}: {n} cells -> {store.root}")
+        outcome = run(cells, store, engine)
+        if outcome.failed:
+            first = next(iter(outcome.failed.values()))
+            raise InputError(f"{path.name}: {len(outcome.failed)} cell(s) failed, the first: {first}")
+        found = groups(cells, outcome.results)
+        s = spec.eval_seed
+        write(store.root, found, {"spec": str(path), "cells": n, "ran": outcome.ran, "skipped": outcome.skipped,
+                                  "wall_s": outcome.wall_s, "eval_seeds": f"{s}..{s + spec.eval_episodes - 1}"})
+        log(f"{path.name}: {outcome.ran} cells run, {outcome.skipped} stored before ({outcome.wall_s:.0f} s)")
+        out.append(Sweep(path, spec, cells, found, outcome, store))
     return out
 
 
-def trace_counts(cfg: CompareConfig, seed: int) -> dict[str, Any]:
-    """One episode per LMP of :data:`TRACE_LMPS` and estimator model under the actuated program
-    (the same traffic in every episode): estimated and true counts.
+def export_policies(sweeps: list[Sweep], library: Path, log: Any = print) -> list[Path]:
+    """Copy every trained policy of the sweeps into the policy library (:meth:`train.sweeps.store.Library.export`)."""
+    from train.sweeps.store import Library
 
+    lib = Library(library)
+    out = []
+    for sweep in sweeps:
+        for cell in sweep.cells:
+            if cell.kind == "train" and sweep.store.done(cell):
+                out.append(lib.export(cell, sweep.store))
+    log(f"{len(out)} trained policies in {library}")
+    return out
+
+
+def trace_counts(scenario: Any, seed: int, models: tuple[str, ...]) -> dict[str, Any]:
+    """One episode per LMP of :data:`TRACE_LMPS` and estimator model under the actuated program
+    (the same traffic in every episode): estimated and true counts per approach at every decision.
+
+    :param scenario: the environment (its observation, LMP and estimator are set here).
+    :param seed: the reset seed.
+    :param models: the estimator models.
     :return: ``{"seed", "approaches", "lmps": {lmp: {"time", "true_counts", "estimated": {model: counts}}}}``.
     """
     from agents import ActuatedController
-    from estimation.models import MODELS
     from train.rollouts import make_env, run_episode
 
     out: dict[str, Any] = {"seed": seed, "lmps": {}}
     for lmp in TRACE_LMPS:
         episodes = {}
-        for model in (MODELS if cfg.improved else ("paper",)):
+        for model in models:
             controller = ActuatedController()
-            env = make_env(controller, cfg.env("estimated", lmp, model))
+            estimator = dataclasses.replace(scenario.filter_config, rho=lmp, model=model)
+            env = make_env(controller, dataclasses.replace(scenario, observation="estimated", lmp=lmp,
+                                                           estimator=estimator))
             try:
                 episodes[model] = run_episode(env, controller, seed, trace=True)
                 out["approaches"] = list(env.unwrapped.approach_ids)
             finally:
                 env.close()
-        ep = episodes["paper"]
-        out["lmps"][lmp] = {"time": ep["time"], "true_counts": ep["true_counts"],
+        first = episodes[models[0]]
+        out["lmps"][lmp] = {"time": first["time"], "true_counts": first["true_counts"],
                             "estimated": {m: e["estimated_counts"] for m, e in episodes.items()}}
     return out
 
 
-def run(cfg: CompareConfig, out: Path, runs_dir: Path, command: str, quick: bool, log: Any = print) -> dict[str, Any]:
-    """The whole comparison; returns the results and timings.
+def run(args: argparse.Namespace, command: str, log: Any = print) -> dict[str, Any]:
+    """The whole comparison; returns what ``comparison.json`` holds.
 
-    :param cfg: the settings.
-    :param out: output folder.
-    :param runs_dir: PPO training runs folder.
+    :param args: the parsed command line.
     :param command: the command line, for the report.
-    :param quick: ``--quick``.
     :param log: where progress lines go.
     """
+    from estimation.models import MODELS
     from train.goals import goals
-    from train.report import plot, write_comparison_csv, write_report
-    from train.rollouts import evaluate_many
+    from train.report import Table, plot, write_comparison_csv, write_report
 
+    paths = [Path(p) for p in (args.spec or [QUICK_SPEC if args.quick else DEFAULT_SPEC])]
     t0 = time.perf_counter()
-    trained = train_policies(cfg, runs_dir, log=log)
+    sweeps = run_sweeps(paths, args, log)
     t1 = time.perf_counter()
-    table = rows(cfg, {p: info["path"] for p, info in trained.items()})
-    log(f"evaluating {len(table)} controllers x {cfg.episodes} episodes on {cfg.workers} worker(s)")
-    by_job = {row.job: row for row in table}
-    figures = evaluate_many([row.job for row in table], workers=cfg.workers,
-                            progress=lambda job, r: log(f"  {by_job[job].label}: mean delay {r['mean_delay_s']:.1f} s "
-                                                        f"({r['wall_s']:.0f} s)"))
-    results = Results(Result(row, f) for row, f in zip(table, figures))
+    if args.export_policies:
+        export_policies(sweeps, Path(args.policies), log)
+    first = sweeps[0].spec
+    trace = None if args.no_trace else trace_counts(first.scenario, first.eval_seed, tuple(MODELS))
     t2 = time.perf_counter()
-    trace = trace_counts(cfg, cfg.seed)
-    t3 = time.perf_counter()
-    reused = [info for info in trained.values() if info["reused"]]
-    timings = {"train": t1 - t0, "evaluate": t2 - t1, "trace": t3 - t2, "reused_policies": len(reused),
-               "reused_train_s": sum(info["train_wall_s"] or 0.0 for info in reused)}
+    table = Table.of(sweeps)
+    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    write_comparison_csv(out / "comparison.csv", results)
-    plot(out, cfg, results, trace)
+    write_comparison_csv(out / "comparison.csv", table)
+    timings = {"sweeps": t1 - t0, "trace": t2 - t1, "cells_run": sum(s.outcome.ran for s in sweeps),
+               "cells_stored": sum(s.outcome.skipped for s in sweeps)}
+    plot(out, table, trace)
     timings["total"] = time.perf_counter() - t0
-    write_report(out / "comparison.md", cfg, results, trace, timings, command, quick)
-    measured = goals(cfg, results)
-    data = {"config": dataclasses.asdict(cfg), "timings": timings,
-            "policies": {p.label: info for p, info in trained.items()},
-            "results": [{"label": r.row.label, "controller": r.row.kind, "observation": r.row.observation,
-                         "estimator": r.row.estimator, "lmp": r.row.lmp, **r.figures} for r in results],
+    measured = goals(table)
+    write_report(out / "comparison.md", table, trace, timings, command, measured)
+    data = {"command": command, "specs": [str(s.path) for s in sweeps], "timings": timings,
+            "groups": [g.to_json() for g in table.groups],
             "goals": [dataclasses.asdict(g) for g in measured]}
-    write_json(out / "comparison.json", data)
-    return {**data, "goals": measured}
+    write_json(out / "comparison.json", json_safe(data))
+    return data
 
 
 def build_parser() -> argparse.ArgumentParser:
-    d = CompareConfig()
     p = Parser(prog="python -m train.compare", description=__doc__.split("\n\n")[0])
-    p.add_argument("--quick", action="store_true", help="a first look in about 2 minutes (barely trained PPO)")
-    p.add_argument("--out", default="results", help="output folder (default results)")
-    p.add_argument("--runs", default=None, help="PPO training runs folder (default runs/compare)")
-    p.add_argument("--timesteps", type=positive_int("--timesteps"), help=f"PPO steps per policy (default {d.timesteps})")
-    p.add_argument("--episodes", type=positive_int("--episodes"), help=f"K held-out episodes (default {d.episodes})")
+    p.add_argument("--spec", action="append", help="a sweep spec (repeatable; default train/specs/demo.toml)")
+    p.add_argument("--quick", action="store_true", help="a first look in a few minutes (train/specs/quick.toml)")
+    p.add_argument("--out", default="results", help="report folder (default results)")
+    p.add_argument("--sweeps", default=str(Path("runs") / "sweeps"),
+                   help="where each spec's cells are stored (default runs/sweeps/<spec name>)")
+    p.add_argument("--policies", default=str(Path("results") / "models"),
+                   help="the library of trained policies reused by the training cells (default results/models)")
+    p.add_argument("--no-policies", action="store_true", help="train every policy (use no library)")
+    p.add_argument("--export-policies", action="store_true", help="copy the trained policies into --policies")
+    p.add_argument("--workers", type=positive_int("--workers"), help="embedded Ray's CPUs (default: all)")
+    p.add_argument("--address", help="a Ray cluster: auto, HOST:PORT or ray://HOST:10001")
+    p.add_argument("--sequential", action="store_true", help="run the cells one by one in this process, without Ray")
+    p.add_argument("--timesteps", type=positive_int("--timesteps"), help="training steps per policy (every spec)")
+    p.add_argument("--episodes", type=positive_int("--episodes"), help="K held-out episodes (every spec)")
     p.add_argument("--seed", type=number_arg("--seed", 0, SEED_SPACE - 1, integer=True),
-                   help=f"S, first held-out seed (default {d.seed})")
-    p.add_argument("--lmps", help="LMPs, comma-separated (default 0.1,0.3,0.6,0.9)")
-    p.add_argument("--episode-seconds", type=positive_float("--episode-seconds"),
-                   help="episode length (s, default 3600; --quick 1200)")
-    p.add_argument("--workers", type=positive_int("--workers"), help=f"evaluation processes (default {d.workers})")
-    p.add_argument("--no-improved", action="store_true", help="leave out max pressure on the estimators other than the paper's")
+                   help="S, first held-out seed (every spec)")
+    p.add_argument("--lmps", help="LMPs, comma-separated (every spec)")
+    p.add_argument("--episode-seconds", type=positive_float("--episode-seconds"), help="episode length (every spec)")
+    p.add_argument("--no-trace", action="store_true", help="leave out the estimated-vs-true count traces")
     return p
-
-
-def config_from_args(args: argparse.Namespace) -> CompareConfig:
-    """The comparison's settings from the command line.
-
-    :raises InputError: bad values.
-    """
-    cfg = QUICK if args.quick else CompareConfig()
-    changes: dict[str, Any] = {}
-    if args.lmps is not None:
-        try:
-            changes["lmps"] = tuple(lmp_arg("--lmps")(x) for x in args.lmps.split(","))
-        except argparse.ArgumentTypeError as exc:
-            raise InputError(f"--lmps: {exc}") from None
-    for name in ("timesteps", "episodes", "seed", "workers", "episode_seconds"):
-        value = getattr(args, name)
-        if value is not None:
-            changes[name] = value
-    if args.no_improved:
-        changes["improved"] = False
-    return dataclasses.replace(cfg, **changes)
 
 
 def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
-    cfg = config_from_args(args)
+    if args.lmps is not None:
+        try:
+            args.lmps = tuple(lmp_arg("--lmps")(x) for x in args.lmps.split(","))
+        except argparse.ArgumentTypeError as exc:
+            raise InputError(f"--lmps: {exc}") from None
+    if args.sequential and (args.address or args.workers):
+        raise InputError("--sequential: runs here without Ray; leave out --address and --workers")
+    if args.quick and args.spec:
+        raise InputError("--quick: runs train/specs/quick.toml; leave out --spec")
+    for path in args.spec or []:
+        if not Path(path).is_file():
+            raise InputError(f"--spec {path}: no such file")
     from train.options import set_single_thread
 
     set_single_thread()
-    out = Path(args.out)
-    runs_dir = Path(args.runs) if args.runs else ROOT / "runs" / "compare"
-    command = "python -m train.compare" + "".join(f" {a}" for a in (sys.argv[1:] if argv is None else argv))
-    try:
-        data = run(cfg, out, runs_dir, command, args.quick, log=lambda *a: print(*a, flush=True))
-    except KeyboardInterrupt:
-        print("interrupted; trained policies are kept in " + str(runs_dir), file=sys.stderr)
-        return 130
-    print(f"wrote {out / 'comparison.md'}, {out / 'comparison.csv'} and {out / 'figures'} "
-          f"in {data['timings']['total']:.0f} s")
+    command = "python -m train.compare" + ("" if not argv else " " + shlex.join(argv))
+    data = run(args, command)
+    print(f"report in {Path(args.out) / 'comparison.md'} ({data['timings']['total']:.0f} s)")
     for g in data["goals"]:
-        status = "for reference" if g.met is None else ("met" if g.met else "NOT met")
-        print(f"  {status}: {g.goal}: {g.measured}")
+        met = "-" if g["met"] is None else ("met" if g["met"] else "NOT met")
+        print(f"  [{met}] {g['goal']}: {g['measured']}")
     return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m train.compare``; returns the exit status."""
-    return run_command(_main, argv)
+    return run_command(_main, argv if argv is not None else sys.argv[1:])
 
 
 if __name__ == "__main__":

@@ -1,10 +1,12 @@
-"""The comparison's goals, measured on its results."""
+"""The comparison's goals (issue #10's, on the scenario the comparison ran), measured on its table."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import Any
 
-from train.cells import CompareConfig, Results
+from train.report import Table, delay, losses
 
 
 @dataclass(frozen=True)
@@ -16,45 +18,59 @@ class Goal:
     met: bool | None
 
 
-def goals(cfg: CompareConfig, results: Results) -> list[Goal]:
-    """The goals, measured on ``results``.
+def _ci(g: Any) -> str:
+    f = g.figures["mean_delay_s"]
+    if math.isnan(f.ci_low):
+        return f"{f.mean:.1f} s"
+    return f"{f.mean:.1f} s [{f.ci_low:.1f}, {f.ci_high:.1f}]"
 
-    :param cfg: the comparison's settings.
-    :param results: the evaluation results.
+
+def _n(g: Any) -> str:
+    return f", {len(g.seeds)} seeds" if g.seeds else ""
+
+
+def goals(table: Table) -> list[Goal]:
+    """The goals, measured on ``table``.
+
+    :param table: the comparison's groups.
     """
     out = []
-    fixed, ppo_true = results.get("fixed"), results.get("ppo", "true")
-    if fixed and ppo_true:
-        gain = 1.0 - ppo_true["mean_delay_s"] / fixed["mean_delay_s"]
-        out.append(Goal("PPO on true counts beats fixed time by >= 15% mean delay",
-                        f"{100 * gain:.1f}% lower delay ({ppo_true['mean_delay_s']:.1f} s vs "
-                        f"{fixed['mean_delay_s']:.1f} s)", gain >= 0.15))
-    est03 = results.get("ppo", "estimated", "paper", 0.3)
-    if ppo_true and est03:
-        gap = est03["mean_delay_s"] / ppo_true["mean_delay_s"] - 1.0
-        out.append(Goal("PPO on estimated counts at LMP 0.3 within 10% of PPO on true counts",
-                        f"{100 * gap:+.1f}% ({est03['mean_delay_s']:.1f} s vs {ppo_true['mean_delay_s']:.1f} s)",
-                        gap <= 0.10))
-    deployed03 = results.get("ppo-trained-true", "estimated", "paper", 0.3)
-    if ppo_true and deployed03:  # the other recipe: train on true counts in simulation, deploy on the estimates
-        gap = deployed03["mean_delay_s"] / ppo_true["mean_delay_s"] - 1.0
-        out.append(Goal("the same, for PPO trained on true counts and fed the estimated counts at LMP 0.3",
-                        f"{100 * gap:+.1f}% ({deployed03['mean_delay_s']:.1f} s vs {ppo_true['mean_delay_s']:.1f} s)",
-                        gap <= 0.10))
-    lmps = tuple(sorted(cfg.lmps, reverse=True))
-    mp_true = results.get("max-pressure", "true")
-    mp = results.series("max-pressure", "paper", lmps)
-    if mp_true and mp:
-        gaps = [(lmp, r["mean_delay_s"] / mp_true["mean_delay_s"] - 1.0) for lmp, r in mp]
-        text = ", ".join(f"LMP {lmp:g}: {100 * g:+.1f}%" for lmp, g in gaps)
-        out.append(Goal("max pressure on estimated counts degrades gracefully as LMP falls "
-                        "(criterion used here: within 50% of its true-count delay at every LMP)",
-                        f"delay vs true counts: {text}", max(g for _, g in gaps) <= 0.5))
-    ppo = results.series("ppo", "paper", lmps)
-    if ppo_true and ppo:
-        text = ", ".join(f"LMP {lmp:g}: {100 * (r['mean_delay_s'] / ppo_true['mean_delay_s'] - 1):+.1f}%"
-                         for lmp, r in ppo)
-        out.append(Goal("published anchor (Ducrocq and Farhi 2023, a DQN on connected-vehicle detections "
-                        "only): 20-40% delay lost at 10-40% penetration, 50-80% below 10%",
-                        f"PPO on estimated counts, delay vs PPO on true counts: {text}", None))
+    actuated, ppo_true, mp_true = table.get("actuated"), table.get("ppo", "true"), table.get("max-pressure", "true")
+    if actuated and ppo_true:
+        gap = delay(ppo_true) / delay(actuated) - 1.0
+        out.append(Goal("true counts: PPO at least 10% below SUMO actuated's mean delay (seed mean)",
+                        f"{100 * gap:+.1f}% (PPO {_ci(ppo_true)}{_n(ppo_true)}; actuated {_ci(actuated)})",
+                        gap <= -0.10))
+    if actuated and mp_true:
+        gap = delay(mp_true) / delay(actuated) - 1.0
+        out.append(Goal("true counts: max pressure within 5% of SUMO actuated",
+                        f"{100 * gap:+.1f}% (max pressure {_ci(mp_true)}; actuated {_ci(actuated)})", gap <= 0.05))
+    if ppo_true:
+        recipes = [(name, table.get("ppo", obs, 0.3, "paper")) for name, obs in
+                   (("trained on the estimates", "estimated"),
+                    ("trained on true counts, deployed on the estimates", "true-on-estimated"))]
+        recipes = [(name, g) for name, g in recipes if g is not None]
+        if recipes:
+            name, best = min(recipes, key=lambda r: delay(r[1]))
+            gap = delay(best) / delay(ppo_true) - 1.0
+            others = "; ".join(f"{n}: {100 * (delay(g) / delay(ppo_true) - 1):+.1f}% ({_ci(g)}{_n(g)})"
+                               for n, g in recipes)
+            out.append(Goal("LMP 0.3: the better estimated-count PPO recipe within 10% of PPO on true counts "
+                            "(seed means)", f"best: {name}, {100 * gap:+.1f}%. {others}; PPO true {_ci(ppo_true)}",
+                            gap <= 0.10))
+    mp03 = table.get("max-pressure", "estimated", 0.3, "paper")
+    if mp_true and mp03:
+        gap = delay(mp03) / delay(mp_true) - 1.0
+        out.append(Goal("LMP 0.3: max pressure on the estimates within 10% of max pressure on true counts",
+                        f"{100 * gap:+.1f}% ({_ci(mp03)} vs {_ci(mp_true)})", gap <= 0.10))
+    fixed, ppo_fixed = table.get("fixed-oracle"), ppo_true
+    if fixed and ppo_fixed:
+        gain = 1.0 - delay(ppo_fixed) / delay(fixed)
+        out.append(Goal("reference: PPO on true counts against fixed time timed on the scenario's demand (oracle)",
+                        f"{100 * gain:.1f}% lower delay ({_ci(ppo_fixed)} vs {_ci(fixed)})", None))
+    for name, rows in losses(table).items():
+        text = ", ".join(f"LMP {lmp:g}: {100 * loss:+.1f}%" for lmp, loss, _lo, _hi in rows)
+        out.append(Goal(f"published anchor (Ducrocq and Farhi 2023, a DQN on connected-vehicle detections only: "
+                        f"20-40% lost at 10-40% penetration, 50-80% below 10%): {name}", f"delay lost: {text}",
+                        None))
     return out

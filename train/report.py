@@ -1,55 +1,158 @@
-"""The comparison's outputs: its CSV, its figures and its markdown report."""
+"""The comparison's outputs, from its sweeps' summary groups: its CSV, its figures and its markdown report.
+
+A row of the table is a :class:`train.sweeps.summary.Group`: a learned controller's figures are the mean over
+its training seeds with the 95% t-interval over seeds (each seed's value is its mean over the held-out
+episodes); a rule-based controller's are the mean over the episodes with their interval.
+"""
 
 from __future__ import annotations
 
 import math
 import os
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from estimation.files import atomic_path, write_csv, write_text
-from train.cells import CompareConfig, Results
-from train.goals import goals
+from train.rollouts import METRICS
 
-CSV_COLUMNS = ["controller", "observation", "estimator", "lmp", "episodes", "mean_delay_s", "mean_delay_s_ci_low",
-               "mean_delay_s_ci_high", "mean_travel_time_s", "mean_travel_time_s_ci_low", "mean_travel_time_s_ci_high",
-               "mean_queue_veh", "mean_queue_veh_ci_low", "mean_queue_veh_ci_high", "throughput_veh",
-               "throughput_veh_ci_low", "throughput_veh_ci_high", "unfinished_veh", "unfinished_veh_ci_low",
-               "unfinished_veh_ci_high"]
+# Ducrocq and Farhi (2023): a DQN on connected-vehicle detections only loses 20-40 % of its full-information
+# performance at 10-40 % penetration, 50-80 % below 10 % (LMP range, loss range, as fractions)
+PUBLISHED_BAND = (((0.1, 0.4), (0.20, 0.40)), ((0.0, 0.1), (0.50, 0.80)))
+NAMES = {"fixed": "fixed time (Webster, scenario demand: oracle)",
+         "fixed-oracle": "fixed time (Webster, scenario demand: oracle)",
+         "fixed-detector": "fixed time (Webster, detector flows of the last period)",
+         "fixed-probe": "fixed time (Webster, probe flows of the last period)",
+         "actuated": "SUMO actuated (loop detectors on every lane)", "max-pressure": "max pressure",
+         "longest-queue": "greedy (longest queue)", "ppo": "PPO", "dqn": "DQN"}
+ORDER = ("fixed-oracle", "fixed", "fixed-detector", "fixed-probe", "actuated", "max-pressure", "longest-queue",
+         "ppo", "dqn")
 
-def csv_rows(results: Results) -> list[list]:
-    """``comparison.csv``'s rows: one per controller x observation x LMP."""
-    out = []
-    for result in results:
-        row = result.row
-        values = {**result.figures, "controller": row.kind, "observation": row.observation,
-                  "estimator": row.estimator, "lmp": row.lmp}
-        out.append(["" if values.get(c) is None else (f"{values[c]:.4f}" if isinstance(values.get(c), float)
-                                                       else values[c]) for c in CSV_COLUMNS])
+
+@dataclass(frozen=True)
+class Table:
+    """The comparison's groups, in report order, found by what they are.
+
+    :param groups: the groups (:class:`train.sweeps.summary.Group`).
+    :param scenario: the sweeps' environment (``[scenario]`` of the first spec).
+    :param specs: the spec files.
+    :param eval_seed: the first held-out seed.
+    :param eval_episodes: held-out episodes per cell.
+    :param timesteps: training steps per learned cell.
+    :param ppo: the training runs' settings (``[ppo]`` of the first spec).
+    """
+
+    groups: tuple
+    scenario: Any
+    specs: tuple[str, ...]
+    eval_seed: int
+    eval_episodes: int
+    timesteps: int
+    ppo: Any
+
+    @classmethod
+    def of(cls, sweeps: list) -> Table:
+        """The table of :func:`train.compare.run_sweeps`'s sweeps (a group in two specs: the first's)."""
+        seen, found = set(), []
+        for sweep in sweeps:
+            for g in sweep.groups:
+                what = (g.controller, g.observation, g.lmp, g.model)
+                if what not in seen:
+                    seen.add(what)
+                    found.append(g)
+        rank = {c: i for i, c in enumerate(ORDER)}
+        obs = {"-": 0, "true": 1, "estimated": 2, "true-on-estimated": 3}
+        found.sort(key=lambda g: (rank.get(g.controller, len(ORDER)), obs.get(g.observation, 9), g.model,
+                                  -1.0 if g.lmp is None else g.lmp))
+        first = sweeps[0].spec
+        return cls(tuple(found), first.scenario, tuple(str(s.path) for s in sweeps), first.eval_seed,
+                   first.eval_episodes, first.timesteps, first.ppo)
+
+    def get(self, controller: str, observation: str = "-", lmp: float | None = None, model: str = "-") -> Any:
+        """The group of that controller, observation, LMP and model, or ``None``."""
+        for g in self.groups:
+            if (g.controller, g.observation, g.lmp, g.model) == (controller, observation, lmp, model):
+                return g
+        return None
+
+    def series(self, controller: str, observation: str, model: str = "paper") -> list[tuple[float, Any]]:
+        """Groups of ``controller`` on ``observation`` by ``model``, by LMP."""
+        return sorted(((g.lmp, g) for g in self.groups if (g.controller, g.observation, g.model) ==
+                       (controller, observation, model) and g.lmp is not None), key=lambda x: x[0])
+
+    @property
+    def lmps(self) -> tuple[float, ...]:
+        return tuple(sorted({g.lmp for g in self.groups if g.lmp is not None}))
+
+    @property
+    def has_resco_delay(self) -> bool:
+        return any(not math.isnan(g.figures["resco_delay_s"].mean) for g in self.groups if "resco_delay_s" in g.figures)
+
+
+def delay(g: Any) -> float:
+    """A group's mean delay (s)."""
+    return g.figures["mean_delay_s"].mean
+
+
+CSV_COLUMNS = ["controller", "observation", "estimator", "lmp", "interval_over", "n", "train_seeds"]
+for _m in METRICS:
+    CSV_COLUMNS += [_m, f"{_m}_ci_low", f"{_m}_ci_high"]
+CSV_COLUMNS += ["mean_delay_s_values"]
+
+
+def _num(x: float, fmt: str = "{:.4f}") -> str:
+    return "" if x is None or (isinstance(x, float) and math.isnan(x)) else fmt.format(x)
+
+
+def write_comparison_csv(path: Path, table: Table) -> None:
+    """``comparison.csv``: one row per group."""
+    rows = []
+    for g in table.groups:
+        n = len(g.seeds) if g.seeds else len(g.figures["mean_delay_s"].values)
+        row = [g.controller, g.observation, g.model, _num(g.lmp, "{:g}"), g.over, n, ";".join(map(str, g.seeds))]
+        for m in METRICS:
+            f = g.figures[m]
+            row += [_num(f.mean), _num(f.ci_low), _num(f.ci_high)]
+        row.append(";".join(f"{v:.4f}" for v in g.figures["mean_delay_s"].values))
+        rows.append(row)
+    write_csv(path, CSV_COLUMNS, rows)
+
+
+def _cell(g: Any, key: str, digits: int = 1) -> str:
+    f = g.figures[key]
+    if math.isnan(f.mean):
+        return "n/a"
+    if math.isnan(f.ci_low) or math.isnan(f.ci_high):
+        return f"{f.mean:.{digits}f}"
+    return f"{f.mean:.{digits}f} [{f.ci_low:.{digits}f}, {f.ci_high:.{digits}f}]"
+
+
+def losses(table: Table) -> dict[str, list[tuple[float, float, float, float]]]:
+    """Delay lost against the LMP, per recipe: ``(lmp, loss, low, high)`` as fractions of the same controller's
+    delay on true counts (low/high: the estimated-count cell's 95% interval over the true-count mean)."""
+    recipes = {"PPO trained on the estimates": ("ppo", "estimated"),
+               "PPO trained on true counts, deployed on the estimates": ("ppo", "true-on-estimated"),
+               "DQN trained on the estimates": ("dqn", "estimated"),
+               "DQN trained on true counts, deployed on the estimates": ("dqn", "true-on-estimated"),
+               "max pressure": ("max-pressure", "estimated"), "greedy (longest queue)": ("longest-queue", "estimated")}
+    out = {}
+    for name, (controller, observation) in recipes.items():
+        true = table.get(controller, "true")
+        rows = table.series(controller, observation)
+        if true is None or not rows:
+            continue
+        base = delay(true)
+        out[name] = [(lmp, delay(g) / base - 1.0, g.figures["mean_delay_s"].ci_low / base - 1.0,
+                      g.figures["mean_delay_s"].ci_high / base - 1.0) for lmp, g in rows]
     return out
 
 
-def write_comparison_csv(path: Path, results: Results) -> None:
-    """Write ``comparison.csv``."""
-    write_csv(path, CSV_COLUMNS, csv_rows(results))
-
-
-def _fmt(row: dict[str, Any], key: str, digits: int = 1) -> str:
-    m, lo, hi = row.get(key), row.get(f"{key}_ci_low"), row.get(f"{key}_ci_high")
-    if m is None or (isinstance(m, float) and math.isnan(m)):
-        return "n/a"
-    if lo is None or hi is None or any(isinstance(v, float) and math.isnan(v) for v in (lo, hi)):
-        return f"{m:.{digits}f}"
-    return f"{m:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
-
-
-def plot(out: Path, cfg: CompareConfig, results: Results, trace: dict[str, Any]) -> list[Path]:
-    """The two figures; returns their paths.
+def plot(out: Path, table: Table, trace: dict[str, Any] | None) -> list[Path]:
+    """The figures; returns their paths.
 
     :param out: the output folder (figures go to ``out/figures``).
-    :param cfg: the comparison's settings.
-    :param results: evaluation results.
-    :param trace: from :func:`trace_counts`.
+    :param table: the groups.
+    :param trace: from :func:`train.compare.trace_counts`, or ``None``.
     """
     import matplotlib
 
@@ -57,68 +160,100 @@ def plot(out: Path, cfg: CompareConfig, results: Results, trace: dict[str, Any])
     import matplotlib.pyplot as plt
 
     figs = out / "figures"
-    lmps = sorted(cfg.lmps)
-    fig, ax = plt.subplots(figsize=(7.5, 4.8))
-    series = [("max-pressure", "paper", "max pressure, estimated (paper KF)", "tab:blue", "max-pressure"),
-              ("max-pressure", "improved", "max pressure, estimated (improved KF)", "tab:cyan", None),
-              ("max-pressure", "trajectory", "max pressure, estimated (trajectory model)", "tab:purple", None),
-              ("ppo", "paper", "PPO, estimated (paper KF)", "tab:red", "ppo"),
-              ("ppo-trained-true", "paper", "PPO trained on true counts, run on estimated (paper KF)", "tab:orange",
-               None)]
-    for kind, estimator, name, color, true_kind in series:
-        rows = results.series(kind, estimator, tuple(lmps))
+    paths = []
+    lmps = table.lmps
+    colours = {"ppo": "tab:red", "dqn": "tab:brown", "max-pressure": "tab:blue", "longest-queue": "tab:olive"}
+    fig, ax = plt.subplots(figsize=(8, 5))
+    for controller, observation, style, name in (
+            ("max-pressure", "estimated", "-", "max pressure, estimated"),
+            ("longest-queue", "estimated", "-", "greedy, estimated"),
+            ("ppo", "estimated", "-", "PPO trained on estimates"),
+            ("ppo", "true-on-estimated", "--", "PPO trained on true counts, run on estimates"),
+            ("dqn", "estimated", "-", "DQN trained on estimates")):
+        rows = table.series(controller, observation)
         if not rows:
             continue
         x = [lmp for lmp, _ in rows]
-        y = [r["mean_delay_s"] for _, r in rows]
-        lo = [0.0 if math.isnan(r["mean_delay_s_ci_low"]) else r["mean_delay_s"] - r["mean_delay_s_ci_low"] for _, r in rows]
-        hi = [0.0 if math.isnan(r["mean_delay_s_ci_high"]) else r["mean_delay_s_ci_high"] - r["mean_delay_s"] for _, r in rows]
-        ax.errorbar(x, y, yerr=[lo, hi], marker="o", capsize=3, color=color, label=name)
-        t = results.get(true_kind, "true") if true_kind else None
-        if t:
-            ax.axhline(t["mean_delay_s"], color=color, linestyle="--", linewidth=1.2,
-                       label=f"{name.split(',')[0]}, true counts")
-    for kind, name, color in (("fixed", "fixed time (Webster)", "tab:gray"), ("actuated", "SUMO actuated", "tab:green")):
-        r = results.get(kind)
-        if r:
-            ax.axhline(r["mean_delay_s"], color=color, linestyle=":", linewidth=1.5, label=name)
+        y = [delay(g) for _, g in rows]
+        lo = [0.0 if math.isnan(g.figures["mean_delay_s"].ci_low) else delay(g) - g.figures["mean_delay_s"].ci_low
+              for _, g in rows]
+        hi = [0.0 if math.isnan(g.figures["mean_delay_s"].ci_high) else g.figures["mean_delay_s"].ci_high - delay(g)
+              for _, g in rows]
+        ax.errorbar(x, y, yerr=[lo, hi], marker="o", capsize=3, linestyle=style, color=colours[controller],
+                    label=name)
+    for controller, colour in colours.items():
+        t = table.get(controller, "true")
+        if t is not None:
+            ax.axhline(delay(t), color=colour, linestyle=":", linewidth=1.2, label=f"{NAMES[controller]}, true counts")
+    for controller, colour in (("actuated", "tab:green"), ("fixed-oracle", "tab:gray"), ("fixed-detector", "black")):
+        t = table.get(controller)
+        if t is not None:
+            ax.axhline(delay(t), color=colour, linestyle="-.", linewidth=1.2, label=NAMES[controller])
     ax.set_xlabel("LMP (share of probe vehicles)")
     ax.set_ylabel("mean delay per vehicle (s)")
-    ax.set_title(f"Delay against LMP, {cfg.episodes} held-out episodes, 95% CI")
-    ax.set_xticks(lmps)
-    ax.legend(fontsize=8, loc="best")
+    ax.set_title("Delay against LMP (learned: mean over training seeds, 95% CI over seeds)", fontsize=10)
+    if lmps:
+        ax.set_xticks(lmps)
+    ax.legend(fontsize=7, loc="best")
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    p1 = figs / "comparison_delay_vs_lmp.png"
-    with atomic_path(p1) as tmp:
+    p = figs / "comparison_delay_vs_lmp.png"
+    with atomic_path(p) as tmp:
         fig.savefig(tmp, dpi=110)
     plt.close(fig)
+    paths.append(p)
 
-    lm = trace["lmps"]
-    fig, axes = plt.subplots(len(lm), 1, figsize=(8, 2.4 * len(lm)), sharex=True)
-    axes = list(axes) if len(lm) > 1 else [axes]
-    approach = 0
-    for ax, (lmp, tr) in zip(axes, lm.items()):
-        t = [x / 60 for x in tr["time"]]
-        true = [c[approach] for c in tr["true_counts"]]
-        ax.plot(t, true, color="black", linewidth=1.2, label="true")
-        rmses = []
-        for model, counts in tr["estimated"].items():
-            est = [c[approach] for c in counts]
-            rmses.append(f"{model} {math.sqrt(sum((a - b) ** 2 for a, b in zip(true, est)) / len(true)):.1f}")
-            ax.plot(t, est, color=TRACE_COLOURS.get(model), linewidth=1, label=f"estimate ({model})")
-        ax.set_ylabel("vehicles")
-        ax.set_title(f"approach {trace['approaches'][approach]}, LMP {lmp:g}: RMSE (veh) " + ", ".join(rmses),
-                     fontsize=9)
-        ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8, loc="upper right")
-    axes[-1].set_xlabel("minutes (SUMO actuated control, reset seed %d)" % trace["seed"])
+    fig, ax = plt.subplots(figsize=(8, 5))
+    for (x0, x1), (y0, y1) in PUBLISHED_BAND:
+        ax.fill_between([x0, x1], [100 * y0] * 2, [100 * y1] * 2, color="tab:gray", alpha=0.25, linewidth=0)
+    ax.fill_between([], [], [], color="tab:gray", alpha=0.25, label="published band (Ducrocq and Farhi 2023, DQN)")
+    for name, rows in losses(table).items():
+        x = [r[0] for r in rows]
+        y = [100 * r[1] for r in rows]
+        err = [[0.0 if math.isnan(r[2]) else 100 * (r[1] - r[2]) for r in rows],
+               [0.0 if math.isnan(r[3]) else 100 * (r[3] - r[1]) for r in rows]]
+        ax.errorbar(x, y, yerr=err, marker="o", capsize=3, label=name)
+    ax.axhline(0.0, color="black", linewidth=0.8)
+    ax.set_xlabel("LMP (share of probe vehicles)")
+    ax.set_ylabel("delay lost against the same controller on true counts (%)")
+    ax.set_title("Delay lost on the estimates, per recipe", fontsize=10)
+    ax.set_xlim(0.0, 1.0)
+    ax.legend(fontsize=7, loc="best")
+    ax.grid(alpha=0.3)
     fig.tight_layout()
-    p2 = figs / "comparison_counts.png"
-    with atomic_path(p2) as tmp:
+    p = figs / "comparison_loss_vs_lmp.png"
+    with atomic_path(p) as tmp:
         fig.savefig(tmp, dpi=110)
     plt.close(fig)
-    return [p1, p2]
+    paths.append(p)
+
+    if trace is not None:
+        lm = trace["lmps"]
+        fig, axes = plt.subplots(len(lm), 1, figsize=(8, 2.4 * len(lm)), sharex=True)
+        axes = list(axes) if len(lm) > 1 else [axes]
+        approach = 0
+        for ax, (lmp, tr) in zip(axes, lm.items()):
+            t = [x / 60 for x in tr["time"]]
+            true = [c[approach] for c in tr["true_counts"]]
+            ax.plot(t, true, color="black", linewidth=1.2, label="true")
+            rmses = []
+            for model, counts in tr["estimated"].items():
+                est = [c[approach] for c in counts]
+                rmses.append(f"{model} {math.sqrt(sum((a - b) ** 2 for a, b in zip(true, est)) / len(true)):.1f}")
+                ax.plot(t, est, color=TRACE_COLOURS.get(model), linewidth=1, label=f"estimate ({model})")
+            ax.set_ylabel("vehicles")
+            ax.set_title(f"approach {trace['approaches'][approach]}, LMP {lmp:g}: RMSE (veh) " + ", ".join(rmses),
+                         fontsize=9)
+            ax.grid(alpha=0.3)
+        axes[0].legend(fontsize=8, loc="upper right")
+        axes[-1].set_xlabel("minutes (SUMO actuated control, reset seed %d)" % trace["seed"])
+        fig.tight_layout()
+        p = figs / "comparison_counts.png"
+        with atomic_path(p) as tmp:
+            fig.savefig(tmp, dpi=110)
+        plt.close(fig)
+        paths.append(p)
+    return paths
 
 
 TRACE_COLOURS = {"paper": "tab:red", "improved": "tab:cyan", "trajectory": "tab:purple"}
@@ -137,64 +272,78 @@ def trace_rmse(trace: dict[str, Any], model: str = "paper") -> dict[float, float
     return out
 
 
-def write_report(path: Path, cfg: CompareConfig, results: Results, trace: dict[str, Any],
-                 timings: dict[str, float], command: str, quick: bool) -> None:
+def _scenario_text(table: Table) -> str:
+    s = table.scenario
+    if getattr(s, "scenario", None):
+        where = f"RESCO's `{s.scenario}` (its window from {s.begin_time:g} s, {s.episode_seconds:g} s)"
+    elif s.default_scenario:
+        where = ("the default ProbeCountIntersection-v0 intersection (four 400 m approaches, N-S heavy then E-W "
+                 f"heavy), episodes of {s.episode_seconds:g} s")
+    else:
+        where = f"the network {s.net_file or s.sumocfg}"
+    return f"{where}, decisions every {s.delta_time:g} s, counts per {s.granularity} {'group' if s.granularity == 'lane' else ''}".rstrip()
+
+
+def write_report(path: Path, table: Table, trace: dict[str, Any] | None, timings: dict[str, float], command: str,
+                 measured: list) -> None:
     """``comparison.md``.
 
     :param path: the file.
-    :param cfg: the comparison's settings.
-    :param results: evaluation results.
-    :param trace: from :func:`trace_counts`.
-    :param timings: wall times (s) of the steps.
+    :param table: the groups.
+    :param trace: from :func:`train.compare.trace_counts`, or ``None``.
+    :param timings: wall times (s).
     :param command: the command that made it.
-    :param quick: whether this is a ``--quick`` run.
+    :param measured: the goals (:func:`train.goals.goals`).
     """
-    lines = [f"# Control on estimated counts vs true counts{' (--quick: a first look, not the study)' if quick else ''}", ""]
-    reuse = ""
-    if timings.get("reused_policies"):
-        reuse = (f"; {timings['reused_policies']} trained policies reused from earlier runs, whose training took "
-                 f"{timings['reused_train_s']:.0f} s")
-    lines += [f"Generated by `{command}` in {timings['total']:.0f} s on {os.cpu_count()} cores "
-              f"(PPO training {timings['train']:.0f} s, evaluation {timings['evaluate']:.0f} s, "
-              f"count traces {timings['trace']:.0f} s{reuse}).", ""]
-    lines += [f"Scenario: the default ProbeCountIntersection-v0 intersection (four 400 m approaches, "
-              f"N-S heavy then E-W heavy), episodes of {cfg.episode_seconds:g} s, decisions every 5 s. "
-              f"Every controller is evaluated on the same {cfg.episodes} held-out traffic seeds "
-              f"({cfg.seed}..{cfg.seed + cfg.episodes - 1}; training never uses them). PPO: `python -m train.ppo`'s "
-              f"defaults (keep/advance actions in the plan's green order, the seconds since each green was "
-              f"shown as extra inputs, reward = minus the waiting time of every vehicle due at the intersection), "
-              f"{cfg.timesteps} steps per policy, "
-              f"seed {cfg.train_seed}, deterministic actions. Estimated counts come from the `paper` estimator (the default) unless the row says "
-              f"`improved`; fixed time is Webster's plan for each demand period; `actuated` is SUMO's "
-              f"gap-based program. Cells: mean over episodes [95% CI, t distribution]. The mean delay counts "
-              f"every vehicle due in the episode (a completed trip: SUMO's time loss plus its departure delay; "
-              f"a vehicle still in the network or not yet inserted at the end: its delay so far); the next "
-              f"two columns are over completed trips only, which hides the vehicles a controller leaves "
-              f"waiting.", ""]
-    lines += ["| controller | observation | estimator | LMP | mean delay, all vehicles (s) | delay, completed trips (s) | "
-              "travel time, completed trips (s) | queue (veh) | throughput (veh) | still waiting at the end (veh) |",
-              "|---|---|---|---|---|---|---|---|---|---|"]
-    for result in results:
-        row, r = result.row, result.figures
-        name = {"ppo-trained-true": "ppo trained on true counts"}.get(row.kind, row.kind)
-        lmp = "-" if row.lmp is None else f"{row.lmp:g}"
-        lines.append(f"| {name} | {row.observation} | {row.estimator} | {lmp} | {_fmt(r, 'mean_delay_s')} | "
-                     f"{_fmt(r, 'mean_delay_completed_s')} | {_fmt(r, 'mean_travel_time_s')} | "
-                     f"{_fmt(r, 'mean_queue_veh')} | {_fmt(r, 'throughput_veh', 0)} | {_fmt(r, 'unfinished_veh', 0)} |")
+    k, s = table.eval_episodes, table.eval_seed
+    ppo = table.ppo
+    lines = ["# Control on estimated counts vs true counts", "",
+             f"Generated by `{command}` in {timings['total']:.0f} s on {os.cpu_count()} cores ({timings['cells_run']} "
+             f"cells run, {timings['cells_stored']} stored before; specs: {', '.join(f'`{p}`' for p in table.specs)}).",
+             "",
+             f"Scenario: {_scenario_text(table)}. Every cell is evaluated on the same {k} held-out traffic seeds "
+             f"({s}..{s + k - 1}; training never uses them). Learned controllers: {table.timesteps} training steps "
+             f"each (`[ppo]`: actions `{ppo.actions}`, features `{ppo.features}`, network "
+             f"{'x'.join(map(str, ppo.net_arch))}, learning rate {ppo.learning_rate:g}, gamma {ppo.gamma:g}), "
+             "deterministic actions; their cells are the **mean over training seeds [95% t-interval over seeds]**, "
+             "with each seed's value (its mean over the episodes). Rule-based controllers: mean over the episodes "
+             "[95% interval over episodes]. The mean delay counts every vehicle due in the episode (a completed "
+             "trip: SUMO's time loss plus its departure delay; a vehicle still in the network or not yet inserted "
+             "at the end: its delay so far). `true-on-estimated`: the policy trained on true counts, run on the "
+             "estimated counts. Estimated counts come from the estimator model in the `estimator` column.", ""]
+    resco = table.has_resco_delay
+    head = ("| controller | observation | estimator | LMP | n | mean delay, all vehicles (s) | per training seed (s) | "
+            + ("RESCO delay (s) | " if resco else "")
+            + "delay, completed trips (s) | queue (veh) | throughput (veh) | still waiting at the end (veh) |")
+    lines += [head, "|" + "---|" * head.count(" | ") + "---|"]
+    for g in table.groups:
+        n = f"{len(g.seeds)} seeds" if g.seeds else f"{len(g.figures['mean_delay_s'].values)} ep."
+        per = ", ".join(f"{v:.1f}" for v in g.figures["mean_delay_s"].values) if g.seeds else "-"
+        lmp = "-" if g.lmp is None else f"{g.lmp:g}"
+        lines.append(f"| {NAMES.get(g.controller, g.controller)} | {g.observation} | {g.model} | {lmp} | {n} | "
+                     f"{_cell(g, 'mean_delay_s')} | {per} | " + (f"{_cell(g, 'resco_delay_s')} | " if resco else "")
+                     + f"{_cell(g, 'mean_delay_completed_s')} | {_cell(g, 'mean_queue_veh')} | "
+                     f"{_cell(g, 'throughput_veh', 0)} | {_cell(g, 'unfinished_veh', 0)} |")
     lines += ["", "## Goals, measured", "", "| goal | measured | met |", "|---|---|---|"]
-    for g in goals(cfg, results):
-        met = "-" if g.met is None else ("yes" if g.met else "no")
-        lines.append(f"| {g.goal} | {g.measured} | {met} |")
-    models = list(next(iter(trace["lmps"].values()))["estimated"])
-    rmse = {m: trace_rmse(trace, m) for m in models}
+    for goal in measured:
+        met = "-" if goal.met is None else ("yes" if goal.met else "**no**")
+        lines.append(f"| {goal.goal} | {goal.measured} | {met} |")
     lines += ["", "## Figures", "",
               "![delay against LMP](figures/comparison_delay_vs_lmp.png)", "",
-              "Mean delay per vehicle against the LMP for the estimated-count controllers; dashed lines: the "
-              "same controller on true counts; dotted: fixed time and SUMO's actuated program.", "",
-              "![estimated vs true counts](figures/comparison_counts.png)", "",
-              f"Estimated and true counts on one approach over one episode (seed {trace['seed']}, SUMO actuated "
-              f"control, the same traffic at every LMP). RMSE over all four approaches and every decision, "
-              f"{' / '.join(models)} model: "
-              + ", ".join(f"LMP {lmp:g}: " + " / ".join(f"{rmse[m][lmp]:.2f}" for m in models) + " veh"
-                          for lmp in rmse["paper"]) + ".", ""]
+              "Mean delay per vehicle against the LMP for the estimated-count controllers; dotted: the same "
+              "controller on true counts; dash-dotted: SUMO's actuated program and fixed time.", "",
+              "![delay lost against LMP](figures/comparison_loss_vs_lmp.png)", "",
+              "Delay lost on the estimates, per recipe, as a share of the same controller's delay on true counts "
+              "(error bars: the estimated-count cell's 95% interval), beside the band Ducrocq and Farhi (2023) "
+              "report for a DQN on connected-vehicle detections only (20-40 % at 10-40 % penetration, 50-80 % "
+              "below 10 %).", ""]
+    if trace is not None:
+        models = list(next(iter(trace["lmps"].values()))["estimated"])
+        rmse = {m: trace_rmse(trace, m) for m in models}
+        lines += ["![estimated vs true counts](figures/comparison_counts.png)", "",
+                  f"Estimated and true counts on one approach over one episode (seed {trace['seed']}, SUMO actuated "
+                  f"control, the same traffic at every LMP). RMSE over every approach and decision, "
+                  f"{' / '.join(models)} model: "
+                  + ", ".join(f"LMP {lmp:g}: " + " / ".join(f"{rmse[m][lmp]:.2f}" for m in models) + " veh"
+                              for lmp in rmse[models[0]]) + ".", ""]
     write_text(path, "\n".join(lines))

@@ -34,6 +34,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="the sweep's folder (default runs/sweeps/<spec name>)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--sequential", action="store_true", help="run the cells one by one in this process, without Ray")
+    p.add_argument("--policies", metavar="DIR",
+                   help="a library of trained policies (e.g. results/models): a training cell whose run is there "
+                        "is evaluated, not trained again")
     p.add_argument("--max-retries", type=positive_int("--max-retries"), default=3,
                    help="times a cell whose worker died is run again (default 3)")
     return p
@@ -85,7 +88,7 @@ def _main(argv: Sequence[str] | None) -> int:
     out = Path(args.out) if args.out else Path("runs") / "sweeps" / Path(args.spec).stem
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out}: not a folder")
-    store = Store(out)
+    store = Store(out, library=args.policies)
     # Ray's own messages (a worker died ...) go to stderr with the bar: stdout holds the summary only
     with Bar(len({c.key for c in cells}), enabled=sys.stderr.isatty() or not args.json) as bar, \
             contextlib.redirect_stdout(sys.stderr):

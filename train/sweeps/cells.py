@@ -98,6 +98,23 @@ class Cell:
         return self.training.n_envs if self.training is not None and self.training.n_envs > 1 else 1
 
 
+def training_key(training: PPOConfig) -> str:
+    """A training run's key: a hash of its configuration (fields at their defaults left out) and
+    :data:`train.config.TRAINING_VERSION`; two cells with the same key train the same policy."""
+    data = {**_lean(training.to_json(), _training_defaults()), "env": _lean(training.env.to_dict(), _env_defaults()),
+            "training_version": TRAINING_VERSION}
+    return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def policy_name(cell: Cell) -> str:
+    """A trained policy's name in a policy library: ``ppo-true-seed0``, ``ppo-estimated-lmp0.3-seed1``
+    (``-<model>`` after the LMP for an estimator model other than the paper's)."""
+    if cell.observation == "true":
+        return f"{cell.controller}-true-seed{cell.train_seed}"
+    model = "" if cell.model in ("-", "paper") else f"-{cell.model}"
+    return f"{cell.controller}-{cell.observation}-lmp{cell.lmp:g}{model}-seed{cell.train_seed}"
+
+
 def _lean(data: dict[str, Any], defaults: dict[str, Any]) -> dict[str, Any]:
     """``data`` without the entries equal to their default."""
     return {k: v for k, v in data.items() if k not in defaults or defaults[k] != v}
@@ -181,7 +198,9 @@ def run_cell(cell: Cell, workdir: Path, source_files: dict[str, bytes] | None = 
 
     :param cell: the cell.
     :param workdir: an empty scratch folder (the training run's folder).
-    :param source_files: a ``transfer`` cell's policy: its training cell's files.
+    :param source_files: a ``transfer`` cell's policy: its training cell's files; for a ``train`` cell, the
+        files of the same training run done before (a policy library's, :func:`training_key`): it is evaluated,
+        not trained again.
     :raises ValueError: a ``transfer`` cell without ``source_files``.
     """
     import socket
@@ -203,9 +222,15 @@ def run_cell(cell: Cell, workdir: Path, source_files: dict[str, bytes] | None = 
         from train.training import train, write_config
 
         assert cell.training is not None
-        write_config(workdir, cell.training, {"sweep_cell": cell.key})
-        training = train(cell.training, workdir, progress_bar=False, log=lambda *a: None)
-        write_json(workdir / "summary.json", training)
+        if source_files and "model.zip" in source_files:  # its policy, trained before (a policy library's)
+            for name, data in source_files.items():
+                (workdir / name).write_bytes(data)
+            training = json.loads(source_files["summary.json"]) if "summary.json" in source_files else {}
+            training = {**training, "reused": True}
+        else:
+            write_config(workdir, cell.training, {"sweep_cell": cell.key})
+            training = train(cell.training, workdir, progress_bar=False, log=lambda *a: None)
+            write_json(workdir / "summary.json", training)
         figures = evaluate(_policy(cell, workdir), cell.env, cell.episodes, cell.eval_seed)
         files = {name: (workdir / name).read_bytes() for name in MODEL_FILES if (workdir / name).is_file()}
     elif cell.kind == "transfer":

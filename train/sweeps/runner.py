@@ -125,6 +125,8 @@ def run(cells: list[Cell], store: Store, engine: Engine, update: Update | None =
 
 
 def _source(cell: Cell, store: Store) -> dict[str, bytes] | None:
+    if cell.kind == "train":
+        return store.trained(cell)  # its policy from the library, or None: train it
     if cell.kind != "transfer" or cell.source is None:
         return None
     return store.files(cell.source) if store.done(cell.source) else None
@@ -191,7 +193,10 @@ def _ray(todo: list[Cell], store: Store, engine: Engine, out: Outcome, update: U
         stored: dict[str, Any] = {}
         for cell in todo:
             source: Any = None
-            if cell.kind == "transfer" and cell.source is not None:
+            if cell.kind == "train":
+                trained = store.trained(cell)
+                source = None if trained is None else ray.put(trained)
+            elif cell.kind == "transfer" and cell.source is not None:
                 key = cell.source.key
                 if key in refs:
                     source = refs[key]  # Ray runs this cell after its training cell, and hands it its output
@@ -199,7 +204,8 @@ def _ray(todo: list[Cell], store: Store, engine: Engine, out: Outcome, update: U
                     if key not in stored:
                         stored[key] = ray.put(store.files(cell.source))
                     source = stored[key]
-            ref = task.options(num_cpus=cell.cpus, max_retries=engine.max_retries,
+            cpus_of = 1 if cell.kind == "train" and source is not None else cell.cpus  # a reused policy: evaluated only
+            ref = task.options(num_cpus=cpus_of, max_retries=engine.max_retries,
                                retry_exceptions=False, name=f"cell {cell.label}").remote(cell, str(store.root), source)
             refs[cell.key] = ref
             pending[ref] = cell

@@ -30,9 +30,16 @@ class Store:
     :param root: the sweep's output folder (``--out``).
     """
 
-    def __init__(self, root: str | Path) -> None:
+    def __init__(self, root: str | Path, library: str | Path | None = None) -> None:
         self.root = Path(root).resolve()
         self.cells = self.root / "cells"
+        self.library = Library(library) if library is not None else None
+
+    def trained(self, cell: Cell) -> dict[str, bytes] | None:
+        """A ``train`` cell's policy from the policy library, if the library has its training run."""
+        if cell.kind != "train" or self.library is None or cell.training is None:
+            return None
+        return self.library.files(cell.training)
 
     def folder(self, cell: Cell) -> Path:
         """The cell's folder."""
@@ -99,3 +106,56 @@ def mark_started(root: str | Path, key: str) -> None:
     except (OSError, ValueError, AttributeError):
         starts = 0
     write_json(path, {"pid": os.getpid(), "host": socket.gethostname(), "starts": starts + 1})
+
+
+class Library:
+    """A folder of trained policies, one folder each (``results/models/<name>/``: ``model.zip``,
+    ``vecnormalize.pkl``, ``config.json``, ``summary.json``), found by their training run's key
+    (:func:`train.sweeps.cells.training_key` of the ``config.json``'s configuration), whatever their names.
+
+    :param root: the folder (it need not exist).
+    """
+
+    def __init__(self, root: str | Path) -> None:
+        self.root = Path(root)
+        self._index: dict[str, Path] | None = None
+
+    def index(self) -> dict[str, Path]:
+        """Training key -> policy folder, for every folder whose ``config.json`` reads back with this code's
+        training version."""
+        if self._index is None:
+            from train.config import TRAINING_VERSION, PPOConfig
+            from train.sweeps.cells import training_key
+
+            self._index = {}
+            for cfg in sorted(self.root.glob("*/config.json")) if self.root.is_dir() else []:
+                try:
+                    data = json.loads(cfg.read_text())
+                    if data.get("training_version") != TRAINING_VERSION or not (cfg.parent / "model.zip").is_file():
+                        continue
+                    self._index.setdefault(training_key(PPOConfig.from_json(data["ppo"])), cfg.parent)
+                except (OSError, ValueError, KeyError, TypeError):
+                    continue
+        return self._index
+
+    def files(self, training: Any) -> dict[str, bytes] | None:
+        """The policy files of that training run, or ``None``."""
+        from train.sweeps.cells import MODEL_FILES, training_key
+
+        folder = self.index().get(training_key(training))
+        if folder is None:
+            return None
+        return {n: (folder / n).read_bytes() for n in MODEL_FILES if (folder / n).is_file()}
+
+    def export(self, cell: Cell, store: Store) -> Path:
+        """Copy a finished ``train`` cell's policy from ``store`` into the library, as
+        :func:`train.sweeps.cells.policy_name` names it; returns its folder."""
+        from train.sweeps.cells import policy_name
+
+        folder = self.root / policy_name(cell)
+        folder.mkdir(parents=True, exist_ok=True)
+        for name, data in store.files(cell).items():
+            with atomic_path(folder / name) as tmp:
+                tmp.write_bytes(data)
+        self._index = None
+        return folder
