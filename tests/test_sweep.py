@@ -104,6 +104,8 @@ def test_the_command_exits_2_on_a_missing_spec_and_on_bad_options(tmp_path):
     spec = write_spec(tmp_path, spec_text())
     assert main([str(spec), "--address", "auto", "--workers", "2", "--out", str(tmp_path / "o")]) == 2
     assert main([str(spec), "--sequential", "--workers", "2", "--out", str(tmp_path / "o")]) == 2
+    assert main([str(spec), "--address", "127.0.0.1", "--out", str(tmp_path / "o")]) == 2
+    assert main([str(spec), "--address", f"127.0.0.1:{free_port()}", "--out", str(tmp_path / "o")]) == 2
     assert not (tmp_path / "o").exists()
 
 

@@ -46,7 +46,11 @@ class Bar:
         self.total, self.enabled, self.progress, self.task = total, enabled, None, None
 
     def __enter__(self) -> Bar:
-        if self.enabled:
+        return self
+
+    def start(self) -> None:
+        """Show the bar (on the first update: an error before any cell runs stays one line)."""
+        if self.enabled and self.progress is None:
             from rich import progress as rp
             from rich.console import Console
 
@@ -56,9 +60,9 @@ class Bar:
                                         console=Console(stderr=True), transient=False)
             self.progress.start()
             self.task = self.progress.add_task("", total=self.total)
-        return self
 
     def update(self, done: int, running: int, left: int) -> None:
+        self.start()
         if self.progress is not None:
             self.progress.update(self.task, completed=done,
                                  description=f"done {done} · running {running} · queued {left}")
@@ -66,6 +70,7 @@ class Bar:
     def __exit__(self, *exc: Any) -> None:
         if self.progress is not None:
             self.progress.stop()
+            self.progress = None
 
 
 def _main(argv: Sequence[str] | None) -> int:

@@ -114,10 +114,7 @@ def run(cells: list[Cell], store: Store, engine: Engine, update: Update | None =
             out.results[cell.key] = store.result(cell)
     out.skipped = len(out.results)
     todo = _ordered([c for c in unique if c.key not in out.results])
-    if update:
-        update(len(out.results), 0, len(todo))
     if todo:
-        store.cells.mkdir(parents=True, exist_ok=True)  # the workers on this machine note their starts in it
         (_sequential if engine.sequential else _ray)(todo, store, engine, out, update)
     out.ran = len(out.results) - out.skipped
     out.wall_s = time.perf_counter() - t0
@@ -131,6 +128,7 @@ def _source(cell: Cell, store: Store) -> dict[str, bytes] | None:
 
 
 def _sequential(todo: list[Cell], store: Store, engine: Engine, out: Outcome, update: Update | None) -> None:
+    store.cells.mkdir(parents=True, exist_ok=True)
     for i, cell in enumerate(todo):
         if update:
             update(len(out.results), 1, len(todo) - i)
@@ -154,6 +152,26 @@ def runtime_env() -> dict[str, Any]:
     return {"env_vars": {"PYTHONPATH": path, "OMP_NUM_THREADS": "1"}}
 
 
+def reachable(address: str, timeout_s: float = 5.0) -> None:
+    """Check that something answers at a ``HOST:PORT`` or ``ray://HOST:PORT`` address (Ray's own client waits
+    for an absent head without end); ``auto`` is left to Ray.
+
+    :raises InputError: a malformed address, or nothing listening there.
+    """
+    import socket
+
+    if address == "auto":
+        return
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    if not sep or not host or not port.isdigit():
+        raise InputError(f"--address must be auto, HOST:PORT or ray://HOST:PORT, got {address!r}")
+    try:
+        with socket.create_connection((host, int(port)), timeout=timeout_s):
+            pass
+    except OSError as exc:
+        raise InputError(f"--address {address}: no Ray head answers there ({exc.strerror or exc})") from None
+
+
 def start_ray(engine: Engine) -> tuple[bool, float]:
     """Start (embedded) or join (``address``) Ray; returns whether this call started it, and the time it took."""
     import ray
@@ -166,6 +184,7 @@ def start_ray(engine: Engine) -> tuple[bool, float]:
     if engine.address is None:
         ray.init(num_cpus=engine.workers or os.cpu_count() or 1, include_dashboard=False, **common)
     else:
+        reachable(engine.address)
         try:
             ray.init(address=engine.address, **common)
         except (ConnectionError, ValueError, RuntimeError) as exc:
@@ -186,6 +205,7 @@ def _ray(todo: list[Cell], store: Store, engine: Engine, out: Outcome, update: U
         if need > cpus:
             raise InputError(f"[ppo] n_envs: a training cell asks for {need} CPUs (one per SUMO worker); "
                              f"Ray has {cpus} (--workers)")
+        store.cells.mkdir(parents=True, exist_ok=True)  # the workers on this machine note their starts in it
         task = ray.remote(max_calls=1 if engine.fresh_workers else 0)(cell_task)
         refs: dict[str, Any] = {}
         stored: dict[str, Any] = {}
@@ -204,6 +224,8 @@ def _ray(todo: list[Cell], store: Store, engine: Engine, out: Outcome, update: U
             refs[cell.key] = ref
             pending[ref] = cell
         running_cap = max(1, cpus)
+        if update:
+            update(len(out.results), 0, len(todo))
 
         def report() -> None:
             if update:
