@@ -34,7 +34,9 @@ from estimation.checks import InputError, number
 from train.config import EVAL_SEED, SEED_SPACE, PPOConfig, check_eval_seeds
 
 LEARNED = ("ppo", "dqn")  # trained, then evaluated
-COUNTLESS = ("fixed", "actuated")  # read no counts: one cell, not one per observation
+# read no counts (nor probes): one cell, not one per observation; fixed-oracle and fixed-detector are the control
+# branch's Webster plans from the demand and from loop detectors
+COUNTLESS = ("fixed", "actuated", "fixed-oracle", "fixed-detector")
 OBSERVATIONS = ("true", "estimated", "true-on-estimated")
 SWEEP_KEYS = ("controllers", "observations", "lmps", "models", "train_seeds", "timesteps", "eval_episodes",
               "eval_seed", "lmp_train_seeds")
