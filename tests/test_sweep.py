@@ -305,3 +305,32 @@ def test_tune_writes_the_best_trial_as_a_ppo_table_a_sweep_spec_takes(tmp_path, 
     assert table["batch_size"] == found["best"]["batch_size"] and table["n_steps"] == 60
     swept = from_toml({"sweep": {"controllers": ["ppo"]}, "ppo": table})
     assert swept.ppo.learning_rate == pytest.approx(found["best"]["learning_rate"])
+
+
+def test_the_summary_is_the_mean_over_training_seeds_with_its_t_interval_and_rule_based_cells_keep_theirs(tmp_path):
+    from train.rollouts import METRICS
+    from train.stats import mean_ci
+    from train.sweeps.cells import expand
+    from train.sweeps.spec import from_toml
+    from train.sweeps.summary import groups, write
+
+    spec = from_toml({"sweep": {"controllers": ["actuated", "ppo"], "observations": ["true"], "train_seeds": [0, 1, 2]}})
+    cells = expand(spec)
+    results = {}
+    for i, cell in enumerate(cells):
+        figures = {m: 10.0 + 3 * i + j for j, m in enumerate(METRICS)}
+        figures.update({f"{m}_ci_low": 1.0 for m in METRICS} | {f"{m}_ci_high": 2.0 for m in METRICS})
+        figures["per_episode"] = {m: [9.0, 11.0] for m in METRICS}
+        results[cell.key] = {"figures": figures}
+    found = groups(cells, results)
+    assert [(g.controller, g.observation, g.seeds, g.over) for g in found] == [
+        ("actuated", "-", (), "episodes"), ("ppo", "true", (0, 1, 2), "training seeds")]
+    ppo = found[1].figures["mean_delay_s"]
+    assert ppo.values == (13.0, 16.0, 19.0) and (ppo.mean, ppo.ci_low, ppo.ci_high) == mean_ci([13.0, 16.0, 19.0])
+    assert ppo.ci_low < 16.0 < ppo.ci_high
+    actuated = found[0].figures["mean_delay_s"]
+    assert (actuated.mean, actuated.ci_low, actuated.ci_high, actuated.values) == (10.0, 1.0, 2.0, (9.0, 11.0))
+    data = write(tmp_path, found, {"spec": "x", "cells": 4})
+    assert data["groups"][1]["figures"]["mean_delay_s"]["values"] == [13.0, 16.0, 19.0]
+    row = (tmp_path / "summary.csv").read_text().splitlines()[2]
+    assert row.startswith("ppo,true,,-,training seeds,3,0;1;2,16,") and row.endswith(",13;16;19")
