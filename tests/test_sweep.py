@@ -334,3 +334,10 @@ def test_the_summary_is_the_mean_over_training_seeds_with_its_t_interval_and_rul
     assert data["groups"][1]["figures"]["mean_delay_s"]["values"] == [13.0, 16.0, 19.0]
     row = (tmp_path / "summary.csv").read_text().splitlines()[2]
     assert row.startswith("ppo,true,,-,training seeds,3,0;1;2,16,") and row.endswith(",13;16;19")
+
+
+def test_list_names_every_cell_of_the_comparisons_spec_and_starts_nothing(tmp_path, capsys):
+    assert main([str(ROOT / "train/specs/compare.toml"), "--list", "--out", str(tmp_path / "out")]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[-1].startswith("36 cells: 17 training, 12 transfer, 7 evaluation; 0 stored")
+    assert len(lines) == 37 and not (tmp_path / "out").exists()

@@ -2,7 +2,7 @@
 as Ray tasks, stored per cell, summarised per cell group (docs/sweeps.md).
 
 ```
-python -m train.sweep SPEC.toml [--address ADDR] [--workers N] [--out DIR] [--json] [--sequential]
+python -m train.sweep SPEC.toml [--address ADDR] [--workers N] [--out DIR] [--json] [--sequential] [--list]
 ```
 
 (also the ``probecount-sweep`` entry point). Without ``--address`` Ray starts embedded on this machine with
@@ -34,6 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="the sweep's folder (default runs/sweeps/<spec name>)")
     p.add_argument("--json", action="store_true", help="print the summary as JSON")
     p.add_argument("--sequential", action="store_true", help="run the cells one by one in this process, without Ray")
+    p.add_argument("--list", action="store_true", help="list the spec's cells (key, kind, label, stored or not) and stop")
     p.add_argument("--max-retries", type=positive_int("--max-retries"), default=3,
                    help="times a cell whose worker died is run again (default 3)")
     return p
@@ -91,6 +92,14 @@ def _main(argv: Sequence[str] | None) -> int:
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out}: not a folder")
     store = Store(out)
+    if args.list:
+        unique = list({c.key: c for c in cells}.values())
+        for c in unique:
+            print(f"{c.key}  {c.kind:8s}  {c.label}{'  (stored)' if store.done(c) else ''}")
+        kinds = {k: sum(c.kind == k for c in unique) for k in ("evaluate", "train", "transfer")}
+        print(f"{len(unique)} cells: {kinds['train']} training, {kinds['transfer']} transfer, "
+              f"{kinds['evaluate']} evaluation; {sum(store.done(c) for c in unique)} stored in {store.cells}")
+        return 0
     # Ray's own messages (a worker died ...) go to stderr with the bar: stdout holds the summary only
     with Bar(len({c.key for c in cells}), enabled=sys.stderr.isatty() or not args.json) as bar, \
             contextlib.redirect_stdout(sys.stderr):
