@@ -2,7 +2,7 @@
 as Ray tasks, stored per cell, summarised per cell group (docs/sweeps.md).
 
 ```
-python -m train.sweep SPEC.toml [--address ADDR] [--workers N] [--out DIR] [--json] [--sequential]
+python -m train.sweep SPEC.toml [--address ADDR] [--workers N] [--out DIR] [--json] [--sequential] [--list]
 ```
 
 (also the ``probecount-sweep`` entry point). Without ``--address`` Ray starts embedded on this machine with
@@ -37,6 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--policies", metavar="DIR",
                    help="a library of trained policies (e.g. results/models): a training cell whose run is there "
                         "is evaluated, not trained again")
+    p.add_argument("--list", action="store_true", help="list the spec's cells (key, kind, label, stored or not) and stop")
     p.add_argument("--max-retries", type=positive_int("--max-retries"), default=3,
                    help="times a cell whose worker died is run again (default 3)")
     return p
@@ -49,7 +50,11 @@ class Bar:
         self.total, self.enabled, self.progress, self.task = total, enabled, None, None
 
     def __enter__(self) -> Bar:
-        if self.enabled:
+        return self
+
+    def start(self) -> None:
+        """Show the bar (on the first update: an error before any cell runs stays one line)."""
+        if self.enabled and self.progress is None:
             from rich import progress as rp
             from rich.console import Console
 
@@ -59,9 +64,9 @@ class Bar:
                                         console=Console(stderr=True), transient=False)
             self.progress.start()
             self.task = self.progress.add_task("", total=self.total)
-        return self
 
     def update(self, done: int, running: int, left: int) -> None:
+        self.start()
         if self.progress is not None:
             self.progress.update(self.task, completed=done,
                                  description=f"done {done} · running {running} · queued {left}")
@@ -69,6 +74,7 @@ class Bar:
     def __exit__(self, *exc: Any) -> None:
         if self.progress is not None:
             self.progress.stop()
+            self.progress = None
 
 
 def _main(argv: Sequence[str] | None) -> int:
@@ -89,6 +95,14 @@ def _main(argv: Sequence[str] | None) -> int:
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {out}: not a folder")
     store = Store(out, library=args.policies)
+    if args.list:
+        unique = list({c.key: c for c in cells}.values())
+        for c in unique:
+            print(f"{c.key}  {c.kind:8s}  {c.label}{'  (stored)' if store.done(c) else ''}")
+        kinds = {k: sum(c.kind == k for c in unique) for k in ("evaluate", "train", "transfer")}
+        print(f"{len(unique)} cells: {kinds['train']} training, {kinds['transfer']} transfer, "
+              f"{kinds['evaluate']} evaluation; {sum(store.done(c) for c in unique)} stored in {store.cells}")
+        return 0
     # Ray's own messages (a worker died ...) go to stderr with the bar: stdout holds the summary only
     with Bar(len({c.key for c in cells}), enabled=sys.stderr.isatty() or not args.json) as bar, \
             contextlib.redirect_stdout(sys.stderr):
