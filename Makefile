@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q torch==2.13.0
-	$(PY) -m pip install -q -e '.[test,render,sweep]'
+	$(PY) -m pip install -q -e '.[test,render,sweep,resco]'
 	touch $(STAMP)
 
 install: $(STAMP)
