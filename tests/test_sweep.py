@@ -137,6 +137,26 @@ def test_the_grid_expands_to_one_cell_per_configuration_and_keys_follow_every_fi
     assert again[0].key != longer[0].key
 
 
+def test_keys_leave_default_valued_fields_out_and_a_policy_library_finds_a_run_by_its_training():
+    import dataclasses
+
+    from train.sweeps.cells import expand, policy_name, training_key
+    from train.sweeps.spec import from_toml
+
+    plain = expand(from_toml({"sweep": {"controllers": ["ppo"], "observations": ["true"], "train_seeds": [0]}}))[0]
+    spelled = expand(from_toml({"sweep": {"controllers": ["ppo"], "observations": ["true"], "train_seeds": [0]},
+                                "scenario": {"reward": "waiting", "demand_scale": 1.0}, "ppo": {"gamma": 0.95}}))[0]
+    other = expand(from_toml({"sweep": {"controllers": ["ppo"], "observations": ["true"], "train_seeds": [0]},
+                              "scenario": {"demand_scale": 1.1}}))[0]
+    # a field given at its default value is the same cell (so is a field added to the code with its default)
+    assert spelled.key == plain.key and other.key != plain.key
+    # the training key ignores the evaluation: the same run evaluated on other seeds is the same policy
+    moved = dataclasses.replace(plain, eval_seed=plain.eval_seed + 100)
+    assert moved.key != plain.key and training_key(moved.training) == training_key(plain.training)
+    assert training_key(other.training) != training_key(plain.training)
+    assert policy_name(plain) == "ppo-true-seed0"
+
+
 def figures(out: Path) -> dict[str, dict]:
     """Every stored cell's evaluation figures, by key (the numbers, without timings)."""
     found = {}
