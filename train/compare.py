@@ -5,6 +5,7 @@ run as sweeps (:mod:`train.sweeps`) and reported.
 python -m train.compare [--spec FILE ...] [--quick] [--out results] [--sweeps runs/sweeps]
        [--policies results/models] [--export-policies] [--workers N] [--address ADDR] [--sequential]
        [--timesteps N] [--episodes K] [--seed S] [--lmps 0.1,0.3] [--episode-seconds T] [--no-trace]
+       [--stored-only]
 ```
 
 (also the ``probecount-compare`` entry point).
@@ -62,6 +63,7 @@ class Sweep:
     :param groups: the summary's groups (:func:`train.sweeps.summary.groups`).
     :param outcome: what the run did (:class:`train.sweeps.runner.Outcome`).
     :param store: where its cells are.
+    :param missing: the labels of its cells without a result (``--stored-only``).
     """
 
     path: Path
@@ -70,6 +72,7 @@ class Sweep:
     groups: list
     outcome: Any
     store: Any
+    missing: tuple[str, ...] = ()
 
 
 def override(spec: Any, args: argparse.Namespace) -> Any:
@@ -114,7 +117,13 @@ def run_sweeps(paths: list[Path], args: argparse.Namespace, log: Any = print) ->
         store = Store(Path(args.sweeps) / path.stem, library=None if args.no_policies else args.policies)
         n = len({c.key for c in cells})
         log(f"{path.name}: {n} cells -> {store.root}")
-        outcome = run(cells, store, engine)
+        if args.stored_only:  # the report of what the store has; the missing cells are named in it
+            from train.sweeps.runner import Outcome
+
+            outcome = Outcome(results={c.key: store.result(c) for c in cells if store.done(c)})
+            outcome.skipped = len(outcome.results)
+        else:
+            outcome = run(cells, store, engine)
         if outcome.failed:
             first = next(iter(outcome.failed.values()))
             raise InputError(f"{path.name}: {len(outcome.failed)} cell(s) failed, the first: {first}")
@@ -123,7 +132,8 @@ def run_sweeps(paths: list[Path], args: argparse.Namespace, log: Any = print) ->
         write(store.root, found, {"spec": str(path), "cells": n, "ran": outcome.ran, "skipped": outcome.skipped,
                                   "wall_s": outcome.wall_s, "eval_seeds": f"{s}..{s + spec.eval_episodes - 1}"})
         log(f"{path.name}: {outcome.ran} cells run, {outcome.skipped} stored before ({outcome.wall_s:.0f} s)")
-        out.append(Sweep(path, spec, cells, found, outcome, store))
+        missing = tuple(sorted({c.label for c in cells if c.key not in outcome.results}))
+        out.append(Sweep(path, spec, cells, found, outcome, store, missing))
     return out
 
 
@@ -230,6 +240,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--lmps", help="LMPs, comma-separated (every spec)")
     p.add_argument("--episode-seconds", type=positive_float("--episode-seconds"), help="episode length (every spec)")
     p.add_argument("--no-trace", action="store_true", help="leave out the estimated-vs-true count traces")
+    p.add_argument("--stored-only", action="store_true",
+                   help="run no cell: report what the sweeps' stores hold (the report names the missing cells)")
     return p
 
 

@@ -40,6 +40,7 @@ class Table:
     :param eval_episodes: held-out episodes per cell.
     :param timesteps: training steps per learned cell.
     :param ppo: the training runs' settings (``[ppo]`` of the first spec).
+    :param missing: the labels of the cells without a result (a report of stored cells only).
     """
 
     groups: tuple
@@ -49,6 +50,7 @@ class Table:
     eval_episodes: int
     timesteps: int
     ppo: Any
+    missing: tuple[str, ...] = ()
 
     @classmethod
     def of(cls, sweeps: list) -> Table:
@@ -65,8 +67,9 @@ class Table:
         found.sort(key=lambda g: (rank.get(g.controller, len(ORDER)), obs.get(g.observation, 9), g.model,
                                   -1.0 if g.lmp is None else g.lmp))
         first = sweeps[0].spec
+        missing = tuple(label for s in sweeps for label in s.missing)
         return cls(tuple(found), first.scenario, tuple(str(s.path) for s in sweeps), first.eval_seed,
-                   first.eval_episodes, first.timesteps, first.ppo)
+                   first.eval_episodes, first.timesteps, first.ppo, missing)
 
     def get(self, controller: str, observation: str = "-", lmp: float | None = None, model: str = "-") -> Any:
         """The group of that controller, observation, LMP and model, or ``None``."""
@@ -311,6 +314,9 @@ def write_report(path: Path, table: Table, trace: dict[str, Any] | None, timings
              "trip: SUMO's time loss plus its departure delay; a vehicle still in the network or not yet inserted "
              "at the end: its delay so far). `true-on-estimated`: the policy trained on true counts, run on the "
              "estimated counts. Estimated counts come from the estimator model in the `estimator` column.", ""]
+    if table.missing:
+        lines += [f"**Not every cell of the specs has run**: this report leaves out {len(table.missing)} cells "
+                  f"({', '.join(table.missing)}); a group's seeds are the ones that ran.", ""]
     resco = table.has_resco_delay
     head = ("| controller | observation | estimator | LMP | n | mean delay, all vehicles (s) | per training seed (s) | "
             + ("RESCO delay (s) | " if resco else "")
