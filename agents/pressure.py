@@ -26,15 +26,23 @@ a lane's capacity split over its links). Summed over a green's links:
   unit's whole stretch (``approach_length_m``).
 
 Both respect the signal's constraints: no switch is asked before ``min_green`` (the environment
-would refuse it anyway), ``max_green`` is enforced by the environment. Two optional guards:
+would refuse it anyway), ``max_green`` is enforced by the environment. Three guards, each can be
+turned off: the current green is kept while at least ``hold_departures`` vehicles crossed its
+stop bars in the last decision interval (``info["departures"]``, in the observation mode: the
+green still discharges a queue; SUMO's actuated program ends a green at a gap in the same way),
 a switch needs the other green's score to exceed the current one's by ``switch_threshold``
 vehicles (a switch costs yellow + all-red of lost time), and a green not shown for ``max_red_s``
-seconds that has at least ``min_waiting`` vehicles is served first. Their defaults were chosen by
-measurement on traffic seeds 20000+ (docs/comparison.md; the held-out seeds 10000+ only report).
+seconds that has at least ``min_waiting`` vehicles is served first. Their defaults (3 vehicles,
+5 vehicles, 120 s) were chosen by measurement on traffic seeds 20000-20005 (true counts and the
+paper estimates at LMP 0.3; ``python benchmarks/rule_controllers.py --seed 20000 --episodes 6
+--observation true|estimated --variant 'max-pressure:{"switch_threshold": 5, "hold_departures": 3}'
+...``): max pressure 41.8 / 50.6 s (true / estimated) with the three, 48.3 / 55.7 s without the
+departures hold (its best threshold then, 10), 85.0 s on true counts with no guard at all.
 
 What they read: the observation's counts and time in phase, ``info["outgoing_counts"]`` (max
-pressure only), the signal fields of ``info`` (``phase``, ``in_transition``, ``sim_time``) and the
-env's static ``unit_movements``, ``green_states``, ``jam_capacities`` and ``timing``.
+pressure only), ``info["departures"]`` (the hold), the signal fields of ``info`` (``phase``,
+``in_transition``, ``sim_time``) and the env's static ``unit_movements``, ``green_states``,
+``jam_capacities`` and ``timing``.
 """
 
 from __future__ import annotations
@@ -104,11 +112,17 @@ class _CountController:
     :param max_red_s: serve a green not shown for this long (s) if its links' vehicles are at least
         ``min_waiting``; ``None`` turns the guard off.
     :param min_waiting: vehicles a starving green needs for the ``max_red_s`` guard.
+    :param hold_departures: keep the current green while at least this many vehicles crossed its units' stop
+        bars in the last step (``info["departures"]``, in the observation mode); ``None``: off.
     """
 
     name = "count"
 
-    def __init__(self, switch_threshold: float = 10.0, max_red_s: float | None = 120.0, min_waiting: float = 0.5) -> None:
+    def __init__(self, switch_threshold: float = 5.0, max_red_s: float | None = 120.0, min_waiting: float = 0.5,
+                 hold_departures: float | None = 3.0) -> None:
+        if hold_departures is not None:
+            number("hold_departures", hold_departures, 0.0, low_open=True)
+        self.hold_departures = None if hold_departures is None else float(hold_departures)
         number("switch_threshold", switch_threshold, 0.0)
         if max_red_s is not None:
             number("max_red_s", max_red_s, 0.0, low_open=True)
@@ -155,7 +169,7 @@ class _CountController:
         """Ask for the green with the highest score, within the guards.
 
         :param obs: the observation (counts and time in phase are read).
-        :param info: the info (``phase``, ``in_transition``, ``sim_time``, ``outgoing_counts``).
+        :param info: the info (``phase``, ``in_transition``, ``sim_time``, ``outgoing_counts``, ``departures``).
         """
         g = int(info["phase"])
         t = float(info["sim_time"])
@@ -164,6 +178,9 @@ class _CountController:
         self._last_shown[g] = t
         if green_elapsed_s(obs, self._max_green) < self._min_green - 1e-6:
             return g
+        if self.hold_departures is not None:  # the green still discharges: keep it (up to max_green)
+            if float(np.asarray(info["departures"], dtype=np.float64) @ (self.weights[g] > 0)) >= self.hold_departures:
+                return g
         counts = counts_from_obs(obs, self._jam)
         s = self.scores(counts, np.asarray(info["outgoing_counts"], dtype=np.float64))
         if self.max_red_s is not None:
@@ -185,6 +202,7 @@ class MaxPressureController(_CountController):
     :param switch_threshold: vehicles by which another green's pressure must exceed the current one's.
     :param max_red_s: serve a green not shown for this long (s) that has vehicles; ``None``: off.
     :param min_waiting: vehicles a starving green needs for the ``max_red_s`` guard.
+    :param hold_departures: keep the green while this many vehicles crossed its stop bars in the last step.
     """
 
     name = "max-pressure"
@@ -205,6 +223,7 @@ class LongestQueueController(_CountController):
     :param switch_threshold: vehicles by which another green's score must exceed the current one's.
     :param max_red_s: serve a green not shown for this long (s) that has vehicles; ``None``: off.
     :param min_waiting: vehicles a starving green needs for the ``max_red_s`` guard.
+    :param hold_departures: keep the green while this many vehicles crossed its stop bars in the last step.
     """
 
     name = "longest-queue"

@@ -45,7 +45,9 @@ def test_pressure_is_each_groups_count_minus_the_lanes_it_feeds_on_a_hand_built_
     outgoing = np.zeros(len(lanes))
     outgoing[lanes.index("C2E_1")] = 10  # fed by the N left
     outgoing[lanes.index("C2W_1")] = 10  # fed by the S left
-    info = {"phase": 2, "in_transition": False, "sim_time": 100.0, "outgoing_counts": outgoing}
+    departures = np.zeros(len(names))
+    info = {"phase": 2, "in_transition": False, "sim_time": 100.0, "outgoing_counts": outgoing,
+            "departures": departures}
     obs = _obs(env, counts, green=2, elapsed_s=30.0)
     mp = MaxPressureController(switch_threshold=0.0, max_red_s=None)
     lq = LongestQueueController(switch_threshold=0.0, max_red_s=None)
@@ -63,6 +65,16 @@ def test_pressure_is_each_groups_count_minus_the_lanes_it_feeds_on_a_hand_built_
     held = MaxPressureController(switch_threshold=15.0, max_red_s=None)
     held.reset(env)
     assert held.act(obs, info) == 2
+    # so does a green that still discharges: 3 vehicles crossed the E-W through stop bars in the last step
+    discharging = MaxPressureController(switch_threshold=0.0, max_red_s=None, hold_departures=3.0)
+    discharging.reset(env)
+    assert discharging.act(obs, info) == 0
+    departures[names.index("E2C_0")] = 2
+    departures[names.index("W2C_0")] = 1
+    assert discharging.act(obs, info) == 2
+    departures[names.index("N2C_1")] = 5  # not a stop bar of the current green
+    departures[names.index("W2C_0")] = 0
+    assert discharging.act(obs, info) == 0
 
 
 def test_approach_counts_are_split_by_lane_shares_not_turning_shares(make_env):
