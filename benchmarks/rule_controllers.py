@@ -2,7 +2,8 @@
 
 Each ``--variant`` is ``NAME`` or ``NAME:JSON`` (a controller of ``agents.CONTROLLER_CLASSES`` and its keyword
 arguments), evaluated as ``python -m train.evaluate`` does (episode ``i`` resets with seed ``S+i``) in
-``--workers`` processes. Tune on seeds 20000 and above; the held-out seeds (10000+) only report::
+``--workers`` processes (the project installed, or ``PYTHONPATH=.``). Tune on seeds 20000 and above; the
+held-out seeds (10000+) only report::
 
     python benchmarks/rule_controllers.py --seed 20000 --episodes 6 --observation true \\
         --variant max-pressure --variant 'max-pressure:{"switch_threshold": 0}'
@@ -20,10 +21,8 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from estimation.checks import InputError  # noqa: E402
-from estimation.cli import run_command  # noqa: E402
+from estimation.checks import InputError
+from estimation.cli import run_command
 
 
 def parse_variant(text: str) -> tuple[str, dict]:
