@@ -71,6 +71,8 @@ class Cell:
         the environment's and the training's fields at their defaults left out, so that a field added to the code
         with a default that changes nothing keeps the stored cells."""
         data = self.to_json()
+        if self.kind == "evaluate":  # a rule-based controller's defaults: a changed default is another cell
+            data["controller_defaults"] = controller_defaults(self.controller)
         data["env"] = _lean(data["env"], _env_defaults())
         if data["training"] is not None:
             data["training"] = {**_lean(data["training"], _training_defaults()),
@@ -96,6 +98,19 @@ class Cell:
     def cpus(self) -> int:
         """CPUs the cell's task asks for: a training cell's SUMO workers (``n_envs``), else 1."""
         return self.training.n_envs if self.training is not None and self.training.n_envs > 1 else 1
+
+
+def controller_defaults(name: str) -> dict[str, str]:
+    """A rule-based controller's constructor defaults (``repr`` of each), what its cell's key records of it."""
+    import inspect
+
+    from agents import CONTROLLER_CLASSES
+
+    cls = CONTROLLER_CLASSES.get(name)
+    if cls is None:
+        return {}
+    return {p.name: repr(p.default) for p in inspect.signature(cls.__init__).parameters.values()
+            if p.default is not inspect.Parameter.empty}
 
 
 def training_key(training: PPOConfig) -> str:
