@@ -359,5 +359,7 @@ def test_the_summary_is_the_mean_over_training_seeds_with_its_t_interval_and_rul
 def test_list_names_every_cell_of_the_comparisons_spec_and_starts_nothing(tmp_path, capsys):
     assert main([str(ROOT / "train/specs/compare.toml"), "--list", "--out", str(tmp_path / "out")]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
-    assert lines[-1].startswith("36 cells: 17 training, 12 transfer, 7 evaluation; 0 stored")
-    assert len(lines) == 37 and not (tmp_path / "out").exists()
+    # PPO: 5 seeds on true counts and at LMP 0.3, 3 at 0.1 and 0.9; each true-count policy at the 3 LMPs;
+    # 3 controllers that read no counts, 3 that read them on true counts and at the 3 LMPs
+    assert lines[-1].startswith("46 cells: 16 training, 15 transfer, 15 evaluation; 0 stored")
+    assert len(lines) == 47 and not (tmp_path / "out").exists()
