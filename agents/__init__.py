@@ -32,7 +32,7 @@ CONTROLLER_CLASSES: dict[str, type] = {"fixed": FixedTimeController, "fixed-orac
                                        "fixed-probe": ProbeFixedTimeController, "max-pressure": MaxPressureController,
                                        "longest-queue": LongestQueueController, "actuated": ActuatedController}
 LEARNED = ALGORITHMS  # "ppo:PATH", "dqn:PATH": a saved stable-baselines3 policy
-CONTROLLERS = (*CONTROLLER_CLASSES, *(f"{algo}:PATH" for algo in LEARNED))
+CONTROLLERS = (*CONTROLLER_CLASSES, "NAME:{JSON arguments}", *(f"{algo}:PATH" for algo in LEARNED))
 
 
 def make_controller(spec: str, **kwargs: Any) -> Controller:
@@ -45,6 +45,20 @@ def make_controller(spec: str, **kwargs: Any) -> Controller:
     if spec in CONTROLLER_CLASSES:
         return CONTROLLER_CLASSES[spec](**kwargs)
     algo, sep, path = spec.partition(":")
+    if sep and algo in CONTROLLER_CLASSES:  # "NAME:{json}": a rule-based controller with its arguments
+        import json
+
+        try:
+            given = json.loads(path)
+        except json.JSONDecodeError as exc:
+            raise InputError(f"controller {spec!r}: expected a JSON object of {algo}'s arguments after "
+                             f"'{algo}:' ({exc})") from None
+        if not isinstance(given, dict):
+            raise InputError(f"controller {spec!r}: expected a JSON object of {algo}'s arguments after '{algo}:'")
+        try:
+            return CONTROLLER_CLASSES[algo](**{**given, **kwargs})
+        except TypeError as exc:
+            raise InputError(f"controller {spec!r}: {exc}") from None
     if sep and algo in LEARNED:
         if not path:
             raise InputError(f"controller {spec!r}: give the model's path after '{algo}:'")

@@ -396,3 +396,16 @@ def test_a_policy_runs_on_the_counts_it_was_trained_on(tmp_path):
     assert run_interface(model) == ("green-memory", "cycle", "approach")
     (model.parent / "config.json").write_text(json.dumps({"ppo": {"env": {"granularity": "lane"}}}))
     assert run_interface(model) == ("none", "phase", "lane")
+
+
+def test_a_rule_based_controller_takes_its_arguments_as_json_after_its_name():
+    from agents import make_controller
+    from estimation.checks import InputError
+
+    mp = make_controller('max-pressure:{"switch_threshold": 0, "max_red_s": null}')
+    assert mp.switch_threshold == 0.0 and mp.max_red_s is None
+    assert make_controller("max-pressure").switch_threshold > 0  # the defaults otherwise
+    for bad, word in (("max-pressure:{switch", "JSON"), ("max-pressure:[1]", "JSON object"),
+                      ('max-pressure:{"speed": 3}', "speed"), ('max-pressure:{"switch_threshold": -1}', "switch")):
+        with pytest.raises(InputError, match=word):
+            make_controller(bad)

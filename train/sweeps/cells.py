@@ -106,7 +106,7 @@ def controller_defaults(name: str) -> dict[str, str]:
 
     from agents import CONTROLLER_CLASSES
 
-    cls = CONTROLLER_CLASSES.get(name)
+    cls = CONTROLLER_CLASSES.get(name.partition(":")[0])
     if cls is None:
         return {}
     return {p.name: repr(p.default) for p in inspect.signature(cls.__init__).parameters.values()

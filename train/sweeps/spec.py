@@ -57,8 +57,9 @@ def reads_counts(controller: str) -> bool:
     """Whether a rule-based controller reads the counts (``fixed`` and ``actuated`` do not)."""
     from agents import CONTROLLER_CLASSES
 
-    cls = CONTROLLER_CLASSES.get(controller)
-    return controller not in COUNTLESS and bool(getattr(cls, "reads_counts", True))
+    name = controller.partition(":")[0]
+    cls = CONTROLLER_CLASSES.get(name)
+    return name not in COUNTLESS and bool(getattr(cls, "reads_counts", True))
 
 
 def has_algorithm_field() -> bool:
@@ -124,6 +125,11 @@ class SweepSpec:
         known = (*LEARNED, *rule_based())
         object.__setattr__(self, "controllers", _list(f"{w} controllers", self.controllers, str))
         for c in self.controllers:
+            if c.partition(":")[0] in rule_based() and ":" in c:
+                from agents import make_controller
+
+                make_controller(c)  # its arguments checked now, before any task starts
+                continue
             if c not in known:
                 raise InputError(f"{w} controllers: unknown controller {c!r} (one of {', '.join(known)})")
         if "dqn" in self.controllers and not has_algorithm_field():
