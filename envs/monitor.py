@@ -34,8 +34,8 @@ vehicles waiting to be inserted (``stats.vehicles.waiting``); the ids of those w
 intersection has not departed. The loop readings are compared with the last step's as a
 whole first: a step in which no loop changed costs no more Python than that comparison.
 
-Probe draws come from the environment's ``np_random``, in blocks (the same draws whatever
-the block size is: they are consumed in departure order).
+Probe draws come from the environment's ``np_random``, in blocks (:class:`ProbeDraws`; the signals of a
+network share one, so a vehicle is drawn once).
 
 Only probe data reach the estimators (:class:`ProbeFeed`), with an anonymous probe number instead
 of the vehicle id; the set of probes and the entry times kept here are the probes' own reports. Non-probe vehicles only feed the truth
@@ -253,6 +253,64 @@ def _getter(api: Any, domain: str, name: str) -> Any:
     return raw if callable(raw) else getattr(getattr(api, domain), name)
 
 
+class ProbeDraws:
+    """Which vehicles are probes: each departing vehicle drawn once, with probability ``lmp``, from the
+    environment's ``np_random`` in blocks of :data:`DRAW_BLOCK` (the same draws whatever the block size is:
+    they are consumed in departure order). A monitor owns one, or shares one with the monitors of the other
+    signals of a network (:class:`envs.multi.ProbeCountNetworkEnv`), which steps it once per simulation step.
+
+    :param lmp: probability that a vehicle is a probe.
+    """
+
+    def __init__(self, lmp: float) -> None:
+        self.lmp = float(lmp)
+        self.reset(None)
+
+    def reset(self, rng: np.random.Generator | None, api: Any = None) -> None:
+        """Start an episode.
+
+        :param rng: the environment's ``np_random``.
+        :param api: the libsumo module or a TraCI connection (departures are read from it by :meth:`step`).
+        """
+        self.rng = rng
+        self.probes: set[str] = set()
+        self.drawn = 0
+        self.drawn_probes = 0
+        self.departed: list | tuple = ()
+        self.new_probes: list | tuple = ()
+        self._draws = np.empty(0)
+        self._k = 0
+        self._departed = _getter(api, "simulation", "getDepartedIDList") if api is not None else None
+
+    def draw(self, n: int) -> list[bool]:
+        """The next ``n`` draws.
+
+        :param n: how many.
+        """
+        out = []
+        while n > 0:
+            if self._k >= len(self._draws):
+                self._draws = self.rng.random(DRAW_BLOCK) < self.lmp
+                self._k = 0
+            take = min(n, len(self._draws) - self._k)
+            out.extend(self._draws[self._k : self._k + take].tolist())
+            self._k += take
+            n -= take
+        return out
+
+    def step(self) -> None:
+        """Read the step's departures and draw them (:attr:`departed`, :attr:`new_probes`)."""
+        departed = self._departed()
+        new_probes = ()
+        if departed:
+            self.drawn += len(departed)
+            new_probes = [vid for vid, p in zip(departed, self.draw(len(departed))) if p]
+            if new_probes:
+                self.probes.update(new_probes)
+                self.drawn_probes += len(new_probes)
+        self.departed, self.new_probes = departed, new_probes
+
+
 class ApproachMonitor:
     """Reads the approaches every step and keeps truth, probe state and measures.
 
@@ -264,13 +322,17 @@ class ApproachMonitor:
     :param due_edges: the edges upstream of the approaches, whose halting vehicles and the vehicles not yet
         inserted onto them also count in :attr:`StepMeasures.due_waiting_s`; ``None``: not measured.
     :param lane_units: the estimators are one per lane group (else one per approach).
+    :param draws: the probe draws shared with the other signals of a network, stepped by their owner before
+        :meth:`after_step`; ``None``: the monitor draws its own.
     """
 
     def __init__(self, layout: IntersectionLayout, lmp: float, fusion: str | None,
                  track_teleports: bool = False, due_edges: tuple[str, ...] | None = None,
-                 lane_units: bool = True) -> None:
+                 lane_units: bool = True, draws: ProbeDraws | None = None) -> None:
         self.layout = layout
         self.lmp = float(lmp)
+        self._own_draws = draws is None
+        self.draws = ProbeDraws(lmp) if draws is None else draws
         self.n = len(layout.approaches)
         self.n_groups = len(layout.lane_groups)
         self.edges = [ap.edge for ap in layout.approaches]
@@ -323,15 +385,12 @@ class ApproachMonitor:
         self._track_lanes: list[str | None] = []  # their lanes at the last second (None: not read yet)
         self._track_last_ids: list[str] = []  # the probes those lanes are of
         self._lane_truth: np.ndarray | None = None
-        self.probes: set[str] = set()
-        self.drawn = 0
-        self.drawn_probes = 0
+        if self._own_draws:
+            self.draws.reset(None)
         self.measures = StepMeasures()
         self.total = StepMeasures()
         self.seconds = 0.0
         self._loop_prev: list = [()] * len(self._loop_of)  # the last step's vehicle ids, per loop
-        self._draws = np.empty(0)
-        self._k = 0
         self._not_due_loaded: set[str] = set()  # loaded, not departed, and their route starts away from here
 
     def start(self, api: Any, feed: ProbeFeed, rng: np.random.Generator, subscribe: bool) -> None:
@@ -347,7 +406,8 @@ class ApproachMonitor:
         self.feed = feed
         self.rng = rng
         self.reset_state()
-        self._departed = _getter(api, "simulation", "getDepartedIDList")
+        if self._own_draws:
+            self.draws.reset(rng, api)
         self._arrived = _getter(api, "simulation", "getArrivedIDList")
         self._teleporting = api.simulation.getStartingTeleportIDList
         self._lane = _getter(api, "vehicle", "getLaneID")
@@ -426,17 +486,20 @@ class ApproachMonitor:
         """
         return vehicle in self.probes
 
-    def _draw(self, n: int) -> list[bool]:
-        out = []
-        while n > 0:
-            if self._k >= len(self._draws):
-                self._draws = self.rng.random(DRAW_BLOCK) < self.lmp
-                self._k = 0
-            take = min(n, len(self._draws) - self._k)
-            out.extend(self._draws[self._k : self._k + take].tolist())
-            self._k += take
-            n -= take
-        return out
+    @property
+    def probes(self) -> set[str]:
+        """The vehicles drawn as probes this episode (across the network, when the draws are shared)."""
+        return self.draws.probes
+
+    @property
+    def drawn(self) -> int:
+        """Vehicles drawn (departed) this episode."""
+        return self.draws.drawn
+
+    @property
+    def drawn_probes(self) -> int:
+        """Of them, the probes."""
+        return self.draws.drawn_probes
 
     def after_step(self, t: float, dt: float) -> None:
         """Read one simulation step that ended at time ``t``.
@@ -450,14 +513,10 @@ class ApproachMonitor:
         feed = self.feed
         probes = self.probes
         self._lane_truth = None
-        departed = self._departed()
-        new_probes = ()
-        if departed:
-            self.drawn += len(departed)
-            new_probes = [vid for vid, p in zip(departed, self._draw(len(departed))) if p]
-            if new_probes:
-                probes.update(new_probes)
-                self.drawn_probes += len(new_probes)
+        draws = self.draws
+        if self._own_draws:
+            draws.step()
+        departed, new_probes = draws.departed, draws.new_probes
         m = self.measures
         prev = self._loop_prev
         fusion_counts = None
