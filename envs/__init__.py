@@ -4,6 +4,9 @@
 Kalman-filter estimate of the vehicles on each approach from probe vehicles only. Gymnasium
 1.x does not load plugin entry points, hence the registration here; ``gym.make(
 "envs:ProbeCountIntersection-v0")`` imports this package by name.
+
+``envs.parallel_env(**kwargs)``: every signal of a network as a PettingZoo ``ParallelEnv``
+(:mod:`envs.multi`); ``envs.env(**kwargs)``: its AEC form. PettingZoo is imported when they are called.
 """
 
 import gymnasium as gym
@@ -19,4 +22,26 @@ if ENV_ID not in gym.registry:
         disable_env_checker=False,
     )
 
-__all__ = ["ENV_ID", "SumoError"]
+
+
+def parallel_env(**kwargs):
+    """Every signal of a network as a PettingZoo ``ParallelEnv`` (:class:`envs.multi.ProbeCountNetworkEnv`).
+
+    :param kwargs: the single env's arguments (:class:`envs.config.EnvConfig` fields), ``tls_ids`` and ``arterial``.
+    """
+    from envs.multi import parallel_env as make
+
+    return make(**kwargs)
+
+
+def env(**kwargs):
+    """:func:`parallel_env` in PettingZoo's AEC form (``pettingzoo.utils.parallel_to_aec``).
+
+    :param kwargs: as :func:`parallel_env`.
+    """
+    from envs.multi import env as make
+
+    return make(**kwargs)
+
+
+__all__ = ["ENV_ID", "SumoError", "env", "parallel_env"]
