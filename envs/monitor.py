@@ -204,12 +204,13 @@ class ProbeFeed:
             est.advance(t)
 
 
-def loop_detector_ids(layout: IntersectionLayout, kind: str) -> list[list[str]]:
+def loop_detector_ids(layout: IntersectionLayout, kind: str, prefix: str = "pc") -> list[list[str]]:
     """Ids of the loops of one kind, per approach: ``in`` at its upstream observers, ``out``, ``mid`` and ``ent``
-    on its stop-bar lanes."""
+    on its stop-bar lanes; ``prefix`` starts every id (a network's signals each have their own: their
+    approaches' stretches can share a lane, cut at different places)."""
     if kind == "in":
-        return [[f"pc_in_{lane}" for lane, _pos in ap.entries] for ap in layout.approaches]
-    return [[f"pc_{kind}_{lane}" for lane in ap.lanes] for ap in layout.approaches]
+        return [[f"{prefix}_in_{lane}" for lane, _pos in ap.entries] for ap in layout.approaches]
+    return [[f"{prefix}_{kind}_{lane}" for lane in ap.lanes] for ap in layout.approaches]
 
 
 def loop_lanes(layout: IntersectionLayout, kind: str) -> list[list[str]]:
@@ -219,7 +220,7 @@ def loop_lanes(layout: IntersectionLayout, kind: str) -> list[list[str]]:
     return [list(ap.lanes) for ap in layout.approaches]
 
 
-def loop_detectors_xml(layout: IntersectionLayout, fusion: str | None) -> str:
+def loop_detectors_xml(layout: IntersectionLayout, fusion: str | None, prefix: str = "pc") -> str:
     """An additional file with E1 loops at the upstream observers and the stop bars of the approaches.
 
     In fusion mode a loop is added at the middle of each stop-bar lane (``middle``) or 10 m past
@@ -228,14 +229,15 @@ def loop_detectors_xml(layout: IntersectionLayout, fusion: str | None) -> str:
 
     :param layout: the intersection.
     :param fusion: ``None``, ``entrance``, ``middle`` or ``exit``.
+    :param prefix: the loops' id prefix (:func:`loop_detector_ids`).
     """
     lines = ["<additional>"]
     for ap in layout.approaches:
         for lane, pos in ap.entries:
-            lines.append(f'  <inductionLoop id="pc_in_{lane}" lane="{lane}" pos="{pos:.2f}" period="100000" file="NUL"/>')
+            lines.append(f'  <inductionLoop id="{prefix}_in_{lane}" lane="{lane}" pos="{pos:.2f}" period="100000" file="NUL"/>')
     kinds = ["out"] + ([FUSION_KIND[fusion]] if fusion in ("entrance", "middle") else [])
     for kind in kinds:
-        for ids, ap in zip(loop_detector_ids(layout, kind), layout.approaches):
+        for ids, ap in zip(loop_detector_ids(layout, kind, prefix), layout.approaches):
             for det, lane, length in zip(ids, ap.lanes, ap.lane_lengths):
                 pos = {"out": length, "mid": length / 2, "ent": min(10.0, length / 4)}[kind]
                 lines.append(f'  <inductionLoop id="{det}" lane="{lane}" pos="{pos:.2f}" period="100000" file="NUL"/>')
@@ -322,13 +324,14 @@ class ApproachMonitor:
     :param due_edges: the edges upstream of the approaches, whose halting vehicles and the vehicles not yet
         inserted onto them also count in :attr:`StepMeasures.due_waiting_s`; ``None``: not measured.
     :param lane_units: the estimators are one per lane group (else one per approach).
+    :param loop_prefix: the id prefix of its loops (:func:`loop_detector_ids`).
     :param draws: the probe draws shared with the other signals of a network, stepped by their owner before
         :meth:`after_step`; ``None``: the monitor draws its own.
     """
 
     def __init__(self, layout: IntersectionLayout, lmp: float, fusion: str | None,
                  track_teleports: bool = False, due_edges: tuple[str, ...] | None = None,
-                 lane_units: bool = True, draws: ProbeDraws | None = None) -> None:
+                 lane_units: bool = True, draws: ProbeDraws | None = None, loop_prefix: str = "pc") -> None:
         self.layout = layout
         self.lmp = float(lmp)
         self._own_draws = draws is None
@@ -353,10 +356,10 @@ class ApproachMonitor:
         self.edge_approach = {e: i for i, ap in enumerate(layout.approaches) for e in (ap.edges or (ap.edge,))}
         # a probe's lane is read every second when it can change unit or leave the stretch on its way
         self.track_lanes = self.lane_units or any(len(ap.edges) > 1 for ap in layout.approaches)
-        self.in_ids = loop_detector_ids(layout, "in")
-        self.out_ids = loop_detector_ids(layout, "out")
+        self.in_ids = loop_detector_ids(layout, "in", loop_prefix)
+        self.out_ids = loop_detector_ids(layout, "out", loop_prefix)
         fusion_kind = FUSION_KIND[fusion] if fusion in ("entrance", "middle") else None
-        self.fusion_ids = loop_detector_ids(layout, fusion_kind) if fusion_kind else []
+        self.fusion_ids = loop_detector_ids(layout, fusion_kind, loop_prefix) if fusion_kind else []
         # loop id -> (kind, approach, group): kind 0 upstream observer, 1 stop bar, 2 fusion-only loop
         self._loop_of: dict[str, tuple[int, int, int]] = {}
         for kind, groups, lanes in ((0, self.in_ids, loop_lanes(layout, "in")), (1, self.out_ids, loop_lanes(layout, "out")),

@@ -105,13 +105,14 @@ class SignalAgent:
             cycle = sum(p.duration for p in layout.program)
             filter_config = replace(filter_config, cycle_s=cycle if cycle > 0 else None)
         self.filter_config = filter_config
+        self.loop_prefix = f"pc_{layout.tls_id}"  # its own loops (another signal's stretch may share a lane)
         self.fusion = None if filter_config.rho_source == "fixed" else filter_config.rho_source
         self.signal = TrafficSignal(layout, config.signal_control, config.min_green, config.max_green,
                                     config.yellow_time, config.all_red_time, program=config.sumo_program,
                                     jam_capacities=[u.jam_capacity for u in self.units])
         self.monitor = ApproachMonitor(layout, config.lmp, self.fusion, track_teleports=config.time_to_teleport >= 0,
                                        due_edges=layout.upstream_edges if config.reward != "pressure" else None,
-                                       lane_units=lane, draws=draws)
+                                       lane_units=lane, draws=draws, loop_prefix=self.loop_prefix)
         self.n_approaches = len(layout.approaches)
         self.action_space = spaces.Discrete(self.signal.n_greens)
         low, high = self.signal.observation_bounds()
@@ -344,7 +345,7 @@ class ProbeCountNetworkEnv(ParallelEnv):
         return self._sim.backend if self._sim is not None else None
 
     def _write_loops(self) -> str:
-        text = merged_loops_xml([loop_detectors_xml(s.layout, s.fusion) for s in self.signals.values()])
+        text = merged_loops_xml([loop_detectors_xml(s.layout, s.fusion, s.loop_prefix) for s in self.signals.values()])
         folder = (Path(self.config.cache_dir) if self.config.cache_dir else default_cache_dir()) / "detectors"
         folder.mkdir(parents=True, exist_ok=True)
         path = folder / f"loops-{hashlib.sha256(text.encode()).hexdigest()[:16]}.add.xml"
