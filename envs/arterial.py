@@ -38,13 +38,19 @@ import tempfile
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from estimation.checks import InputError, number
-from estimation.sim.network import DriverMix
-
 from envs.scenario import (
-    ENV_DRIVERS, FEEDER_M, SPEED_MS, ScenarioConfig, default_cache_dir, green_states, netconvert_binary, sumo_version,
+    ENV_DRIVERS,
+    FEEDER_M,
+    SPEED_MS,
+    ScenarioConfig,
+    default_cache_dir,
+    green_states,
+    netconvert_binary,
+    sumo_version,
     vtypes_xml,
 )
+from estimation.checks import InputError, number
+from estimation.sim.network import DriverMix
 
 ARTERIAL_VERSION = 1
 SIDES = ("N", "E", "S", "W")  # approach order at every signal (the default scenario's)

@@ -1,0 +1,177 @@
+"""The network env (envs.parallel_env): PettingZoo's API test, determinism, one probe draw per vehicle across the
+network, per-agent info as the single env's plus network totals, controllers per signal, and its errors."""
+
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import envs
+
+ROOT = Path(__file__).resolve().parents[1]
+# RESCO's maps come with sumo-rl in the benchmark venv (of this checkout, or of the main one beside a worktree)
+RESCO = next((r / ".venv-bench/lib/python3.11/site-packages/sumo_rl/nets/RESCO" for r in (ROOT, ROOT.parent / "main")
+              if (r / ".venv-bench/lib/python3.11/site-packages/sumo_rl/nets/RESCO").is_dir()), ROOT / "missing")
+
+
+@pytest.fixture
+def make_net(tmp_path_factory):
+    """``make_net(**kwargs)``: a network env (the arterial cached per session), closed after the test."""
+    made: list = []
+    cache = tmp_path_factory.getbasetemp() / "env-cache"
+
+    def factory(**kwargs):
+        kwargs.setdefault("cache_dir", str(cache))
+        kwargs.setdefault("episode_seconds", 120)
+        env = envs.parallel_env(**kwargs)
+        made.append(env)
+        return env
+
+    yield factory
+    for env in made:
+        env.close()
+
+
+def run(env, seed: int, steps: int) -> list:
+    out = [env.reset(seed=seed)]
+    rng = np.random.default_rng(seed)
+    for _ in range(steps):
+        if not env.agents:
+            break
+        out.append(env.step({a: int(rng.integers(env.action_space(a).n)) for a in env.agents}))
+    return out
+
+
+def same(a, b) -> bool:
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
+    if isinstance(a, (tuple, list)):
+        return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b))
+    if isinstance(a, np.ndarray):
+        return isinstance(b, np.ndarray) and a.dtype == b.dtype and np.array_equal(a, b, equal_nan=True)
+    if isinstance(a, float) and np.isnan(a):
+        return isinstance(b, float) and np.isnan(b)
+    return type(a) is type(b) and a == b
+
+
+@pytest.mark.slow
+def test_parallel_api_test_passes_on_the_default_arterial_and_the_aec_form_runs(make_net):
+    from pettingzoo.test import parallel_api_test
+    from pettingzoo.utils.env import AECEnv
+
+    env = make_net()
+    assert env.possible_agents == ["J0", "J1", "J2", "J3"]  # at least 4 signals
+    # every signal is the default intersection's layout: a single-intersection policy's spaces fit
+    assert all(env.observation_space(a).shape == (8 + 4 + 1,) and env.action_space(a).n == 4 for a in env.possible_agents)
+    parallel_api_test(env, num_cycles=1000)
+    aec = envs.env(episode_seconds=20, cache_dir=env.config.cache_dir)
+    try:
+        assert isinstance(aec.unwrapped, AECEnv) or isinstance(aec, AECEnv)
+        aec.reset(seed=0)
+        for agent in aec.agent_iter():
+            obs, reward, term, trunc, info = aec.last()
+            aec.step(None if term or trunc else 0)
+        assert aec.agents == []
+    finally:
+        aec.close()
+
+
+@pytest.mark.slow
+def test_the_same_seed_and_actions_give_the_same_trajectories(make_net):
+    env = make_net(episode_seconds=200)
+    first, second, other = run(env, 7, 40), run(env, 7, 40), run(env, 8, 40)
+    assert same(first, second)
+    assert not same(first, other)
+    last = first[-1]
+    assert all(last[3].values()) and env.agents == []  # truncated, every agent removed
+
+
+@pytest.mark.slow
+def test_a_vehicle_is_drawn_once_and_info_is_the_single_envs_plus_network_totals(make_net, tmp_path):
+    env = make_net(episode_seconds=300)
+    out = run(env, 3, 60)
+    obs, rewards, _term, _trunc, infos = out[-1]
+    monitors = [env.signal_agent(a).monitor for a in env.possible_agents]
+    assert all(m.probes is env.draws.probes for m in monitors)  # one draw, shared by every signal
+    summary = infos["J0"]["episode_summary"]
+    departed = summary["completed_trips"] + summary["vehicles_in_network"]
+    assert env.draws.drawn == departed > 100  # each departing vehicle drawn once, not once per signal
+    assert 0.2 < summary["probe_share"] < 0.4
+    # a probe on two signals' approaches in turn: the probe set is the network's
+    assert all(m.probes for m in monitors)
+    from envs.intersection import ProbeCountIntersectionEnv
+
+    one = ProbeCountIntersectionEnv(episode_seconds=10, cache_dir=str(tmp_path), backend="traci")
+    try:
+        _obs, single_info = one.reset(seed=0)
+        _obs, _r, _te, _tr, single_info = one.step(0)
+    finally:
+        one.close()
+    network = infos["J0"]["network"]
+    for a, info in infos.items():
+        assert set(single_info) - {"episode_summary"} <= set(info)
+        assert info["network"] is network
+    assert network["queue_veh"] == sum(i["queue_veh"] for i in infos.values())
+    assert network["true_count"] == sum(float(i["true_counts"].sum()) for i in infos.values())
+    assert set(summary["signals"]) == set(env.possible_agents)
+    assert summary["signals"]["J1"]["throughput_veh"] > 0
+    assert np.isfinite(summary["mean_delay_all_s"]) and summary["mean_delay_all_s"] > 0
+
+
+@pytest.mark.slow
+def test_max_pressure_runs_on_every_signal_from_its_own_observation(make_net):
+    from agents import MaxPressureController
+
+    env = make_net(episode_seconds=300, observation="true")
+    observations, infos = env.reset(seed=1)
+    controllers = {a: MaxPressureController() for a in env.agents}
+    for a, c in controllers.items():
+        c.reset(env.signal_agent(a))
+    switches = 0
+    while env.agents:
+        actions = {a: c.act(observations[a], infos[a]) for a, c in controllers.items() if a in env.agents}
+        observations, _r, _te, _tr, infos = env.step(actions)
+        switches += sum(bool(i["switched"]) for i in infos.values())
+    assert switches > 4
+
+
+def test_tls_ids_errors_list_the_valid_ids(tmp_path):
+    with pytest.raises(ValueError, match=r"tls_ids: 'J9' is not a traffic light of the network; valid ids: J0, J1, J2, J3"):
+        envs.parallel_env(tls_ids=["J0", "J9"], cache_dir=str(tmp_path))
+    with pytest.raises(ValueError, match="given twice"):
+        envs.parallel_env(tls_ids="J1,J1", cache_dir=str(tmp_path))
+    with pytest.raises(ValueError, match="give tls_ids instead"):
+        envs.parallel_env(tls_id="J1", cache_dir=str(tmp_path))
+    env = envs.parallel_env(tls_ids="J2,J1", cache_dir=str(tmp_path))
+    assert env.possible_agents == ["J2", "J1"]
+    env.close()
+
+
+def test_a_network_without_signals_is_a_clear_error(tmp_path):
+    import sumolib
+
+    (tmp_path / "n.nod.xml").write_text('<nodes><node id="a" x="0" y="0"/><node id="b" x="300" y="0"/></nodes>')
+    (tmp_path / "n.edg.xml").write_text('<edges><edge id="ab" from="a" to="b" numLanes="1"/></edges>')
+    net = tmp_path / "n.net.xml"
+    subprocess.run([sumolib.checkBinary("netconvert"), "-n", str(tmp_path / "n.nod.xml"), "-e",
+                    str(tmp_path / "n.edg.xml"), "-o", str(net)], check=True, capture_output=True)
+    routes = tmp_path / "n.rou.xml"
+    routes.write_text('<routes><flow id="f" from="ab" to="ab" begin="0" end="100" probability="0.1"/></routes>')
+    with pytest.raises(ValueError, match="the network has no traffic light"):
+        envs.parallel_env(net_file=str(net), route_file=str(routes), cache_dir=str(tmp_path))
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not (RESCO / "cologne3").is_dir(), reason="RESCO's maps come with sumo-rl in .venv-bench")
+def test_parallel_api_test_passes_on_resco_cologne3_whose_signals_have_different_spaces(make_net):
+    from pettingzoo.test import parallel_api_test
+
+    d = RESCO / "cologne3"
+    env = make_net(net_file=str(d / "cologne3.net.xml"), route_file=str(d / "cologne3.rou.xml"), begin_time=25200,
+                   episode_seconds=60)
+    assert len(env.possible_agents) == 3
+    assert {env.action_space(a).n for a in env.possible_agents} == {3, 4}
+    parallel_api_test(env, num_cycles=1000)
