@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import functools
 import hashlib
-import math
 from dataclasses import replace
 from pathlib import Path
 from typing import Any
@@ -83,6 +82,8 @@ class SignalAgent:
     feed_signal = _SINGLE._feed_signal
     observe = _SINGLE._observe
     reward = _SINGLE._reward
+    summary = _SINGLE.episode_summary  # its network-wide keys are the network's (SUMO's trip statistics)
+    _route_departs = _SINGLE._route_departs
 
     def __init__(self, owner: ProbeCountNetworkEnv, layout: IntersectionLayout, draws: ProbeDraws) -> None:
         config = owner.config
@@ -119,10 +120,19 @@ class SignalAgent:
         self.observation_space = spaces.Box(low=low, high=high, dtype=np.float32)
         self._feed: ProbeFeed | None = None
         self._signal_state = ""
+        self._episode_summary: dict | None = None
 
     @property
     def unwrapped(self) -> SignalAgent:
         return self
+
+    @property
+    def _sim(self) -> SumoSimulation | None:
+        return self._owner._sim
+
+    @property
+    def route_files(self) -> tuple[str, ...]:
+        return self._owner.route_files
 
     @property
     def _time(self) -> float:
@@ -164,6 +174,12 @@ class SignalAgent:
         self.monitor.start(api, self._feed, rng, subscribe=subscribe)
         self.signal.reset(api)
         self.feed_signal(begin)
+
+
+def _statistic(api: Any, key: str) -> int:
+    """One of SUMO's integer statistics (0 where an older SUMO, 1.9, has none)."""
+    value = api.simulation.getParameter("", key)
+    return int(float(value)) if value != "" else 0
 
 
 def network_tls_ids(net_file: str) -> tuple[str, ...]:
@@ -248,8 +264,11 @@ class ProbeCountNetworkEnv(ParallelEnv):
     metadata = {"name": "probecount_network_v0", "render_modes": ["rgb_array"], "render_fps": 4,
                 "is_parallelizable": True}
 
-    # the single env's SUMO command line, shared
+    # the single env's SUMO command line and RESCO's delay from SUMO's tripinfo, shared
     _sumo_args = _SINGLE._sumo_args
+    _new_tripinfo = _SINGLE._new_tripinfo
+    _drop_tripinfo = _SINGLE._drop_tripinfo
+    _resco_delay = _SINGLE._resco_delay
 
     def __init__(self, config: EnvConfig | None = None, tls_ids: str | list[str] | tuple[str, ...] | None = None,
                  arterial: ArterialConfig | None = None, **kwargs: Any) -> None:
@@ -258,7 +277,10 @@ class ProbeCountNetworkEnv(ParallelEnv):
         elif kwargs:
             config = replace(config, **kwargs)
         if config.tls_id is not None:
-            raise InputError("tls_id: the network env controls several signals; give tls_ids instead")
+            if config.scenario is None:
+                raise InputError("tls_id: the network env controls several signals; give tls_ids instead")
+            if tls_ids is None:  # a single-intersection map of RESCO's: its signal
+                tls_ids = (config.tls_id,)
         if config.render_mode is not None:
             raise InputError("render_mode: the network env does not render yet")
         self.config = config
@@ -281,7 +303,12 @@ class ProbeCountNetworkEnv(ParallelEnv):
             self.net_file, self.route_files, self._additional = read_sumocfg(config.sumocfg)
         else:
             self.net_file, self.route_files = str(config.net_file), tuple(config.route_file)
-        self.tls_ids = choose_tls_ids(tls_ids, network_tls_ids(self.net_file))
+        valid = network_tls_ids(self.net_file)
+        if tls_ids is None and config.scenario is not None:  # the signals RESCO controls on the map
+            from envs.resco import resco_map
+
+            tls_ids = resco_map(config.scenario).lights or None
+        self.tls_ids = choose_tls_ids(tls_ids, valid)
         self.draws = ProbeDraws(config.lmp)
         self.record_events = False  # set True before reset() to keep each signal's probe event stream
         self.signals: dict[str, SignalAgent] = {}
@@ -293,7 +320,9 @@ class ProbeCountNetworkEnv(ParallelEnv):
         self.agents: list[str] = []
         self.observation_spaces = {a: s.observation_space for a, s in self.signals.items()}
         self.action_spaces = {a: s.action_space for a, s in self.signals.items()}
-        self._sim: SumoSimulation | None = SumoSimulation(config.backend, self)
+        self._sim: SumoSimulation | None = SumoSimulation(config.backend, self, binary=config.sumo_binary)
+        self.keep_tripinfo = False  # with config.tripinfo: keep the episodes' files (tripinfo_path names the last)
+        self.tripinfo_path: str | None = None
         self._steps_per_action = int(round(config.delta_time / config.step_length))
         self._dt = float(config.step_length)
         self._k = 0
@@ -365,8 +394,11 @@ class ProbeCountNetworkEnv(ParallelEnv):
             self.np_random, _ = seeding.np_random(seed)
         self._started = True
         self.sumo_seed = int(self.np_random.integers(0, 2**31 - 1))
+        previous_tripinfo = self._new_tripinfo()
         self.sumo_args = self._sumo_args(self.sumo_seed)
         self._sim.start(self.sumo_args)
+        if previous_tripinfo != self.tripinfo_path:  # a reload wrote the previous episode's file: not read
+            self._drop_tripinfo(previous_tripinfo)
         api = self._sim.api
         begin = float(self.config.begin_time)
         subscribe = self._sim.backend == "traci"
@@ -449,7 +481,10 @@ class ProbeCountNetworkEnv(ParallelEnv):
         terminations = {a: False for a in self.agents}
         truncations = {a: bool(done) for a in self.agents}
         if done:
-            self._episode_summary = self.episode_summary()
+            summary = self.episode_summary()
+            if self.config.tripinfo:
+                summary.update(self._resco_delay(summary))
+            self._episode_summary = summary
             for a in self.agents:
                 infos[a]["episode_summary"] = self._episode_summary
             self.agents = []
@@ -460,8 +495,8 @@ class ProbeCountNetworkEnv(ParallelEnv):
         api = self._sim.api
         network = {
             "vehicles": int(api.vehicle.getIDCount()),
-            "waiting_to_depart": int(float(api.simulation.getParameter("", "stats.vehicles.waiting"))),
-            "completed_trips": int(float(api.simulation.getParameter("", "device.tripinfo.count"))),
+            "waiting_to_depart": _statistic(api, "stats.vehicles.waiting"),
+            "completed_trips": _statistic(api, "device.tripinfo.count"),
             "delay_s": float(sum(m.delay_s for m in measures)),
             "waiting_time_s": float(sum(m.waiting_s for m in measures)),
             "served_veh": int(sum(m.served for m in measures)),
@@ -475,39 +510,22 @@ class ProbeCountNetworkEnv(ParallelEnv):
     def episode_summary(self) -> dict[str, Any]:
         """The network's measures of the episode so far (the last episode's after it ended or after close()).
 
-        Keys: ``mean_delay_all_s``, the delay of every vehicle of the episode, RESCO's definition (a completed
-        trip's timeLoss plus its departure delay, a vehicle still in the network its time loss and departure
-        delay so far, a vehicle not yet inserted its departure delay so far), with ``unfinished_veh`` and
-        ``unfinished_delay_s``; ``mean_delay_s``, ``mean_travel_time_s``, ``mean_waiting_time_s``,
-        ``mean_depart_delay_s`` and ``completed_trips`` (SUMO's tripinfo means over completed trips);
-        ``vehicles_in_network``, ``probe_share``, ``sim_seconds``; and ``signals``, per signal:
-        ``total_delay_s`` and ``total_waiting_s`` (vehicle-seconds on its approaches), ``mean_queue_veh``,
-        ``throughput_veh`` and ``due_waiting_s`` (as the single env's summary).
+        The single env's network-wide keys (:meth:`envs.intersection.ProbeCountIntersectionEnv.episode_summary`,
+        the same code): ``mean_delay_all_s``, the delay of every vehicle of the episode (a completed trip's
+        timeLoss plus its departure delay, a vehicle still in the network its time loss and departure delay so
+        far, a vehicle not yet inserted its departure delay so far), ``unfinished_veh``, ``unfinished_delay_s``,
+        ``undeparted_veh``, ``undeparted_delay_s``, ``mean_delay_s``, ``mean_travel_time_s``,
+        ``mean_waiting_time_s``, ``mean_depart_delay_s``, ``completed_trips``, ``vehicles_in_network``,
+        ``vehicles_waiting_to_depart``, ``probe_share``, ``sim_seconds``; their sums over the signals of
+        ``total_delay_s``, ``total_waiting_s``, ``throughput_veh`` and ``due_waiting_s``; and ``signals``, per
+        signal: ``total_delay_s`` and ``total_waiting_s`` (vehicle-seconds on its approaches), ``mean_queue_veh``,
+        ``throughput_veh`` and ``due_waiting_s``. With ``tripinfo`` (RESCO's scenarios) the last step's summary
+        also has ``resco_delay_s``, RESCO's delay, from SUMO's tripinfo file.
         """
         if self._sim is None or not self._sim.running:
             if self._episode_summary is not None:
                 return dict(self._episode_summary)
             raise RuntimeError("no episode to summarise: call reset() first")
-        api = self._sim.api
-
-        def param(key: str) -> float:
-            return float(api.simulation.getParameter("", key))
-
-        completed = int(param("device.tripinfo.count"))
-
-        def mean(key: str) -> float:
-            return param(key) if completed else math.nan
-
-        unfinished_delay, unfinished = 0.0, 0
-        for vid in api.vehicle.getIDList():  # once per summary, not per step
-            unfinished_delay += float(api.vehicle.getTimeLoss(vid)) + float(api.vehicle.getDepartDelay(vid))
-            unfinished += 1
-        for vid in api.simulation.getPendingVehicles():
-            unfinished_delay += max(0.0, float(api.vehicle.getDepartDelay(vid)))
-            unfinished += 1
-        completed_delay = completed * (mean("device.tripinfo.timeLoss") + mean("device.tripinfo.departDelay")) \
-            if completed else 0.0
-        due = completed + unfinished
         per_signal = {}
         for tls, s in self.signals.items():
             m, total, seconds = s.monitor.measures, s.monitor.total, s.monitor.seconds
@@ -519,20 +537,12 @@ class ProbeCountNetworkEnv(ParallelEnv):
                 "throughput_veh": int(total.served + m.served),
                 "due_waiting_s": float(total.due_waiting_s + m.due_waiting_s),
             }
-        return {
-            "mean_delay_all_s": (completed_delay + unfinished_delay) / due if due else math.nan,
-            "unfinished_veh": unfinished,
-            "unfinished_delay_s": unfinished_delay,
-            "mean_delay_s": mean("device.tripinfo.timeLoss"),
-            "mean_travel_time_s": mean("device.tripinfo.duration"),
-            "mean_waiting_time_s": mean("device.tripinfo.waitingTime"),
-            "mean_depart_delay_s": mean("device.tripinfo.departDelay"),
-            "completed_trips": completed,
-            "vehicles_in_network": int(api.vehicle.getIDCount()),
-            "probe_share": self.draws.drawn_probes / self.draws.drawn if self.draws.drawn else 0.0,
-            "sim_seconds": float(self._time - self.config.begin_time),
-            "signals": per_signal,
-        }
+        out = self.signals[self.tls_ids[0]].summary()
+        for key in ("total_delay_s", "total_waiting_s", "throughput_veh", "due_waiting_s"):
+            out[key] = type(out[key])(sum(v[key] for v in per_signal.values()))
+        out.pop("mean_queue_veh", None)  # a signal's (in signals)
+        out["signals"] = per_signal
+        return out
 
     def render(self) -> None:
         """Not drawn yet (``render_mode`` is refused at construction)."""
