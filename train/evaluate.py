@@ -3,13 +3,17 @@
 ```
 python -m train.evaluate --controller fixed|max-pressure|longest-queue|actuated|ppo:PATH|dqn:PATH
        [--observation estimated|true|probe] [--lmp P] [--episodes K] [--seed S] [--json]
-       [--greens G1,G2,...] [scenario options: --scenario resco:NAME --sumo-binary PATH --net-file --route-file --tls-id --begin-time
+       [--greens G1,G2,...] [--network [--tls-ids ID,ID,...]] [scenario options: --scenario resco:NAME --sumo-binary PATH --net-file --route-file --tls-id --begin-time
        --episode-seconds --delta-time --sample-size --rho-source --model]
 ```
 
 (also ``python train/evaluate.py`` and the ``probecount-evaluate`` entry point). Episode ``i``
 resets with seed ``S+i`` for every controller, so all meet the same traffic; ``S`` and
 ``S+K-1`` must be below 2^32, where training seeds never are.
+
+``--network`` (implied by a multi-signal ``--scenario`` such as ``resco:grid4x4``) runs the controller on
+every signal of the network (the default: the arterial of :mod:`envs.arterial`), each signal its own
+controller, and reports the network-wide delay with a per-signal breakdown (:mod:`train.network`).
 """
 
 from __future__ import annotations
@@ -41,6 +45,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help=f"S: episode i resets with seed S+i (default {EVAL_SEED})")
     parser.add_argument("--greens", help="fixed: green durations (s), comma-separated, one per green phase")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
+    parser.add_argument("--network", action="store_true",
+                        help="every signal of the network, each its own controller (implied by a multi-signal "
+                             "--scenario; default network: the arterial)")
+    parser.add_argument("--tls-ids", help="with --network: the signals to control, comma-separated (default all)")
     add_scenario_options(parser)
     return parser
 
@@ -80,6 +88,13 @@ def _main(argv: Sequence[str] | None) -> int:
     greens = _greens(args.greens)
     if greens is not None and args.controller != "fixed":
         raise InputError("--greens: only for --controller fixed")
+    env = env_config(args, observation=args.observation, lmp=args.lmp)
+    from train.network import is_network_config
+
+    if args.network or is_network_config(env):
+        return _network(args, env, greens)
+    if args.tls_ids is not None:
+        raise InputError("--tls-ids: only with --network (one signal: --tls-id)")
     controller, env = controller_and_env(args, **({"greens": greens} if greens else {}))
     from train.options import set_single_thread
     from train.rollouts import evaluate
@@ -102,6 +117,33 @@ def _main(argv: Sequence[str] | None) -> int:
         if key == "resco_delay_s" and not env.tripinfo:
             continue
         print(f"  {label:32s} {result[key]:9.2f}   95% CI [{result[key + '_ci_low']:.2f}, {result[key + '_ci_high']:.2f}]")
+    return 0
+
+
+def _network(args: argparse.Namespace, env: Any, greens: tuple[float, ...] | None) -> int:
+    """``--network``: the controller on every signal (:func:`train.network.evaluate_network`)."""
+    from agents import make_controller
+    from train.network import evaluate_network, format_network
+    from train.options import set_single_thread
+
+    if env.tls_id is not None and env.scenario is None:
+        raise InputError("--tls-id: with --network give --tls-ids")
+    kwargs = {"greens": greens} if greens else {}
+    try:
+        make_controller(args.controller, **kwargs)
+    except InputError as exc:
+        raise InputError(f"--controller: {exc}") from None
+    set_single_thread()
+    t0 = time.perf_counter()
+    result = evaluate_network(args.controller, env, args.episodes, args.seed, tls_ids=args.tls_ids, **kwargs)
+    result.update(controller=args.controller, observation=args.observation, lmp=args.lmp, network=True,
+                  env=env.to_dict(), wall_s=time.perf_counter() - t0)
+    if args.json:
+        print(json.dumps(json_safe(result)))
+        return 0
+    print(f"{args.controller} on {len(result['signals'])} signals, observation {args.observation}, LMP {args.lmp:g}: "
+          f"{result['episodes']} episodes, seeds {args.seed}..{args.seed + args.episodes - 1} ({result['wall_s']:.1f} s)")
+    print("\n".join(format_network(result, env.tripinfo)))
     return 0
 
 
