@@ -286,6 +286,30 @@ def trips(cfg: ArterialConfig) -> list[tuple[str, list[str], str]]:
     return out
 
 
+def signal_demand(cfg: ArterialConfig) -> list[dict[str, dict[str, dict[str, float]]]]:
+    """The flows (veh/h) each signal's approaches carry, per demand period: ``[{tls: {approach edge: {movement:
+    veh/h}}}]``, summed over the routes through it (what a traffic engineer timing the signal counts).
+
+    :param cfg: the arterial.
+    """
+    n = cfg.signals
+    approach = {_in_edge(k, side, n): (k, side) for k in range(n) for side in SIDES}
+    move_to = {(k, _out_edge(k, TURN[side][move], n), side): move for k in range(n) for side in SIDES for move in MOVES}
+    routes = trips(cfg)
+    out = []
+    for period in cfg.periods:
+        demand: dict[str, dict[str, dict[str, float]]] = {
+            f"J{k}": {_in_edge(k, side, n): dict.fromkeys(MOVES, 0.0) for side in SIDES} for k in range(n)}
+        for _name, edges, kind in routes:
+            flow = cfg.demand_scale * float(getattr(period, kind))
+            for e_in, e_out in zip(edges, edges[1:]):
+                if e_in in approach:
+                    k, side = approach[e_in]
+                    demand[f"J{k}"][e_in][move_to[(k, e_out, side)]] += flow
+        out.append(demand)
+    return out
+
+
 def _routes_xml(cfg: ArterialConfig) -> str:
     lines = ["<routes>", *(f"  {line}" for line in vtypes_xml(ScenarioConfig(
         drivers=cfg.drivers, driver_types=cfg.driver_types, driver_seed=cfg.driver_seed)))]

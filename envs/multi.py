@@ -34,7 +34,7 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from pettingzoo import ParallelEnv
 
-from envs.arterial import ArterialConfig, build_arterial
+from envs.arterial import ArterialConfig, build_arterial, signal_demand
 from envs.config import EnvConfig, Estimator
 from envs.intersection import ProbeCountIntersectionEnv, read_sumocfg
 from envs.monitor import ApproachMonitor, ProbeDraws, ProbeFeed, loop_detectors_xml
@@ -89,7 +89,7 @@ class SignalAgent:
         config = owner.config
         self._owner = owner
         self.config = config
-        self.scenario = None  # no per-signal demand a controller knows of (demand_veh_h is None)
+        self.scenario = None
         self.layout = layout
         self.tls_id = layout.tls_id
         self.lane_groups: tuple[LaneGroup, ...] = layout.lane_groups
@@ -143,13 +143,23 @@ class SignalAgent:
         return self._owner.sim_time
 
     @property
-    def demand_veh_h(self) -> None:
-        """No demand per approach a controller knows of (fixed time falls back to the network's program)."""
-        return None
+    def demand_veh_h(self) -> dict[str, dict[str, float]] | None:
+        """The default arterial: the episode-average demand on the signal's approaches ``{approach edge: {movement:
+        veh/h}}`` (:func:`envs.arterial.signal_demand`); else ``None`` (a network's demand a controller knows of)."""
+        periods = self.period_demand_veh_h
+        if periods is None:
+            return None
+        return {edge: {m: sum(p["demand"][edge][m] for p in periods) / len(periods) for m in flows}
+                for edge, flows in periods[0]["demand"].items()}
 
     @property
-    def period_demand_veh_h(self) -> None:
-        return None
+    def period_demand_veh_h(self) -> list[dict[str, Any]] | None:
+        """The default arterial: each demand period's ``begin``, ``end`` and ``demand`` (as :attr:`demand_veh_h`)."""
+        arterial = self._owner.arterial
+        if arterial is None:
+            return None
+        return [{"begin": b, "end": e, "demand": d[self.tls_id]}
+                for (b, e), d in zip(arterial.period_bounds(), signal_demand(arterial))]
 
     def start(self, api: Any, rng: np.random.Generator, subscribe: bool, begin: float) -> None:
         """A new episode: fresh estimators, the monitor's readers, the signal's first green.
