@@ -23,7 +23,6 @@ and ``envs.env`` import it when called).
 
 from __future__ import annotations
 
-import functools
 import hashlib
 from dataclasses import replace
 from pathlib import Path
@@ -346,21 +345,32 @@ class ProbeCountNetworkEnv(ParallelEnv):
         self._closed = False
 
     # -- PettingZoo ------------------------------------------------------------------------
-    @functools.lru_cache(maxsize=None)  # noqa: B019 - one space object per agent, as PettingZoo asks
     def observation_space(self, agent: str) -> spaces.Box:
-        """The agent's observation space (the single env's for its intersection).
+        """The agent's observation space (the single env's for its intersection; the same object every call).
 
         :param agent: a signal id.
         """
         return self.observation_spaces[agent]
 
-    @functools.lru_cache(maxsize=None)  # noqa: B019
     def action_space(self, agent: str) -> spaces.Discrete:
         """The agent's action space: ``Discrete(its greens)``.
 
         :param agent: a signal id.
         """
         return self.action_spaces[agent]
+
+    def __getstate__(self) -> dict[str, Any]:
+        """A copy before the first reset (SuperSuit's vector envs copy the env they are given): no simulation."""
+        if self._sim is not None and self._sim.running:
+            raise RuntimeError("a network env cannot be copied while its simulation runs")
+        state = dict(self.__dict__)
+        state["_sim"] = None
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        if not self._closed:
+            self._sim = SumoSimulation(self.config.backend, self, binary=self.config.sumo_binary)
 
     def signal_agent(self, agent: str) -> SignalAgent:
         """The per-signal object of ``agent``: what a controller is reset with.

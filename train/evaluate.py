@@ -122,15 +122,14 @@ def _main(argv: Sequence[str] | None) -> int:
 
 def _network(args: argparse.Namespace, env: Any, greens: tuple[float, ...] | None) -> int:
     """``--network``: the controller on every signal (:func:`train.network.evaluate_network`)."""
-    from agents import make_controller
-    from train.network import evaluate_network, format_network
+    from train.network import evaluate_network, format_network, make_network_controller
     from train.options import set_single_thread
 
     if env.tls_id is not None and env.scenario is None:
         raise InputError("--tls-id: with --network give --tls-ids")
     kwargs = {"greens": greens} if greens else {}
     try:
-        make_controller(args.controller, **kwargs)
+        make_network_controller(args.controller, **kwargs)
     except InputError as exc:
         raise InputError(f"--controller: {exc}") from None
     set_single_thread()

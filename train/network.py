@@ -41,6 +41,25 @@ def is_network_config(config: EnvConfig) -> bool:
     return resco_map(config.scenario).tls_id is None
 
 
+def make_network_controller(spec: str, **kwargs: Any) -> Any:
+    """A controller for one signal of a network: :func:`agents.make_controller`'s, except that a saved policy
+    (``ppo:PATH``, ``dqn:PATH``) is a :class:`agents.shared.SharedPolicyController` (a policy trained on the
+    network, observations padded as in training; or one trained on a single intersection of the same spaces).
+
+    :param spec: the controller's command-line name.
+    :param kwargs: the controller class's arguments.
+    """
+    from agents import make_controller
+    from agents.sb3 import ALGORITHMS
+
+    algo, sep, path = spec.partition(":")
+    if sep and algo in ALGORITHMS and path:
+        from agents.shared import SharedPolicyController
+
+        return SharedPolicyController(path, algo=algo, **kwargs)
+    return make_controller(spec, **kwargs)
+
+
 def make_network_env(controller: Any, config: EnvConfig, tls_ids: Any = None) -> Any:
     """The network env for ``controller`` (its ``env_overrides`` apply to every signal).
 
@@ -124,19 +143,17 @@ def evaluate_network(controller: str, config: EnvConfig, episodes: int, seed: in
                      **controller_kwargs: Any) -> dict[str, Any]:
     """``episodes`` episodes of ``controller`` on every signal, reset seeds ``seed .. seed+episodes-1``.
 
-    :param controller: the controller's command-line name (:func:`agents.make_controller`), one per signal.
+    :param controller: the controller's command-line name (:func:`make_network_controller`), one per signal.
     :param config: the environment's configuration.
     :param episodes: K.
     :param seed: S.
     :param tls_ids: the signals (``None``: every one; RESCO's lights on its Ingolstadt maps).
     :param controller_kwargs: the controller class's arguments.
     """
-    from agents import make_controller
-
-    first = make_controller(controller, **controller_kwargs)
+    first = make_network_controller(controller, **controller_kwargs)
     env = make_network_env(first, config, tls_ids)
     try:
-        controllers = {a: first if i == 0 else make_controller(controller, **controller_kwargs)
+        controllers = {a: first if i == 0 else make_network_controller(controller, **controller_kwargs)
                        for i, a in enumerate(env.possible_agents)}
         results = [run_network_episode(env, controllers, seed + i) for i in range(episodes)]
     finally:

@@ -60,6 +60,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-seed", type=number_arg("--eval-seed", 0, SEED_SPACE - 1, integer=True),
                    help=f"first held-out seed (default {EVAL_SEED})")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--network", action="store_true",
+                   help="every signal of the network, one policy shared by all (independent PPO with parameter "
+                        "sharing; implied by a multi-signal --scenario; default network: the arterial)")
+    p.add_argument("--tls-ids", help="with --network: the signals, comma-separated (default all)")
     g = p.add_argument_group("PPO")
     g.add_argument("--n-steps", type=positive_int("--n-steps"), help=f"steps per env per update (default {d.n_steps})")
     g.add_argument("--batch-size", type=positive_int("--batch-size"), help=f"minibatch (default {d.batch_size})")
@@ -82,7 +86,8 @@ def config_from_args(args: argparse.Namespace) -> tuple[PPOConfig, Path]:
     :raises InputError: inconsistent arguments.
     """
     env = env_config(args, observation=args.observation or "estimated", lmp=args.lmp or 0.3)
-    check_layout(env)
+    if not is_network(args, env):
+        check_layout(env)
     fields = {name: getattr(args, name) for name in PPO_FIELDS if getattr(args, name) is not None}
     cfg = PPOConfig(env=env, **fields)
     if args.out:
@@ -117,8 +122,44 @@ def resume_config(args: argparse.Namespace) -> tuple[PPOConfig, Path]:
     return cfg, out
 
 
+def is_network(args: argparse.Namespace, env: object) -> bool:
+    """Whether the run trains one policy shared by every signal of a network (``--network``, or a multi-signal
+    ``--scenario``)."""
+    from train.network import is_network_config
+
+    return bool(getattr(args, "network", False)) or is_network_config(env)
+
+
+def _main_network(args: argparse.Namespace) -> int:
+    """``--network``: independent PPO with parameter sharing (:mod:`train.network_ppo`)."""
+    if args.resume:
+        raise InputError("--resume: not for --network runs yet")
+    cfg, out = config_from_args(args)
+    from train.network_ppo import evaluate_shared, train_shared
+    from train.options import set_single_thread
+    from train.training import write_config
+
+    set_single_thread()
+    write_config(out, cfg, {"network": True, "tls_ids": args.tls_ids})
+    env = cfg.env
+    print(f"shared PPO on every signal of {env.scenario or env.net_file or 'the default arterial'} "
+          f"({env.observation} counts, LMP {env.lmp:g}), {cfg.timesteps} signal decisions, {cfg.n_envs} network(s), "
+          f"run folder {out}", flush=True)
+    summary = train_shared(cfg, out, tls_ids=args.tls_ids, progress_bar=not args.no_progress)
+    print(f"trained to step {summary['timesteps']} in {summary['train_wall_s']:.0f} s "
+          f"({summary['steps_per_s']:.0f} steps/s); model {out / 'model.zip'}", flush=True)
+    if cfg.eval_episodes > 0:
+        evaluate_shared(out, cfg, tls_ids=args.tls_ids)
+    return 0
+
+
 def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
+    if args.tls_ids is not None and not args.network:
+        raise InputError("--tls-ids: only with --network")
+    if not args.resume and is_network(args, env_config(args, observation=args.observation or "estimated",
+                                                         lmp=args.lmp or 0.3)):
+        return _main_network(args)
     cfg, out = resume_config(args) if args.resume else config_from_args(args)
     from train.checkpoints import Checkpoints
     from train.options import set_single_thread
