@@ -3,6 +3,7 @@ network, per-agent info as the single env's plus network totals, controllers per
 
 from __future__ import annotations
 
+import json
 import subprocess
 from pathlib import Path
 
@@ -175,3 +176,44 @@ def test_parallel_api_test_passes_on_resco_cologne3_whose_signals_have_different
     assert len(env.possible_agents) == 3
     assert {env.action_space(a).n for a in env.possible_agents} == {3, 4}
     parallel_api_test(env, num_cycles=1000)
+
+
+@pytest.mark.slow
+def test_evaluate_network_reports_network_delay_with_a_per_signal_breakdown(tmp_path, capsys):
+    from train.evaluate import main
+
+    assert main(["--network", "--controller", "fixed", "--observation", "true", "--episode-seconds", "120",
+                 "--episodes", "2", "--seed", "20000", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["network"] is True and result["episodes"] == 2
+    assert set(result["signals"]) == {"J0", "J1", "J2", "J3"}
+    assert all(row["throughput_veh"] > 0 and row["delay_per_served_s"] >= 0 for row in result["signals"].values())
+    assert 0 < result["mean_delay_s"] < 300 and result["throughput_veh"] > 0
+    # an unknown signal: one line, exit 2, the valid ids listed
+    assert main(["--network", "--controller", "fixed", "--tls-ids", "J0,J9", "--episodes", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "'J9'" in err and "J0, J1, J2, J3" in err
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not (RESCO / "cologne3").is_dir(), reason="RESCO's maps come with sumo-rl in .venv-bench")
+def test_shared_ppo_trains_one_policy_over_signals_of_different_spaces_and_runs_it_per_signal(tmp_path, capsys):
+    """cologne3: observations of 9, 11 and 13 entries and 3 or 4 greens, padded to one policy's spaces."""
+    from stable_baselines3 import PPO
+
+    from train.ppo import main
+
+    d = RESCO / "cologne3"
+    out = tmp_path / "run"
+    assert main(["--net-file", str(d / "cologne3.net.xml"), "--route-file", str(d / "cologne3.rou.xml"), "--network",
+                 "--begin-time", "25200", "--episode-seconds", "100", "--observation", "true", "--timesteps", "120",
+                 "--n-envs", "1", "--n-steps", "40", "--batch-size", "40", "--n-epochs", "1", "--actions", "phase",
+                 "--eval-episodes", "1", "--eval-seed", "20000", "--out", str(out), "--no-progress"]) == 0
+    model = PPO.load(str(out / "model.zip"), device="cpu")
+    assert model.observation_space.shape == (13 + 4,)  # the longest observation with its green memory
+    assert model.action_space.n == 4  # the most greens
+    result = json.loads((out / "eval.json").read_text())
+    assert set(result["ppo"]["signals"]) == set(result["max_pressure"]["signals"]) and len(result["ppo"]["signals"]) == 3
+    assert np.isfinite(result["ppo"]["mean_delay_s"])
+    config = json.loads((out / "config.json").read_text())
+    assert config["network"] is True

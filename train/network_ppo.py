@@ -131,6 +131,11 @@ def seeded_sb3_vec_env(venv: Any) -> Any:
             self._next_seed = seed
             return [seed] * self.num_envs
 
+        def get_attr(self, attr_name: str, indices: Any = None) -> list:
+            if attr_name == "render_mode":  # the network env does not render (SB3 asks every entry)
+                return [None] * self.num_envs
+            return super().get_attr(attr_name, indices)
+
         def reset(self) -> Any:
             seed, self._next_seed = self._next_seed, None
             observations, self.reset_infos = self.venv.reset(seed=seed)
