@@ -45,6 +45,7 @@ from estimation.checks import InputError
 from estimation.files import write_text
 
 _SINGLE = ProbeCountIntersectionEnv
+TILE_COLUMNS = 4  # signals per row of a rendered frame
 
 
 class SignalAgent:
@@ -82,6 +83,7 @@ class SignalAgent:
     observe = _SINGLE._observe
     reward = _SINGLE._reward
     summary = _SINGLE.episode_summary  # its network-wide keys are the network's (SUMO's trip statistics)
+    frame = _SINGLE.render  # the single env's picture of the intersection
     _route_departs = _SINGLE._route_departs
 
     def __init__(self, owner: ProbeCountNetworkEnv, layout: IntersectionLayout, draws: ProbeDraws) -> None:
@@ -120,6 +122,8 @@ class SignalAgent:
         self._feed: ProbeFeed | None = None
         self._signal_state = ""
         self._episode_summary: dict | None = None
+        self.render_mode = config.render_mode
+        self._renderer = None
 
     @property
     def unwrapped(self) -> SignalAgent:
@@ -132,6 +136,10 @@ class SignalAgent:
     @property
     def route_files(self) -> tuple[str, ...]:
         return self._owner.route_files
+
+    @property
+    def net_file(self) -> str:
+        return self._owner.net_file
 
     @property
     def _time(self) -> float:
@@ -290,8 +298,6 @@ class ProbeCountNetworkEnv(ParallelEnv):
                 raise InputError("tls_id: the network env controls several signals; give tls_ids instead")
             if tls_ids is None:  # a single-intersection map of RESCO's: its signal
                 tls_ids = (config.tls_id,)
-        if config.render_mode is not None:
-            raise InputError("render_mode: the network env does not render yet")
         self.config = config
         self.render_mode = config.render_mode
         self._additional: tuple[str, ...] = ()
@@ -564,9 +570,21 @@ class ProbeCountNetworkEnv(ParallelEnv):
         out["signals"] = per_signal
         return out
 
-    def render(self) -> None:
-        """Not drawn yet (``render_mode`` is refused at construction)."""
-        return None
+    def render(self) -> np.ndarray | None:
+        """``rgb_array``: the signals' pictures side by side (row by row, in agent order, :data:`TILE_COLUMNS` at
+        most per row; an empty tile where a row ends short), each the single env's frame of that intersection
+        (:class:`envs.render.IntersectionRenderer`: probes in orange, the signal heads, each lane group's
+        estimated and true count)."""
+        if self.render_mode is None:
+            return None
+        if self._sim is None or not self._sim.running:
+            raise RuntimeError("call reset() before render()")
+        frames = [self.signals[a].frame() for a in self.possible_agents]
+        columns = min(len(frames), TILE_COLUMNS)
+        rows = -(-len(frames) // columns)
+        blank = np.zeros_like(frames[0])
+        frames += [blank] * (rows * columns - len(frames))
+        return np.ascontiguousarray(np.vstack([np.hstack(frames[r * columns:(r + 1) * columns]) for r in range(rows)]))
 
     def close(self) -> None:
         """Close SUMO and free the libsumo slot. Safe to call more than once."""
@@ -575,8 +593,13 @@ class ProbeCountNetworkEnv(ParallelEnv):
                 self._episode_summary = self.episode_summary()
             except Exception:  # noqa: BLE001 - SUMO already gone
                 pass
+        for s in self.signals.values():
+            if s._renderer is not None:
+                s._renderer.close()
+                s._renderer = None
         if self._sim is not None:
             self._sim.close()
+        self._drop_tripinfo(self.tripinfo_path if self.config.tripinfo else None)
         self._closed = True
 
 

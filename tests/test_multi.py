@@ -217,3 +217,21 @@ def test_shared_ppo_trains_one_policy_over_signals_of_different_spaces_and_runs_
     assert np.isfinite(result["ppo"]["mean_delay_s"])
     config = json.loads((out / "config.json").read_text())
     assert config["network"] is True
+
+
+@pytest.mark.slow
+def test_rgb_array_draws_every_signal_with_the_single_envs_graphics(make_net):
+    pytest.importorskip("highway_env")
+    from envs.render import PROBE_COLOR, VEHICLE_COLOR
+
+    env = make_net(episode_seconds=300, render_mode="rgb_array")
+    env.reset(seed=2)
+    for _ in range(40):
+        env.step({a: 0 for a in env.agents})
+    frame = env.render()
+    assert frame.shape == (600, 4 * 600, 3) and frame.dtype == np.uint8  # one 600 px tile per signal, in a row
+    for k in range(4):  # the single env's frame of each intersection, vehicles in both colours across the network
+        tile = frame[:, 600 * k:600 * (k + 1)]
+        assert np.any(tile != tile[0, 0])
+    colours = [int(np.all(frame == np.array(c, dtype=np.uint8), axis=-1).sum()) for c in (PROBE_COLOR, VEHICLE_COLOR)]
+    assert min(colours) > 50
