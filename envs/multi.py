@@ -199,19 +199,19 @@ def _statistic(api: Any, key: str) -> int:
     return int(float(value)) if value != "" else 0
 
 
-def network_tls_ids(net_file: str) -> tuple[str, ...]:
-    """The signals of a network, sorted (sumolib, no SUMO start).
+def read_network(net_file: str) -> tuple[Any, tuple[str, ...]]:
+    """The network read once (sumolib, no SUMO start) and its signals, sorted.
 
     :param net_file: the ``.net.xml``.
     :raises ValueError: the network has no signal.
     """
     import sumolib
 
-    net = sumolib.net.readNet(str(net_file), withPrograms=True)
+    net = sumolib.net.readNet(str(net_file), withPrograms=True, withInternal=True)
     ids = tuple(sorted(t.getID() for t in net.getTrafficLights()))
     if not ids:
         raise InputError(f"net_file {net_file}: the network has no traffic light (a network env needs at least one)")
-    return ids
+    return net, ids
 
 
 def choose_tls_ids(requested: str | list[str] | tuple[str, ...] | None, valid: tuple[str, ...]) -> tuple[str, ...]:
@@ -236,20 +236,20 @@ def choose_tls_ids(requested: str | list[str] | tuple[str, ...] | None, valid: t
 
 
 def merged_loops_xml(parts: list[str]) -> str:
-    """One additional file of the loops of several signals (a loop two signals' approaches share is written once).
+    """One additional file of the loops of several signals (each signal's ids have its own prefix).
+
+    A loop id given twice keeps its first definition: where two approaches of one signal reach the same lane
+    (RESCO's ingolstadt21), cut at different places, the signal's monitor reads that lane's one loop for both
+    (its ids are the same; :func:`envs.monitor.loop_detector_ids`).
 
     :param parts: the signals' loop files (:func:`envs.monitor.loop_detectors_xml`).
-    :raises ValueError: two different loops with the same id.
     """
     lines: dict[str, str] = {}
     for text in parts:
         for line in text.splitlines():
             line = line.strip()
-            if not line.startswith("<inductionLoop"):
-                continue
-            key = line.split('id="', 1)[1].split('"', 1)[0]
-            if lines.setdefault(key, line) != line:
-                raise InputError(f"two signals' approaches need different loops named {key!r}: {lines[key]} / {line}")
+            if line.startswith("<inductionLoop"):
+                lines.setdefault(line.split('id="', 1)[1].split('"', 1)[0], line)
     return "<additional>\n" + "".join(f"  {line}\n" for line in lines.values()) + "</additional>\n"
 
 
@@ -318,7 +318,7 @@ class ProbeCountNetworkEnv(ParallelEnv):
             self.net_file, self.route_files, self._additional = read_sumocfg(config.sumocfg)
         else:
             self.net_file, self.route_files = str(config.net_file), tuple(config.route_file)
-        valid = network_tls_ids(self.net_file)
+        net, valid = read_network(self.net_file)
         if tls_ids is None and config.scenario is not None:  # the signals RESCO controls on the map
             from envs.resco import resco_map
 
@@ -328,7 +328,7 @@ class ProbeCountNetworkEnv(ParallelEnv):
         self.record_events = False  # set True before reset() to keep each signal's probe event stream
         self.signals: dict[str, SignalAgent] = {}
         for tls in self.tls_ids:
-            layout = read_layout(self.net_file, tls, config.jam_spacing_m, config.approach_length_m)
+            layout = read_layout(self.net_file, tls, config.jam_spacing_m, config.approach_length_m, net=net)
             self.signals[tls] = SignalAgent(self, layout, self.draws)
         self.loop_file = self._write_loops()
         self.possible_agents = list(self.tls_ids)

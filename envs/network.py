@@ -236,19 +236,22 @@ def _is_vehicle_lane(lane) -> bool:
 
 
 def read_layout(net_file: str | Path, tls_id: str | None, jam_spacing_m: float = 7.5,
-                approach_length_m: float = 400.0) -> IntersectionLayout:
+                approach_length_m: float = 400.0, net=None) -> IntersectionLayout:
     """Read the intersection controlled by ``tls_id`` from a network (sumolib, no SUMO start).
 
     :param net_file: path of the ``.net.xml``.
     :param tls_id: the traffic light id; ``None`` picks the only one, if there is only one.
     :param jam_spacing_m: space per vehicle at jam density (m), vehicle length plus gap.
     :param approach_length_m: how far upstream of the stop bar an approach reaches at most (m).
+    :param net: ``net_file`` already read (``sumolib.net.readNet(net_file, withPrograms=True, withInternal=True)``),
+        for the signals of one network read once.
     :raises ValueError: unknown ``tls_id`` (the message lists the valid ids), or a signal
         without controlled vehicle lanes or without a green phase.
     """
     import sumolib
 
-    net = sumolib.net.readNet(str(net_file), withPrograms=True, withInternal=True)
+    if net is None:
+        net = sumolib.net.readNet(str(net_file), withPrograms=True, withInternal=True)
     ids = sorted(t.getID() for t in net.getTrafficLights())
     if not ids:
         raise ValueError(f"net_file {net_file}: the network has no traffic light")
@@ -372,7 +375,9 @@ def _approaches(net, order: list[str], lanes_of: dict[str, list], links: list[Li
             if lane_id in stretch:
                 continue
             length = float(ln.getLength())
-            start = max(0.0, offset + length - limit)  # a stop-bar lane longer than the limit is cut too
+            # a stop-bar lane longer than the limit is cut too; a lane whose end is already past the limit (an internal
+            # lane before it took the walk there) is in the stretch from its end
+            start = min(max(0.0, offset + length - limit), length)
             if start <= LENGTH_TOLERANCE_M:
                 start = 0.0
             stretch[lane_id] = StretchLane(lane_id, start, length, offset, g, gl)
