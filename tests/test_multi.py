@@ -235,3 +235,18 @@ def test_rgb_array_draws_every_signal_with_the_single_envs_graphics(make_net):
         assert np.any(tile != tile[0, 0])
     colours = [int(np.all(frame == np.array(c, dtype=np.uint8), axis=-1).sum()) for c in (PROBE_COLOR, VEHICLE_COLOR)]
     assert min(colours) > 50
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not (RESCO / "ingolstadt21").is_dir(), reason="RESCO's maps come with sumo-rl in .venv-bench")
+def test_ingolstadt21_runs_with_its_shared_and_cut_lanes(make_net):
+    """Two approaches of one signal reach one lane there, and an internal lane takes a walk past the approach
+    length: every loop is still on its lane (SUMO refuses to start otherwise)."""
+    d = RESCO / "ingolstadt21"
+    env = make_net(net_file=str(d / "ingolstadt21.net.xml"), route_file=str(d / "ingolstadt21.rou.xml"),
+                   begin_time=57600, episode_seconds=20, approach_length_m=200)
+    assert len(env.possible_agents) == 21
+    observations, _ = env.reset(seed=0)
+    assert set(observations) == set(env.possible_agents)
+    while env.agents:
+        env.step({a: 0 for a in env.agents})
