@@ -125,6 +125,14 @@ class SignalAgent:
         self.render_mode = config.render_mode
         self._renderer = None
 
+    def __getattr__(self, name: str) -> Any:
+        """Any other scenario fact the single env has as a property (one added there later too), read on this
+        signal: the single env's property run on this object."""
+        fact = getattr(_SINGLE, name, None) if not name.startswith("__") else None
+        if isinstance(fact, property):
+            return fact.fget(self)
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+
     @property
     def unwrapped(self) -> SignalAgent:
         return self
