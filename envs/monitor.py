@@ -34,8 +34,8 @@ vehicles waiting to be inserted (``stats.vehicles.waiting``); the ids of those w
 intersection has not departed. The loop readings are compared with the last step's as a
 whole first: a step in which no loop changed costs no more Python than that comparison.
 
-Probe draws come from the environment's ``np_random``, in blocks (the same draws whatever
-the block size is: they are consumed in departure order).
+Probe draws come from the environment's ``np_random``, in blocks (:class:`ProbeDraws`; the signals of a
+network share one, so a vehicle is drawn once).
 
 Only probe data reach the estimators (:class:`ProbeFeed`), with an anonymous probe number instead
 of the vehicle id; the set of probes and the entry times kept here are the probes' own reports. Non-probe vehicles only feed the truth
@@ -204,12 +204,13 @@ class ProbeFeed:
             est.advance(t)
 
 
-def loop_detector_ids(layout: IntersectionLayout, kind: str) -> list[list[str]]:
+def loop_detector_ids(layout: IntersectionLayout, kind: str, prefix: str = "pc") -> list[list[str]]:
     """Ids of the loops of one kind, per approach: ``in`` at its upstream observers, ``out``, ``mid`` and ``ent``
-    on its stop-bar lanes."""
+    on its stop-bar lanes; ``prefix`` starts every id (a network's signals each have their own: their
+    approaches' stretches can share a lane, cut at different places)."""
     if kind == "in":
-        return [[f"pc_in_{lane}" for lane, _pos in ap.entries] for ap in layout.approaches]
-    return [[f"pc_{kind}_{lane}" for lane in ap.lanes] for ap in layout.approaches]
+        return [[f"{prefix}_in_{lane}" for lane, _pos in ap.entries] for ap in layout.approaches]
+    return [[f"{prefix}_{kind}_{lane}" for lane in ap.lanes] for ap in layout.approaches]
 
 
 def loop_lanes(layout: IntersectionLayout, kind: str) -> list[list[str]]:
@@ -219,7 +220,7 @@ def loop_lanes(layout: IntersectionLayout, kind: str) -> list[list[str]]:
     return [list(ap.lanes) for ap in layout.approaches]
 
 
-def loop_detectors_xml(layout: IntersectionLayout, fusion: str | None) -> str:
+def loop_detectors_xml(layout: IntersectionLayout, fusion: str | None, prefix: str = "pc") -> str:
     """An additional file with E1 loops at the upstream observers and the stop bars of the approaches.
 
     In fusion mode a loop is added at the middle of each stop-bar lane (``middle``) or 10 m past
@@ -228,14 +229,16 @@ def loop_detectors_xml(layout: IntersectionLayout, fusion: str | None) -> str:
 
     :param layout: the intersection.
     :param fusion: ``None``, ``entrance``, ``middle`` or ``exit``.
+    :param prefix: the loops' id prefix (:func:`loop_detector_ids`).
     """
     lines = ["<additional>"]
     for ap in layout.approaches:
         for lane, pos in ap.entries:
-            lines.append(f'  <inductionLoop id="pc_in_{lane}" lane="{lane}" pos="{pos:.2f}" period="100000" freq="100000" file="NUL"/>')
+            lines.append(f'  <inductionLoop id="{prefix}_in_{lane}" lane="{lane}" pos="{pos:.2f}" period="100000" '
+                         'freq="100000" file="NUL"/>')
     kinds = ["out"] + ([FUSION_KIND[fusion]] if fusion in ("entrance", "middle") else [])
     for kind in kinds:
-        for ids, ap in zip(loop_detector_ids(layout, kind), layout.approaches):
+        for ids, ap in zip(loop_detector_ids(layout, kind, prefix), layout.approaches):
             for det, lane, length in zip(ids, ap.lanes, ap.lane_lengths):
                 pos = {"out": length, "mid": length / 2, "ent": min(10.0, length / 4)}[kind]
                 lines.append(f'  <inductionLoop id="{det}" lane="{lane}" pos="{pos:.2f}" period="100000" freq="100000" file="NUL"/>')
@@ -253,6 +256,64 @@ def _getter(api: Any, domain: str, name: str) -> Any:
     return raw if callable(raw) else getattr(getattr(api, domain), name)
 
 
+class ProbeDraws:
+    """Which vehicles are probes: each departing vehicle drawn once, with probability ``lmp``, from the
+    environment's ``np_random`` in blocks of :data:`DRAW_BLOCK` (the same draws whatever the block size is:
+    they are consumed in departure order). A monitor owns one, or shares one with the monitors of the other
+    signals of a network (:class:`envs.multi.ProbeCountNetworkEnv`), which steps it once per simulation step.
+
+    :param lmp: probability that a vehicle is a probe.
+    """
+
+    def __init__(self, lmp: float) -> None:
+        self.lmp = float(lmp)
+        self.reset(None)
+
+    def reset(self, rng: np.random.Generator | None, api: Any = None) -> None:
+        """Start an episode.
+
+        :param rng: the environment's ``np_random``.
+        :param api: the libsumo module or a TraCI connection (departures are read from it by :meth:`step`).
+        """
+        self.rng = rng
+        self.probes: set[str] = set()
+        self.drawn = 0
+        self.drawn_probes = 0
+        self.departed: list | tuple = ()
+        self.new_probes: list | tuple = ()
+        self._draws = np.empty(0)
+        self._k = 0
+        self._departed = _getter(api, "simulation", "getDepartedIDList") if api is not None else None
+
+    def draw(self, n: int) -> list[bool]:
+        """The next ``n`` draws.
+
+        :param n: how many.
+        """
+        out = []
+        while n > 0:
+            if self._k >= len(self._draws):
+                self._draws = self.rng.random(DRAW_BLOCK) < self.lmp
+                self._k = 0
+            take = min(n, len(self._draws) - self._k)
+            out.extend(self._draws[self._k : self._k + take].tolist())
+            self._k += take
+            n -= take
+        return out
+
+    def step(self) -> None:
+        """Read the step's departures and draw them (:attr:`departed`, :attr:`new_probes`)."""
+        departed = self._departed()
+        new_probes = ()
+        if departed:
+            self.drawn += len(departed)
+            new_probes = [vid for vid, p in zip(departed, self.draw(len(departed))) if p]
+            if new_probes:
+                self.probes.update(new_probes)
+                self.drawn_probes += len(new_probes)
+        self.departed, self.new_probes = departed, new_probes
+
+
 class ApproachMonitor:
     """Reads the approaches every step and keeps truth, probe state and measures.
 
@@ -265,13 +326,19 @@ class ApproachMonitor:
         inserted onto them also count in :attr:`StepMeasures.due_waiting_s`; ``None``: not measured.
     :param lane_units: the estimators are one per lane group (else one per approach).
     :param outgoing_m: how far downstream of the stop bar the outgoing lanes are read (m, from each lane's start).
+    :param loop_prefix: the id prefix of its loops (:func:`loop_detector_ids`).
+    :param draws: the probe draws shared with the other signals of a network, stepped by their owner before
+        :meth:`after_step`; ``None``: the monitor draws its own.
     """
 
     def __init__(self, layout: IntersectionLayout, lmp: float, fusion: str | None,
                  track_teleports: bool = False, due_edges: tuple[str, ...] | None = None,
-                 lane_units: bool = True, outgoing_m: float = 400.0) -> None:
+                 lane_units: bool = True, outgoing_m: float = 400.0, draws: ProbeDraws | None = None,
+                 loop_prefix: str = "pc") -> None:
         self.layout = layout
         self.lmp = float(lmp)
+        self._own_draws = draws is None
+        self.draws = ProbeDraws(lmp) if draws is None else draws
         self.n = len(layout.approaches)
         self.n_groups = len(layout.lane_groups)
         self.edges = [ap.edge for ap in layout.approaches]
@@ -292,10 +359,10 @@ class ApproachMonitor:
         self.edge_approach = {e: i for i, ap in enumerate(layout.approaches) for e in (ap.edges or (ap.edge,))}
         # a probe's lane is read every second when it can change unit or leave the stretch on its way
         self.track_lanes = self.lane_units or any(len(ap.edges) > 1 for ap in layout.approaches)
-        self.in_ids = loop_detector_ids(layout, "in")
-        self.out_ids = loop_detector_ids(layout, "out")
+        self.in_ids = loop_detector_ids(layout, "in", loop_prefix)
+        self.out_ids = loop_detector_ids(layout, "out", loop_prefix)
         fusion_kind = FUSION_KIND[fusion] if fusion in ("entrance", "middle") else None
-        self.fusion_ids = loop_detector_ids(layout, fusion_kind) if fusion_kind else []
+        self.fusion_ids = loop_detector_ids(layout, fusion_kind, loop_prefix) if fusion_kind else []
         # loop id -> (kind, approach, group): kind 0 upstream observer, 1 stop bar, 2 fusion-only loop
         self._loop_of: dict[str, tuple[int, int, int]] = {}
         for kind, groups, lanes in ((0, self.in_ids, loop_lanes(layout, "in")), (1, self.out_ids, loop_lanes(layout, "out")),
@@ -333,15 +400,12 @@ class ApproachMonitor:
         self.probe_crossed = [0] * self.n_groups  # probes among them
         self.arrived = [0] * self.n_groups  # vehicles that passed each group's upstream loops since take_crossings()
         self.probe_arrived = [0] * self.n_groups  # probes that entered each group's stretch (loop or departure)
-        self.probes: set[str] = set()
-        self.drawn = 0
-        self.drawn_probes = 0
+        if self._own_draws:
+            self.draws.reset(None)
         self.measures = StepMeasures()
         self.total = StepMeasures()
         self.seconds = 0.0
         self._loop_prev: list = [()] * len(self._loop_of)  # the last step's vehicle ids, per loop
-        self._draws = np.empty(0)
-        self._k = 0
         self._not_due_loaded: set[str] = set()  # loaded, not departed, and their route starts away from here
 
     def start(self, api: Any, feed: ProbeFeed, rng: np.random.Generator, subscribe: bool) -> None:
@@ -357,7 +421,8 @@ class ApproachMonitor:
         self.feed = feed
         self.rng = rng
         self.reset_state()
-        self._departed = _getter(api, "simulation", "getDepartedIDList")
+        if self._own_draws:
+            self.draws.reset(rng, api)
         self._arrived = _getter(api, "simulation", "getArrivedIDList")
         self._teleporting = api.simulation.getStartingTeleportIDList
         self._lane = _getter(api, "vehicle", "getLaneID")
@@ -436,17 +501,20 @@ class ApproachMonitor:
         """
         return vehicle in self.probes
 
-    def _draw(self, n: int) -> list[bool]:
-        out = []
-        while n > 0:
-            if self._k >= len(self._draws):
-                self._draws = self.rng.random(DRAW_BLOCK) < self.lmp
-                self._k = 0
-            take = min(n, len(self._draws) - self._k)
-            out.extend(self._draws[self._k : self._k + take].tolist())
-            self._k += take
-            n -= take
-        return out
+    @property
+    def probes(self) -> set[str]:
+        """The vehicles drawn as probes this episode (across the network, when the draws are shared)."""
+        return self.draws.probes
+
+    @property
+    def drawn(self) -> int:
+        """Vehicles drawn (departed) this episode."""
+        return self.draws.drawn
+
+    @property
+    def drawn_probes(self) -> int:
+        """Of them, the probes."""
+        return self.draws.drawn_probes
 
     def after_step(self, t: float, dt: float) -> None:
         """Read one simulation step that ended at time ``t``.
@@ -461,14 +529,10 @@ class ApproachMonitor:
         probes = self.probes
         self._lane_truth = None
         self._outgoing = None
-        departed = self._departed()
-        new_probes = ()
-        if departed:
-            self.drawn += len(departed)
-            new_probes = [vid for vid, p in zip(departed, self._draw(len(departed))) if p]
-            if new_probes:
-                probes.update(new_probes)
-                self.drawn_probes += len(new_probes)
+        draws = self.draws
+        if self._own_draws:
+            draws.step()
+        departed, new_probes = draws.departed, draws.new_probes
         m = self.measures
         prev = self._loop_prev
         fusion_counts = None
