@@ -47,7 +47,7 @@ def overheads(tasks: int = 20) -> dict:
     import ray
 
     t0 = time.perf_counter()
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="WARNING")
+    ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="WARNING")
     init = time.perf_counter() - t0
 
     @ray.remote(num_cpus=1)

@@ -182,7 +182,8 @@ def start_ray(engine: Engine) -> tuple[bool, float]:
     common = {"log_to_driver": False, "logging_level": "WARNING", "runtime_env": runtime_env(),
               "configure_logging": True}
     if engine.address is None:
-        ray.init(num_cpus=engine.workers or os.cpu_count() or 1, include_dashboard=False, **common)
+        # "local": a new instance of our own, even when RAY_ADDRESS is set or `ray start` ran on this machine
+        ray.init(address="local", num_cpus=engine.workers or os.cpu_count() or 1, include_dashboard=False, **common)
     else:
         reachable(engine.address)
         try:
