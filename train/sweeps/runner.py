@@ -93,8 +93,17 @@ def cell_task(cell: Cell, root: str, source: CellOutput | dict[str, bytes] | Non
 
 
 def _ordered(cells: list[Cell]) -> list[Cell]:
-    """Training and evaluation cells before the cells that need a trained policy."""
-    return [c for c in cells if c.kind != "transfer"] + [c for c in cells if c.kind == "transfer"]
+    """Evaluation cells first, then each training cell followed by the cells that need its policy (so that a
+    recipe's cells finish together, and a stopped sweep keeps whole recipes)."""
+    after: dict[str, list[Cell]] = {}
+    for c in cells:
+        if c.kind == "transfer" and c.source is not None:
+            after.setdefault(c.source.key, []).append(c)
+    out = [c for c in cells if c.kind == "evaluate"]
+    for c in cells:
+        if c.kind == "train":
+            out += [c, *after.pop(c.key, [])]
+    return out + [c for waiting in after.values() for c in waiting]  # transfers whose source is stored
 
 
 def run(cells: list[Cell], store: Store, engine: Engine, update: Update | None = None) -> Outcome:
