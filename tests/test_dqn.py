@@ -88,14 +88,12 @@ def test_short_dqn_run_trains_resumes_with_its_replay_buffer_and_evaluates_as_dq
     assert sorted(p.name for p in (out / "checkpoints").glob("replay_buffer_*")) == ["replay_buffer_500.pkl"]
     buffer = load_from_pkl(out / "checkpoints" / "replay_buffer_500.pkl")
     assert buffer.pos * buffer.n_envs == 500
-    # the run folder evaluates as dqn:DIR (and is refused as ppo:DIR)
+    # the run folder evaluates as dqn:DIR
     proc = run_cli("-m", "train.evaluate", "--controller", f"dqn:{out}", "--observation", "true", "--episodes", "1",
                    "--seed", "20000", "--episode-seconds", "300", "--json")
     assert proc.returncode == 0, proc.stderr
     result = json.loads(proc.stdout)
-    assert result["episodes"] == 1 and result["mean_delay_s"] > 0
-    proc = run_cli("-m", "train.evaluate", "--controller", f"ppo:{out}", "--episodes", "1")
-    assert proc.returncode == 2 and "trained DQN, not PPO" in proc.stderr
+    assert result["episodes"] == 1 and result["mean_delay_s"] > 0  # (ppo:DIR refuses it: the test above)
 
 
 BAD = [
