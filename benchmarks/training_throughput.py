@@ -13,6 +13,11 @@ against the same algorithm's 1-worker run of the same round, their median over t
         [--config '{"train_freq": 1}'] [--json]
 
 The load average before and after is printed: the figures are only comparable on an otherwise idle machine.
+
+    python benchmarks/training_throughput.py --gradient-step 32,120
+
+times one DQN gradient step alone (CPU time, best of 5 x 200 steps, one torch thread) at each minibatch size,
+with DQN's default network on a stand-in environment of the default observation's size (no SUMO).
 """
 
 from __future__ import annotations
@@ -50,6 +55,44 @@ def worker(algorithm: str, n_envs: int, steps: int, config: str | None, folder: 
     total = time.perf_counter() - t0
     return {"algorithm": algorithm, "n_envs": n_envs, "steps": summary["steps_this_run"],
             "learn_s": summary["train_wall_s"], "steps_per_s": summary["steps_per_s"], "total_s": total}
+
+
+def gradient_step_ms(batch_sizes: list[int]) -> dict[int, float]:
+    """CPU milliseconds of one DQN gradient step (best of 5 x 200) at each minibatch size."""
+    import gymnasium as gym
+    import numpy as np
+    import torch
+    from stable_baselines3 import DQN
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from train.config import PPOConfig
+
+    torch.set_num_threads(1)
+    cfg = PPOConfig(algorithm="dqn")
+    size = 8 + 4 + 1 + 4  # the default observation: 8 lane-group counts, the green (one-hot), its time, green memory
+
+    class StandIn(gym.Env):
+        observation_space = gym.spaces.Box(-1.0, 1.0, (size,), np.float32)
+        action_space = gym.spaces.Discrete(2)
+
+        def reset(self, seed=None, options=None):
+            return np.zeros(size, np.float32), {}
+
+        def step(self, action):
+            return self.observation_space.sample(), 0.0, False, False, {}
+
+    out = {}
+    for batch in batch_sizes:
+        model = DQN("MlpPolicy", DummyVecEnv([StandIn]), batch_size=batch, learning_starts=0, device="cpu",
+                    policy_kwargs={"net_arch": list(cfg.net_arch)}, seed=0)
+        model.learn(500)
+        times = []
+        for _ in range(5):
+            t0 = time.process_time()
+            model.train(200, batch)
+            times.append((time.process_time() - t0) / 200)
+        out[batch] = 1000 * min(times)
+    return out
 
 
 def run_worker(argv: list[str]) -> dict:
@@ -105,6 +148,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--n-envs", default="1,2", help="worker counts, comma-separated (default 1,2)")
     p.add_argument("--config", help="more PPOConfig fields for every run, as JSON")
     p.add_argument("--json", action="store_true", help="print the table as JSON")
+    p.add_argument("--gradient-step", metavar="B1,B2", help="only time a DQN gradient step at these minibatch sizes")
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--algorithm", help=argparse.SUPPRESS)
     p.add_argument("--n", type=int, help=argparse.SUPPRESS)
@@ -112,6 +156,10 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     if a.worker:
         print(json.dumps(worker(a.algorithm, a.n, a.steps, a.config, a.folder)))
+        return 0
+    if a.gradient_step:
+        for batch, ms in gradient_step_ms([int(x) for x in a.gradient_step.split(",")]).items():
+            print(f"DQN gradient step, minibatch {batch}: {ms:.2f} ms CPU")
         return 0
     algorithms = a.algorithms.split(",")
     n_envs = sorted({int(x) for x in a.n_envs.split(",")})
