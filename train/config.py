@@ -110,7 +110,7 @@ class PPOConfig:
     exploration_fraction: float = 0.3
     exploration_final_eps: float = 0.02
     target_update_interval: int = 1_000
-    train_freq: int = 1
+    train_freq: int = 4
     gradient_steps: int = 1
     checkpoint_every: int = 10_000
     eval_episodes: int = 5
