@@ -68,7 +68,7 @@ def test_short_dqn_run_trains_resumes_with_its_replay_buffer_and_evaluates_as_dq
 
     out = tmp_path / "run"
     proc = run_cli("-m", "train.dqn", "--observation", "true", "--n-envs", "2", "--out", str(out), "--seed", "3",
-                   "--timesteps", "300", "--learning-starts", "50", "--net-arch", "32,16", "--checkpoint-every", "150",
+                   "--timesteps", "320", "--learning-starts", "50", "--net-arch", "32,16", "--checkpoint-every", "160",
                    "--episode-seconds", "300", "--eval-episodes", "0", "--no-progress")
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.startswith("DQN on")
@@ -76,18 +76,18 @@ def test_short_dqn_run_trains_resumes_with_its_replay_buffer_and_evaluates_as_dq
     assert config["algorithm"] == "DQN" and config["ppo"]["algorithm"] == "dqn"
     saved = PPOConfig.from_json(config["ppo"])
     assert saved.net_arch == (32, 16) and saved.learning_starts == 50
-    model = DQN.load(out / "model.zip", device="cpu")
-    assert model.num_timesteps == 300 and model.policy.net_arch == [32, 16] and model._n_updates > 0
+    model = DQN.load(out / "model.zip", device="cpu")  # SB3 collects train_freq (4) x n_envs (2) steps at a time
+    assert model.num_timesteps == 320 and model.policy.net_arch == [32, 16] and model._n_updates > 0
     latest = json.loads((out / "checkpoints" / "latest.json").read_text())
-    assert latest["steps"] == 300 and latest["replay_buffer"] == "replay_buffer_300.pkl"
+    assert latest["steps"] == 320 and latest["replay_buffer"] == "replay_buffer_320.pkl"
     # resume: the step count and the replay buffer continue (SB3's buffer: pos rows of n_envs transitions)
-    proc = run_cli("-m", "train.ppo", "--resume", str(out), "--timesteps", "500")
+    proc = run_cli("-m", "train.ppo", "--resume", str(out), "--timesteps", "480")
     assert proc.returncode == 0, proc.stderr
-    assert "at step 300" in proc.stdout and proc.stdout.startswith("DQN on")
-    assert DQN.load(out / "model.zip", device="cpu").num_timesteps == 500
-    assert sorted(p.name for p in (out / "checkpoints").glob("replay_buffer_*")) == ["replay_buffer_500.pkl"]
-    buffer = load_from_pkl(out / "checkpoints" / "replay_buffer_500.pkl")
-    assert buffer.pos * buffer.n_envs == 500
+    assert "at step 320" in proc.stdout and proc.stdout.startswith("DQN on")
+    assert DQN.load(out / "model.zip", device="cpu").num_timesteps == 480
+    assert sorted(p.name for p in (out / "checkpoints").glob("replay_buffer_*")) == ["replay_buffer_480.pkl"]
+    buffer = load_from_pkl(out / "checkpoints" / "replay_buffer_480.pkl")
+    assert buffer.pos * buffer.n_envs == 480
     # the run folder evaluates as dqn:DIR
     proc = run_cli("-m", "train.evaluate", "--controller", f"dqn:{out}", "--observation", "true", "--episodes", "1",
                    "--seed", "20000", "--episode-seconds", "300", "--json")
