@@ -65,6 +65,12 @@ class Group:
                             for m, f in self.figures.items()}}
 
 
+def _number(value: Any) -> float:
+    """A stored figure as a float: a result file keeps NaN (a metric the run has not, RESCO's delay off its
+    maps) as null."""
+    return math.nan if value is None else float(value)
+
+
 def groups(cells: list[Cell], results: dict[str, dict[str, Any]]) -> list[Group]:
     """The summary's groups, in the cells' order, over the cells that have a result.
 
@@ -82,14 +88,14 @@ def groups(cells: list[Cell], results: dict[str, dict[str, Any]]) -> list[Group]
         figures = {}
         if seeds:
             for m in METRICS:
-                values = tuple(float(results[c.key]["figures"][m]) for c in members)
+                values = tuple(_number(results[c.key]["figures"][m]) for c in members)
                 figures[m] = Figure(*mean_ci(values), values)
             over = "training seeds"
         else:
             f = results[members[0].key]["figures"]
             for m in METRICS:
-                figures[m] = Figure(*(math.nan if f[k] is None else float(f[k]) for k in (m, f"{m}_ci_low", f"{m}_ci_high")),
-                                    tuple(float(v) for v in f["per_episode"][m]))
+                figures[m] = Figure(*(_number(f[k]) for k in (m, f"{m}_ci_low", f"{m}_ci_high")),
+                                    tuple(_number(v) for v in f["per_episode"][m]))
             over = "episodes"
         out.append(Group(controller, observation, lmp, model, seeds, over, figures, tuple(c.key for c in members)))
     return out
