@@ -367,7 +367,10 @@ class DetectorFixedTimeController(MeasuredFixedTimeController):
 
 
 class ProbeFixedTimeController(MeasuredFixedTimeController):
-    """``fixed-probe``: :class:`MeasuredFixedTimeController` on the probes' counts / rho."""
+    """``fixed-probe``: :class:`MeasuredFixedTimeController` on the probes' counts / rho (whatever the observation
+    mode: a sweep runs it on estimated cells only)."""
+
+    probes_only = True  # reads probe data in every observation mode: no true-count cell
 
     def __init__(self, measure: str = "arrivals", period_s: float = 180.0, start_greens: Sequence[float] | None = None,
                  saturation_flow_veh_h: float = 1800.0, max_cycle: float = MAX_CYCLE_S) -> None:

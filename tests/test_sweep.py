@@ -360,6 +360,6 @@ def test_list_names_every_cell_of_the_comparisons_spec_and_starts_nothing(tmp_pa
     assert main([str(ROOT / "train/specs/compare.toml"), "--list", "--out", str(tmp_path / "out")]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
     # PPO: 5 seeds on true counts and at LMP 0.3, 3 at 0.1 and 0.9; each true-count policy at the 3 LMPs;
-    # 3 controllers that read no counts, 3 that read them on true counts and at the 3 LMPs
-    assert lines[-1].startswith("46 cells: 16 training, 15 transfer, 15 evaluation; 0 stored")
-    assert len(lines) == 47 and not (tmp_path / "out").exists()
+    # 3 controllers that read no counts, 2 that read them on true counts and at the 3 LMPs, fixed-probe at the 3 LMPs
+    assert lines[-1].startswith("45 cells: 16 training, 15 transfer, 14 evaluation; 0 stored")
+    assert len(lines) == 46 and not (tmp_path / "out").exists()

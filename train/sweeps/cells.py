@@ -100,6 +100,14 @@ class Cell:
         return self.training.n_envs if self.training is not None and self.training.n_envs > 1 else 1
 
 
+def probes_only(name: str) -> bool:
+    """Whether a rule-based controller reads probe data whatever the observation (``fixed-probe``): it has
+    estimated cells only."""
+    from agents import CONTROLLER_CLASSES
+
+    return bool(getattr(CONTROLLER_CLASSES.get(name.partition(":")[0]), "probes_only", False))
+
+
 def controller_defaults(name: str) -> dict[str, str]:
     """A rule-based controller's constructor defaults (``repr`` of each), what its cell's key records of it."""
     import inspect
@@ -161,7 +169,7 @@ def expand(spec: SweepSpec) -> list[Cell]:
         if not reads_counts(c):
             out.append(Cell("evaluate", c, "-", None, "-", None, spec.env("true"), k, s))
             continue
-        if "true" in spec.observations:
+        if "true" in spec.observations and not probes_only(c):
             out.append(Cell("evaluate", c, "true", None, "-", None, spec.env("true"), k, s))
         if "estimated" in spec.observations or "true-on-estimated" in spec.observations:
             out += [Cell("evaluate", c, "estimated", lmp, m, None, spec.env("estimated", lmp, m), k, s)
