@@ -14,8 +14,18 @@ import envs
 
 ROOT = Path(__file__).resolve().parents[1]
 # RESCO's maps come with sumo-rl in the benchmark venv (of this checkout, or of the main one beside a worktree)
-RESCO = next((r / ".venv-bench/lib/python3.11/site-packages/sumo_rl/nets/RESCO" for r in (ROOT, ROOT.parent / "main")
-              if (r / ".venv-bench/lib/python3.11/site-packages/sumo_rl/nets/RESCO").is_dir()), ROOT / "missing")
+def _resco_maps() -> Path:
+    """RESCO's maps from the installed sumo-rl (the resco extra, which make install adds), else a missing folder."""
+    from envs.resco import maps_folder
+    from estimation.checks import InputError
+
+    try:
+        return maps_folder()
+    except InputError:
+        return ROOT / "missing"
+
+
+RESCO = _resco_maps()
 
 
 @pytest.fixture
@@ -166,7 +176,7 @@ def test_a_network_without_signals_is_a_clear_error(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not (RESCO / "cologne3").is_dir(), reason="RESCO's maps come with sumo-rl in .venv-bench")
+@pytest.mark.skipif(not (RESCO / "cologne3").is_dir(), reason="RESCO's maps come with sumo-rl (the resco extra)")
 def test_parallel_api_test_passes_on_resco_cologne3_whose_signals_have_different_spaces(make_net):
     from pettingzoo.test import parallel_api_test
 
@@ -196,7 +206,7 @@ def test_evaluate_network_reports_network_delay_with_a_per_signal_breakdown(tmp_
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not (RESCO / "cologne3").is_dir(), reason="RESCO's maps come with sumo-rl in .venv-bench")
+@pytest.mark.skipif(not (RESCO / "cologne3").is_dir(), reason="RESCO's maps come with sumo-rl (the resco extra)")
 def test_shared_ppo_trains_one_policy_over_signals_of_different_spaces_and_runs_it_per_signal(tmp_path, capsys):
     """cologne3: observations of 9, 11 and 13 entries and 3 or 4 greens, padded to one policy's spaces."""
     from stable_baselines3 import PPO
@@ -238,7 +248,7 @@ def test_rgb_array_draws_every_signal_with_the_single_envs_graphics(make_net):
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not (RESCO / "ingolstadt21").is_dir(), reason="RESCO's maps come with sumo-rl in .venv-bench")
+@pytest.mark.skipif(not (RESCO / "ingolstadt21").is_dir(), reason="RESCO's maps come with sumo-rl (the resco extra)")
 def test_ingolstadt21_runs_with_its_shared_and_cut_lanes(make_net):
     """Two approaches of one signal reach one lane there, and an internal lane takes a walk past the approach
     length: every loop is still on its lane (SUMO refuses to start otherwise)."""
