@@ -43,6 +43,7 @@ from envs.scenario import (
     FEEDER_M,
     SPEED_MS,
     ScenarioConfig,
+    ScenarioFiles,
     default_cache_dir,
     green_states,
     netconvert_binary,
@@ -330,18 +331,7 @@ def _routes_xml(cfg: ArterialConfig) -> str:
     return "\n".join(lines) + "\n"
 
 
-@dataclass(frozen=True)
-class ArterialFiles:
-    """Paths of a generated arterial.
-
-    :param net_file: the ``.net.xml``.
-    :param route_file: the ``.rou.xml``.
-    :param folder: the cache folder holding both.
-    """
-
-    net_file: Path
-    route_file: Path
-    folder: Path
+ArterialFiles = ScenarioFiles  # the generated arterial's paths: the same three as the default scenario's
 
 
 def cache_key(cfg: ArterialConfig) -> str:

@@ -150,6 +150,17 @@ def losses(table: Table) -> dict[str, list[tuple[float, float, float, float]]]:
     return out
 
 
+def _save(fig: Any, path: Path) -> Path:
+    """Write a figure atomically and close it; returns its path."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def plot(out: Path, table: Table, trace: dict[str, Any] | None) -> list[Path]:
     """The figures; returns their paths.
 
@@ -199,12 +210,7 @@ def plot(out: Path, table: Table, trace: dict[str, Any] | None) -> list[Path]:
         ax.set_xticks(lmps)
     ax.legend(fontsize=7, loc="best")
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    p = figs / "comparison_delay_vs_lmp.png"
-    with atomic_path(p) as tmp:
-        fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    paths.append(p)
+    paths.append(_save(fig, figs / "comparison_delay_vs_lmp.png"))
 
     fig, ax = plt.subplots(figsize=(8, 5))
     for (x0, x1), (y0, y1) in PUBLISHED_BAND:
@@ -223,12 +229,7 @@ def plot(out: Path, table: Table, trace: dict[str, Any] | None) -> list[Path]:
     ax.set_xlim(0.0, 1.0)
     ax.legend(fontsize=7, loc="best")
     ax.grid(alpha=0.3)
-    fig.tight_layout()
-    p = figs / "comparison_loss_vs_lmp.png"
-    with atomic_path(p) as tmp:
-        fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    paths.append(p)
+    paths.append(_save(fig, figs / "comparison_loss_vs_lmp.png"))
 
     if trace is not None:
         lm = trace["lmps"]
@@ -250,12 +251,7 @@ def plot(out: Path, table: Table, trace: dict[str, Any] | None) -> list[Path]:
             ax.grid(alpha=0.3)
         axes[0].legend(fontsize=8, loc="upper right")
         axes[-1].set_xlabel("minutes (SUMO actuated control, reset seed %d)" % trace["seed"])
-        fig.tight_layout()
-        p = figs / "comparison_counts.png"
-        with atomic_path(p) as tmp:
-            fig.savefig(tmp, dpi=110)
-        plt.close(fig)
-        paths.append(p)
+        paths.append(_save(fig, figs / "comparison_counts.png"))
     return paths
 
 
