@@ -27,18 +27,19 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-GRID = Path(".venv-bench/lib/python3.11/site-packages/sumo_rl/nets/RESCO/grid4x4")
 RESCO_TIMING = {"delta_time": 10.0, "yellow_time": 3.0, "all_red_time": 0.0, "min_green": 0.0, "max_green": 3600.0,
                 "approach_length_m": 200.0, "time_to_teleport": -1.0}
 
 
 def grid_files() -> tuple[str, str]:
-    """grid4x4's network and RESCO's first route file (this checkout's benchmark venv, or the main one's)."""
-    for root in (ROOT, ROOT.parent / "main"):
-        d = root / GRID
-        if (d / "grid4x4.net.xml").is_file():
-            return str(d / "grid4x4.net.xml"), str(d / "grid4x4_1.rou.xml")
-    raise SystemExit("grid4x4 not found: install sumo-rl 1.4.5 in .venv-bench (or use --network arterial)")
+    """grid4x4's network and RESCO's first route file, from the installed sumo-rl (the ``resco`` extra)."""
+    from envs.resco import MAPS, maps_folder
+
+    grid = MAPS["grid4x4"]
+    folder = maps_folder("resco:grid4x4") / "grid4x4"
+    if not (folder / grid.net).is_file():
+        raise SystemExit(f"grid4x4 not found in {folder}: pip install 'probecount[resco]' (or use --network arterial)")
+    return str(folder / grid.net), str(folder / grid.route)
 
 
 def worker_env(network: str, seed: int, seconds: float, record: str, cache_dir: str) -> dict:

@@ -281,9 +281,37 @@ class ProbeDraws:
         self.drawn_probes = 0
         self.departed: list | tuple = ()
         self.new_probes: list | tuple = ()
+        self.arrived: list | tuple = ()
         self._draws = np.empty(0)
         self._k = 0
-        self._departed = _getter(api, "simulation", "getDepartedIDList") if api is not None else None
+        self._memo: dict[str, Any] = {}
+        if api is None:
+            self._departed = self._arrived = None
+            return
+        self._departed = _getter(api, "simulation", "getDepartedIDList")
+        self._arrived = _getter(api, "simulation", "getArrivedIDList")
+        lane = _getter(api, "vehicle", "getLaneID")
+        parameter = _getter(api, "simulation", "getParameter")
+        # the network-wide readings of a step, read once whatever the number of monitors asking for them
+        self._readers: dict[str, Any] = {
+            "loaded": _getter(api, "simulation", "getLoadedIDList"),
+            "pending": api.simulation.getPendingVehicles,
+            "teleported": api.simulation.getStartingTeleportIDList,
+            "waiting": lambda: parameter("", "stats.vehicles.waiting"),
+            "new_probe_lanes": lambda: list(map(lane, self.new_probes)),
+        }
+
+    def read(self, what: str) -> Any:
+        """One of the step's network-wide readings, read from SUMO at the first call of the step.
+
+        :param what: ``loaded`` (ids loaded this step), ``pending`` (waiting to be inserted), ``teleported``
+            (starting a teleport), ``waiting`` (SUMO's ``stats.vehicles.waiting``, ``""`` where SUMO has none) or
+            ``new_probe_lanes`` (the lane of each of :attr:`new_probes`).
+        """
+        memo = self._memo
+        if what not in memo:
+            memo[what] = self._readers[what]()
+        return memo[what]
 
     def draw(self, n: int) -> list[bool]:
         """The next ``n`` draws.
@@ -302,7 +330,8 @@ class ProbeDraws:
         return out
 
     def step(self) -> None:
-        """Read the step's departures and draw them (:attr:`departed`, :attr:`new_probes`)."""
+        """Read the step's departures and draw them (:attr:`departed`, :attr:`new_probes`), and its arrivals
+        (:attr:`arrived`)."""
         departed = self._departed()
         new_probes = ()
         if departed:
@@ -312,6 +341,9 @@ class ProbeDraws:
                 self.probes.update(new_probes)
                 self.drawn_probes += len(new_probes)
         self.departed, self.new_probes = departed, new_probes
+        self.arrived = self._arrived()
+        if self._memo:
+            self._memo = {}
 
 
 class ApproachMonitor:
@@ -423,8 +455,6 @@ class ApproachMonitor:
         self.reset_state()
         if self._own_draws:
             self.draws.reset(rng, api)
-        self._arrived = _getter(api, "simulation", "getArrivedIDList")
-        self._teleporting = api.simulation.getStartingTeleportIDList
         self._lane = _getter(api, "vehicle", "getLaneID")
         self._lane_pos = _getter(api, "vehicle", "getLanePosition")
         self._speed = _getter(api, "vehicle", "getSpeed")
@@ -472,9 +502,7 @@ class ApproachMonitor:
         # both return one entry per loop, in the order of _loop_meta
         self._read_loops = read_loops
         self._read_edges = read_edges
-        self._pending = api.simulation.getPendingVehicles
         self._loaded = _getter(api, "simulation", "getLoadedIDList")
-        self._waiting_count = _getter(api, "simulation", "getParameter")
         self._first_edge = lambda vid: api.vehicle.getRoute(vid)[0]
         upstream = self.upstream
         if subscribe and upstream:
@@ -571,21 +599,21 @@ class ApproachMonitor:
                         c = fusion_counts.setdefault(u, [0, 0])
                         c[0] += 1
                         c[1] += vid in probes
-        for vid in new_probes:  # a probe departing on a stretch enters it at its departure
-            if vid not in on_stretch:
-                lane = self._lane(vid)
+        if new_probes:  # a probe departing on a stretch enters it at its departure
+            for vid, lane in zip(new_probes, draws.read("new_probe_lanes")):
                 info = self.stretch_lane.get(lane)
-                cut = self._cut_at.get(lane)
-                if info is not None and (cut is None or self.api.vehicle.getLanePosition(vid) >= cut):
-                    self._enter(info[0], info[1], t, vid)
+                if info is not None and vid not in on_stretch:
+                    cut = self._cut_at.get(lane)
+                    if cut is None or self.api.vehicle.getLanePosition(vid) >= cut:
+                        self._enter(info[0], info[1], t, vid)
         if fusion_counts is not None:
             for u, (vehicles, n_probes) in fusion_counts.items():
                 feed.loop(u, t, vehicles, n_probes)
-        arrived = self._arrived()
+        arrived = draws.arrived
         if arrived:
             self._forget(arrived, t)
         if self.track_teleports:
-            gone = self._teleporting()
+            gone = draws.read("teleported")
             if gone:
                 self._forget(gone, t)
         if on_stretch and (self.track_lanes or feed.wants_positions):  # after the arrived: they are gone from SUMO
@@ -601,7 +629,7 @@ class ApproachMonitor:
                     delay += lost * dt
         m.waiting_s, m.delay_s = waiting, delay
         if self.due:
-            loaded = self._loaded()
+            loaded = draws.read("loaded")
             if loaded:
                 self._note_loaded(loaded)
             if departed and self._not_due_loaded:
@@ -629,11 +657,12 @@ class ApproachMonitor:
         one are the waiting vehicles' ids read (a backlog of hundreds costs a getter a step, not a
         list of ids).
         """
-        value = self._waiting_count("", "stats.vehicles.waiting")
-        waiting = int(float(value)) if value != "" else len(self._pending())  # "": SUMO 1.9 has no such statistic
+        draws = self.draws
+        value = draws.read("waiting")
+        waiting = int(float(value)) if value != "" else len(draws.read("pending"))  # "": SUMO 1.9 has none
         if not waiting or not self._not_due_loaded:
             return waiting
-        return waiting - len(self._not_due_loaded.intersection(self._pending()))
+        return waiting - len(self._not_due_loaded.intersection(draws.read("pending")))
 
     def _track(self, t: float) -> None:
         """Every probe on a stretch: its lane (a change of group, or off the stretch), and its report.
