@@ -1,7 +1,7 @@
 """RESCO's own baselines run from a RESCO checkout, for a like-for-like comparison (docs/resco.md).
 
 ```
-python benchmarks/resco_agents.py --resco DIR --python PY [--map cologne1 ingolstadt1]
+python benchmarks/resco_agents.py --resco DIR --python PY [--map cologne1 ingolstadt1 grid4x4 cologne8 ...]
        [--agent fixed greedy max-pressure] [--episodes K] [--seed S] [--sumo-binary PATH] [--json]
 ```
 
@@ -15,6 +15,12 @@ code: it is the map's own static program, run here by SUMO with RESCO's options.
 episode is RESCO's (``utils/readXML.py``): the mean of ``timeLoss + departDelay`` over the tripinfo
 entries (unfinished vehicles included) and the vehicles never inserted (each delayed from its
 departure time to the window's end).
+
+Maps: any of RESCO's ``map_config.py`` with a folder in the checkout, every signal of the map (or the
+map's ``lights``), its ``end_time`` and ``warmup``. Every episode runs the map's own ``.sumocfg`` and its
+route file: on grid4x4 and arterial4x4 that is ``MAP_1.rou.xml`` for every episode, the route file the
+project's ``resco:MAP`` scenario runs, where RESCO's ``main.py`` gives episode ``i`` ``MAP_i.rou.xml``
+(both maps' route files come zipped in RESCO's repository: unzip them in the map's folder first).
 
 SUMO: RESCO finds its binary with sumolib (``SUMO_BINARY``); this script sets it to ``--sumo-binary``
 or to the ``sumo`` of ``PY``'s venv. RESCO seeds SUMO with ``--random``, so its episodes are not
@@ -60,14 +66,43 @@ def resco_delay(tripinfo: str, route_file: str, end_time: float) -> float:
     return total / (n + len(never))
 
 
+def map_sumocfg(pkg: str, name: str, cfg: dict) -> str:
+    """The ``.sumocfg`` every episode of a map runs (RESCO's own file in the map's folder).
+
+    RESCO's ``map_config.py`` names it as the map's ``net`` on most maps. On grid4x4 and arterial4x4 it
+    names the ``.net.xml`` and a ``route`` prefix instead, and RESCO's ``MultiSignal`` then runs episode
+    ``i`` on ``MAP_i.rou.xml`` from the map's zip; here every episode runs the map's ``.sumocfg``, whose
+    route file is ``MAP_1.rou.xml``, the one the project's ``resco:MAP`` scenario runs (envs/resco.py).
+
+    :param pkg: the checkout's ``resco_benchmark`` folder.
+    :param name: the map's name.
+    :param cfg: the map's entry of RESCO's ``map_configs``.
+    """
+    if cfg["net"].endswith(".sumocfg"):
+        return os.path.join(pkg, cfg["net"])
+    return os.path.join(pkg, "environments", name, f"{name}.sumocfg")
+
+
+def sumocfg_route(sumocfg: str) -> str:
+    """The route file a ``.sumocfg`` names (its first), as an absolute path.
+
+    :param sumocfg: the configuration file.
+    """
+    value = ET.parse(sumocfg).getroot().find("input/route-files").get("value")
+    return os.path.join(os.path.dirname(os.path.abspath(sumocfg)), value.split(",")[0].strip())
+
+
 def _worker(args: argparse.Namespace) -> None:
     """Under RESCO's venv: run the episodes and print their delays as JSON."""
     pkg = os.path.join(args.resco, "resco_benchmark")  # on PYTHONPATH, with the checkout (main's environment)
     from resco_benchmark.config.map_config import map_configs
 
     cfg = map_configs[args.map]
-    net = os.path.join(pkg, cfg["net"])
-    route_file = os.path.join(pkg, "environments", args.map, f"{args.map}.rou.xml")
+    net = map_sumocfg(pkg, args.map, cfg)
+    route_file = sumocfg_route(net)
+    if not os.path.exists(route_file):
+        raise SystemExit(f"{args.map}: the route file {route_file} is missing (RESCO ships grid4x4's and arterial4x4's "
+                         f"zipped: unzip the map's .zip in its folder)")
     log_dir = tempfile.mkdtemp(prefix="resco-run-") + os.sep
     delays = []
     if args.agent == "fixed":
@@ -106,8 +141,16 @@ def _worker(args: argparse.Namespace) -> None:
     print("RESULT " + json.dumps({"map": args.map, "agent": args.agent, "delays": delays}))
 
 
+class _Parser(argparse.ArgumentParser):
+    """Bad input is one line on stderr and exit 2 (argparse's code, without its usage block)."""
+
+    def error(self, message: str):
+        print(f"{self.prog}: error: {message}", file=sys.stderr)
+        sys.exit(2)
+
+
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python benchmarks/resco_agents.py", description=__doc__.split("\n\n")[0])
+    p = _Parser(prog="python benchmarks/resco_agents.py", description=__doc__.split("\n\n")[0])
     p.add_argument("--resco", required=True, help="a checkout of Pi-Star-Lab/RESCO")
     p.add_argument("--python", required=True, help="the Python of a venv with RESCO's requirements")
     p.add_argument("--map", nargs="+", default=["cologne1", "ingolstadt1"])
@@ -123,6 +166,15 @@ def main(argv: list[str] | None = None) -> int:
         args.map, args.agent = args.map[0], args.agent[0]
         _worker(args)
         return 0
+    if args.episodes < 1:
+        p.error("--episodes must be >= 1")
+    if not os.path.isfile(os.path.join(args.resco, "resco_benchmark", "config", "map_config.py")):
+        p.error(f"--resco {args.resco}: not a RESCO checkout (no resco_benchmark/config/map_config.py)")
+    if not os.path.isfile(args.python):
+        p.error(f"--python {args.python}: no such file")
+    for m in args.map:
+        if not os.path.isdir(os.path.join(args.resco, "resco_benchmark", "environments", m)):
+            p.error(f"--map {m}: no such map in {args.resco}/resco_benchmark/environments")
     binary = args.sumo_binary or os.path.join(os.path.dirname(args.python), "sumo")
     home = subprocess.run([args.python, "-c", "import importlib.util as u; print(u.find_spec('sumo').submodule_search_locations[0])"],
                           capture_output=True, text=True).stdout.strip()
