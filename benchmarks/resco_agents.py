@@ -32,6 +32,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -138,6 +139,7 @@ def _worker(args: argparse.Namespace) -> None:
         folder = os.path.join(log_dir, env.connection_name)
         for i in range(args.episodes):
             delays.append(resco_delay(os.path.join(folder, f"tripinfo_{i + 1}.xml"), route_file, cfg["end_time"]))
+    shutil.rmtree(log_dir, ignore_errors=True)  # the episodes' tripinfo files and RESCO's logs, read
     print("RESULT " + json.dumps({"map": args.map, "agent": args.agent, "delays": delays}))
 
 
