@@ -13,6 +13,7 @@ signals; sumo-rl's copy of the map, in the benchmark venv) or on the default art
 Each measurement runs in its own subprocess (libsumo allows one simulation per process), alternating. Run:
 
     .venv/bin/python benchmarks/network_throughput.py --runs 3
+    .venv/bin/python benchmarks/network_throughput.py --profile     # where one env run's time goes
 """
 
 from __future__ import annotations
@@ -42,7 +43,11 @@ def grid_files() -> tuple[str, str]:
     return str(folder / grid.net), str(folder / grid.route)
 
 
-def worker_env(network: str, seed: int, seconds: float, record: str, cache_dir: str) -> dict:
+def worker_env(network: str, seed: int, seconds: float, record: str, cache_dir: str, profile: bool = False) -> dict:
+    import cProfile
+    import io
+    import pstats
+
     import numpy as np
 
     import envs
@@ -59,12 +64,21 @@ def worker_env(network: str, seed: int, seconds: float, record: str, cache_dir: 
     rng = np.random.default_rng(seed)
     env.reset(seed=seed)
     n = {a: int(env.action_space(a).n) for a in env.possible_agents}
+    profiler = cProfile.Profile() if profile else None
     c0, t0 = time.process_time(), time.perf_counter()
     steps = 0
+    if profiler:
+        profiler.enable()
     while env.agents:
         env.step({a: int(rng.integers(0, n[a])) for a in env.agents})
         steps += 1
+    if profiler:
+        profiler.disable()
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    if profiler:  # where the env's time goes (cProfile's own cost included): on stderr
+        text = io.StringIO()
+        pstats.Stats(profiler, stream=text).sort_stats("tottime").print_stats(15)
+        print(text.getvalue(), file=sys.stderr)
     out = {"sim_seconds": env.sim_time - env.config.begin_time, "wall_s": wall, "cpu_s": cpu, "steps": steps,
            "signals": len(env.possible_agents), "net": env.net_file, "routes": ",".join(env.route_files),
            "sumo_seed": env.sumo_seed, "inserted": int(env.sumo_api.simulation.getParameter("", "stats.vehicles.inserted")),
@@ -88,13 +102,22 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--network", choices=["grid4x4", "arterial"], default="grid4x4")
     p.add_argument("--json", action="store_true", help="print the medians and the ratio as JSON at the end")
+    p.add_argument("--profile", action="store_true", help="one env run under cProfile: its 15 costliest functions")
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--record", help=argparse.SUPPRESS)
     p.add_argument("--cache-dir", help=argparse.SUPPRESS)
     a = p.parse_args(argv)
     if a.worker:
-        print(json.dumps(worker_env(a.network, a.seed, a.seconds, a.record, a.cache_dir)))
+        print(json.dumps(worker_env(a.network, a.seed, a.seconds, a.record, a.cache_dir, a.profile)))
         return 0
+    if a.profile:
+        with tempfile.TemporaryDirectory() as tmp:
+            proc = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--worker", "--profile", "--network",
+                                   a.network, "--seed", str(a.seed), "--seconds", str(a.seconds), "--record",
+                                   str(Path(tmp) / "replay.json"), "--cache-dir", str(Path(tmp) / "cache")],
+                                  capture_output=True, text=True, cwd=str(ROOT))
+        print(proc.stderr if proc.returncode == 0 else proc.stderr[-3000:])
+        return proc.returncode
     me, bare_worker = str(Path(__file__).resolve()), str(ROOT / "benchmarks" / "env_throughput.py")
     rates: dict[str, dict[str, list[float]]] = {k: {"wall": [], "cpu": []} for k in ("env", "bare (replayed signal)")}
     with tempfile.TemporaryDirectory() as tmp:
