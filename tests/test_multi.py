@@ -132,6 +132,26 @@ def test_a_vehicle_is_drawn_once_and_info_is_the_single_envs_plus_network_totals
     assert np.isfinite(summary["mean_delay_all_s"]) and summary["mean_delay_all_s"] > 0
 
 
+def test_the_network_wide_readings_of_a_step_are_read_once_for_all_signals(make_net):
+    env = make_net(episode_seconds=120)
+    env.reset(seed=5)
+    calls: dict[str, int] = {}
+    readers = env.draws._readers
+    for name, read in list(readers.items()):
+        def counted(read=read, name=name):
+            calls[name] = calls.get(name, 0) + 1
+            return read()
+        readers[name] = counted
+    seconds = 0
+    while env.agents:
+        t0 = env.sim_time
+        env.step({})
+        seconds += round(env.sim_time - t0)
+    assert len(env.possible_agents) == 4 and seconds == 120
+    # every signal asks for the loaded and waiting vehicles every second: one SUMO call per second in all
+    assert calls["loaded"] == calls["waiting"] == seconds
+
+
 @pytest.mark.slow
 def test_max_pressure_runs_on_every_signal_from_its_own_observation(make_net):
     from agents import MaxPressureController
