@@ -363,3 +363,22 @@ def test_list_names_every_cell_of_the_comparisons_spec_and_starts_nothing(tmp_pa
     # 3 controllers that read no counts, 2 that read them on true counts and at the 3 LMPs, fixed-probe at the 3 LMPs
     assert lines[-1].startswith("45 cells: 16 training, 15 transfer, 14 evaluation; 0 stored")
     assert len(lines) == 46 and not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("path", sorted((ROOT / "train/specs").glob("*.toml")), ids=lambda p: p.name)
+def test_every_committed_spec_loads_and_expands(path):
+    import tomllib
+
+    from train.sweeps import spec as specs
+    from train.sweeps.cells import expand
+
+    binary = tomllib.loads(path.read_text()).get("scenario", {}).get("sumo_binary")
+    if binary and not os.access(binary, os.X_OK):
+        pytest.skip(f"{path.name} runs {binary}: make sumo19")
+    cells = expand(specs.load(path))
+    assert cells and len({c.key for c in cells}) == len(cells)
+    # the RESCO PPO specs: 5 training seeds on true counts, each policy also run on the estimates
+    if path.stem.endswith("-ppo"):
+        true = [c for c in cells if c.label.startswith("ppo-true-seed")]
+        transfer = [c for c in cells if "true-on-estimated" in c.label]
+        assert len(true) == len(transfer) == 5
