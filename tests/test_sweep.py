@@ -382,3 +382,18 @@ def test_every_committed_spec_loads_and_expands(path):
         true = [c for c in cells if c.label.startswith("ppo-true-seed")]
         transfer = [c for c in cells if "true-on-estimated" in c.label]
         assert len(true) == len(transfer) == 5
+
+
+def test_a_training_key_ignores_the_other_algorithms_fields():
+    import dataclasses
+
+    from train.config import PPOConfig
+    from train.sweeps.cells import training_key
+
+    ppo, dqn = PPOConfig(), PPOConfig(algorithm="dqn")
+    # a PPO run trained when DQN's train_freq defaulted to 1 is the same PPO run (the committed policies are)
+    assert training_key(dataclasses.replace(ppo, train_freq=1, buffer_size=10)) == training_key(ppo)
+    assert training_key(dataclasses.replace(ppo, n_steps=720, batch_size=240)) != training_key(ppo)
+    assert training_key(dataclasses.replace(dqn, n_steps=720, ent_coef=0.0)) == training_key(dqn)
+    assert training_key(dataclasses.replace(dqn, train_freq=1)) != training_key(dqn)
+    assert training_key(dqn) != training_key(ppo)

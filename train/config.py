@@ -21,6 +21,12 @@ EVAL_SEED = 10_000  # the first held-out traffic seed by default
 # so that a comparison does not reuse a policy trained by other code
 TRAINING_VERSION = 3  # 3: the default scenario's heterogeneous drivers and the lane-group probe feed
 SEED_SPACE = 2**32  # evaluation reset seeds are in [0, SEED_SPACE), training reset seeds at or above it
+# the fields of PPOConfig that only one algorithm reads (the other's runs train the same whatever they hold)
+ALGORITHM_FIELDS = {
+    "ppo": ("n_steps", "n_epochs", "gae_lambda", "clip_range", "ent_coef"),
+    "dqn": ("buffer_size", "learning_starts", "exploration_fraction", "exploration_final_eps", "target_update_interval",
+            "train_freq", "gradient_steps"),
+}
 ALGORITHMS = ("ppo", "dqn")  # stable-baselines3's PPO and DQN
 
 

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from envs.config import EnvConfig
-from train.config import TRAINING_VERSION, PPOConfig
+from train.config import ALGORITHM_FIELDS, TRAINING_VERSION, PPOConfig
 from train.sweeps.spec import LEARNED, SweepSpec, reads_counts
 
 KINDS = ("evaluate", "train", "transfer")
@@ -75,7 +75,7 @@ class Cell:
             data["controller_defaults"] = controller_defaults(self.controller)
         data["env"] = _lean(data["env"], _env_defaults())
         if data["training"] is not None:
-            data["training"] = {**_lean(data["training"], _training_defaults()),
+            data["training"] = {**_lean_training(data["training"]),
                                 "env": _lean(data["training"]["env"], _env_defaults())}
         text = json.dumps(data, sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
@@ -122,9 +122,10 @@ def controller_defaults(name: str) -> dict[str, str]:
 
 
 def training_key(training: PPOConfig) -> str:
-    """A training run's key: a hash of its configuration (fields at their defaults left out) and
-    :data:`train.config.TRAINING_VERSION`; two cells with the same key train the same policy."""
-    data = {**_lean(training.to_json(), _training_defaults()), "env": _lean(training.env.to_dict(), _env_defaults()),
+    """A training run's key: a hash of its configuration (fields at their defaults, and the other algorithm's
+    fields, left out) and :data:`train.config.TRAINING_VERSION`; two cells with the same key train the same
+    policy."""
+    data = {**_lean_training(training.to_json()), "env": _lean(training.env.to_dict(), _env_defaults()),
             "training_version": TRAINING_VERSION}
     return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
@@ -141,6 +142,14 @@ def policy_name(cell: Cell) -> str:
 def _lean(data: dict[str, Any], defaults: dict[str, Any]) -> dict[str, Any]:
     """``data`` without the entries equal to their default."""
     return {k: v for k, v in data.items() if k not in defaults or defaults[k] != v}
+
+
+def _lean_training(data: dict[str, Any]) -> dict[str, Any]:
+    """A training configuration's JSON without its environment, its fields at their defaults and the fields only
+    the other algorithm reads (a PPO run trained before a DQN default changed keeps its key)."""
+    algorithm = data.get("algorithm", "ppo")
+    other = {f for name, fields in ALGORITHM_FIELDS.items() if name != algorithm for f in fields}
+    return {k: v for k, v in _lean(data, _training_defaults()).items() if k not in other and k != "env"}
 
 
 def _env_defaults() -> dict[str, Any]:
