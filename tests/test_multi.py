@@ -132,6 +132,7 @@ def test_a_vehicle_is_drawn_once_and_info_is_the_single_envs_plus_network_totals
     assert np.isfinite(summary["mean_delay_all_s"]) and summary["mean_delay_all_s"] > 0
 
 
+@pytest.mark.slow
 def test_the_network_wide_readings_of_a_step_are_read_once_for_all_signals(make_net):
     env = make_net(episode_seconds=120)
     env.reset(seed=5)
