@@ -36,11 +36,10 @@ from agents.features import ACTIONS, FEATURES
 from estimation.checks import InputError
 from estimation.cli import Parser, lmp_arg, number_arg, positive_float, positive_int, run_command
 from estimation.files import write_json
-from train.config import ALGORITHMS, EVAL_SEED, SEED_SPACE, PPOConfig
+from train.config import ALGORITHM_FIELDS, ALGORITHMS, EVAL_SEED, SEED_SPACE, PPOConfig
 from train.options import OBSERVATION_CHOICES, add_scenario_options, check_layout, env_config, given_options
 
-DQN_FIELDS = ("buffer_size", "learning_starts", "exploration_fraction", "exploration_final_eps",
-              "target_update_interval", "train_freq", "gradient_steps")
+DQN_FIELDS = ALGORITHM_FIELDS["dqn"]
 RUN_OPTIONS = ("algorithm", "observation", "lmp", "seed", "n_envs", "out", "checkpoint_every", "eval_episodes",
                "eval_seed", "n_steps", "batch_size", "n_epochs", "learning_rate", "gamma", "ent_coef", "features",
                "actions", "net_arch", *DQN_FIELDS)

@@ -75,8 +75,7 @@ class Cell:
             data["controller_defaults"] = controller_defaults(self.controller)
         data["env"] = _lean(data["env"], _env_defaults())
         if data["training"] is not None:
-            data["training"] = {**_lean_training(data["training"]),
-                                "env": _lean(data["training"]["env"], _env_defaults())}
+            data["training"] = _lean_training(data["training"])
         text = json.dumps(data, sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -125,8 +124,7 @@ def training_key(training: PPOConfig) -> str:
     """A training run's key: a hash of its configuration (fields at their defaults, and the other algorithm's
     fields, left out) and :data:`train.config.TRAINING_VERSION`; two cells with the same key train the same
     policy."""
-    data = {**_lean_training(training.to_json()), "env": _lean(training.env.to_dict(), _env_defaults()),
-            "training_version": TRAINING_VERSION}
+    data = {**_lean_training(training.to_json()), "training_version": TRAINING_VERSION}
     return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
@@ -145,11 +143,13 @@ def _lean(data: dict[str, Any], defaults: dict[str, Any]) -> dict[str, Any]:
 
 
 def _lean_training(data: dict[str, Any]) -> dict[str, Any]:
-    """A training configuration's JSON without its environment, its fields at their defaults and the fields only
-    the other algorithm reads (a PPO run trained before a DQN default changed keeps its key)."""
+    """A training configuration's JSON (:meth:`PPOConfig.to_json`) without its fields at their defaults, those of its
+    environment included, and the fields only the other algorithm reads (a PPO run trained before a DQN default
+    changed keeps its key)."""
     algorithm = data.get("algorithm", "ppo")
     other = {f for name, fields in ALGORITHM_FIELDS.items() if name != algorithm for f in fields}
-    return {k: v for k, v in _lean(data, _training_defaults()).items() if k not in other and k != "env"}
+    lean = {k: v for k, v in _lean(data, _training_defaults()).items() if k not in other}
+    return {**lean, "env": _lean(data["env"], _env_defaults())}
 
 
 def _env_defaults() -> dict[str, Any]:
