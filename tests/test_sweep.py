@@ -359,10 +359,10 @@ def test_the_summary_is_the_mean_over_training_seeds_with_its_t_interval_and_rul
 def test_list_names_every_cell_of_the_comparisons_spec_and_starts_nothing(tmp_path, capsys):
     assert main([str(ROOT / "train/specs/compare.toml"), "--list", "--out", str(tmp_path / "out")]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
-    # PPO: 5 seeds on true counts and at LMP 0.3, 3 at 0.1 and 0.9; each true-count policy at the 3 LMPs;
-    # 3 controllers that read no counts, 2 that read them on true counts and at the 3 LMPs, fixed-probe at the 3 LMPs
-    assert lines[-1].startswith("45 cells: 16 training, 15 transfer, 14 evaluation; 0 stored")
-    assert len(lines) == 46 and not (tmp_path / "out").exists()
+    # PPO: 5 seeds on true counts and at LMP 0.3, 3 at 0.1, 0.6 and 0.9; each true-count policy at the 4 LMPs;
+    # 3 controllers that read no counts, 2 that read them on true counts and at the 4 LMPs, fixed-probe at the 4 LMPs
+    assert lines[-1].startswith("56 cells: 19 training, 20 transfer, 17 evaluation; 0 stored")
+    assert len(lines) == 57 and not (tmp_path / "out").exists()
 
 
 @pytest.mark.parametrize("path", sorted((ROOT / "train/specs").glob("*.toml")), ids=lambda p: p.name)
@@ -372,7 +372,16 @@ def test_every_committed_spec_loads_and_expands(path):
     from train.sweeps import spec as specs
     from train.sweeps.cells import expand
 
-    binary = tomllib.loads(path.read_text()).get("scenario", {}).get("sumo_binary")
+    data = tomllib.loads(path.read_text())
+    if "tune" in data:  # a search's spec (python -m train.tune): its trials' configurations validate
+        from train.sweeps.tuning import load
+
+        search = load(path)
+        assert search.config({"learning_rate": search.learning_rate[1], "n_steps": max(search.n_steps),
+                              "batch_size": min(search.batch_size), "gamma": max(search.gamma),
+                              "net_width": max(search.net_width), "timesteps": max(search.budgets)}).timesteps > 0
+        return
+    binary = data.get("scenario", {}).get("sumo_binary")
     if binary and not os.access(binary, os.X_OK):
         pytest.skip(f"{path.name} runs {binary}: make sumo19")
     cells = expand(specs.load(path))
