@@ -101,7 +101,7 @@ COMMANDS = {"probecount-estimate": "estimation.__main__", "probecount-reproduce"
             "probecount-evaluate": "train.evaluate", "probecount-compare": "train.compare",
             "probecount-trace": "train.trace", "probecount-accuracy": "train.accuracy",
             "probecount-headways": "train.headways", "probecount-sweep": "train.sweep",
-            "probecount-tune": "train.tune"}
+            "probecount-tune": "train.tune", "probecount-greens": "train.greens"}
 
 
 @pytest.mark.parametrize("script,module", sorted(COMMANDS.items()))

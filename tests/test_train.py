@@ -390,3 +390,22 @@ def test_the_accuracy_bound_is_given_each_lane_groups_demand_and_refuses_an_unkn
     assert by[(BOUND, "approach")]["rmse_veh"] < by[("trajectory", "approach")]["rmse_veh"]
     with pytest.raises(InputError, match="--bound: needs the default scenario"):
         TrueRateFactory(EnvConfig(net_file=byo["net_file"], route_file=byo["route_file"], cache_dir=str(tmp_path)))
+
+
+@pytest.mark.slow
+def test_greens_reads_a_fixed_plans_greens_back(capsys):
+    from train.greens import main as greens_main
+
+    argv = ["--controller", "fixed", "--greens", "20,10,25,10", "--observation", "true", "--episodes", "2",
+            "--seed", "20000", "--episode-seconds", "600", "--json"]
+    assert greens_main(argv) == 0
+    greens = json.loads(capsys.readouterr().out)["greens"]
+    # greens 1-3 are whole in every cycle; green 0 opens the episode and the end may cut it
+    assert [round(g["mean_green_s"], 6) for g in greens[1:]] == [10.0, 25.0, 10.0]
+    cycle = 20 + 10 + 25 + 10 + 4 * 5  # the greens and a 5 s yellow and all-red after each
+    assert greens[1]["shown_per_h"] == pytest.approx(3600 / cycle, abs=6)
+    assert greens[0]["mean_green_s"] <= 20.0 + 1e-9
+    green_share = sum(g["share"] for g in greens)
+    assert 0.7 < green_share < 1.0  # the rest is yellow and all-red
+    assert greens_main(argv[:4] + ["--controller", "actuated", "--network"]) == 2
+    assert "--network" in capsys.readouterr().err
