@@ -53,7 +53,11 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _greens(text: str | None) -> tuple[float, ...] | None:
+def parse_greens(text: str | None) -> tuple[float, ...] | None:
+    """``--greens``: the fixed plan's green durations, or ``None`` when not given.
+
+    :raises InputError: not numbers separated by commas, or a duration not above 0.
+    """
     if text is None:
         return None
     try:
@@ -85,7 +89,7 @@ def controller_and_env(args: argparse.Namespace, **controller_kwargs: Any) -> tu
 def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     check_eval_seeds("--seed", args.seed, args.episodes)
-    greens = _greens(args.greens)
+    greens = parse_greens(args.greens)
     if greens is not None and args.controller not in ("fixed", "fixed-oracle"):
         raise InputError("--greens: only for --controller fixed")
     env = env_config(args, observation=args.observation, lmp=args.lmp)

@@ -71,7 +71,7 @@ def summarize(episodes: list[dict[str, list[float]]]) -> list[dict[str, float]]:
 
 
 def _main(argv: Sequence[str] | None) -> int:
-    from train.evaluate import _greens, build_parser, controller_and_env
+    from train.evaluate import build_parser, controller_and_env, parse_greens
     from train.options import set_single_thread
     from train.rollouts import make_env
 
@@ -81,7 +81,7 @@ def _main(argv: Sequence[str] | None) -> int:
     check_eval_seeds("--seed", args.seed, args.episodes)
     if args.network or args.tls_ids is not None:
         raise InputError("--network, --tls-ids: one signal only here (the greens of one controller)")
-    greens = _greens(args.greens)
+    greens = parse_greens(args.greens)
     if greens is not None and args.controller not in ("fixed", "fixed-oracle"):
         raise InputError("--greens: only for --controller fixed")
     controller, config = controller_and_env(args, **({"greens": greens} if greens else {}))
