@@ -3,8 +3,8 @@
 
 The signal's side of a controller's delay: per green phase, the times it was shown in an hour, its mean
 duration and its share of the episode, the mean over K episodes from reset seed S. A green's start is read
-from the observation's time in phase at the controller's decisions, its end where the next yellow begins. docs/comparison.md uses it to ask why PPO trails
-SUMO's actuated program.
+from the observation's time in phase at the controller's decisions, its end where the next yellow begins.
+docs/comparison.md uses it to ask why PPO trails SUMO's actuated program.
 """
 
 from __future__ import annotations
