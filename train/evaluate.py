@@ -53,13 +53,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def parse_greens(text: str | None) -> tuple[float, ...] | None:
+def parse_greens(text: str | None, controller: str) -> tuple[float, ...] | None:
     """``--greens``: the fixed plan's green durations, or ``None`` when not given.
 
-    :raises InputError: not numbers separated by commas, or a duration not above 0.
+    :param text: the option's value.
+    :param controller: the ``--controller`` it goes with (``fixed`` or ``fixed-oracle`` only).
+    :raises InputError: another controller, not numbers separated by commas, or a duration not above 0.
     """
     if text is None:
         return None
+    if controller not in ("fixed", "fixed-oracle"):
+        raise InputError("--greens: only for --controller fixed")
     try:
         values = tuple(float(x) for x in text.split(","))
     except ValueError:
@@ -89,9 +93,7 @@ def controller_and_env(args: argparse.Namespace, **controller_kwargs: Any) -> tu
 def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     check_eval_seeds("--seed", args.seed, args.episodes)
-    greens = parse_greens(args.greens)
-    if greens is not None and args.controller not in ("fixed", "fixed-oracle"):
-        raise InputError("--greens: only for --controller fixed")
+    greens = parse_greens(args.greens, args.controller)
     env = env_config(args, observation=args.observation, lmp=args.lmp)
     from train.network import is_network_config
 

@@ -81,9 +81,7 @@ def _main(argv: Sequence[str] | None) -> int:
     check_eval_seeds("--seed", args.seed, args.episodes)
     if args.network or args.tls_ids is not None:
         raise InputError("--network, --tls-ids: one signal only here (the greens of one controller)")
-    greens = parse_greens(args.greens)
-    if greens is not None and args.controller not in ("fixed", "fixed-oracle"):
-        raise InputError("--greens: only for --controller fixed")
+    greens = parse_greens(args.greens, args.controller)
     controller, config = controller_and_env(args, **({"greens": greens} if greens else {}))
     set_single_thread()
     env = make_env(controller, config)
