@@ -1,6 +1,7 @@
 """What a learned policy sees and does beyond the environment's own spaces.
 
-Observation features (``features=``): signal memory, how long ago each green was last shown.
+Observation features (``features=``): ``"green-memory"``, how long ago each green was last shown;
+``"green-memory+flows"``, that and the step's stop-bar departures and arrivals per unit.
 
 The environment's observation holds the current green and its time in phase, but no
 memory of the other greens: a reactive policy cannot tell a left turn that has waited
@@ -12,6 +13,15 @@ every observation mode, so it changes nothing in the estimated-vs-true compariso
 :class:`GreenMemoryWrapper` appends it to the observation during training; the SB3
 controller computes it the same way from ``(obs, info)`` at evaluation.
 
+:class:`Flows` adds, per observed unit (lane group or approach), the vehicles that crossed its stop
+bar during the step and those that entered its stretch, each divided by what the unit's lanes pass
+in a step at saturation flow (0.5 veh/s a lane), clipped to [0, 2]. They are the counts' rates of
+change, what an actuated program's detectors see: whether the green is still discharging a queue
+and whether vehicles are still coming. They are traffic information, so they follow the observation
+mode as the counts do (``info["departures"]``, ``info["arrivals"]``: the truth on true counts,
+probes / rho on the estimates). :class:`PolicyFeatures` builds the features a name stands for from
+an environment; the wrapper and the SB3 controller both use it.
+
 Actions (``actions=``): ``"phase"`` is the environment's own (the green to show next);
 ``"cycle"`` is a binary keep/advance choice, the greens following the plan's order
 (:class:`CycleActionWrapper`), as a signal engineer's phase sequence: every green is
@@ -21,16 +31,20 @@ controller maps the policy's action back the same way.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from estimation.checks import choice, number
+from estimation.checks import InputError, choice, number
 
-FEATURES = ("none", "green-memory")
+FEATURES = ("none", "green-memory", "green-memory+flows")
+NETWORK_FEATURES = ("none", "green-memory")  # a network's signals get no flows (train.network_ppo)
 ACTIONS = ("phase", "cycle")
 DEFAULT_HORIZON_S = 120.0
+SATURATION_VEH_S_PER_LANE = 0.5
+FLOW_HIGH = 2.0
 
 
 class GreenMemory:
@@ -66,28 +80,94 @@ class GreenMemory:
         return np.clip((t - self.last) / self.horizon_s, 0.0, 1.0).astype(np.float32)
 
 
-class GreenMemoryWrapper(gym.Wrapper):
-    """Appends :class:`GreenMemory` to the observation.
+class Flows:
+    """The step's stop-bar departures and stretch arrivals per unit, as shares of saturation flow.
 
-    :param env: a ProbeCountIntersection-v0 environment.
-    :param horizon_s: the features' normaliser (s).
+    :param lanes: lanes of each observed unit.
+    :param delta_time: simulated seconds per step.
     """
 
-    def __init__(self, env: gym.Env, horizon_s: float = DEFAULT_HORIZON_S) -> None:
-        super().__init__(env)
+    def __init__(self, lanes: Sequence[int], delta_time: float) -> None:
+        number("delta_time", delta_time, 0.0, low_open=True)
+        if not lanes or min(lanes) < 1:
+            raise InputError(f"lanes: every unit needs at least one lane, got {list(lanes)}")
+        self.per_step = np.asarray(lanes, dtype=np.float64) * SATURATION_VEH_S_PER_LANE * float(delta_time)
+        self.n = 2 * len(self.per_step)
+
+    def update(self, info: dict[str, Any]) -> np.ndarray:
+        """The features at this decision: departures of every unit, then arrivals.
+
+        :param info: the decision's info (``departures``, ``arrivals``).
+        """
+        rates = np.concatenate([np.asarray(info["departures"]), np.asarray(info["arrivals"])]) / np.tile(self.per_step, 2)
+        return np.clip(rates, 0.0, FLOW_HIGH).astype(np.float32)
+
+
+class PolicyFeatures:
+    """The features ``name`` stands for, for one environment.
+
+    :param name: one of :data:`FEATURES`.
+    :param env: a ProbeCountIntersection-v0 environment (possibly wrapped), for its greens, units and step.
+    """
+
+    def __init__(self, name: str, env: gym.Env) -> None:
+        choice("features", name, FEATURES)
+        self.name = name
         n = int(env.action_space.n)
-        self.memory = GreenMemory(n, horizon_s)
-        low = np.concatenate([env.observation_space.low, np.zeros(n, dtype=np.float32)])
-        high = np.concatenate([env.observation_space.high, np.ones(n, dtype=np.float32)])
+        self.memory = GreenMemory(n) if name != "none" else None
+        self.flows = None
+        if name == "green-memory+flows":
+            base = env.unwrapped
+            self.flows = Flows([len(u.lanes) for u in base.units], float(base.config.delta_time))
+        self.size = (n if self.memory else 0) + (self.flows.n if self.flows else 0)
+        self.high = np.concatenate([np.ones(n if self.memory else 0), np.full(self.flows.n if self.flows else 0, FLOW_HIGH)])
+
+    def reset(self, info: dict[str, Any]) -> np.ndarray:
+        """Start an episode.
+
+        :param info: the reset's info.
+        """
+        if self.memory is not None:
+            self.memory.last[:] = float(info["sim_time"])
+        return self.update(info)
+
+    def update(self, info: dict[str, Any]) -> np.ndarray:
+        """The features at this decision.
+
+        :param info: the decision's info.
+        """
+        parts = [self.memory.update(info)] if self.memory is not None else []
+        if self.flows is not None:
+            parts.append(self.flows.update(info))
+        return np.concatenate(parts).astype(np.float32) if parts else np.zeros(0, dtype=np.float32)
+
+
+class GreenMemoryWrapper(gym.Wrapper):
+    """Appends :class:`PolicyFeatures` (by default :class:`GreenMemory`) to the observation.
+
+    :param env: a ProbeCountIntersection-v0 environment.
+    :param horizon_s: the green memory's normaliser (s).
+    :param features: the features' name, one of :data:`FEATURES` but ``"none"``.
+    """
+
+    def __init__(self, env: gym.Env, horizon_s: float = DEFAULT_HORIZON_S, features: str = "green-memory") -> None:
+        super().__init__(env)
+        if features == "none":
+            raise InputError("features: the wrapper appends features; 'none' has none")
+        self.features = PolicyFeatures(features, env)
+        self.features.memory.horizon_s = float(number("horizon_s", horizon_s, 0.0, low_open=True))
+        self.memory = self.features.memory
+        low = np.concatenate([env.observation_space.low, np.zeros(self.features.size, dtype=np.float32)])
+        high = np.concatenate([env.observation_space.high, self.features.high.astype(np.float32)])
         self.observation_space = gym.spaces.Box(low=low, high=high, dtype=np.float32)
 
     def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict]:
         obs, info = self.env.reset(**kwargs)
-        return np.concatenate([obs, self.memory.reset(info)]).astype(np.float32), info
+        return np.concatenate([obs, self.features.reset(info)]).astype(np.float32), info
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
         obs, reward, terminated, truncated, info = self.env.step(action)
-        return np.concatenate([obs, self.memory.update(info)]).astype(np.float32), reward, terminated, truncated, info
+        return np.concatenate([obs, self.features.update(info)]).astype(np.float32), reward, terminated, truncated, info
 
 
 def cycle_action(action: int, info: dict[str, Any], n_greens: int) -> int:
@@ -133,6 +213,6 @@ def wrap(env: gym.Env, features: str, actions: str = "phase") -> gym.Env:
     """
     choice("features", features, FEATURES)
     choice("actions", actions, ACTIONS)
-    if features == "green-memory":
-        env = GreenMemoryWrapper(env)
+    if features != "none":
+        env = GreenMemoryWrapper(env, features=features)
     return CycleActionWrapper(env) if actions == "cycle" else env

@@ -100,7 +100,7 @@ class SB3Controller:
         choice("features", self.features, FEATURES)
         choice("actions", self.actions, ACTIONS)
         self._n_greens = 0
-        self._memory = None
+        self._features = None
         trained = run_algorithm(self.path)
         if trained is not None and trained != algo:
             raise InputError(f"{path}: the run trained {trained.upper()}, not {algo.upper()} (use {trained}:{path})")
@@ -128,14 +128,14 @@ class SB3Controller:
 
         :param env: the environment, right after ``reset()``.
         """
-        from agents.features import GreenMemory
+        from agents.features import PolicyFeatures
 
         n = int(env.action_space.n)
-        self._memory = GreenMemory(n) if self.features == "green-memory" else None
-        if self._memory is not None:  # as GreenMemory.reset: every green counts as just shown
-            self._memory.last[:] = float(env.unwrapped.sim_time)
+        self._features = PolicyFeatures(self.features, env)
+        if self._features.memory is not None:  # as the wrapper's reset: every green counts as just shown
+            self._features.memory.last[:] = float(env.unwrapped.sim_time)
         self._n_greens = n
-        ours = (env.observation_space.shape[0] + (n if self._memory else 0),)
+        ours = (env.observation_space.shape[0] + self._features.size,)
         theirs = self.model.observation_space.shape
         n_actions = 2 if self.actions == "cycle" else n
         if ours != theirs or n_actions != self.model.action_space.n:
@@ -146,10 +146,10 @@ class SB3Controller:
         """The policy's deterministic action.
 
         :param obs: the observation.
-        :param info: the info (signal fields, for the green-memory features).
+        :param info: the info (signal fields and flows, for the policy's features).
         """
-        if self._memory is not None:
-            obs = np.concatenate([obs, self._memory.update(info)]).astype(np.float32)
+        if self._features is not None and self._features.size:
+            obs = np.concatenate([obs, self._features.update(info)]).astype(np.float32)
         action, _ = self.model.predict(obs, deterministic=True)
         if self.actions == "cycle":
             from agents.features import cycle_action

@@ -31,14 +31,16 @@ class SharedPolicyController(SB3Controller):
 
         :param env: the signal (:meth:`envs.multi.ProbeCountNetworkEnv.signal_agent`) or a single env, after reset.
         """
-        from agents.features import GreenMemory
+        from agents.features import NETWORK_FEATURES, PolicyFeatures
 
+        if self.features not in NETWORK_FEATURES:
+            raise InputError(f"{self.path}: features {self.features!r} are not supported on a network's signals")
         n = int(env.action_space.n)
-        self._memory = GreenMemory(n) if self.features == "green-memory" else None
-        if self._memory is not None:
-            self._memory.last[:] = float(env.unwrapped.sim_time)
+        self._features = PolicyFeatures(self.features, env)
+        if self._features.memory is not None:
+            self._features.memory.last[:] = float(env.unwrapped.sim_time)
         self._n_greens = n
-        ours = env.observation_space.shape[0] + (n if self._memory else 0)
+        ours = env.observation_space.shape[0] + self._features.size
         self._width = int(self.model.observation_space.shape[0])
         n_actions = 2 if self.actions == "cycle" else n
         if ours > self._width or n_actions > self.model.action_space.n:
@@ -51,8 +53,8 @@ class SharedPolicyController(SB3Controller):
         :param obs: the signal's observation.
         :param info: its info (signal fields).
         """
-        if self._memory is not None:
-            obs = np.concatenate([obs, self._memory.update(info)])
+        if self._features is not None and self._features.size:
+            obs = np.concatenate([obs, self._features.update(info)])
         obs = np.pad(np.asarray(obs, dtype=np.float32), (0, self._width - len(obs)))
         action, _ = self.model.predict(obs, deterministic=True)
         action = int(action)

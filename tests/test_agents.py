@@ -22,6 +22,7 @@ from agents import (
 )
 from agents.features import GreenMemory, GreenMemoryWrapper
 from envs.config import EnvConfig
+from estimation.checks import InputError
 from train.rollouts import make_env as controller_env
 
 SHORT = 300.0
@@ -298,7 +299,30 @@ def test_cycle_actions_keep_or_advance_in_plan_order(make_env):
 
 
 @pytest.mark.slow
-def test_sb3_controller_acts_as_the_policy_did_in_its_training_wrappers(make_env, tmp_path):
+def test_flows_are_the_steps_departures_and_arrivals_per_lane_at_saturation(make_env):
+    from agents.features import FLOW_HIGH, Flows, wrap
+
+    env = wrap(make_env(episode_seconds=SHORT, observation="true"), "green-memory+flows", "phase")
+    units = env.unwrapped.units
+    n = len(units)
+    obs, info = env.reset(seed=0)
+    assert obs.shape == env.observation_space.shape == (n + 4 + 1 + 4 + 2 * n,)
+    per_step = np.array([len(u.lanes) for u in units]) * 0.5 * env.unwrapped.config.delta_time
+    moved = 0.0
+    for a in [0] * 8 + [2] * 8:
+        obs, *_, info = env.step(a)
+        assert env.observation_space.contains(obs)
+        expected = np.clip(np.concatenate([info["departures"], info["arrivals"]]) / np.tile(per_step, 2), 0, FLOW_HIGH)
+        assert np.allclose(obs[-2 * n:], expected)
+        moved += info["departures"].sum()
+    assert moved > 0
+    with pytest.raises(InputError, match="lanes"):
+        Flows([1, 0], 5.0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("features", ["green-memory", "green-memory+flows"])
+def test_sb3_controller_acts_as_the_policy_did_in_its_training_wrappers(make_env, tmp_path, features):
     """Features and keep/advance actions computed by the controller equal the training wrappers'."""
     import json
 
@@ -307,13 +331,13 @@ def test_sb3_controller_acts_as_the_policy_did_in_its_training_wrappers(make_env
     from agents.features import wrap
 
     env = make_env(episode_seconds=SHORT, observation="true")
-    wrapped = wrap(env, "green-memory", "cycle")
+    wrapped = wrap(env, features, "cycle")
     model = PPO("MlpPolicy", wrapped, n_steps=64, batch_size=64, seed=0, device="cpu")
     model.learn(64)
     run = tmp_path / "run"
     run.mkdir()
     model.save(run / "model.zip")
-    (run / "config.json").write_text(json.dumps({"ppo": {"features": "green-memory", "actions": "cycle"}}))
+    (run / "config.json").write_text(json.dumps({"ppo": {"features": features, "actions": "cycle"}}))
     obs, info = wrapped.reset(seed=9)
     expected = []
     for _ in range(40):
@@ -321,7 +345,7 @@ def test_sb3_controller_acts_as_the_policy_did_in_its_training_wrappers(make_env
         expected.append(info["phase"] if int(a) == 0 else (info["phase"] + 1) % 4)
         obs, *_, info = wrapped.step(int(a))
     controller = make_controller(f"ppo:{run}")
-    assert (controller.features, controller.actions) == ("green-memory", "cycle")
+    assert (controller.features, controller.actions) == (features, "cycle")
     obs, info = env.reset(seed=9)
     controller.reset(env)
     got = []

@@ -248,6 +248,9 @@ def test_shared_ppo_trains_one_policy_over_signals_of_different_spaces_and_runs_
     assert np.isfinite(result["ppo"]["mean_delay_s"])
     config = json.loads((out / "config.json").read_text())
     assert config["network"] is True
+    flows = tmp_path / "flows"
+    assert main(["--network", "--features", "green-memory+flows", "--out", str(flows), "--no-progress"]) == 2
+    assert "--features green-memory+flows: not for --network" in capsys.readouterr().err and not flows.exists()
 
 
 @pytest.mark.slow

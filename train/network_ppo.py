@@ -22,6 +22,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
+from estimation.checks import InputError
 from estimation.files import atomic_path, write_json
 from train.config import PPOConfig, training_seed
 
@@ -30,12 +31,15 @@ class PolicyFeatures(ParallelEnv):
     """The network env with, per agent, the policy's observation features and actions (:mod:`agents.features`).
 
     :param env: a :class:`envs.multi.ProbeCountNetworkEnv`.
-    :param features: ``"none"`` or ``"green-memory"``.
+    :param features: ``"none"`` or ``"green-memory"`` (the flows are not built for a network's signals).
     :param actions: ``"phase"`` or ``"cycle"``.
     """
 
     def __init__(self, env: Any, features: str, actions: str) -> None:
-        from agents.features import GreenMemory
+        from agents.features import NETWORK_FEATURES, GreenMemory
+
+        if features not in NETWORK_FEATURES:
+            raise InputError(f"features: {features!r} are not supported on a network (use one of {NETWORK_FEATURES})")
 
         self.env = env
         self.features, self.actions = features, actions

@@ -32,7 +32,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from agents.features import ACTIONS, FEATURES
+from agents.features import ACTIONS, FEATURES, NETWORK_FEATURES
 from estimation.checks import InputError
 from estimation.cli import Parser, lmp_arg, number_arg, positive_float, positive_int, run_command
 from estimation.files import write_json
@@ -183,6 +183,8 @@ def _main_network(args: argparse.Namespace) -> int:
     if args.resume:
         raise InputError("--resume: not for --network runs yet")
     cfg, out = config_from_args(args)
+    if cfg.features not in NETWORK_FEATURES:
+        raise InputError(f"--features {cfg.features}: not for --network runs (use one of {', '.join(NETWORK_FEATURES)})")
     from train.network_ppo import evaluate_shared, train_shared
     from train.options import set_single_thread
     from train.training import write_config
