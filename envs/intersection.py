@@ -168,7 +168,7 @@ class ProbeCountIntersectionEnv(gym.Env):
       across short edges up to `approach_length_m`; the probe feed (lane-group moves, positions, speeds,
       the signal) for estimators that use it; `estimator` also takes a factory of your own; frames label
       each lane group with its estimated and true count; `every_step`, `estimated_counts()` and
-      `unit_estimates()`.
+      `unit_estimates()`; `episode_summary` has `longest_standstill_s`.
     * v0 (0.2.0): the estimator's arguments in one `estimator` (a `FilterConfig`); the
       waiting and queue rewards count every vehicle due at the intersection, not only those
       on the approaches; `backend="auto"`; `sumo_program`; `episode_summary` reports the delay
@@ -651,7 +651,10 @@ class ProbeCountIntersectionEnv(gym.Env):
         ``total_delay_s`` and ``total_waiting_s`` (vehicle-seconds on the approaches, every vehicle
         including those still there), ``vehicles_in_network``, ``vehicles_waiting_to_depart``,
         ``probe_share``, ``sim_seconds``; ``undeparted_veh`` and ``undeparted_delay_s``, the vehicles not yet
-        inserted and their summed departure delay. With ``tripinfo`` (on for RESCO's scenarios), the last
+        inserted and their summed departure delay; ``longest_standstill_s``, the longest stretch of simulated
+        seconds in which vehicles halted on the approaches and none crossed a stop bar (under any working
+        control at most a red and its transitions; as long as the rest of the episode when the junction is
+        deadlocked, as with vehicles blocking each other inside it and ``time_to_teleport`` -1). With ``tripinfo`` (on for RESCO's scenarios), the last
         step's summary also has ``resco_delay_s``, RESCO's delay (:meth:`_resco_delay`), ``tripinfo_delay_s``
         (the mean over the tripinfo entries alone) and ``tripinfo_entries``. Means over no vehicle are NaN.
         """
@@ -712,6 +715,7 @@ class ProbeCountIntersectionEnv(gym.Env):
             "vehicles_waiting_to_depart": undeparted if legacy else int(param("stats.vehicles.waiting")),
             "probe_share": float(self.monitor.probe_share()),
             "sim_seconds": float(seconds),
+            "longest_standstill_s": float(self.monitor.longest_standstill_s),
         }
         if legacy:
             out["completed_trips"] = math.nan

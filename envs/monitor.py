@@ -437,6 +437,8 @@ class ApproachMonitor:
         self.measures = StepMeasures()
         self.total = StepMeasures()
         self.seconds = 0.0
+        self.standstill_s = 0.0  # seconds since a vehicle last crossed a stop bar while vehicles halted
+        self.longest_standstill_s = 0.0  # the episode's longest such stretch
         self._loop_prev: list = [()] * len(self._loop_of)  # the last step's vehicle ids, per loop
         self._not_due_loaded: set[str] = set()  # loaded, not departed, and their route starts away from here
 
@@ -562,6 +564,7 @@ class ApproachMonitor:
             draws.step()
         departed, new_probes = draws.departed, draws.new_probes
         m = self.measures
+        served_before = m.served
         prev = self._loop_prev
         fusion_counts = None
         now = self._read_loops()
@@ -628,6 +631,11 @@ class ApproachMonitor:
                 if lost > 0:
                     delay += lost * dt
         m.waiting_s, m.delay_s = waiting, delay
+        if m.served == served_before and any(r[1] for r in rows):  # vehicles halt, none crossed a stop bar
+            self.standstill_s += dt
+            self.longest_standstill_s = max(self.longest_standstill_s, self.standstill_s)
+        else:
+            self.standstill_s = 0.0
         if self.due:
             loaded = draws.read("loaded")
             if loaded:

@@ -317,6 +317,29 @@ def test_episode_summary_matches_sumo_tripinfo_file(make_env, tmp_path):
     assert env.unwrapped.episode_summary() == summary  # kept after close
 
 
+def test_longest_standstill_is_the_longest_stretch_with_vehicles_halted_and_none_crossing(make_env):
+    """A fixed plan stands still at most a green on an empty approach and a transition; vehicles held still in
+    SUMO stand it still while held."""
+    env = make_env(episode_seconds=900, observation="true")
+    env.reset(seed=3)
+    plan = ([0] * 6 + [2] * 6) * 6  # 360 s alternating the through greens
+    for a in plan:
+        *_, info = env.step(a)
+    normal = env.unwrapped.episode_summary()["longest_standstill_s"]
+    assert 0 < normal <= 35  # a 30 s green while its approach is empty, then the transition, no more
+    api = env.unwrapped.sumo_api
+    for _ in range(24):  # 120 s with every vehicle stopped where it is, on a green as on a red
+        for v in api.vehicle.getIDList():
+            api.vehicle.setSpeed(v, 0.0)
+        *_, info = env.step(0)
+    for v in api.vehicle.getIDList():
+        api.vehicle.setSpeed(v, -1.0)  # back to the driver model
+    for _ in range(12):
+        *_, info = env.step(0)
+    held = env.unwrapped.episode_summary()["longest_standstill_s"]
+    assert 110 <= held <= 125, held  # the 120 s held, less the seconds the vehicles took to come to a stop
+
+
 def test_controller_facing_facts_of_the_default_scenario(make_env):
     env = make_env(episode_seconds=60)
     u = env.unwrapped

@@ -77,6 +77,9 @@ def test_command_line_scenario_options():
     add_scenario_options(p)
     c = env_config(p.parse_args(["--scenario", "resco:ingolstadt1", "--delta-time", "5"]), observation="true")
     assert (c.begin_time, c.delta_time, c.tls_id, c.scenario_overrides) == (57600.0, 5.0, "gneJ207", ("delta_time",))
+    assert c.backend == "auto"
+    assert env_config(p.parse_args(["--scenario", "resco:cologne1", "--backend", "traci"]), observation="true").backend \
+        == "traci"
 
 
 def test_sumo_binary_must_be_executable(tmp_path):

@@ -103,7 +103,7 @@ def _main(argv: Sequence[str] | None) -> int:
         raise InputError("--tls-ids: only with --network (one signal: --tls-id)")
     controller, env = controller_and_env(args, **({"greens": greens} if greens else {}))
     from train.options import set_single_thread
-    from train.rollouts import evaluate
+    from train.rollouts import STANDSTILL_S, evaluate
 
     set_single_thread()
     t0 = time.perf_counter()
@@ -123,6 +123,11 @@ def _main(argv: Sequence[str] | None) -> int:
         if key == "resco_delay_s" and not env.tripinfo:
             continue
         print(f"  {label:32s} {result[key]:9.2f}   95% CI [{result[key + '_ci_low']:.2f}, {result[key + '_ci_high']:.2f}]")
+    if result["standstill_episodes"]:
+        longest = max(result["per_episode"]["longest_standstill_s"])
+        print(f"  {result['standstill_episodes']} of {result['episodes']} episodes stood still over {STANDSTILL_S:.0f} s "
+              f"(vehicles halted, none crossed a stop bar; longest {longest:.0f} s): a deadlocked junction or a "
+              f"starved approach")
     return 0
 
 

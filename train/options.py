@@ -12,13 +12,13 @@ import argparse
 import os
 from typing import Any
 
-from envs.config import GRANULARITIES, OBSERVATIONS
+from envs.config import BACKENDS, GRANULARITIES, OBSERVATIONS
 from estimation.checks import InputError
 from estimation.cli import number_arg, positive_float, positive_int
 
 OBSERVATION_CHOICES = OBSERVATIONS
 ENV_OPTIONS = ("net_file", "route_file", "sumocfg", "tls_id", "begin_time", "episode_seconds", "delta_time",
-               "granularity", "approach_length_m", "scenario", "sumo_binary", "min_green", "max_green")
+               "granularity", "approach_length_m", "scenario", "sumo_binary", "backend", "min_green", "max_green")
 ESTIMATOR_OPTIONS = ("sample_size", "rho_source", "model")
 
 
@@ -43,6 +43,10 @@ def add_scenario_options(parser: argparse.ArgumentParser, without: tuple[str, ..
                    help="one of RESCO's maps with RESCO's settings (needs: pip install 'probecount[resco]'); "
                         "other scenario options given override them (docs/resco.md)")
     g.add_argument("--sumo-binary", help="path of a sumo binary to run over TraCI (another SUMO version, e.g. 1.9.2)")
+    g.add_argument("--backend", choices=BACKENDS,
+                   help="libsumo (in this process, fast), traci (SUMO in a process of its own) or auto (libsumo when "
+                        "free; default). On RESCO's cologne1, libsumo does not reproduce an episode after a process's "
+                        "first; TraCI does (docs/resco.md)")
     g.add_argument("--min-green", type=number_arg("--min-green", 0.0), help="shortest green (s, default 10)")
     g.add_argument("--max-green", type=positive_float("--max-green"), help="longest green (s, default 60)")
     g.add_argument("--net-file", help="bring your own network (.net.xml); needs --route-file")

@@ -27,6 +27,7 @@ from train.stats import mean_ci
 
 METRICS = ("mean_delay_s", "mean_delay_completed_s", "mean_travel_time_s", "mean_queue_veh", "throughput_veh",
            "unfinished_veh", "resco_delay_s")
+STANDSTILL_S = 300.0  # an episode with a longer standstill (no stop-bar crossing while vehicles halt) is counted
 
 
 def episode_metrics(summary: dict[str, Any]) -> dict[str, float]:
@@ -44,6 +45,7 @@ def episode_metrics(summary: dict[str, Any]) -> dict[str, float]:
         "resco_delay_s": float(summary.get("resco_delay_s", math.nan)),  # with the env's tripinfo only
         "completed_trips": float(summary["completed_trips"]),
         "probe_share": float(summary["probe_share"]),
+        "longest_standstill_s": float(summary.get("longest_standstill_s", math.nan)),  # single intersections
     }
 
 
@@ -90,7 +92,9 @@ def summarize(episodes: list[dict[str, Any]]) -> dict[str, Any]:
     """Means and 95% confidence intervals over episodes.
 
     Keys: each of :data:`METRICS`, ``<metric>_ci_low`` and ``<metric>_ci_high``,
-    ``episodes`` (the count), ``seeds`` and ``per_episode``.
+    ``episodes`` (the count), ``seeds``, ``per_episode``, and ``standstill_episodes``: the episodes whose
+    longest standstill (no vehicle crossed a stop bar while vehicles halted) passed :data:`STANDSTILL_S`,
+    a junction deadlocked or an approach starved.
 
     :param episodes: results of :func:`run_episode`.
     """
@@ -100,7 +104,9 @@ def summarize(episodes: list[dict[str, Any]]) -> dict[str, Any]:
         out[key], out[f"{key}_ci_low"], out[f"{key}_ci_high"] = m, lo, hi
     out["episodes"] = len(episodes)
     out["seeds"] = [e["seed"] for e in episodes]
-    out["per_episode"] = {key: [e[key] for e in episodes] for key in METRICS + ("completed_trips", "probe_share")}
+    extra = ("completed_trips", "probe_share", "longest_standstill_s")
+    out["per_episode"] = {key: [e.get(key, math.nan) for e in episodes] for key in METRICS + extra}
+    out["standstill_episodes"] = sum(1 for e in episodes if e.get("longest_standstill_s", 0.0) > STANDSTILL_S)
     return out
 
 
