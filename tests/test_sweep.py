@@ -197,6 +197,8 @@ def test_embedded_ray_with_two_workers_gives_the_sequential_numbers_and_a_rerun_
     assert ("ppo", "true-on-estimated", 0.6) in groups and ("max-pressure", "estimated", 0.6) in groups
     for name in ("summary.csv", "summary.md"):
         assert (out / name).read_text().count("true-on-estimated") >= 2
+    assert all(g["standstill_episodes"][0] == 0 and g["standstill_episodes"][1] >= 1 for g in again["groups"])
+    assert "| episodes standing still |" in (out / "summary.md").read_text()
     # the stored policy is evaluable by the evaluate command
     from train.evaluate import main as evaluate_main
 
@@ -353,7 +355,7 @@ def test_the_summary_is_the_mean_over_training_seeds_with_its_t_interval_and_rul
     data = write(tmp_path, found, {"spec": "x", "cells": 4})
     assert data["groups"][1]["figures"]["mean_delay_s"]["values"] == [13.0, 16.0, 19.0]
     row = (tmp_path / "summary.csv").read_text().splitlines()[2]
-    assert row.startswith("ppo,true,,-,training seeds,3,0;1;2,16,") and row.endswith(",13;16;19")
+    assert row.startswith("ppo,true,,-,training seeds,3,0;1;2,16,") and row.endswith(",13;16;19,")  # no standstills
 
 
 def test_list_names_every_cell_of_the_comparisons_spec_and_starts_nothing(tmp_path, capsys):
@@ -406,3 +408,11 @@ def test_a_training_key_ignores_the_other_algorithms_fields():
     assert training_key(dataclasses.replace(dqn, n_steps=720, ent_coef=0.0)) == training_key(dqn)
     assert training_key(dataclasses.replace(dqn, train_freq=1)) != training_key(dqn)
     assert training_key(dqn) != training_key(ppo)
+
+
+def test_standstill_episodes_count_the_episodes_over_the_threshold_and_none_for_older_results():
+    from train.sweeps.summary import _standstill
+
+    assert _standstill([{"per_episode": {"longest_standstill_s": [12.0, 2681.0]}},
+                        {"per_episode": {"longest_standstill_s": [301.0, 300.0]}}]) == (2, 4)
+    assert _standstill([{"per_episode": {"longest_standstill_s": [12.0]}}, {"per_episode": {}}]) is None

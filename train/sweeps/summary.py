@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from estimation.files import write_csv, write_json, write_text
-from train.rollouts import METRICS
+from train.rollouts import METRICS, STANDSTILL_S
 from train.stats import mean_ci
 from train.sweeps.cells import Cell
 
@@ -47,6 +47,9 @@ class Group:
     :param over: ``"training seeds"`` or ``"episodes"``: what the interval is over.
     :param figures: each metric of :data:`train.rollouts.METRICS`.
     :param keys: the cells' store keys.
+    :param standstill: the episodes, over all the cells, that stood still over :data:`train.rollouts.STANDSTILL_S`
+        (a deadlocked junction or a starved approach), and the episodes counted; ``None`` when a result predates
+        the measure.
     """
 
     controller: str
@@ -57,12 +60,14 @@ class Group:
     over: str
     figures: dict[str, Figure]
     keys: tuple[str, ...]
+    standstill: tuple[int, int] | None = None
 
     def to_json(self) -> dict[str, Any]:
         return {"controller": self.controller, "observation": self.observation, "lmp": self.lmp, "model": self.model,
                 "seeds": list(self.seeds), "interval_over": self.over, "cells": list(self.keys),
                 "figures": {m: {"mean": f.mean, "ci_low": f.ci_low, "ci_high": f.ci_high, "values": list(f.values)}
-                            for m, f in self.figures.items()}}
+                            for m, f in self.figures.items()},
+                "standstill_episodes": None if self.standstill is None else list(self.standstill)}
 
 
 def _number(value: Any) -> float:
@@ -97,8 +102,19 @@ def groups(cells: list[Cell], results: dict[str, dict[str, Any]]) -> list[Group]
                 figures[m] = Figure(*(_number(f[k]) for k in (m, f"{m}_ci_low", f"{m}_ci_high")),
                                     tuple(_number(v) for v in f["per_episode"][m]))
             over = "episodes"
-        out.append(Group(controller, observation, lmp, model, seeds, over, figures, tuple(c.key for c in members)))
+        out.append(Group(controller, observation, lmp, model, seeds, over, figures, tuple(c.key for c in members),
+                         _standstill([results[c.key]["figures"] for c in members])))
     return out
+
+
+def _standstill(figures: list[dict[str, Any]]) -> tuple[int, int] | None:
+    """Episodes that stood still over :data:`STANDSTILL_S`, and episodes, over the cells' figures (``None``: a
+    result without the measure)."""
+    longest = [f["per_episode"].get("longest_standstill_s") for f in figures]
+    if any(v is None for v in longest):
+        return None
+    values = [_number(x) for v in longest for x in v]
+    return sum(1 for x in values if x > STANDSTILL_S), len(values)
 
 
 def _fmt(x: float, digits: int = 1) -> str:
@@ -116,7 +132,7 @@ def write(root: Path, found: list[Group], meta: dict[str, Any]) -> dict[str, Any
     header = ["controller", "observation", "lmp", "model", "interval_over", "n", "seeds"]
     for m in METRICS:
         header += [m, f"{m}_ci_low", f"{m}_ci_high"]
-    header += ["mean_delay_s_values"]
+    header += ["mean_delay_s_values", "standstill_episodes"]
     rows = []
     for g in found:
         row = [g.controller, g.observation, "" if g.lmp is None else f"{g.lmp:g}", g.model, g.over,
@@ -126,6 +142,7 @@ def write(root: Path, found: list[Group], meta: dict[str, Any]) -> dict[str, Any
             row += [f"{f.mean:.6g}", "" if math.isnan(f.ci_low) else f"{f.ci_low:.6g}",
                     "" if math.isnan(f.ci_high) else f"{f.ci_high:.6g}"]
         row.append(";".join(f"{v:.6g}" for v in g.figures["mean_delay_s"].values))
+        row.append("" if g.standstill is None else f"{g.standstill[0]}/{g.standstill[1]}")
         rows.append(row)
     write_csv(root / "summary.csv", header, rows)
     data = {**meta, "groups": [g.to_json() for g in found]}
@@ -134,16 +151,19 @@ def write(root: Path, found: list[Group], meta: dict[str, Any]) -> dict[str, Any
              f"{meta.get('cells', 0)} cells ({meta.get('ran', 0)} run now, {meta.get('skipped', 0)} stored before"
              f"{', ' + str(meta['failed']) + ' failed' if meta.get('failed') else ''}); evaluation on held-out seeds "
              f"{meta.get('eval_seeds', '')}. Learned controllers: mean over training seeds, 95% t-interval over "
-             "seeds (each seed's value is its mean over the episodes); rule-based: 95% interval over episodes.", "",
+             "seeds (each seed's value is its mean over the episodes); rule-based: 95% interval over episodes. "
+             f"Episodes standing still: those in which vehicles halted and none crossed a stop bar for over "
+             f"{STANDSTILL_S:.0f} s (a deadlocked junction or a starved approach; '-': results from before the "
+             "measure).", "",
              "| controller | observation | LMP | model | n | mean delay (s) | 95% CI | per seed / episode | "
-             "mean queue (veh) | throughput (veh) |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "mean queue (veh) | throughput (veh) | episodes standing still |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for g in found:
         d, q, t = g.figures["mean_delay_s"], g.figures["mean_queue_veh"], g.figures["throughput_veh"]
         per = ", ".join(_fmt(v) for v in d.values) if g.seeds else f"{len(d.values)} episodes"
         n = f"{len(g.seeds)} seeds" if g.seeds else f"{len(d.values)} ep."
         lines.append(f"| {g.controller} | {g.observation} | {'-' if g.lmp is None else f'{g.lmp:g}'} | {g.model} | {n} "
                      f"| {_fmt(d.mean)} | [{_fmt(d.ci_low)}, {_fmt(d.ci_high)}] | {per} | {_fmt(q.mean, 2)} "
-                     f"| {_fmt(t.mean, 0)} |")
+                     f"| {_fmt(t.mean, 0)} | {'-' if g.standstill is None else f'{g.standstill[0]} of {g.standstill[1]}'} |")
     write_text(root / "summary.md", "\n".join(lines) + "\n")
     return data
