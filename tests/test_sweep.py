@@ -411,8 +411,8 @@ def test_a_training_key_ignores_the_other_algorithms_fields():
 
 
 def test_standstill_episodes_count_the_episodes_over_the_threshold_and_none_for_older_results():
-    from train.sweeps.summary import _standstill
+    from train.sweeps.summary import standstill_count
 
-    assert _standstill([{"per_episode": {"longest_standstill_s": [12.0, 2681.0]}},
+    assert standstill_count([{"per_episode": {"longest_standstill_s": [12.0, 2681.0]}},
                         {"per_episode": {"longest_standstill_s": [301.0, 300.0]}}]) == (2, 4)
-    assert _standstill([{"per_episode": {"longest_standstill_s": [12.0]}}, {"per_episode": {}}]) is None
+    assert standstill_count([{"per_episode": {"longest_standstill_s": [12.0]}}, {"per_episode": {}}]) is None

@@ -103,11 +103,11 @@ def groups(cells: list[Cell], results: dict[str, dict[str, Any]]) -> list[Group]
                                     tuple(_number(v) for v in f["per_episode"][m]))
             over = "episodes"
         out.append(Group(controller, observation, lmp, model, seeds, over, figures, tuple(c.key for c in members),
-                         _standstill([results[c.key]["figures"] for c in members])))
+                         standstill_count([results[c.key]["figures"] for c in members])))
     return out
 
 
-def _standstill(figures: list[dict[str, Any]]) -> tuple[int, int] | None:
+def standstill_count(figures: list[dict[str, Any]]) -> tuple[int, int] | None:
     """Episodes that stood still over :data:`STANDSTILL_S`, and episodes, over the cells' figures (``None``: a
     result without the measure)."""
     longest = [f["per_episode"].get("longest_standstill_s") for f in figures]
