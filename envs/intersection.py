@@ -652,9 +652,10 @@ class ProbeCountIntersectionEnv(gym.Env):
         including those still there), ``vehicles_in_network``, ``vehicles_waiting_to_depart``,
         ``probe_share``, ``sim_seconds``; ``undeparted_veh`` and ``undeparted_delay_s``, the vehicles not yet
         inserted and their summed departure delay; ``longest_standstill_s``, the longest stretch of simulated
-        seconds in which vehicles halted on the approaches and none crossed a stop bar (under any working
-        control at most a red and its transitions; as long as the rest of the episode when the junction is
-        deadlocked, as with vehicles blocking each other inside it and ``time_to_teleport`` -1). With ``tripinfo`` (on for RESCO's scenarios), the last
+        seconds in which vehicles halted on the approaches and none crossed a stop bar (under working control
+        at most a green shown to an empty approach and the transition after it; the rest of the episode once
+        the junction is deadlocked, vehicles blocking each other inside it with ``time_to_teleport`` -1).
+        With ``tripinfo`` (on for RESCO's scenarios), the last
         step's summary also has ``resco_delay_s``, RESCO's delay (:meth:`_resco_delay`), ``tripinfo_delay_s``
         (the mean over the tripinfo entries alone) and ``tripinfo_entries``. Means over no vehicle are NaN.
         """
