@@ -5,8 +5,8 @@ python benchmarks/reproducibility.py [--scenario resco:cologne1] [--backend libs
 ```
 
 Each of ``--processes`` fresh processes runs ``--episodes`` episodes (reset seeds 10000, 10001, ...) one after
-the other in one environment, every episode with the same fixed action sequence (drawn once from a seeded
-generator), and hashes its observations. An episode reproduces when every process gives one hash. On
+the other in one environment, every episode with the same fixed cycle of actions (each green for three
+decisions in turn), and hashes its observations. An episode reproduces when every process gives one hash. On
 RESCO's cologne1 with libsumo, the first episode of a process always does and later ones not always; with
 TraCI they do (docs/resco.md). Not a test: how often a run diverges is a rate, measured here.
 """
@@ -37,14 +37,13 @@ def worker(scenario: str | None, backend: str, episodes: int) -> list[dict]:
         EnvConfig(observation="true", backend=backend)
     env = gym.make(envs.ENV_ID, config=config)
     n = int(env.action_space.n)
-    actions = [(i // 3) % n for i in range(100_000)]  # a fixed cycle: each green for 3 decisions in turn
     out = []
     for k in range(episodes):
         obs, info = env.reset(seed=10000 + k)
         h = hashlib.sha1(np.asarray(obs).tobytes())
         done, i = False, 0
         while not done:
-            obs, _, terminated, truncated, info = env.step(int(actions[i]))
+            obs, _, terminated, truncated, info = env.step((i // 3) % n)  # each green for 3 decisions
             h.update(np.asarray(obs).tobytes())
             done, i = terminated or truncated, i + 1
         out.append({"hash": h.hexdigest()[:12], "delay_s": info["episode_summary"]["mean_delay_all_s"]})
@@ -53,11 +52,13 @@ def worker(scenario: str | None, backend: str, episodes: int) -> list[dict]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from estimation.cli import positive_int
+
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--scenario", default=None, help="resco:NAME (default: the default scenario)")
     p.add_argument("--backend", default="libsumo", choices=("libsumo", "traci"))
-    p.add_argument("--processes", type=int, default=4)
-    p.add_argument("--episodes", type=int, default=3)
+    p.add_argument("--processes", type=positive_int("--processes"), default=4)
+    p.add_argument("--episodes", type=positive_int("--episodes"), default=3)
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.worker:

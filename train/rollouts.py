@@ -104,8 +104,8 @@ def summarize(episodes: list[dict[str, Any]]) -> dict[str, Any]:
         out[key], out[f"{key}_ci_low"], out[f"{key}_ci_high"] = m, lo, hi
     out["episodes"] = len(episodes)
     out["seeds"] = [e["seed"] for e in episodes]
-    extra = ("completed_trips", "probe_share", "longest_standstill_s")
-    out["per_episode"] = {key: [e.get(key, math.nan) for e in episodes] for key in METRICS + extra}
+    out["per_episode"] = {key: [e[key] for e in episodes] for key in METRICS + ("completed_trips", "probe_share")}
+    out["per_episode"]["longest_standstill_s"] = [e.get("longest_standstill_s", math.nan) for e in episodes]
     out["standstill_episodes"] = sum(1 for e in episodes if e.get("longest_standstill_s", 0.0) > STANDSTILL_S)
     return out
 
