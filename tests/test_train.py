@@ -173,10 +173,25 @@ def test_ctrl_c_saves_a_checkpoint_and_the_run_resumes_from_it(tmp_path):
     early = subprocess.Popen([*args[:7], str(tmp_path / "early"), *args[8:]], cwd=ROOT, stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True, start_new_session=True, env=FAULTHANDLER_ENV)
     assert early.stdout.readline().startswith("PPO on")  # printed just before the workers start
-    time.sleep(0.5)
+    deadline = time.time() + 60
+    while time.time() < deadline and not forkserver_started(early.pid):
+        time.sleep(0.002)
+    time.sleep(0.02)  # the forkserver's interpreter is importing its site module: a Ctrl-C here once killed it
     os.killpg(early.pid, signal.SIGINT)
     _out, err = finish(early, 120)
-    assert early.returncode == 130 and "Traceback" not in err, err
+    assert early.returncode == 130 and "Traceback" not in err and "Fatal" not in err, err
+    assert "nothing to resume" in err
+
+
+def forkserver_started(pgid: int) -> bool:
+    """Whether a process of group ``pgid`` runs multiprocessing's forkserver (Linux: reads /proc)."""
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            if os.getpgid(int(pid)) == pgid and b"forkserver" in Path(f"/proc/{pid}/cmdline").read_bytes():
+                return True
+        except OSError:  # the process has ended
+            continue
+    return False
 
 
 # -- the comparison ----------------------------------------------------------------------------------

@@ -89,6 +89,9 @@ def _start(cfg: PPOConfig, out: Path, resume: bool, log: Any, stop: StopRequest)
         if stop.requested:
             raise KeyboardInterrupt from None
         raise RuntimeError(f"a SUMO worker process died while starting ({type(exc).__name__})") from exc
+    if stop.requested:  # Ctrl-C while the workers started (they do not receive it): nothing trained yet
+        venv.close()
+        raise KeyboardInterrupt
     latest = Checkpoints(out).latest() if resume else None
     if resume and latest is None:
         venv.close()

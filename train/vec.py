@@ -44,6 +44,17 @@ def make_vec_env(config: EnvConfig, n_envs: int, features: str, actions: str) ->
     if n_envs == 1:
         venv = DummyVecEnv([env_factory(config, features, actions, in_worker=False)])
     else:
-        venv = SubprocVecEnv([env_factory(config, features, actions, in_worker=True) for _ in range(n_envs)],
-                             start_method="forkserver")
+        # A worker ignores Ctrl-C only once its factory runs; one that arrives while its interpreter starts kills
+        # it with a traceback. Blocked here, SIGINT stays blocked in the processes started meanwhile (the
+        # forkserver and, forked from it, the workers); the main process receives it when the block ends. The
+        # resource tracker is started first: starting it unblocks SIGINT in the calling thread.
+        from multiprocessing import resource_tracker
+
+        resource_tracker.ensure_running()
+        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            venv = SubprocVecEnv([env_factory(config, features, actions, in_worker=True) for _ in range(n_envs)],
+                                 start_method="forkserver")
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
     return VecMonitor(venv)
