@@ -1,6 +1,6 @@
 """What every command shares: a parser whose errors are one line, argument types built on
 :mod:`estimation.checks`, and :func:`run_command`, which turns an :class:`InputError` into one line
-on stderr and exit status 2 and Ctrl-C into exit status 130.
+on stderr and exit status 2, Ctrl-C into exit status 130 and a closed output pipe into a quiet exit 141.
 
 Every command of the project is ``python -m <package>[.<module>] ...`` (and a ``[project.scripts]``
 entry point) with a ``main(argv=None) -> int``.
@@ -9,6 +9,7 @@ entry point) with a ``main(argv=None) -> int``.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Callable, Sequence
 
@@ -71,7 +72,8 @@ def fail(message: object) -> int:
 
 
 def run_command(main: Callable[[Sequence[str] | None], int], argv: Sequence[str] | None = None) -> int:
-    """Run a command's ``main``: an :class:`InputError` is one line on stderr and exit 2; Ctrl-C is exit 130.
+    """Run a command's ``main``: an :class:`InputError` is one line on stderr and exit 2; Ctrl-C is exit 130; a
+    closed output pipe (``| head``) ends it quietly with exit 141, as a shell's SIGPIPE would.
 
     :param main: the command's body, returning its exit status.
     :param argv: the arguments (default ``sys.argv[1:]``).
@@ -83,3 +85,7 @@ def run_command(main: Callable[[Sequence[str] | None], int], argv: Sequence[str]
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # what is still buffered for stdout would fail again when Python flushes it on exit
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141

@@ -281,6 +281,18 @@ def test_bad_arguments_exit_2_with_one_line_and_write_nothing(tmp_path, script, 
     assert not out.exists()
 
 
+def test_a_closed_output_pipe_ends_a_command_quietly():
+    # as `... --list | head -1` once printed a BrokenPipeError traceback: here the reader is gone before the first write
+    read, write = os.pipe()
+    os.close(read)
+    try:
+        proc = subprocess.run([PY, "-m", "train.sweep", "train/specs/quick.toml", "--list"], cwd=ROOT, stdout=write,
+                              stderr=subprocess.PIPE, text=True, timeout=120)
+    finally:
+        os.close(write)
+    assert proc.returncode == 141 and proc.stderr == "", proc.stderr
+
+
 def test_resume_refuses_other_options_and_out_refuses_an_existing_run(tmp_path):
     run = tmp_path / "run"
     (run / "checkpoints").mkdir(parents=True)
