@@ -414,5 +414,5 @@ def test_standstill_episodes_count_the_episodes_over_the_threshold_and_none_for_
     from train.sweeps.summary import standstill_count
 
     assert standstill_count([{"per_episode": {"longest_standstill_s": [12.0, 2681.0]}},
-                        {"per_episode": {"longest_standstill_s": [301.0, 300.0]}}]) == (2, 4)
+                             {"per_episode": {"longest_standstill_s": [301.0, 300.0]}}]) == (2, 4)
     assert standstill_count([{"per_episode": {"longest_standstill_s": [12.0]}}, {"per_episode": {}}]) is None

@@ -85,7 +85,8 @@ def _start(cfg: PPOConfig, out: Path, resume: bool, log: Any, stop: StopRequest)
     try:
         venv = make_vec_env(cfg.env, cfg.n_envs, cfg.features, cfg.actions)
     except (EOFError, ConnectionError) as exc:
-        # Ctrl-C while the workers start reaches them before they ignore it: nothing trained yet
+        # a worker died: a Ctrl-C sent to it alone can still do that (the group's is blocked while they start,
+        # train.vec); nothing trained yet
         if stop.requested:
             raise KeyboardInterrupt from None
         raise RuntimeError(f"a SUMO worker process died while starting ({type(exc).__name__})") from exc
