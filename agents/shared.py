@@ -29,7 +29,7 @@ class SharedPolicyController(SB3Controller):
     def reset(self, env: Any) -> None:
         """Check that the signal's observation fits in the policy's, and its actions among the policy's.
 
-        :param env: the signal (:meth:`envs.multi.ProbeCountNetworkEnv.signal_agent`) or a single env, after reset.
+        :param env: the signal (:meth:`envs.network.ProbeCountNetworkEnv.junction`) or a single env, after reset.
         """
         from agents.features import NETWORK_FEATURES, PolicyFeatures
 

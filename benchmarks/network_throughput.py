@@ -59,7 +59,7 @@ def worker_env(network: str, seed: int, seconds: float, record: str, cache_dir: 
     env = envs.parallel_env(**kwargs)
     changes: list = []
     for tls in env.possible_agents:
-        signal = env.signal_agent(tls).signal
+        signal = env.junction(tls).signal
         signal.on_change = lambda state, tls=tls: changes.append((env.sim_time, tls, state))
     rng = np.random.default_rng(seed)
     env.reset(seed=seed)

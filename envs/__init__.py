@@ -6,7 +6,7 @@ Kalman-filter estimate of the vehicles on each approach from probe vehicles only
 "envs:ProbeCountIntersection-v0")`` imports this package by name.
 
 ``envs.parallel_env(**kwargs)``: every signal of a network as a PettingZoo ``ParallelEnv``
-(:mod:`envs.multi`); ``envs.env(**kwargs)``: its AEC form. PettingZoo is imported when they are called.
+(:mod:`envs.network`); ``envs.env(**kwargs)``: its AEC form. PettingZoo is imported when they are called.
 """
 
 import gymnasium as gym
@@ -25,11 +25,11 @@ if ENV_ID not in gym.registry:
 
 
 def parallel_env(**kwargs):
-    """Every signal of a network as a PettingZoo ``ParallelEnv`` (:class:`envs.multi.ProbeCountNetworkEnv`).
+    """Every signal of a network as a PettingZoo ``ParallelEnv`` (:class:`envs.network.ProbeCountNetworkEnv`).
 
     :param kwargs: the single env's arguments (:class:`envs.config.EnvConfig` fields), ``tls_ids`` and ``arterial``.
     """
-    from envs.multi import parallel_env as make
+    from envs.network import parallel_env as make
 
     return make(**kwargs)
 
@@ -39,7 +39,7 @@ def env(**kwargs):
 
     :param kwargs: as :func:`parallel_env`.
     """
-    from envs.multi import env as make
+    from envs.network import env as make
 
     return make(**kwargs)
 

@@ -2,7 +2,7 @@
 
 Every check here runs before SUMO starts; a bad value raises ``ValueError`` naming the
 argument and, for a choice, the valid choices. Whether ``tls_id`` exists is checked when
-the network is read (still before SUMO starts), in :func:`envs.network.read_layout`.
+the network is read (still before SUMO starts), in :func:`envs.layout.read_layout`.
 """
 
 from __future__ import annotations

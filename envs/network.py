@@ -1,474 +1,368 @@
-"""Static description of one signalized intersection, read from a SUMO network with sumolib.
+"""Many signals of one network as a PettingZoo ``ParallelEnv``, each agent seeing probe-estimated counts.
 
-No SUMO simulation is started here. An *approach* is an incoming edge with at least one
-lane controlled by the signal (vehicle lanes only: sidewalks, bike lanes and crossings are
-left out), and the stretch of road upstream of its stop bar up to ``approach_length_m``:
-across several edges where the network has short ones, through junctions without a signal
-(along the lanes that lead onto the approach's lanes, not U-turns), stopping at an upstream
-signal or at the network's edge. The upstream observers are where that stretch begins (on a
-lane cut by the length, at the cut). Its jam capacity is the sum over the stretch's lanes of
-the length they cover / jam spacing.
+:class:`ProbeCountNetworkEnv` is the PettingZoo face of :class:`envs.core.Core` with one
+:class:`envs.junction.Junction` per signal of ``tls_ids``: the core owns the one SUMO simulation, the clock and
+the probe draws; each junction its layout (:func:`envs.layout.read_layout`: an approach ends at the upstream
+signal), signal, counts, probes, estimators and measures. Observation, action, reward and ``info`` of an agent
+are those of the single-intersection env on that junction (the same code), so a policy trained on one
+intersection of the same layout runs on every signal of a network, and the controllers of :mod:`agents` run per
+signal (``controller.reset(env.junction(tls))``).
 
-A *lane group* is the set of an approach's stop-bar lanes that share the same greens (through +
-right, left, ...). A lane upstream of the stop-bar edge belongs to the group its connections
-lead to (straight ahead first, where they lead to several).
+A probe is a probe across the network: every departing vehicle is drawn once, from the env's ``np_random``,
+and each junction's estimators see the probes on its own approaches. Each simulated second the core reads every
+junction's loops and approach edges together (:class:`envs.reads.StepReads`), plus per-probe calls for the
+probes on the approaches; nothing is read per vehicle over the network (the network totals of ``info`` are
+SUMO's counters and the junctions' sums).
+
+Importing this module imports PettingZoo; importing :mod:`envs` does not (``envs.parallel_env`` and ``envs.env``
+import it when called).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from pathlib import Path
+from dataclasses import replace
+from typing import Any
 
-GREEN = "Gg"
-DISCHARGING = "GgyYs"  # the link may cross the stop bar (yellow counts as green)
-LENGTH_TOLERANCE_M = 0.5  # an approach edge within this of approach_length_m is not extended
-UPSTREAM_WALK_M = 1000.0  # how far upstream of the stop bar a halting vehicle counts as due at the intersection
-TLS_NODE_TYPES = ("traffic_light", "traffic_light_unregulated", "traffic_light_right_on_red")
-DIRECTION_NAMES = {"s": "through", "l": "left", "L": "left", "r": "right", "R": "right", "t": "uturn"}
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from pettingzoo import ParallelEnv
 
+from envs.arterial import ArterialConfig, build_arterial
+from envs.config import EnvConfig
+from envs.core import Core
+from envs.demand import arterial_demand
+from envs.junction import Junction
+from envs.layout_reader import read_layout
+from envs.results import EpisodeSummary, NetworkTotals
+from envs.sumo import SumoError, read_sumocfg  # noqa: F401  (SumoError: raised from step/reset)
+from estimation.checks import InputError
 
-@dataclass(frozen=True)
-class StretchLane:
-    """One lane of an approach's stretch (the stop-bar lanes and the lanes upstream of them).
-
-    :param lane: the SUMO lane id.
-    :param start: where on the lane the stretch begins (m from the lane's start; > 0 on a lane cut by
-        the approach length).
-    :param length: the lane's length (m).
-    :param offset: road between the lane's end and the stop bar (m; 0 on the stop-bar edge).
-    :param group: index of the lane group (in :attr:`IntersectionLayout.lane_groups`) it belongs to.
-    :param group_lane: index of the group's stop-bar lane it leads to (0: the group's rightmost).
-    """
-
-    lane: str
-    start: float
-    length: float
-    offset: float
-    group: int
-    group_lane: int
-
-    @property
-    def covered(self) -> float:
-        """The part of the lane in the stretch (m)."""
-        return self.length - self.start
-
-    def distance(self, position: float) -> float:
-        """Distance to the stop bar (m) of a vehicle at ``position`` on the lane."""
-        return self.offset + self.length - position
+TILE_COLUMNS = 4  # signals per row of a rendered frame
 
 
-@dataclass(frozen=True)
-class Approach:
-    """One approach of the intersection: an incoming edge and the stretch upstream of its stop bar.
-
-    :param edge: the SUMO edge id of the stop-bar edge.
-    :param lanes: ids of its lanes controlled by the signal, rightmost first.
-    :param lane_lengths: their lengths (m).
-    :param length: the approach length, from the farthest upstream observer to the stop bar (m).
-    :param jam_capacity: vehicles the stretch holds at jam density.
-    :param speed_limit: the edge's speed limit (m/s).
-    :param edges: the edges of the stretch, the stop-bar edge first.
-    :param stretch: every lane of the stretch (with the internal lanes of the junctions inside it).
-    :param entries: the upstream observers, ``(lane, position)``: where the stretch begins, and the start of a
-        lane of it that a way the walk does not follow leads onto (a U-turn; a vehicle already on the stretch
-        that passes one is not entering).
-    """
-
-    edge: str
-    lanes: tuple[str, ...]
-    lane_lengths: tuple[float, ...]
-    length: float
-    jam_capacity: float
-    speed_limit: float
-    edges: tuple[str, ...] = ()
-    stretch: tuple[StretchLane, ...] = ()
-    entries: tuple[tuple[str, float], ...] = ()
+def _statistic(api: Any, key: str) -> int:
+    """One of SUMO's integer statistics (0 where an older SUMO, 1.9, has none)."""
+    value = api.simulation.getParameter("", key)
+    return int(float(value)) if value != "" else 0
 
 
-@dataclass(frozen=True)
-class LaneGroup:
-    """The stop-bar lanes of one approach that share the same greens, and the lanes upstream of them.
+def read_network(net_file: str) -> tuple[Any, tuple[str, ...]]:
+    """The network read once (sumolib, no SUMO start) and its signals, sorted.
 
-    :param approach: index of the approach.
-    :param lanes: its stop-bar lanes, rightmost first.
-    :param movements: the movements its links serve (``through``, ``left``, ``right``, ``uturn``).
-    :param greens: the green phases in which one of its links is green.
-    :param length: from its farthest upstream observer to the stop bar (m).
-    :param jam_capacity: vehicles its lanes of the stretch hold at jam density.
-    :param speed_limit: the stop-bar edge's speed limit (m/s).
-    """
-
-    approach: int
-    lanes: tuple[str, ...]
-    movements: tuple[str, ...]
-    greens: tuple[int, ...]
-    length: float
-    jam_capacity: float
-    speed_limit: float
-
-    @property
-    def name(self) -> str:
-        """``edge_0+1`` style: the stop-bar edge and the group's lane indices."""
-        edge = self.lanes[0].rsplit("_", 1)[0]
-        return edge + "_" + "+".join(lane.rsplit("_", 1)[1] for lane in self.lanes)
-
-
-@dataclass(frozen=True)
-class Link:
-    """One signal-controlled connection (a movement through the junction).
-
-    :param index: the link index in the signal state string.
-    :param in_lane: incoming lane id.
-    :param out_lane: outgoing lane id.
-    :param approach: index of the approach the incoming lane belongs to (-1: not a vehicle lane).
-    :param movement: ``through``, ``left``, ``right`` or ``uturn``.
-    """
-
-    index: int
-    in_lane: str
-    out_lane: str
-    approach: int
-    movement: str
-
-
-@dataclass(frozen=True)
-class ProgramPhase:
-    """One phase of the network's own signal program.
-
-    :param state: the signal state string.
-    :param duration: its duration (s).
-    :param green: index of the green phase (in :attr:`IntersectionLayout.green_states`) it
-        shows, or of the green it leads to when it is a yellow/red transition phase.
-    :param is_green: whether the phase is one of the green phases.
-    """
-
-    state: str
-    duration: float
-    green: int
-    is_green: bool
-
-
-@dataclass(frozen=True)
-class IntersectionLayout:
-    """Everything static a controller or the environment needs about the intersection.
-
-    :param tls_id: the traffic light id.
-    :param approaches: the approaches, in order of their first link index.
-    :param links: the controlled links, by index.
-    :param green_states: the green phases (state strings) the agent chooses between.
-    :param program_id: id of the network's own program the green phases were read from.
-    :param program: that program's phases.
-    :param out_edges: ids of the edges leaving the intersection through controlled links.
-    :param upstream_edges: ids of the vehicle edges that lead onto the approaches without passing another
-        signal (walked upstream from each approach up to :data:`UPSTREAM_WALK_M` of road or the network's
-        edge), where vehicles due at the intersection wait when an approach is full.
-    :param lane_groups: the lane groups (see the module docstring).
-    :param out_lanes: the outgoing lanes the vehicle links feed, ``(lane id, length in m)``, in order of their
-        first link.
-    """
-
-    tls_id: str
-    approaches: tuple[Approach, ...]
-    links: tuple[Link, ...]
-    green_states: tuple[str, ...]
-    program_id: str
-    program: tuple[ProgramPhase, ...]
-    out_edges: tuple[str, ...]
-    upstream_edges: tuple[str, ...] = ()
-    lane_groups: tuple[LaneGroup, ...] = ()
-    out_lanes: tuple[tuple[str, float], ...] = ()
-
-    @property
-    def n_links(self) -> int:
-        return len(self.links)
-
-    @property
-    def group_of_lane(self) -> dict[str, int]:
-        """Lane group index of every stretch lane."""
-        return {sl.lane: sl.group for ap in self.approaches for sl in ap.stretch}
-
-    @property
-    def group_links(self) -> tuple[tuple[int, ...], ...]:
-        """For each lane group, the indices of its links in the signal state."""
-        return tuple(tuple(lk.index for lk in self.links if lk.in_lane in g.lanes) for g in self.lane_groups)
-
-    @property
-    def phase_group_share(self) -> tuple[tuple[float, ...], ...]:
-        """``share[p][g]``: fraction of lane group ``g``'s links that are green in phase ``p``."""
-        out = []
-        for state in self.green_states:
-            out.append(tuple(sum(state[i] in GREEN for i in links) / len(links) if links else 0.0
-                             for links in self.group_links))
-        return tuple(out)
-
-    @property
-    def phase_approaches(self) -> tuple[tuple[int, ...], ...]:
-        """For each green phase, the indices of the approaches with at least one green link."""
-        out = []
-        for state in self.green_states:
-            served = sorted({lk.approach for lk in self.links if lk.approach >= 0 and state[lk.index] in GREEN})
-            out.append(tuple(served))
-        return tuple(out)
-
-    @property
-    def phase_movements(self) -> tuple[tuple[tuple[int, str, str, str], ...], ...]:
-        """For each green phase, its green movements as ``(approach, movement, in_lane, out_lane)``."""
-        out = []
-        for state in self.green_states:
-            out.append(tuple((lk.approach, lk.movement, lk.in_lane, lk.out_lane) for lk in self.links
-                             if lk.approach >= 0 and state[lk.index] in GREEN))
-        return tuple(out)
-
-    @property
-    def phase_lane_share(self) -> tuple[tuple[float, ...], ...]:
-        """``share[p][a]``: fraction of approach ``a``'s lanes with a green link in phase ``p``."""
-        out = []
-        for state in self.green_states:
-            row = []
-            for ai, ap in enumerate(self.approaches):
-                green_lanes = {lk.in_lane for lk in self.links if lk.approach == ai and state[lk.index] in GREEN}
-                row.append(len(green_lanes) / len(ap.lanes))
-            out.append(tuple(row))
-        return tuple(out)
-
-
-def _is_vehicle_lane(lane) -> bool:
-    allows = getattr(lane, "allows", None)
-    if allows is None:
-        return True
-    return bool(allows("passenger"))
-
-
-def read_layout(net_file: str | Path, tls_id: str | None, jam_spacing_m: float = 7.5,
-                approach_length_m: float = 400.0, net=None) -> IntersectionLayout:
-    """Read the intersection controlled by ``tls_id`` from a network (sumolib, no SUMO start).
-
-    :param net_file: path of the ``.net.xml``.
-    :param tls_id: the traffic light id; ``None`` picks the only one, if there is only one.
-    :param jam_spacing_m: space per vehicle at jam density (m), vehicle length plus gap.
-    :param approach_length_m: how far upstream of the stop bar an approach reaches at most (m).
-    :param net: ``net_file`` already read (``sumolib.net.readNet(net_file, withPrograms=True, withInternal=True)``),
-        for the signals of one network read once.
-    :raises ValueError: unknown ``tls_id`` (the message lists the valid ids), or a signal
-        without controlled vehicle lanes or without a green phase.
+    :param net_file: the ``.net.xml``.
+    :raises ValueError: the network has no signal.
     """
     import sumolib
 
-    if net is None:
-        net = sumolib.net.readNet(str(net_file), withPrograms=True, withInternal=True)
-    ids = sorted(t.getID() for t in net.getTrafficLights())
+    net = sumolib.net.readNet(str(net_file), withPrograms=True, withInternal=True)
+    ids = tuple(sorted(t.getID() for t in net.getTrafficLights()))
     if not ids:
-        raise ValueError(f"net_file {net_file}: the network has no traffic light")
-    if tls_id is None:
-        if len(ids) != 1:
-            raise ValueError(f"tls_id: the network has {len(ids)} traffic lights, choose one of: {', '.join(ids)}")
-        tls_id = ids[0]
-    if tls_id not in ids:
-        shown = ", ".join(ids[:20]) + (" ..." if len(ids) > 20 else "")
-        raise ValueError(f"tls_id {tls_id!r} is not a traffic light of {net_file}; valid choices: {shown}")
-    tls = net.getTLS(tls_id)
-    connections = sorted(tls.getConnections(), key=lambda c: c[2])
-    n_links = max(c[2] for c in connections) + 1 if connections else 0
-    # approaches: incoming edges with a controlled vehicle lane, in order of first link index
-    order: list[str] = []
-    lanes_of: dict[str, list] = {}
-    for in_lane, _out_lane, _index in connections:
-        edge = in_lane.getEdge()
-        if edge.getFunction() in ("internal", "crossing", "walkingarea") or not _is_vehicle_lane(in_lane):
-            continue
-        eid = edge.getID()
-        if eid not in lanes_of:
-            order.append(eid)
-            lanes_of[eid] = []
-        if in_lane not in lanes_of[eid]:
-            lanes_of[eid].append(in_lane)
-    if not order:
-        raise ValueError(f"tls_id {tls_id!r}: the signal controls no vehicle lane")
-    index_of = {eid: i for i, eid in enumerate(order)}
-    links = []
-    seen = set()
-    out_edges: list[str] = []
-    out_lane_length: dict[str, float] = {}
-    for in_lane, out_lane, index in connections:
-        if index in seen:
-            continue
-        seen.add(index)
-        ai = index_of.get(in_lane.getEdge().getID(), -1)
-        movement = "through"
-        for conn in in_lane.getOutgoing():
-            if conn.getToLane() is out_lane or conn.getToLane().getID() == out_lane.getID():
-                movement = DIRECTION_NAMES.get(conn.getDirection(), "through")
-                break
-        links.append(Link(index=index, in_lane=in_lane.getID(), out_lane=out_lane.getID(), approach=ai, movement=movement))
-        if ai >= 0 and out_lane.getID() not in out_lane_length:
-            out_lane_length[out_lane.getID()] = float(out_lane.getLength())
-        if ai >= 0 and out_lane.getEdge().getID() not in out_edges:
-            out_edges.append(out_lane.getEdge().getID())
-    # sumolib gives one entry per (in, out) pair; keep one per link index, in index order
-    links.sort(key=lambda lk: lk.index)
-    programs = tls.getPrograms()
-    if not programs:
-        raise ValueError(f"tls_id {tls_id!r}: the signal has no program in {net_file}")
-    program_id = list(programs)[-1]  # SUMO runs the last program loaded for a signal
-    phases = programs[program_id].getPhases()
-    vehicle_links = [lk.index for lk in links if lk.approach >= 0]
+        raise InputError(f"net_file {net_file}: the network has no traffic light (a network env needs at least one)")
+    return net, ids
 
-    def is_green(state: str) -> bool:
-        return "y" not in state.lower() and any(state[i] in GREEN for i in vehicle_links if i < len(state))
 
-    greens: list[str] = []
-    for ph in phases:
-        state = ph.state
-        if len(state) < n_links:
-            raise ValueError(f"tls_id {tls_id!r}: program state {state!r} is shorter than its {n_links} links")
-        if is_green(state) and state not in greens:
-            greens.append(state)
-    if not greens:
-        raise ValueError(f"tls_id {tls_id!r}: program {program_id!r} has no green phase")
-    approaches, groups = _approaches(net, order, lanes_of, links, greens, out_edges, float(jam_spacing_m),
-                                     float(approach_length_m))
-    program = []
-    n = len(phases)
-    for k, ph in enumerate(phases):
-        if is_green(ph.state):
-            program.append(ProgramPhase(ph.state, float(ph.duration), greens.index(ph.state), True))
+def choose_tls_ids(requested: str | list[str] | tuple[str, ...] | None, valid: tuple[str, ...]) -> tuple[str, ...]:
+    """The signals to control: ``requested`` checked against the network's ``valid`` ones (all when ``None``).
+
+    :param requested: signal ids (a sequence, or a comma-separated string), or ``None``.
+    :param valid: the network's signals.
+    :raises ValueError: an unknown id (the message lists the valid ones), a repeated one, or none.
+    """
+    if requested is None:
+        return tuple(valid)
+    items = [p.strip() for p in requested.split(",")] if isinstance(requested, str) else [str(p) for p in requested]
+    items = [p for p in items if p]
+    if not items:
+        raise InputError("tls_ids: no signal given (None controls every signal of the network)")
+    unknown = [p for p in items if p not in valid]
+    if unknown:
+        raise InputError(f"tls_ids: {unknown[0]!r} is not a traffic light of the network; valid ids: {', '.join(valid)}")
+    if len(set(items)) != len(items):
+        raise InputError(f"tls_ids: {next(p for p in items if items.count(p) > 1)!r} is given twice")
+    return tuple(items)
+
+
+class ProbeCountNetworkEnv(ParallelEnv):
+    """Every signal of a SUMO network (or those of ``tls_ids``) as the agents of a PettingZoo ``ParallelEnv``.
+
+    Agents are signal ids. Each agent's observation, action and reward are the single-intersection env's
+    (:class:`envs.intersection.ProbeCountIntersectionEnv`: lane-group counts, ``observation="estimated" |
+    "true" | "probe"``, one-hot green and time in green; ``Discrete(greens)``; the waiting, queue or pressure
+    reward of its own intersection). Agents may have different spaces (signals with 3 and 4 greens).
+    ``info[agent]`` is the single env's info of that signal plus ``"network"``: the network's totals after
+    the step (``vehicles`` in the network, ``waiting_to_depart``, ``completed_trips`` this episode, and the sums over
+    the signals of ``delay_s``, ``waiting_time_s``, ``served_veh``, ``queue_veh``, ``true_count``). At the last
+    step every agent's info has ``episode_summary``: :meth:`episode_summary`.
+
+    The default network is the arterial of :mod:`envs.arterial` (``arterial=`` an
+    :class:`envs.arterial.ArterialConfig` changes it; its ``episode_seconds``, ``begin_time``,
+    ``demand_scale`` and signal timing follow the env's arguments). Bring your own with ``net_file`` +
+    ``route_file`` or ``sumocfg``. Every agent decides every ``delta_time``; no termination, truncation of
+    every agent after ``episode_seconds``.
+
+    :param config: an :class:`envs.config.EnvConfig` (its ``tls_id`` must be ``None``: use ``tls_ids``);
+        keyword arguments override its fields.
+    :param tls_ids: the signals to control (a sequence or a comma-separated string); ``None``: every signal.
+    :param arterial: the default network's parameters.
+    :param kwargs: :class:`envs.config.EnvConfig` fields.
+    """
+
+    metadata = {"name": "probecount_network_v0", "render_modes": ["rgb_array"], "render_fps": 4,
+                "is_parallelizable": True}
+
+    def __init__(self, config: EnvConfig | None = None, tls_ids: str | list[str] | tuple[str, ...] | None = None,
+                 arterial: ArterialConfig | None = None, **kwargs: Any) -> None:
+        if config is None:
+            config = EnvConfig(**kwargs)
+        elif kwargs:
+            config = replace(config, **kwargs)
+        if config.tls_id is not None:
+            if config.scenario is None:
+                raise InputError("tls_id: the network env controls several signals; give tls_ids instead")
+            if tls_ids is None:  # a single-intersection map of RESCO's: its signal
+                tls_ids = (config.tls_id,)
+        self.config = config
+        self.render_mode = config.render_mode
+        additional: tuple[str, ...] = ()
+        self.arterial: ArterialConfig | None = None
+        if config.default_scenario:
+            base = arterial if arterial is not None else ArterialConfig()
+            if not isinstance(base, ArterialConfig):
+                raise InputError(f"arterial must be an ArterialConfig; got {type(base).__name__}")
+            self.arterial = replace(base, episode_seconds=config.episode_seconds, begin_time=config.begin_time,
+                                    demand_scale=config.demand_scale, min_green=config.min_green,
+                                    max_green=config.max_green, yellow_time=config.yellow_time,
+                                    all_red_time=config.all_red_time)
+            files = build_arterial(self.arterial, config.cache_dir)
+            net_file, route_files = str(files.net_file), (str(files.route_file),)
+        elif arterial is not None:
+            raise InputError("arterial: only for the default network (no net_file or sumocfg)")
+        elif config.sumocfg is not None:
+            net_file, route_files, additional = read_sumocfg(config.sumocfg)
         else:
-            nxt = next((greens.index(phases[(k + j) % n].state) for j in range(1, n + 1)
-                        if is_green(phases[(k + j) % n].state)), 0)
-            program.append(ProgramPhase(ph.state, float(ph.duration), nxt, False))
-    return IntersectionLayout(
-        tls_id=tls_id,
-        approaches=tuple(approaches),
-        links=tuple(links),
-        green_states=tuple(greens),
-        program_id=str(program_id),
-        program=tuple(program),
-        out_edges=tuple(out_edges),
-        upstream_edges=_upstream_edges(net, [ap.edge for ap in approaches], out_edges),
-        lane_groups=groups,
-        out_lanes=tuple(sorted(out_lane_length.items(), key=lambda kv: min(lk.index for lk in links
-                                                                             if lk.out_lane == kv[0]))),
-    )
+            net_file, route_files = str(config.net_file), tuple(config.route_file)
+        net, valid = read_network(net_file)
+        if tls_ids is None and config.scenario is not None:  # the signals RESCO controls on the map
+            from envs.resco import resco_map
+
+            tls_ids = resco_map(config.scenario).lights or None
+        self.tls_ids = choose_tls_ids(tls_ids, valid)
+        layouts = [read_layout(net_file, tls, config.jam_spacing_m, config.approach_length_m, net=net)
+                   for tls in self.tls_ids]
+        self.core = Core(config, net_file, route_files, additional, layouts, arterial_demand(self.arterial),
+                         owner=self)
+        self.junctions: dict[str, Junction] = self.core.junctions
+        self.possible_agents = list(self.tls_ids)
+        self.agents: list[str] = []
+        self.observation_spaces = {a: j.observation_space for a, j in self.junctions.items()}
+        self.action_spaces = {a: j.action_space for a, j in self.junctions.items()}
+        self.np_random, _ = seeding.np_random(None)
+        self._started = False
+        self._closed = False
+
+    # -- PettingZoo ------------------------------------------------------------------------
+    def observation_space(self, agent: str) -> spaces.Box:
+        """The agent's observation space (the single env's for its intersection; the same object every call).
+
+        :param agent: a signal id.
+        """
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Discrete:
+        """The agent's action space: ``Discrete(its greens)``.
+
+        :param agent: a signal id.
+        """
+        return self.action_spaces[agent]
+
+    def __getstate__(self) -> dict[str, Any]:
+        """A copy before the first reset (SuperSuit's vector envs copy the env they are given): no simulation."""
+        if self.core.running:
+            raise RuntimeError("a network env cannot be copied while its simulation runs")
+        return dict(self.__dict__)
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        if not self._closed:
+            self.core.renew(owner=self)
+
+    def junction(self, agent: str) -> Junction:
+        """The junction of ``agent``: its facts, what a controller is reset with.
+
+        :param agent: a signal id.
+        """
+        return self.junctions[agent]
+
+    @property
+    def net_file(self) -> str:
+        return self.core.net_file
+
+    @property
+    def route_files(self) -> tuple[str, ...]:
+        return self.core.route_files
+
+    @property
+    def sim_time(self) -> float:
+        return self.core.time
+
+    @property
+    def sumo_api(self) -> Any:
+        """The running simulation's libsumo module or TraCI connection (``None`` when not running)."""
+        return self.core.api
+
+    @property
+    def backend(self) -> str | None:
+        """``"libsumo"`` or ``"traci"`` once started."""
+        return self.core.sim.backend if self.core.sim is not None else None
+
+    @property
+    def record_events(self) -> bool:
+        """Set True before reset() to keep each junction's probe event stream."""
+        return self.core.record_events
+
+    @record_events.setter
+    def record_events(self, value: bool) -> None:
+        self.core.record_events = bool(value)
+
+    @property
+    def keep_tripinfo(self) -> bool:
+        """With ``tripinfo``: keep the episodes' files (:attr:`tripinfo_path` names the last)."""
+        return self.core.keep_tripinfo
+
+    @keep_tripinfo.setter
+    def keep_tripinfo(self, value: bool) -> None:
+        self.core.keep_tripinfo = bool(value)
+
+    @property
+    def tripinfo_path(self) -> str | None:
+        return self.core.tripinfo_path
+
+    def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
+        """Start (or reload) SUMO and begin an episode.
+
+        :param seed: seeds ``np_random``, from which SUMO's ``--seed`` and the probe draws come.
+        :param options: unused.
+        """
+        if self._closed:
+            raise RuntimeError("the environment is closed")
+        if seed is not None or not self._started:
+            self.np_random, _ = seeding.np_random(seed)
+        self._started = True
+        self.core.reset(self.np_random)
+        self.agents = list(self.possible_agents)
+        observations, infos, steps = {}, {}, []
+        for a in self.agents:
+            j = self.junctions[a]
+            observations[a], step_info = j.observe(j.measures.step)
+            infos[a] = step_info.as_dict()
+            steps.append((j.measures.step, step_info))
+        self._add_totals(infos, steps)
+        return observations, infos
+
+    def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
+        """Every agent's requested green, ``delta_time`` simulated seconds, every agent's observation.
+
+        :param actions: a green index per agent (an agent left out keeps its green).
+        """
+        if not self.core.running or not self.agents:
+            raise RuntimeError("call reset() before step() (and after a SUMO error or the episode's end)")
+        unknown = [a for a in actions if a not in self.junctions]
+        if unknown:
+            raise InputError(f"actions: {unknown[0]!r} is not an agent; agents: {', '.join(self.agents)}")
+        requests = {}
+        for a, value in actions.items():
+            act = int(value)
+            if not 0 <= act < self.action_spaces[a].n:
+                raise InputError(f"action of {a!r} must be in [0, {self.action_spaces[a].n - 1}]; got {value!r}")
+            requests[a] = act
+        switched = self.core.run(requests)
+        t = self.core.time
+        observations, rewards, infos, steps = {}, {}, {}, []
+        for a in self.agents:
+            j = self.junctions[a]
+            j.feed.advance(t)
+            measures = j.measures.take()
+            observations[a], step_info = j.observe(measures)
+            infos[a] = step_info.as_dict()
+            infos[a]["switched"] = bool(switched[a])
+            rewards[a] = j.reward(measures, step_info)
+            steps.append((measures, step_info))
+        self._add_totals(infos, steps)
+        done = self.core.done
+        terminations = {a: False for a in self.agents}
+        truncations = {a: bool(done) for a in self.agents}
+        if done:
+            summary = self.core.end().network_dict()
+            for a in self.agents:
+                infos[a]["episode_summary"] = summary
+            self.agents = []
+        return observations, rewards, terminations, truncations, infos
+
+    def _add_totals(self, infos: dict, steps: list) -> None:
+        """The network's totals, in every agent's info (one dict shared by them)."""
+        api = self.core.api
+        totals = NetworkTotals(
+            vehicles=int(api.vehicle.getIDCount()), waiting_to_depart=_statistic(api, "stats.vehicles.waiting"),
+            completed_trips=_statistic(api, "device.tripinfo.count"),
+            delay_s=float(sum(m.delay_s for m, _ in steps)), waiting_time_s=float(sum(m.waiting_s for m, _ in steps)),
+            served_veh=int(sum(m.served for m, _ in steps)), queue_veh=float(sum(i.queue_veh for _, i in steps)),
+            true_count=float(sum(i.true_counts.sum() for _, i in steps)), sim_time=float(self.core.time)).as_dict()
+        for info in infos.values():
+            info["network"] = totals
+
+    def summary(self) -> EpisodeSummary:
+        """The episode's measures so far (the last episode's after it ended or after close()), typed."""
+        return self.core.episode()
+
+    def episode_summary(self) -> dict[str, Any]:
+        """:meth:`summary` as the network's dict (:meth:`envs.results.EpisodeSummary.network_dict`): the
+        network-wide keys of the single env's summary (``mean_delay_all_s``, the delay of every vehicle of the
+        episode, ``unfinished_veh``, ``unfinished_delay_s``, ``undeparted_veh``, ``undeparted_delay_s``,
+        ``mean_delay_s``, ``mean_travel_time_s``, ``mean_waiting_time_s``, ``mean_depart_delay_s``,
+        ``completed_trips``, ``vehicles_in_network``, ``vehicles_waiting_to_depart``, ``probe_share``,
+        ``sim_seconds``); the junctions' sums of ``total_delay_s``, ``total_waiting_s``, ``throughput_veh`` and
+        ``due_waiting_s``; and ``signals``, per signal: ``total_delay_s`` and ``total_waiting_s`` (vehicle-seconds
+        on its approaches), ``mean_queue_veh``, ``throughput_veh`` and ``due_waiting_s``. With ``tripinfo``
+        (RESCO's scenarios) the last step's summary also has ``resco_delay_s``, RESCO's delay, from SUMO's
+        tripinfo file."""
+        return self.summary().network_dict()
+
+    def render(self) -> np.ndarray | None:
+        """``rgb_array``: the signals' pictures side by side (row by row, in agent order, :data:`TILE_COLUMNS` at
+        most per row; an empty tile where a row ends short), each the single env's frame of that intersection
+        (:class:`envs.render.IntersectionRenderer`: probes in orange, the signal heads, each lane group's
+        estimated and true count)."""
+        if self.render_mode is None:
+            return None
+        if not self.core.running:
+            raise RuntimeError("call reset() before render()")
+        frames = [self.junctions[a].frame(self.core.api, self.core.net_file) for a in self.possible_agents]
+        columns = min(len(frames), TILE_COLUMNS)
+        rows = -(-len(frames) // columns)
+        blank = np.zeros_like(frames[0])
+        frames += [blank] * (rows * columns - len(frames))
+        return np.ascontiguousarray(np.vstack([np.hstack(frames[r * columns:(r + 1) * columns]) for r in range(rows)]))
+
+    def close(self) -> None:
+        """Close SUMO and free the libsumo slot. Safe to call more than once."""
+        self.core.close()
+        self._closed = True
 
 
-def _approaches(net, order: list[str], lanes_of: dict[str, list], links: list[Link], greens: list[str],
-                out_edges: list[str], jam_spacing: float, limit: float) -> tuple[tuple[Approach, ...],
-                                                                                  tuple[LaneGroup, ...]]:
-    """The approaches' stretches and lane groups (see the module docstring)."""
-    approaches: list[Approach] = []
-    groups: list[LaneGroup] = []
-    stop_bar_edges = set(order)
-    for ai, eid in enumerate(order):
-        lanes = sorted(lanes_of[eid], key=lambda ln: ln.getIndex())
-        # lane groups: the stop-bar lanes with the same greens, in order of their rightmost lane
-        signature: dict[str, tuple[bool, ...]] = {}
-        for ln in lanes:
-            idx = [lk.index for lk in links if lk.in_lane == ln.getID()]
-            signature[ln.getID()] = tuple(any(state[i] in GREEN for i in idx) for state in greens)
-        first_group = len(groups)
-        members: dict[tuple[bool, ...], list[str]] = {}
-        for ln in lanes:
-            members.setdefault(signature[ln.getID()], []).append(ln.getID())
-        group_of: dict[str, tuple[int, int]] = {}  # stop-bar lane -> (group, index in the group)
-        for k, (sig, ids) in enumerate(members.items()):
-            for j, lane_id in enumerate(ids):
-                group_of[lane_id] = (first_group + k, j)
-        # the stretch: walk upstream lane by lane, nearest first
-        stretch: dict[str, StretchLane] = {}
-        entries: list[tuple[str, float]] = []
-        frontier = [(0.0, ln.getIndex(), ln, group_of[ln.getID()]) for ln in lanes]
-        while frontier:
-            frontier.sort(key=lambda f: (f[0], f[1]))
-            offset, _, ln, (g, gl) = frontier.pop(0)
-            lane_id = ln.getID()
-            if lane_id in stretch:
-                continue
-            length = float(ln.getLength())
-            # a stop-bar lane longer than the limit is cut too; a lane whose end is already past the limit (an internal
-            # lane before it took the walk there) is in the stretch from its end
-            start = min(max(0.0, offset + length - limit), length)
-            if start <= LENGTH_TOLERANCE_M:
-                start = 0.0
-            stretch[lane_id] = StretchLane(lane_id, start, length, offset, g, gl)
-            reach = offset + length
-            node = ln.getEdge().getFromNode()
-            preds = []
-            skipped = False  # a way onto the lane the walk does not follow (a U-turn, the intersection's own exit)
-            if start == 0.0 and reach < limit - LENGTH_TOLERANCE_M and node.getType() not in TLS_NODE_TYPES:
-                conns = sorted(ln.getIncomingConnections(), key=lambda c: (c.getDirection() != "s", c.getFromLane().getID()))
-                for c in conns:
-                    up = c.getFromLane()
-                    up_edge = up.getEdge()
-                    if up_edge.getFunction() in ("internal", "crossing", "walkingarea") or not _is_vehicle_lane(up):
-                        continue
-                    if c.getDirection() in ("t", "T") or up_edge.getID() in stop_bar_edges or up_edge.getID() in out_edges:
-                        skipped = True
-                        continue
-                    via = c.getViaLaneID()
-                    via_length = float(net.getLane(via).getLength()) if via else 0.0
-                    if via and via not in stretch:  # the junction's internal lane: part of the stretch
-                        stretch[via] = StretchLane(via, 0.0, via_length, reach, g, gl)
-                    preds.append((up, via_length))
-            if preds:
-                frontier.extend((reach + via, up.getIndex(), up, (g, gl)) for up, via in preds)
-            if not preds or skipped:  # the stretch begins here, for all its traffic or for the skipped ways in
-                entries.append((lane_id, start))
-        lanes_in = tuple(stretch.values())
-        edges = []
-        for sl in lanes_in:
-            e = sl.lane.rsplit("_", 1)[0]
-            if e not in edges and not e.startswith(":"):
-                edges.append(e)
-        reach_of = {sl.lane: sl.offset + sl.covered for sl in lanes_in}
-        approaches.append(Approach(
-            edge=eid,
-            lanes=tuple(ln.getID() for ln in lanes),
-            lane_lengths=tuple(float(ln.getLength()) for ln in lanes),
-            length=max(reach_of.values()),
-            jam_capacity=sum(sl.covered for sl in lanes_in) / jam_spacing,
-            speed_limit=float(net.getEdge(eid).getSpeed()),
-            edges=tuple(edges),
-            stretch=lanes_in,
-            entries=tuple(entries),
-        ))
-        for k, (sig, ids) in enumerate(members.items()):
-            mine = [sl for sl in lanes_in if sl.group == first_group + k]
-            groups.append(LaneGroup(
-                approach=ai,
-                lanes=tuple(ids),
-                movements=tuple(sorted({lk.movement for lk in links if lk.in_lane in ids})),
-                greens=tuple(p for p, on in enumerate(sig) if on),
-                length=max(reach_of[sl.lane] for sl in mine),
-                jam_capacity=sum(sl.covered for sl in mine) / jam_spacing,
-                speed_limit=float(net.getEdge(eid).getSpeed()),
-            ))
-    return tuple(approaches), tuple(groups)
+def parallel_env(**kwargs: Any) -> ProbeCountNetworkEnv:
+    """The network env (PettingZoo ``ParallelEnv``).
+
+    :param kwargs: :class:`ProbeCountNetworkEnv`'s arguments.
+    """
+    return ProbeCountNetworkEnv(**kwargs)
 
 
-def _upstream_edges(net, approach_edges: list[str], out_edges: list[str]) -> tuple[str, ...]:
-    """The vehicle edges upstream of the approaches, walked back through junctions without a signal for at
-    most :data:`UPSTREAM_WALK_M` of road, along connections that lead onto the walked edge (not U-turns);
-    the approaches and the intersection's exit edges are not included."""
-    own = set(approach_edges) | set(out_edges)
-    best: dict[str, float] = {}  # edge id -> road between the edge's end and the stop bar (m)
-    frontier = [(net.getEdge(e), 0.0) for e in approach_edges]
-    while frontier:
-        edge, behind = frontier.pop()
-        node = edge.getFromNode()
-        if node.getType() in TLS_NODE_TYPES:
-            continue
-        reach = behind + float(edge.getLength())
-        if reach >= UPSTREAM_WALK_M:
-            continue
-        for up in node.getIncoming():
-            eid = up.getID()
-            if eid in own or up.getFunction() in ("internal", "crossing", "walkingarea") \
-                    or not any(_is_vehicle_lane(ln) for ln in up.getLanes()):
-                continue
-            onto = up.getOutgoing().get(edge, [])
-            if not any(c.getDirection() not in ("t", "T") for c in onto):  # no way onto it but a U-turn
-                continue
-            if eid not in best or reach < best[eid]:
-                best[eid] = reach
-                frontier.append((up, reach))
-    return tuple(sorted(best))
+def env(**kwargs: Any) -> Any:
+    """The network env in PettingZoo's AEC form (``pettingzoo.utils.parallel_to_aec``).
+
+    :param kwargs: :class:`ProbeCountNetworkEnv`'s arguments.
+    """
+    from pettingzoo.utils import parallel_to_aec
+
+    return parallel_to_aec(ProbeCountNetworkEnv(**kwargs))

@@ -20,7 +20,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from envs.network import IntersectionLayout
+from envs.layout import IntersectionLayout
 
 PROBE_COLOR = (255, 110, 0)  # orange
 VEHICLE_COLOR = (60, 140, 255)  # blue

@@ -22,7 +22,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from envs.network import GREEN, IntersectionLayout
+from envs.layout import GREEN, IntersectionLayout
 
 OBS_COUNT_HIGH = 3.0  # counts are normalised by jam capacity and clipped to [0, 3]
 STATIC, ACTUATED = 0, 3  # SUMO's tlLogic type codes

@@ -23,12 +23,57 @@ import subprocess
 import tempfile
 import threading
 import weakref
+import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any
 
 _LOCK = threading.Lock()
 _LIBSUMO_OWNER: weakref.ref | None = None
 _LABELS = itertools.count()
+
+
+def fast_getter(api: Any, domain: str, name: str) -> Any:
+    """``api.<domain>.<name>``; with libsumo, the SWIG function it wraps if there is one.
+
+    libsumo's domain classes wrap each C++ getter in a Python function that only passes its
+    argument on; calling the SWIG function saves that Python frame on every call.
+
+    :param api: the libsumo module or a TraCI connection.
+    :param domain: ``vehicle``, ``lane``, ``edge`` ...
+    :param name: the getter's name.
+    """
+    raw = getattr(getattr(api, "_libsumo", None), f"{domain}_{name}", None)
+    return raw if callable(raw) else getattr(getattr(api, domain), name)
+
+
+def read_sumocfg(path: str) -> tuple[str, tuple[str, ...], tuple[str, ...]]:
+    """Network, route and additional files named by a SUMO configuration (absolute paths).
+
+    :param path: the ``.sumocfg`` file.
+    :raises ValueError: not a SUMO configuration, not one network, or a file it names is missing.
+    """
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise ValueError(f"sumocfg {path}: not a SUMO configuration ({exc})") from None
+    base = os.path.dirname(os.path.abspath(path))
+
+    def values(name: str) -> tuple[str, ...]:
+        out = []
+        for el in root.iter(name):
+            for part in (el.get("value") or "").split(","):
+                if part.strip():
+                    p = part.strip()
+                    out.append(p if os.path.isabs(p) else os.path.join(base, p))
+        return tuple(out)
+
+    nets = values("net-file")
+    if len(nets) != 1:
+        raise ValueError(f"sumocfg {path}: expected one net-file, found {len(nets)}")
+    for p in nets + values("route-files") + values("additional-files"):
+        if not os.path.isfile(p):
+            raise ValueError(f"sumocfg {path}: no such file: {p}")
+    return nets[0], values("route-files"), values("additional-files")
 
 
 class SumoError(RuntimeError):

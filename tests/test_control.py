@@ -179,7 +179,7 @@ def test_outgoing_counts_and_departures_are_sumos_in_true_mode_and_probes_only_i
     probes_seen = 0.0
     for k in range(60):
         obs, _r, _t, trunc, info = env.step((k // 4) % 4)
-        probes = np.array([sum(env.unwrapped.monitor.is_probe(v) for v in api.lane.getLastStepVehicleIDs(lane))
+        probes = np.array([sum(env.unwrapped.junction.tracker.is_probe(v) for v in api.lane.getLastStepVehicleIDs(lane))
                            for lane in lanes], dtype=float)
         assert np.array_equal(info["probe_outgoing_counts"], probes)
         assert np.allclose(info["outgoing_counts"], probes / rho)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from envs.config import EnvConfig
-from envs.network import GREEN
+from envs.layout import GREEN
 from estimation.streaming import StreamingEstimator
 
 pytestmark = pytest.mark.slow  # every test here starts SUMO
@@ -166,7 +166,7 @@ def test_estimated_observation_depends_on_probe_events_only(make_env, monkeypatc
     actions = [0] * 120
     traj = rollout(env, 21, actions)
     events = env.unwrapped.probe_events
-    probes = env.unwrapped.monitor.probes
+    probes = env.unwrapped.junction.draws.probes
     assert len(events) > 100
     assert {e[0] for e in events} == {"entered", "exited"}
     assert all(e[3] in probes for e in events)
@@ -198,22 +198,17 @@ def test_estimated_observation_depends_on_probe_events_only(make_env, monkeypatc
         assert np.array_equal(obs[:4], expected)
 
     # hide the non-probe vehicles from the loop readings (the observers)
-    from envs import monitor as monitor_mod
+    from envs.counts import Counts
 
-    original = monitor_mod.ApproachMonitor.start
-
-    def start_hiding(self, api, feed, rng, subscribe):
-        original(self, api, feed, rng, subscribe)
-        read = self._read_loops
-
-        def probe_only():
-            return [tuple(v for v in ids if v in self.probes) for ids in read()]
-
-        self._read_loops = probe_only
-
+    original = Counts.passes
     env.close()
     env2 = make_env(**kwargs)
-    monkeypatch.setattr(monitor_mod.ApproachMonitor, "start", start_hiding)
+
+    def passes_hiding(self, now):
+        probes = env2.unwrapped.junction.draws.probes
+        return original(self, [tuple(v for v in ids if v in probes) for ids in now])
+
+    monkeypatch.setattr(Counts, "passes", passes_hiding)
     hidden = rollout(env2, 21, actions)
     for (o1, *r1), (o2, *r2) in zip(traj[1:], hidden[1:]):
         assert np.array_equal(o1, o2)
@@ -511,7 +506,7 @@ def test_a_bring_your_own_estimator_gets_probe_events_only_and_feeds_the_observa
     assert all(isinstance(e, ProbeCounter) for e in ests) and tuple(e.approach.edge for e in ests) == u.approach_ids
     # each estimator got exactly its approach's probe events, as times (no vehicle ids), and nothing else
     events = u.probe_events
-    assert events and all(ev[3] in u.monitor.probes for ev in events)
+    assert events and all(ev[3] in u.junction.draws.probes for ev in events)
     for i, e in enumerate(ests):
         assert e.calls == [("entered", ev[2]) if ev[0] == "entered" else ("exited", ev[2], ev[4])
                            for ev in events if ev[1] == i]

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from envs.network import GREEN
+from envs.layout import GREEN
 
 pytestmark = pytest.mark.slow  # every test here starts SUMO
 
@@ -53,7 +53,7 @@ def test_byo_late_begin_truth_matches_sumo_and_departures_on_an_approach_count(m
     assert info["sim_time"] == 900.0
     assert saw_mid
     entered = {e[3] for e in u.probe_events if e[0] == "entered"}
-    mid_probes = {v for v in u.monitor.probes if v.startswith("mid.")}
+    mid_probes = {v for v in u.junction.draws.probes if v.startswith("mid.")}
     assert mid_probes and mid_probes <= entered  # departing on the approach counts as entering
     assert info["episode_summary"]["completed_trips"] > 20
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from envs.network import DISCHARGING
+from envs.layout import DISCHARGING
 
 pytestmark = pytest.mark.slow
 
@@ -165,7 +165,7 @@ def _chain_network(folder):
 
 
 def test_an_approach_reaches_across_short_edges_to_its_length_and_stops_at_an_upstream_signal(tmp_path):
-    from envs.network import read_layout
+    from envs.layout_reader import read_layout
 
     files = _chain_network(tmp_path / "net")
     layout = read_layout(files["net_file"], "J", approach_length_m=400.0)
@@ -199,17 +199,17 @@ def test_counts_and_probe_distances_on_a_stretch_of_several_edges(make_env, tmp_
         on = [v for lane, start in stretch.items() for v in api.lane.getLastStepVehicleIDs(lane)
               if api.vehicle.getLanePosition(v) >= start]
         assert info["true_counts"][north] == len(on)
-        probes_on = {v for v in on if u.monitor.is_probe(v)}
-        assert info["probe_counts"][north] == len(probes_on & set(u.monitor.on_stretch))
+        probes_on = {v for v in on if u.junction.tracker.is_probe(v)}
+        assert info["probe_counts"][north] == len(probes_on & set(u.junction.tracker.on_stretch))
         checked += len(on)
     assert checked > 500
-    assert any(v.startswith("local") for v in u.monitor.probes)
+    assert any(v.startswith("local") for v in u.junction.draws.probes)
     # a probe's reported distance is its driving distance to the stop bar
-    est = u.estimators[u.monitor.unit_of_group[u.layout.group_of_lane["n2_J_0"]]]
+    est = u.estimators[u.junction.counts.unit_of_group[u.layout.group_of_lane["n2_J_0"]]]
     last = [c for c in est.calls if c[0] == "position" and c[1] == info["sim_time"]]
     assert last
     stop_bar = api.lane.getLength("n2_J_0")
-    by_number = {rec[3]: vid for vid, rec in u.monitor.on_stretch.items()}
+    by_number = {rec[3]: vid for vid, rec in u.junction.tracker.on_stretch.items()}
     last = [c for c in last if "n2_J" in api.vehicle.getRoute(by_number[c[2]])]  # not those whose trip ends before
     assert last
     for _, _, probe, distance, _, _ in last:

@@ -105,14 +105,14 @@ def test_a_vehicle_is_drawn_once_and_info_is_the_single_envs_plus_network_totals
     env = make_net(episode_seconds=300)
     out = run(env, 3, 60)
     obs, rewards, _term, _trunc, infos = out[-1]
-    monitors = [env.signal_agent(a).monitor for a in env.possible_agents]
-    assert all(m.probes is env.draws.probes for m in monitors)  # one draw, shared by every signal
+    trackers = [env.junction(a).tracker for a in env.possible_agents]
+    assert all(m.probes is env.core.draws.probes for m in trackers)  # one draw, shared by every signal
     summary = infos["J0"]["episode_summary"]
     departed = summary["completed_trips"] + summary["vehicles_in_network"]
-    assert env.draws.drawn == departed > 100  # each departing vehicle drawn once, not once per signal
+    assert env.core.draws.drawn == departed > 100  # each departing vehicle drawn once, not once per signal
     assert 0.2 < summary["probe_share"] < 0.4
     # a probe on two signals' approaches in turn: the probe set is the network's
-    assert all(m.probes for m in monitors)
+    assert all(m.probes for m in trackers)
     from envs.intersection import ProbeCountIntersectionEnv
 
     one = ProbeCountIntersectionEnv(episode_seconds=10, cache_dir=str(tmp_path), backend="traci")
@@ -137,7 +137,7 @@ def test_the_network_wide_readings_of_a_step_are_read_once_for_all_signals(make_
     env = make_net(episode_seconds=120)
     env.reset(seed=5)
     calls: dict[str, int] = {}
-    readers = env.draws._readers
+    readers = env.core.reads._readers
     for name, read in list(readers.items()):
         def counted(read=read, name=name):
             calls[name] = calls.get(name, 0) + 1
@@ -161,7 +161,7 @@ def test_max_pressure_runs_on_every_signal_from_its_own_observation(make_net):
     observations, infos = env.reset(seed=1)
     controllers = {a: MaxPressureController() for a in env.agents}
     for a, c in controllers.items():
-        c.reset(env.signal_agent(a))
+        c.reset(env.junction(a))
     switches = 0
     while env.agents:
         actions = {a: c.act(observations[a], infos[a]) for a, c in controllers.items() if a in env.agents}

@@ -95,7 +95,7 @@ def test_sumo_binary_must_be_executable(tmp_path):
 
 @needs_maps
 def test_approaches_end_200_m_upstream():
-    from envs.network import read_layout
+    from envs.layout_reader import read_layout
 
     net, _ = resco.MAPS["cologne1"].files()
     long = read_layout(net, "GS_cluster_357187_359543", 7.5, 400.0)

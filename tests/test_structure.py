@@ -116,3 +116,29 @@ def test_every_command_is_an_entry_point_with_main(script, module):
 def test_pyproject_license_is_an_spdx_expression():
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
     assert project["license"] == "MIT"
+
+
+def test_no_class_borrows_another_classes_methods():
+    """A class body never takes a function from another class (``name = Other.method``), nor forwards unknown
+    attributes through ``__getattr__``: shared behaviour lives in one object that both use."""
+    found = []
+    for path in sources(*PACKAGES):
+        module = tree(path)
+        modules = {(a.asname or a.name).split(".")[0] for n in ast.walk(module) if isinstance(n, ast.Import)
+                   for a in n.names}
+        for node in ast.walk(module):
+            if not isinstance(node, ast.ClassDef):
+                continue
+            for item in node.body:
+                if isinstance(item, ast.Assign) and isinstance(item.value, ast.Attribute) \
+                        and isinstance(item.value.value, ast.Name) and item.value.value.id not in modules:
+                    found.append(f"{path.relative_to(ROOT)}:{item.lineno}: {node.name} takes "
+                                 f"{item.value.value.id}.{item.value.attr}")
+                if isinstance(item, ast.FunctionDef) and item.name == "__getattr__":
+                    found.append(f"{path.relative_to(ROOT)}:{item.lineno}: {node.name}.__getattr__")
+    assert found == []
+
+
+def test_no_file_of_the_environment_is_over_400_lines():
+    long = {str(p.relative_to(ROOT)): n for p in sources("envs") if (n := len(p.read_text().splitlines())) > 400}
+    assert long == {}

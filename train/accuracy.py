@@ -66,7 +66,7 @@ class TrueRateFactory:
 
     def rate(self, unit: Any) -> Any:
         """``rate(t, lane)``: the unit's demand per lane (veh/s) in the period holding ``t``."""
-        from envs.network import LaneGroup
+        from envs.layout import LaneGroup
 
         groups = [unit] if isinstance(unit, LaneGroup) else [g for g in self.layout.lane_groups
                                                              if self.layout.approaches[g.approach].edge == unit.edge]
@@ -151,10 +151,10 @@ def measure(controller: Any, config: Any, episodes: int, seed: int, warmup_s: fl
             def record(u: Any, t: float) -> None:
                 if t <= start:
                     return
-                est, true = u.estimated_counts(), u.monitor.counts
+                est, true = u.estimated_counts(), u.junction.counts.counts
                 episode.add(est, true)
                 if lane:
-                    episode_lane.add(u.unit_estimates(), u.monitor.lane_counts)
+                    episode_lane.add(u.unit_estimates(), u.junction.counts.lane_counts)
                 if trace_approach is not None and i == 0:
                     trace["time"].append(t)
                     trace["estimate"].append(float(est[trace_approach]))

@@ -1,7 +1,7 @@
-"""Controllers on every signal of a network (the network env, :mod:`envs.multi`): rollouts and their figures.
+"""Controllers on every signal of a network (the network env, :mod:`envs.network`): rollouts and their figures.
 
 Each signal gets its own controller (``make_controller(name)`` once per signal), reset with the signal's
-view (:meth:`envs.multi.ProbeCountNetworkEnv.signal_agent`) and asked with the signal's own observation
+view (:meth:`envs.network.ProbeCountNetworkEnv.junction`) and asked with the signal's own observation
 and info, so fixed time, actuated and max pressure run network-wide exactly as they run on one
 intersection. Episode ``i`` resets with seed ``S+i`` whatever the controller.
 
@@ -104,7 +104,7 @@ def run_network_episode(env: Any, controllers: dict[str, Any], seed: int) -> dic
     """
     observations, infos = env.reset(seed=int(seed))
     for agent, controller in controllers.items():
-        controller.reset(env.signal_agent(agent))
+        controller.reset(env.junction(agent))
     last = infos
     while env.agents:
         actions = {a: controllers[a].act(observations[a], infos[a]) for a in env.agents}

@@ -30,7 +30,7 @@ from train.config import PPOConfig, training_seed
 class PolicyFeatures(ParallelEnv):
     """The network env with, per agent, the policy's observation features and actions (:mod:`agents.features`).
 
-    :param env: a :class:`envs.multi.ProbeCountNetworkEnv`.
+    :param env: a :class:`envs.network.ProbeCountNetworkEnv`.
     :param features: ``"none"`` or ``"green-memory"`` (the flows are not built for a network's signals).
     :param actions: ``"phase"`` or ``"cycle"``.
     """

@@ -104,11 +104,11 @@ def check_layout(config: Any) -> None:
     """
     if config.net_file is None and config.sumocfg is None:
         return
-    from envs.network import read_layout
+    from envs.layout_reader import read_layout
 
     try:
         if config.sumocfg is not None:
-            from envs.intersection import read_sumocfg
+            from envs.sumo import read_sumocfg
 
             net_file = read_sumocfg(config.sumocfg)[0]
         else:

@@ -1,0 +1,188 @@
+"""What is read from SUMO after each simulation step, for every junction of the simulation together.
+
+:class:`StepReads` reads once per simulated second, whatever the number of junctions: the vehicles that
+departed and arrived, every junction's induction loops (their vehicle ids), every approach edge (vehicles,
+halting vehicles, mean speed; the last two only where the edge has vehicles) and the halting vehicles of the
+edges upstream of the approaches. The junctions then take their own entries by index. The rarer readings
+(:meth:`StepReads.get`: vehicles loaded, waiting to be inserted, starting a teleport, the lanes of new probes)
+are read at the first junction that asks in a step, and kept for the others.
+
+With libsumo the readings are direct getters (one call per loop, per edge), cheaper there than
+subscriptions; with TraCI they are subscriptions, one read per domain (they come with the step's reply), an
+edge subscribed once with every variable any junction reads of it.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+from envs.sumo import fast_getter
+
+# TraCI variable ids (stable across SUMO versions; see traci/constants.py)
+LAST_STEP_VEHICLE_NUMBER = 0x10
+LAST_STEP_MEAN_SPEED = 0x11
+LAST_STEP_VEHICLE_ID_LIST = 0x12
+LAST_STEP_VEHICLE_HALTING_NUMBER = 0x14
+EMPTY_EDGE = (0, 0, 0.0)
+
+
+class IdIndex:
+    """Ids in first-seen order, each once, and where each is (junctions ask for theirs by index)."""
+
+    def __init__(self) -> None:
+        self.ids: list[str] = []
+        self._at: dict[str, int] = {}
+
+    def add(self, ids: list[str] | tuple[str, ...]) -> list[int]:
+        """Add ``ids`` (those already there are kept where they are); their indices.
+
+        :param ids: the ids.
+        """
+        out = []
+        for i in ids:
+            if i not in self._at:
+                self._at[i] = len(self.ids)
+                self.ids.append(i)
+            out.append(self._at[i])
+        return out
+
+
+class StepReads:
+    """The readings of one simulation step for every junction.
+
+    :param loops: every junction's loop ids (:attr:`IdIndex.ids`).
+    :param edges: every junction's approach edges.
+    :param upstream: the edges upstream of the approaches whose halting vehicles some junction counts.
+    :param begin: the simulation's start time (s): :attr:`time` is the time of the last step read.
+    """
+
+    def __init__(self, loops: list[str], edges: list[str], upstream: list[str], begin: float = 0.0) -> None:
+        self.time = float(begin)
+        self.loop_ids = list(loops)
+        self.edge_ids = list(edges)
+        self.upstream_ids = list(upstream)
+        self.departed: list | tuple = ()
+        self.arrived: list | tuple = ()
+        self.loops: list = [()] * len(self.loop_ids)
+        self.edges: list = [EMPTY_EDGE] * len(self.edge_ids)
+        self.upstream: list[int] = [0] * len(self.upstream_ids)
+        self.new_probes: list | tuple = ()
+        self._memo: dict[str, Any] = {}
+        self._readers: dict[str, Callable[[], Any]] = {}
+
+    def start(self, api: Any, subscribe: bool) -> None:
+        """Prepare the readers (after every start or reload of SUMO).
+
+        :param api: the libsumo module or a TraCI connection.
+        :param subscribe: read through TraCI subscriptions instead of getters.
+        """
+        self.departed, self.arrived, self.new_probes = (), (), ()
+        self.loops = [()] * len(self.loop_ids)
+        self.edges = [EMPTY_EDGE] * len(self.edge_ids)
+        self.upstream = [0] * len(self.upstream_ids)
+        self._memo = {}
+        self._departed = fast_getter(api, "simulation", "getDepartedIDList")
+        self._arrived = fast_getter(api, "simulation", "getArrivedIDList")
+        lane = fast_getter(api, "vehicle", "getLaneID")
+        parameter = fast_getter(api, "simulation", "getParameter")
+        self._readers = {
+            "loaded": fast_getter(api, "simulation", "getLoadedIDList"),
+            "pending": api.simulation.getPendingVehicles,
+            "teleported": api.simulation.getStartingTeleportIDList,
+            "waiting": lambda: parameter("", "stats.vehicles.waiting"),
+            "new_probe_lanes": lambda: list(map(lane, self.new_probes)),
+        }
+        if subscribe:
+            self._subscribe(api)
+        else:
+            self._getters(api)
+
+    def _getters(self, api: Any) -> None:
+        loop_ids, edge_ids, upstream_ids = self.loop_ids, self.edge_ids, self.upstream_ids
+        get_ids = fast_getter(api, "inductionloop", "getLastStepVehicleIDs")
+        number = fast_getter(api, "edge", "getLastStepVehicleNumber")
+        halting = fast_getter(api, "edge", "getLastStepHaltingNumber")
+        speed = fast_getter(api, "edge", "getLastStepMeanSpeed")
+        empty = EMPTY_EDGE
+
+        def read_loops() -> list:
+            return list(map(get_ids, loop_ids))
+
+        def read_edges() -> list:
+            return [(n, halting(e), speed(e)) if n else empty for e, n in zip(edge_ids, map(number, edge_ids))]
+
+        def read_upstream() -> list:
+            return list(map(halting, upstream_ids))
+
+        self._read_loops, self._read_edges, self._read_upstream = read_loops, read_edges, read_upstream
+
+    def _subscribe(self, api: Any) -> None:
+        loop_ids, edge_ids, upstream_ids = self.loop_ids, self.edge_ids, self.upstream_ids
+        for det in loop_ids:
+            api.inductionloop.subscribe(det, [LAST_STEP_VEHICLE_ID_LIST])
+        variables: dict[str, list[int]] = {}
+        for e in edge_ids:
+            variables[e] = [LAST_STEP_VEHICLE_NUMBER, LAST_STEP_VEHICLE_HALTING_NUMBER, LAST_STEP_MEAN_SPEED]
+        for e in upstream_ids:
+            variables.setdefault(e, [LAST_STEP_VEHICLE_HALTING_NUMBER])
+        for e, names in variables.items():
+            api.edge.subscribe(e, names)
+        loop_results = api.inductionloop.getAllSubscriptionResults
+        edge_results = api.edge.getAllSubscriptionResults
+        ids, n_, h_, v_ = LAST_STEP_VEHICLE_ID_LIST, LAST_STEP_VEHICLE_NUMBER, LAST_STEP_VEHICLE_HALTING_NUMBER, \
+            LAST_STEP_MEAN_SPEED
+
+        def read_loops() -> list:
+            res = loop_results()
+            return [res[det][ids] for det in loop_ids]
+
+        def read_edges() -> list:
+            res = edge_results()
+            return [(r[n_], r[h_], r[v_]) for r in map(res.__getitem__, edge_ids)]
+
+        def read_upstream() -> list:
+            res = edge_results()
+            return [res[e][h_] for e in upstream_ids]
+
+        self._read_loops, self._read_edges, self._read_upstream = read_loops, read_edges, read_upstream
+
+    def read(self) -> None:
+        """Read the step that just ended (call once after every simulation step)."""
+        self.departed = self._departed()
+        self.arrived = self._arrived()
+        self.loops = self._read_loops()
+        self.edges = self._read_edges()
+        if self.upstream_ids:
+            self.upstream = self._read_upstream()
+        if self._memo:
+            self._memo = {}
+
+    def get(self, what: str) -> Any:
+        """One of the step's rarer readings, read from SUMO at the first call of the step.
+
+        :param what: ``loaded`` (ids loaded this step), ``pending`` (waiting to be inserted), ``teleported``
+            (starting a teleport), ``waiting`` (SUMO's ``stats.vehicles.waiting``, ``""`` where SUMO has none) or
+            ``new_probe_lanes`` (the lane of each of :attr:`new_probes`, set by the probe draws).
+        """
+        memo = self._memo
+        if what not in memo:
+            memo[what] = self._readers[what]()
+        return memo[what]
+
+
+class Take:
+    """Takes a junction's entries from the simulation's readings: all of them, a slice, or by index (picklable:
+    SuperSuit's vector envs copy a network env before its first reset)."""
+
+    def __init__(self, indices: list[int], size: int) -> None:
+        self.whole = indices == list(range(size))
+        contiguous = bool(indices) and indices == list(range(indices[0], indices[0] + len(indices)))
+        self.span = (indices[0], indices[0] + len(indices)) if contiguous else None
+        self.indices = list(indices)
+
+    def __call__(self, values: list) -> list:
+        if self.whole:
+            return values
+        if self.span is not None:
+            return values[self.span[0]:self.span[1]]
+        return [values[i] for i in self.indices]
