@@ -42,6 +42,10 @@ CASES: dict[str, tuple[str, dict[str, Any], int]] = {
     "arterial-trajectory": ("network", {"estimator": {"model": "trajectory"}, "lmp": 0.5}, 60),
     "cologne1": ("single", {"scenario": "resco:cologne1", "backend": "traci"}, 60),
     "grid4x4": ("network", {"scenario": "resco:grid4x4", "episode_seconds": 600.0}, 60),
+    # sumo-rl's own network with its timing (the throughput benchmark's): random greens back hundreds of vehicles up
+    # behind its entrances, waiting to be inserted
+    "sumo-rl-single": ("single", {"sumo_rl_net": "single-intersection", "tls_id": "t", "yellow_time": 2.0,
+                                  "all_red_time": 0.0, "min_green": 5.0, "max_green": 50.0}, 240),
 }
 SEED = 12345
 
@@ -84,9 +88,20 @@ def dict_keys(value: Any, path: str = "", out: dict[str, list[str]] | None = Non
     return out
 
 
+def sumo_rl_net(name: str) -> dict[str, str]:
+    """``net_file`` and ``route_file`` of one of the networks the installed ``sumo-rl`` ships (found without
+    importing it)."""
+    import importlib.util
+
+    folder = Path(importlib.util.find_spec("sumo_rl").origin).parent / "nets" / name
+    return {"net_file": str(folder / f"{name}.net.xml"), "route_file": str(folder / f"{name}.rou.xml")}
+
+
 def run_case(name: str, keys: dict[str, list[str]] | None = None) -> dict[str, Any]:
     """Run one case; its per-step digests (12 hex digits of the running sha256) and the dict keys it saw."""
     kind, kwargs, steps = CASES[name]
+    if "sumo_rl_net" in kwargs:
+        kwargs = {**{k: v for k, v in kwargs.items() if k != "sumo_rl_net"}, **sumo_rl_net(kwargs["sumo_rl_net"])}
     rng = np.random.default_rng(SEED)
     running = hashlib.sha256()
     digests: list[str] = []
