@@ -73,6 +73,8 @@ class Approach:
     :param entries: the upstream observers, ``(lane, position)``: where the stretch begins, and the start of a
         lane of it that a way the walk does not follow leads onto (a U-turn; a vehicle already on the stretch
         that passes one is not entering).
+    :param edge_lanes: how many lanes the stop-bar edge has (those the signal does not control, a bus or bike
+        lane, included).
     """
 
     edge: str
@@ -84,6 +86,7 @@ class Approach:
     edges: tuple[str, ...] = ()
     stretch: tuple[StretchLane, ...] = ()
     entries: tuple[tuple[str, float], ...] = ()
+    edge_lanes: int = 0
 
 
 @dataclass(frozen=True)

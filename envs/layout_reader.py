@@ -221,6 +221,7 @@ def _approaches(net, order: list[str], lanes_of: dict[str, list], links: list[Li
             edges=tuple(edges),
             stretch=lanes_in,
             entries=tuple(entries),
+            edge_lanes=len(net.getEdge(eid).getLanes()),
         ))
         for k, (sig, ids) in enumerate(members.items()):
             mine = [sl for sl in lanes_in if sl.group == first_group + k]

@@ -120,8 +120,12 @@ class ProbeTracker:
                 stop_lane = grp.lanes[sl.group_lane]
                 unit_lane = sl.group_lane if lane_units else ap.lanes.index(stop_lane)
                 self.stretch_lane[sl.lane] = (i, sl.group, unit_lane, sl.offset + sl.length, self.unit_of_group[sl.group])
-        # a probe's lane is read every second when it can change unit or leave the stretch on its way
+        # a probe's lane is read every second when it can change unit or leave the stretch on its way ...
         self.track_lanes = bool(lane_units) or any(len(ap.edges) > 1 for ap in layout.approaches)
+        # ... but not once it is on a stop-bar edge whose every lane is of one group: from there it leaves only
+        # across the stop bar (a loop), at its trip's end or by a teleport
+        self._settling = {lane for ap in layout.approaches if ap.edge_lanes == len(ap.lanes)
+                          and len({layout.group_of_lane[lane] for lane in ap.lanes}) == 1 for lane in ap.lanes}
         self._cut_at = {sl.lane: sl.start for ap in layout.approaches for sl in ap.stretch if sl.start > 0}
         self.feed: ProbeFeed | None = None
         self.reset()
@@ -134,7 +138,8 @@ class ProbeTracker:
         self.probe_crossed = [0] * self.n_groups  # probes that crossed each group's stop bar since take_crossings()
         self.probe_arrived = [0] * self.n_groups  # probes that entered each group's stretch (loop or departure)
         self._numbers = 0
-        self._track_ids: list[str] | None = None  # the probes on the stretches, in the order of _track_lanes
+        self._settled: set[str] = set()  # probes on a lane of _settling: their lane is no longer read
+        self._track_ids: list[str] | None = None  # the probes whose lane is read, in the order of _track_lanes
         self._track_lanes: list[str | None] = []  # their lanes at the last second (None: not read yet)
         self._track_last_ids: list[str] = []  # the probes those lanes are of
 
@@ -229,14 +234,21 @@ class ProbeTracker:
         positions = feed.wants_positions
         if not self.on_stretch or not (self.track_lanes or positions):
             return
-        if self._track_ids is None:  # a probe entered or left since: the lanes of the others are kept
+        settled = self._settled
+        if self._track_ids is None:  # a probe entered, left or settled since: the lanes of the others are kept
             last = dict(zip(self._track_last_ids, self._track_lanes))
-            self._track_ids = list(self.on_stretch)
+            self._track_ids = list(self.on_stretch) if positions else [v for v in self.on_stretch if v not in settled]
             self._track_lanes = list(map(last.get, self._track_ids))
         ids = self._track_ids
         lanes = list(map(self._lane, ids))
         if lanes == self._track_lanes and not positions:
             return
+        if not positions and self._settling:
+            settling = self._settling
+            now = [vid for vid, lane in zip(ids, lanes) if lane in settling]
+            if now:
+                settled.update(now)
+                self._track_ids = None
         before = self._track_lanes
         self._track_lanes, self._track_last_ids = lanes, ids
         stretch_lane, on_stretch = self.stretch_lane, self.on_stretch
@@ -291,6 +303,7 @@ class ProbeTracker:
 
     def _remove(self, vid: str, rec: list) -> None:
         del self.on_stretch[vid]
+        self._settled.discard(vid)
         self._track_ids = None
         self.probe_count[rec[0]] -= 1
         self.probe_group_count[rec[1]] -= 1

@@ -5,7 +5,9 @@ departed and arrived, every junction's induction loops (their vehicle ids), ever
 halting vehicles, mean speed; the last two only where the edge has vehicles) and the halting vehicles of the
 edges upstream of the approaches. The junctions then take their own entries by index. The rarer readings
 (:meth:`StepReads.get`: vehicles loaded, waiting to be inserted, starting a teleport, the lanes of new probes)
-are read at the first junction that asks in a step, and kept for the others.
+are read at the first junction that asks in a step, and kept for the others: the vehicles waiting to be
+inserted are one SUMO statistic, and only while there are some, their number on each edge where a junction
+counts them (``edge.getPendingVehicles``).
 
 With libsumo the readings are direct getters (one call per loop, per edge), cheaper there than
 subscriptions; with TraCI they are subscriptions, one read per domain (they come with the step's reply), an
@@ -53,14 +55,18 @@ class StepReads:
     :param loops: every junction's loop ids (:attr:`IdIndex.ids`).
     :param edges: every junction's approach edges.
     :param upstream: the edges upstream of the approaches whose halting vehicles some junction counts.
+    :param due: the edges where a vehicle waiting to be inserted is due at some junction (its approach edges and
+        those upstream of them).
     :param begin: the simulation's start time (s): :attr:`time` is the time of the last step read.
     """
 
-    def __init__(self, loops: list[str], edges: list[str], upstream: list[str], begin: float = 0.0) -> None:
+    def __init__(self, loops: list[str], edges: list[str], upstream: list[str], due: list[str] = (),
+                 begin: float = 0.0) -> None:
         self.time = float(begin)
         self.loop_ids = list(loops)
         self.edge_ids = list(edges)
         self.upstream_ids = list(upstream)
+        self.due_ids = list(due)
         self.departed: list | tuple = ()
         self.arrived: list | tuple = ()
         self.loops: list = [()] * len(self.loop_ids)
@@ -85,12 +91,14 @@ class StepReads:
         self._arrived = fast_getter(api, "simulation", "getArrivedIDList")
         lane = fast_getter(api, "vehicle", "getLaneID")
         parameter = fast_getter(api, "simulation", "getParameter")
+        edge_pending = fast_getter(api, "edge", "getPendingVehicles")
+        due = self.due_ids
         self._readers = {
-            "loaded": fast_getter(api, "simulation", "getLoadedIDList"),
             "pending": api.simulation.getPendingVehicles,
             "teleported": api.simulation.getStartingTeleportIDList,
             "waiting": lambda: parameter("", "stats.vehicles.waiting"),
             "new_probe_lanes": lambda: list(map(lane, self.new_probes)),
+            "due_pending": lambda: [len(edge_pending(e)) for e in due],
         }
         if subscribe:
             self._subscribe(api)
@@ -160,9 +168,10 @@ class StepReads:
     def get(self, what: str) -> Any:
         """One of the step's rarer readings, read from SUMO at the first call of the step.
 
-        :param what: ``loaded`` (ids loaded this step), ``pending`` (waiting to be inserted), ``teleported``
-            (starting a teleport), ``waiting`` (SUMO's ``stats.vehicles.waiting``, ``""`` where SUMO has none) or
-            ``new_probe_lanes`` (the lane of each of :attr:`new_probes`, set by the probe draws).
+        :param what: ``pending`` (ids waiting to be inserted), ``teleported`` (starting a teleport), ``waiting``
+            (SUMO's ``stats.vehicles.waiting``, ``""`` where SUMO has none), ``due_pending`` (how many vehicles
+            wait to be inserted on each of :attr:`due_ids`) or ``new_probe_lanes`` (the lane of each of
+            :attr:`new_probes`, set by the probe draws).
         """
         memo = self._memo
         if what not in memo:
