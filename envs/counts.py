@@ -210,8 +210,12 @@ class Counts:
         return self.approach_sums(self.lane_counts)
 
     def approach_sums(self, per_group: np.ndarray) -> np.ndarray:
-        """Each approach's sum of a per-lane-group array (a fresh float array)."""
-        return np.bincount(self.approach_of_group, weights=per_group, minlength=self.n).astype(np.float64)
+        """Each approach's sum of a per-lane-group array (a fresh float array), added up in group order from 0.0
+        (as ``np.bincount`` would; a Python loop costs less on arrays this small)."""
+        out = [0.0] * self.n
+        for a, value in zip(self.approach_of_group, per_group.tolist()):
+            out[a] += value
+        return np.array(out)
 
     def outgoing(self, probes: set[str]) -> tuple[np.ndarray, np.ndarray]:
         """Vehicles, and probes among them, on each outgoing lane (:attr:`IntersectionLayout.out_lanes`) after the
@@ -228,7 +232,7 @@ class Counts:
                 if cut is not None:
                     ids = [vid for vid in ids if pos(vid) <= cut]
                 true[k] = len(ids)
-                probe[k] = sum(1 for vid in ids if vid in probes)
+                probe[k] = len(probes.intersection(ids))
             self._outgoing = (true, probe)
         return self._outgoing[0].copy(), self._outgoing[1].copy()
 

@@ -92,27 +92,29 @@ class Measures:
         self.edge_rows = rows
         m = self.step
         m.served += served
-        waiting, delay = m.waiting_s, m.delay_s
+        waiting, delay, halting = m.waiting_s, m.delay_s, 0
         for (nveh, h, v), limit in zip(rows, self.speed_limit):
             if nveh:
+                halting += h
                 waiting += h * dt
                 lost = nveh * (1.0 - v / limit)
                 if lost > 0:
                     delay += lost * dt
         m.waiting_s, m.delay_s = waiting, delay
-        if not served and any(r[1] for r in rows):  # vehicles halt, none crossed a stop bar
+        if not served and halting:  # vehicles halt, none crossed a stop bar
             self.standstill_s += dt
-            self.longest_standstill_s = max(self.longest_standstill_s, self.standstill_s)
+            if self.standstill_s > self.longest_standstill_s:
+                self.longest_standstill_s = self.standstill_s
         else:
             self.standstill_s = 0.0
         if self.due:
-            m.due_queue = sum(r[1] for r in rows) + upstream_halting + self._pending_due_count(reads)
+            m.due_queue = halting + upstream_halting + self._pending_due_count(reads)
             m.due_waiting_s += m.due_queue * dt
         self.seconds += dt
 
     def _pending_due_count(self, reads: Any) -> int:
         """Vehicles waiting to be inserted on an approach or an edge upstream of one."""
-        value = reads.get("waiting")
+        value = reads.waiting
         if value == "":  # SUMO 1.9: no count; the waiting vehicles' first route edges
             return sum(1 for vid in reads.get("pending") if self._first(vid) in self._due_first | {None})
         if not int(float(value)):

@@ -2,12 +2,13 @@
 
 :class:`StepReads` reads once per simulated second, whatever the number of junctions: the vehicles that
 departed and arrived, every junction's induction loops (their vehicle ids), every approach edge (vehicles,
-halting vehicles, mean speed; the last two only where the edge has vehicles) and the halting vehicles of the
-edges upstream of the approaches. The junctions then take their own entries by index. The rarer readings
+halting vehicles, mean speed; the last two only where the edge has vehicles), the halting vehicles of the
+edges upstream of the approaches and, for the waiting and queue rewards, SUMO's count of the vehicles waiting
+to be inserted. The junctions then take their own entries by index. The rarer readings
 (:meth:`StepReads.get`: vehicles loaded, waiting to be inserted, starting a teleport, the lanes of new probes)
 are read at the first junction that asks in a step, and kept for the others: the vehicles waiting to be
-inserted are one SUMO statistic, and only while there are some, their number on each edge where a junction
-counts them (``edge.getPendingVehicles``).
+inserted are counted on each edge where a junction counts them (``edge.getPendingVehicles``) only while
+SUMO's count is not zero.
 
 With libsumo the readings are direct getters (one call per loop, per edge), cheaper there than
 subscriptions; with TraCI they are subscriptions, one read per domain (they come with the step's reply), an
@@ -67,6 +68,7 @@ class StepReads:
         self.edge_ids = list(edges)
         self.upstream_ids = list(upstream)
         self.due_ids = list(due)
+        self.waiting: str = "0"  # SUMO's stats.vehicles.waiting after the step ("" where SUMO has none), with due edges
         self.departed: list | tuple = ()
         self.arrived: list | tuple = ()
         self.loops: list = [()] * len(self.loop_ids)
@@ -90,13 +92,13 @@ class StepReads:
         self._departed = fast_getter(api, "simulation", "getDepartedIDList")
         self._arrived = fast_getter(api, "simulation", "getArrivedIDList")
         lane = fast_getter(api, "vehicle", "getLaneID")
-        parameter = fast_getter(api, "simulation", "getParameter")
+        self._parameter = fast_getter(api, "simulation", "getParameter")
+        self.waiting = "0"
         edge_pending = fast_getter(api, "edge", "getPendingVehicles")
         due = self.due_ids
         self._readers = {
             "pending": api.simulation.getPendingVehicles,
             "teleported": api.simulation.getStartingTeleportIDList,
-            "waiting": lambda: parameter("", "stats.vehicles.waiting"),
             "new_probe_lanes": lambda: list(map(lane, self.new_probes)),
             "due_pending": lambda: [len(edge_pending(e)) for e in due],
         }
@@ -162,16 +164,17 @@ class StepReads:
         self.edges = self._read_edges()
         if self.upstream_ids:
             self.upstream = self._read_upstream()
+        if self.due_ids:
+            self.waiting = self._parameter("", "stats.vehicles.waiting")
         if self._memo:
             self._memo = {}
 
     def get(self, what: str) -> Any:
         """One of the step's rarer readings, read from SUMO at the first call of the step.
 
-        :param what: ``pending`` (ids waiting to be inserted), ``teleported`` (starting a teleport), ``waiting``
-            (SUMO's ``stats.vehicles.waiting``, ``""`` where SUMO has none), ``due_pending`` (how many vehicles
-            wait to be inserted on each of :attr:`due_ids`) or ``new_probe_lanes`` (the lane of each of
-            :attr:`new_probes`, set by the probe draws).
+        :param what: ``pending`` (ids waiting to be inserted), ``teleported`` (starting a teleport),
+            ``due_pending`` (how many vehicles wait to be inserted on each of :attr:`due_ids`) or
+            ``new_probe_lanes`` (the lane of each of :attr:`new_probes`, set by the probe draws).
         """
         memo = self._memo
         if what not in memo:

@@ -259,12 +259,12 @@ class TrafficSignal:
 
         :param counts: per observed unit (lane group or approach), the vehicle count of the chosen observation mode.
         """
-        values = [0.0] * self.n_observations
-        for i, (c, jam) in enumerate(zip(counts.tolist(), self._jam)):
-            x = c / jam
-            values[i] = 0.0 if x < 0.0 else (OBS_COUNT_HIGH if x > OBS_COUNT_HIGH else x)
-        values[len(self._jam) + self.green] = 1.0
-        values[-1] = 0.0 if self.in_transition else min(1.0, self.elapsed / self.max_green)
+        values = [0.0 if x < 0.0 else (OBS_COUNT_HIGH if x > OBS_COUNT_HIGH else x)
+                  for x in map(float.__truediv__, counts.tolist(), self._jam)]
+        greens = [0.0] * self.n_greens
+        greens[self.green] = 1.0
+        values += greens
+        values.append(0.0 if self.in_transition else min(1.0, self.elapsed / self.max_green))
         return np.array(values, dtype=np.float32)
 
     def observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
