@@ -64,7 +64,8 @@ class Core:
         loops, edges, upstream, due = IdIndex(), IdIndex(), IdIndex(), IdIndex()
         places = [(loops.add(j.counts.loop_ids), edges.add(j.measures.edges), upstream.add(j.measures.upstream),
                    due.add(j.measures.due_edges)) for j in self._list]
-        self.reads = StepReads(loops.ids, edges.ids, upstream.ids, due.ids, begin=config.begin_time)
+        self.reads = StepReads(loops.ids, edges.ids, upstream.ids, due.ids, begin=config.begin_time,
+                               guards=self._loop_guards(loops.ids, edges.ids))
         for j, (lp, ed, up, du) in zip(self._list, places):
             j.place(self.reads, lp, ed, up, du)
         self.loop_file = self._write_loops()
@@ -83,6 +84,21 @@ class Core:
         self._departs: dict[str, float] | None = None
         self._last: EpisodeSummary | None = None  # the summary of the episode that ended (or was closed)
         self._started = False
+
+    def _loop_guards(self, loop_ids: list[str], edge_ids: list[str]) -> list[int]:
+        """For each loop, the approach edge whose vehicles it waits for (:class:`StepReads`'s ``guards``): the loop's
+        lane is one of the edge's and longer than a vehicle at twice the speed limit drives in a step, plus 15 m of
+        vehicle; ``-1`` (read every step) otherwise."""
+        where = {e: i for i, e in enumerate(edge_ids)}
+        guard: dict[str, int] = {}
+        dt = float(self.config.step_length)
+        for j in self._list:
+            lengths = {lane: (length, ap.speed_limit, ap.edge) for ap in j.layout.approaches
+                       for lane, length in zip(ap.lanes, ap.lane_lengths)}
+            for det, lane in zip(j.counts.loop_ids, j.counts.loop_lanes):
+                length, limit, edge = lengths.get(lane, (0.0, 0.0, None))
+                guard.setdefault(det, where[edge] if edge is not None and length > 2 * limit * dt + 15.0 else -1)
+        return [guard[det] for det in loop_ids]
 
     @property
     def time(self) -> float:

@@ -105,14 +105,17 @@ class Counts:
         fusion_kind = FUSION_KIND[fusion] if fusion in ("entrance", "middle") else None
         # loop id -> (kind, approach, group): kind 0 upstream observer, 1 stop bar, 2 fusion-only loop
         loops: dict[str, tuple[int, int, int]] = {}
+        lane_of: dict[str, str] = {}
         for kind, name in ((0, "in"), (1, "out"), (2, fusion_kind)):
             if name is None:
                 continue
             for i, (ids, lanes) in enumerate(zip(loop_detector_ids(layout, name, prefix), loop_lanes(layout, name))):
                 for det, lane in zip(ids, lanes):
                     loops[det] = (kind, i, group_of[lane])
+                    lane_of.setdefault(det, lane)
         self.loop_ids = list(loops)
         self._loop_meta = list(loops.values())
+        self.loop_lanes = [lane_of[det] for det in self.loop_ids]
         self._fusion_kind = {None: -1, "exit": 1}.get(fusion, 2)
         # the true counts: the stretch lanes it covers whole, (lane, group); those it covers in part, (lane, start, group)
         self._truth_whole = [(sl.lane, sl.group) for ap in layout.approaches for sl in ap.stretch if sl.start == 0]

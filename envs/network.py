@@ -217,6 +217,21 @@ class ProbeCountNetworkEnv(ParallelEnv):
         return self.core.sim.backend if self.core.sim is not None else None
 
     @property
+    def loop_file(self) -> str:
+        """The additional file of every junction's induction loops."""
+        return self.core.loop_file
+
+    @property
+    def sumo_seed(self) -> int | None:
+        """SUMO's ``--seed`` of the current episode, drawn from ``np_random``."""
+        return self.core.sumo_seed
+
+    @property
+    def sumo_args(self) -> list[str]:
+        """The options SUMO was last started (or reloaded) with."""
+        return self.core.sumo_args
+
+    @property
     def record_events(self) -> bool:
         """Set True before reset() to keep each junction's probe event stream."""
         return self.core.record_events

@@ -59,15 +59,28 @@ class StepReads:
     :param due: the edges where a vehicle waiting to be inserted is due at some junction (its approach edges and
         those upstream of them).
     :param begin: the simulation's start time (s): :attr:`time` is the time of the last step read.
+    :param guards: for each loop, the index in ``edges`` of the edge whose vehicles it waits for (``-1``: read
+        every step). A loop on a lane of an approach edge too long to be crossed in one step can show a vehicle it
+        did not show the step before only if the edge has vehicles after the step or had some after the last one;
+        in any other step its reading is the last step's (libsumo getters only).
     """
 
     def __init__(self, loops: list[str], edges: list[str], upstream: list[str], due: list[str] = (),
-                 begin: float = 0.0) -> None:
+                 begin: float = 0.0, guards: list[int] | None = None) -> None:
         self.time = float(begin)
         self.loop_ids = list(loops)
         self.edge_ids = list(edges)
         self.upstream_ids = list(upstream)
         self.due_ids = list(due)
+        guards = [-1] * len(self.loop_ids) if guards is None else list(guards)
+        # runs of consecutive loops with the same guard: (start, stop, guard, their ids)
+        self._runs: list[tuple[int, int, int, list[str]]] = []
+        for k, g in enumerate(guards):
+            if self._runs and self._runs[-1][2] == g and g >= 0:
+                a, _b, _g, ids = self._runs[-1]
+                self._runs[-1] = (a, k + 1, g, ids + [self.loop_ids[k]])
+            else:
+                self._runs.append((k, k + 1, g, [self.loop_ids[k]]))
         self.waiting: str = "0"  # SUMO's stats.vehicles.waiting after the step ("" where SUMO has none), with due edges
         self.departed: list | tuple = ()
         self.arrived: list | tuple = ()
@@ -86,6 +99,7 @@ class StepReads:
         """
         self.departed, self.arrived, self.new_probes = (), (), ()
         self.loops = [()] * len(self.loop_ids)
+        self._numbers = self._numbers_before = [0] * len(self.edge_ids)
         self.edges = [EMPTY_EDGE] * len(self.edge_ids)
         self.upstream = [0] * len(self.upstream_ids)
         self._memo = {}
@@ -115,11 +129,22 @@ class StepReads:
         speed = fast_getter(api, "edge", "getLastStepMeanSpeed")
         empty = EMPTY_EDGE
 
-        def read_loops() -> list:
-            return list(map(get_ids, loop_ids))
+        runs = self._runs
+        if all(g < 0 for _a, _b, g, _ids in runs):
+            def read_loops() -> list:
+                return list(map(get_ids, loop_ids))
+        else:
+            def read_loops() -> list:
+                loops = self.loops.copy()
+                now, before = self._numbers, self._numbers_before
+                for a, b, g, ids in runs:
+                    if g < 0 or now[g] or before[g]:
+                        loops[a:b] = map(get_ids, ids)
+                return loops
 
         def read_edges() -> list:
-            return [(n, halting(e), speed(e)) if n else empty for e, n in zip(edge_ids, map(number, edge_ids))]
+            self._numbers_before, self._numbers = self._numbers, list(map(number, edge_ids))
+            return [(n, halting(e), speed(e)) if n else empty for e, n in zip(edge_ids, self._numbers)]
 
         def read_upstream() -> list:
             return list(map(halting, upstream_ids))
@@ -160,8 +185,8 @@ class StepReads:
         """Read the step that just ended (call once after every simulation step)."""
         self.departed = self._departed()
         self.arrived = self._arrived()
+        self.edges = self._read_edges()  # first: the loops' guards are the edges' vehicles
         self.loops = self._read_loops()
-        self.edges = self._read_edges()
         if self.upstream_ids:
             self.upstream = self._read_upstream()
         if self.due_ids:
