@@ -61,13 +61,13 @@ class Core:
         self.junctions: dict[str, Junction] = {
             lay.tls_id: Junction(lay, config, self.draws, (demands or {}).get(lay.tls_id)) for lay in layouts}
         self._list = list(self.junctions.values())
-        loops, edges, upstream, due = IdIndex(), IdIndex(), IdIndex(), IdIndex()
-        places = [(loops.add(j.counts.loop_ids), edges.add(j.measures.edges), upstream.add(j.measures.upstream),
-                   due.add(j.measures.due_edges)) for j in self._list]
-        self.reads = StepReads(loops.ids, edges.ids, upstream.ids, due.ids, begin=config.begin_time,
-                               guards=self._loop_guards(loops.ids, edges.ids))
-        for j, (lp, ed, up, du) in zip(self._list, places):
-            j.place(self.reads, lp, ed, up, du)
+        loops, edges, upstream = IdIndex(), IdIndex(), IdIndex()
+        places = [(loops.add(j.counts.loop_ids), edges.add(j.measures.edges), upstream.add(j.measures.upstream))
+                  for j in self._list]
+        self.reads = StepReads(loops.ids, edges.ids, upstream.ids, due=any(j.measures.due for j in self._list),
+                               begin=config.begin_time, guards=self._loop_guards(loops.ids, edges.ids))
+        for j, (lp, ed, up) in zip(self._list, places):
+            j.place(self.reads, lp, ed, up)
         self.loop_file = self._write_loops()
         self.sim: SumoSimulation | None = SumoSimulation(config.backend, owner, binary=config.sumo_binary)
         self.record_events = False  # set True before reset() to keep each junction's probe event stream

@@ -94,21 +94,18 @@ class Junction:
         self._upstream: list[int] = []
 
     # -- what the simulation tells it --------------------------------------------------
-    def place(self, reads: StepReads, loops: list[int], edges: list[int], upstream: list[int],
-              due: list[int]) -> None:
-        """The simulation's readings, and where its loops, approach edges, upstream and due edges are in them.
+    def place(self, reads: StepReads, loops: list[int], edges: list[int], upstream: list[int]) -> None:
+        """The simulation's readings, and where its loops, approach edges and upstream edges are in them.
 
         :param reads: the simulation's readings (and clock).
         :param loops: indices of its loops (:attr:`Counts.loop_ids` order) in :attr:`StepReads.loops`.
         :param edges: indices of its approach edges in :attr:`StepReads.edges`.
         :param upstream: indices of its upstream edges in :attr:`StepReads.upstream`.
-        :param due: indices of its due edges in :attr:`StepReads.due_ids`.
         """
         self.reads = reads
         self._loops = Take(loops, len(reads.loop_ids))
         self._edges = Take(edges, len(reads.edge_ids))
         self._upstream = list(upstream)
-        self.measures.place(due)
 
     def start(self, api: Any, begin: float, record: bool = False) -> None:
         """A new episode: fresh estimators, its readers, the signal's first green.
@@ -132,7 +129,7 @@ class Junction:
         self._signal_state = ""
         self.counts.start(api)
         self.tracker.start(api, self.feed)
-        self.measures.start(api)
+        self.measures.start(self.reads)
         self._out_number = fast_getter(api, "edge", "getLastStepVehicleNumber")
         self.signal.reset(api)
         self.feed_signal(begin)

@@ -4,10 +4,11 @@ From the approach edges (vehicles, halting vehicles, mean speed, read by :class:
 vehicle-seconds of delay, sum of (1 - v / v_limit) * dt, and of waiting (halting: speed < 0.1 m/s). For the
 waiting and queue rewards also the vehicles *due* at the intersection: halting on an approach or on an edge
 upstream of one (back through unsignalized junctions, :attr:`envs.layout.IntersectionLayout.upstream_edges`),
-or waiting to be inserted onto one (SUMO's count of the vehicles waiting to be inserted, and while there are
-some, their number on each of those edges; on a SUMO without that count, 1.9, the first edge of each waiting
-vehicle's route, read once per vehicle). And the *standstill*: the seconds in which vehicles halted on the
-approaches and none crossed a stop bar.
+or waiting to be inserted onto one: SUMO's count of the vehicles waiting to be inserted, less those whose route
+starts away from the intersection (a loaded vehicle whose route starts elsewhere is remembered until it
+departs, and only while there is one are the waiting vehicles' ids read: a backlog of hundreds costs a getter a
+step, not a list of ids). And the *standstill*: the seconds in which vehicles halted on the approaches and none
+crossed a stop bar.
 """
 
 from __future__ import annotations
@@ -49,10 +50,7 @@ class Measures:
         self.edges = [ap.edge for ap in layout.approaches]
         self.due = bool(due)
         self.upstream = tuple(layout.upstream_edges) if due else ()
-        # where a vehicle waiting to be inserted is due here: its route starts on an approach or upstream of one
-        self.due_edges = tuple(dict.fromkeys(self.edges + list(self.upstream))) if due else ()
-        self._due_first = set(self.due_edges)
-        self._due_index: list[int] = []
+        self._due_first_edges = set(self.edges) | set(self.upstream)
         self.reset()
 
     def reset(self) -> None:
@@ -63,22 +61,16 @@ class Measures:
         self.edge_rows: list = [(0, 0, 0.0)] * len(self.edges)  # the last step's (vehicles, halting, mean speed)
         self.standstill_s = 0.0  # seconds since a vehicle last crossed a stop bar while vehicles halted
         self.longest_standstill_s = 0.0  # the episode's longest such stretch
-        self._first_edge: dict[str, str | None] = {}  # SUMO 1.9: each waiting vehicle's first route edge
+        self._not_due_loaded: set[str] = set()  # loaded, not departed, and their route starts away from here
 
-    def place(self, due: list[int]) -> None:
-        """Where its due edges are in :attr:`envs.reads.StepReads.due_ids`.
+    def start(self, reads: Any) -> None:
+        """Start an episode (after every start or reload of SUMO, once the readings have started).
 
-        :param due: their indices, in the order of :attr:`due_edges`.
-        """
-        self._due_index = list(due)
-
-    def start(self, api: Any) -> None:
-        """Start an episode (after every start or reload of SUMO).
-
-        :param api: the libsumo module or a TraCI connection.
+        :param reads: the simulation's :class:`envs.reads.StepReads`.
         """
         self.reset()
-        self._route = api.vehicle.getRoute
+        if self.due:  # the first route chunk is loaded at the start, before any step reports it
+            self._note_loaded(reads.loaded_at_start)
 
     def after_second(self, dt: float, rows: list, served: int, upstream_halting: int, reads: Any) -> None:
         """Add one simulation step.
@@ -108,28 +100,32 @@ class Measures:
         else:
             self.standstill_s = 0.0
         if self.due:
+            loaded = reads.get("loaded")
+            if loaded:
+                self._note_loaded(loaded)
+            if reads.departed and self._not_due_loaded:
+                self._not_due_loaded.difference_update(reads.departed)
             m.due_queue = halting + upstream_halting + self._pending_due_count(reads)
             m.due_waiting_s += m.due_queue * dt
         self.seconds += dt
 
+    def _note_loaded(self, loaded: list[tuple[str, str | None]]) -> None:
+        """Remember the loaded vehicles whose route starts away from the intersection (not due here).
+
+        :param loaded: ``(vehicle, first edge of its route)`` each (``None``: a stale id, left out).
+        """
+        due_first = self._due_first_edges
+        for vid, first in loaded:
+            if first is not None and first not in due_first:
+                self._not_due_loaded.add(vid)
+
     def _pending_due_count(self, reads: Any) -> int:
         """Vehicles waiting to be inserted on an approach or an edge upstream of one."""
         value = reads.waiting
-        if value == "":  # SUMO 1.9: no count; the waiting vehicles' first route edges
-            return sum(1 for vid in reads.get("pending") if self._first(vid) in self._due_first | {None})
-        if not int(float(value)):
-            return 0
-        pending = reads.get("due_pending")
-        return sum(pending[i] for i in self._due_index)
-
-    def _first(self, vid: str) -> str | None:
-        """The first edge of a vehicle's route (read once per vehicle); ``None`` (counted as due) for a stale id."""
-        if vid not in self._first_edge:
-            try:
-                self._first_edge[vid] = self._route(vid)[0]
-            except Exception:  # noqa: BLE001 - a stale id (TraCI keeps the last run's list over a load)
-                self._first_edge[vid] = None
-        return self._first_edge[vid]
+        waiting = int(float(value)) if value != "" else len(reads.get("pending"))  # "": SUMO 1.9 has none
+        if not waiting or not self._not_due_loaded:
+            return waiting
+        return waiting - len(self._not_due_loaded.intersection(reads.get("pending")))
 
     def queue(self) -> float:
         """Halting vehicles on the approaches after the last step."""

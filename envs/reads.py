@@ -6,9 +6,8 @@ halting vehicles, mean speed; the last two only where the edge has vehicles), th
 edges upstream of the approaches and, for the waiting and queue rewards, SUMO's count of the vehicles waiting
 to be inserted. The junctions then take their own entries by index. The rarer readings
 (:meth:`StepReads.get`: vehicles loaded, waiting to be inserted, starting a teleport, the lanes of new probes)
-are read at the first junction that asks in a step, and kept for the others: the vehicles waiting to be
-inserted are counted on each edge where a junction counts them (``edge.getPendingVehicles``) only while
-SUMO's count is not zero.
+are read at the first junction that asks in a step, and kept for the others (the first edge of a loaded
+vehicle's route is read once for all junctions).
 
 With libsumo the readings are direct getters (one call per loop, per edge), cheaper there than
 subscriptions; with TraCI they are subscriptions, one read per domain (they come with the step's reply), an
@@ -56,8 +55,8 @@ class StepReads:
     :param loops: every junction's loop ids (:attr:`IdIndex.ids`).
     :param edges: every junction's approach edges.
     :param upstream: the edges upstream of the approaches whose halting vehicles some junction counts.
-    :param due: the edges where a vehicle waiting to be inserted is due at some junction (its approach edges and
-        those upstream of them).
+    :param due: some junction counts the vehicles due at it (the waiting and queue rewards): SUMO's count of the
+        vehicles waiting to be inserted is read every step, and the loaded ones are asked for.
     :param begin: the simulation's start time (s): :attr:`time` is the time of the last step read.
     :param guards: for each loop, the index in ``edges`` of the edge whose vehicles it waits for (``-1``: read
         every step). A loop on a lane of an approach edge too long to be crossed in one step can show a vehicle it
@@ -65,13 +64,13 @@ class StepReads:
         in any other step its reading is the last step's (libsumo getters only).
     """
 
-    def __init__(self, loops: list[str], edges: list[str], upstream: list[str], due: list[str] = (),
+    def __init__(self, loops: list[str], edges: list[str], upstream: list[str], due: bool = False,
                  begin: float = 0.0, guards: list[int] | None = None) -> None:
         self.time = float(begin)
         self.loop_ids = list(loops)
         self.edge_ids = list(edges)
         self.upstream_ids = list(upstream)
-        self.due_ids = list(due)
+        self.due = bool(due)
         guards = [-1] * len(self.loop_ids) if guards is None else list(guards)
         # runs of consecutive loops with the same guard: (start, stop, guard, their ids)
         self._runs: list[tuple[int, int, int, list[str]]] = []
@@ -108,14 +107,26 @@ class StepReads:
         lane = fast_getter(api, "vehicle", "getLaneID")
         self._parameter = fast_getter(api, "simulation", "getParameter")
         self.waiting = "0"
-        edge_pending = fast_getter(api, "edge", "getPendingVehicles")
-        due = self.due_ids
+        route = api.vehicle.getRoute
+        loaded = fast_getter(api, "simulation", "getLoadedIDList")
+        first: dict[str, str | None] = {}  # each loaded vehicle's first route edge, read once
+
+        def first_edges(vehicles) -> list[tuple[str, str | None]]:
+            for vid in vehicles:
+                if vid not in first:
+                    try:
+                        first[vid] = route(vid)[0]
+                    except Exception:  # noqa: BLE001 - a stale id (TraCI keeps the last run's list over a load)
+                        first[vid] = None
+            return [(vid, first[vid]) for vid in vehicles]
+
         self._readers = {
+            "loaded": lambda: first_edges(loaded()),
             "pending": api.simulation.getPendingVehicles,
             "teleported": api.simulation.getStartingTeleportIDList,
             "new_probe_lanes": lambda: list(map(lane, self.new_probes)),
-            "due_pending": lambda: [len(edge_pending(e)) for e in due],
         }
+        self.loaded_at_start = first_edges(loaded()) if self.due else []
         if subscribe:
             self._subscribe(api)
         else:
@@ -189,7 +200,7 @@ class StepReads:
         self.loops = self._read_loops()
         if self.upstream_ids:
             self.upstream = self._read_upstream()
-        if self.due_ids:
+        if self.due:
             self.waiting = self._parameter("", "stats.vehicles.waiting")
         if self._memo:
             self._memo = {}
@@ -197,9 +208,9 @@ class StepReads:
     def get(self, what: str) -> Any:
         """One of the step's rarer readings, read from SUMO at the first call of the step.
 
-        :param what: ``pending`` (ids waiting to be inserted), ``teleported`` (starting a teleport),
-            ``due_pending`` (how many vehicles wait to be inserted on each of :attr:`due_ids`) or
-            ``new_probe_lanes`` (the lane of each of :attr:`new_probes`, set by the probe draws).
+        :param what: ``loaded`` (the vehicles loaded in the step, each with its route's first edge, read once per
+            vehicle for every junction), ``pending`` (ids waiting to be inserted), ``teleported`` (starting a
+            teleport) or ``new_probe_lanes`` (the lane of each of :attr:`new_probes`, set by the probe draws).
         """
         memo = self._memo
         if what not in memo:

@@ -149,9 +149,9 @@ def test_the_network_wide_readings_of_a_step_are_read_once_for_all_signals(make_
         env.step({})
         seconds += round(env.sim_time - t0)
     assert len(env.possible_agents) == 4 and seconds == 120
-    # the vehicles waiting to be inserted on the edges where they are due: at most once a second for every signal
-    assert calls.get("due_pending", 0) <= seconds and calls["new_probe_lanes"] <= seconds
-    assert len(set(env.core.reads.due_ids)) == len(env.core.reads.due_ids)  # each edge read once for all
+    # every signal asks for the loaded vehicles every second (their routes' first edges read once for all): one
+    # SUMO call per second in all; the new probes' lanes at most once a second
+    assert calls["loaded"] == seconds and calls["new_probe_lanes"] <= seconds
 
 
 @pytest.mark.slow
