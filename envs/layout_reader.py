@@ -21,6 +21,7 @@ from envs.layout import (
     ProgramPhase,
     StretchLane,
 )
+from estimation.checks import InputError
 
 
 def _is_vehicle_lane(lane) -> bool:
@@ -49,14 +50,14 @@ def read_layout(net_file: str | Path, tls_id: str | None, jam_spacing_m: float =
         net = sumolib.net.readNet(str(net_file), withPrograms=True, withInternal=True)
     ids = sorted(t.getID() for t in net.getTrafficLights())
     if not ids:
-        raise ValueError(f"net_file {net_file}: the network has no traffic light")
+        raise InputError(f"net_file {net_file}: the network has no traffic light")
     if tls_id is None:
         if len(ids) != 1:
-            raise ValueError(f"tls_id: the network has {len(ids)} traffic lights, choose one of: {', '.join(ids)}")
+            raise InputError(f"tls_id: the network has {len(ids)} traffic lights, choose one of: {', '.join(ids)}")
         tls_id = ids[0]
     if tls_id not in ids:
         shown = ", ".join(ids[:20]) + (" ..." if len(ids) > 20 else "")
-        raise ValueError(f"tls_id {tls_id!r} is not a traffic light of {net_file}; valid choices: {shown}")
+        raise InputError(f"tls_id {tls_id!r} is not a traffic light of {net_file}; valid choices: {shown}")
     tls = net.getTLS(tls_id)
     connections = sorted(tls.getConnections(), key=lambda c: c[2])
     n_links = max(c[2] for c in connections) + 1 if connections else 0
@@ -74,7 +75,7 @@ def read_layout(net_file: str | Path, tls_id: str | None, jam_spacing_m: float =
         if in_lane not in lanes_of[eid]:
             lanes_of[eid].append(in_lane)
     if not order:
-        raise ValueError(f"tls_id {tls_id!r}: the signal controls no vehicle lane")
+        raise InputError(f"tls_id {tls_id!r}: the signal controls no vehicle lane")
     index_of = {eid: i for i, eid in enumerate(order)}
     links = []
     seen = set()
@@ -99,7 +100,7 @@ def read_layout(net_file: str | Path, tls_id: str | None, jam_spacing_m: float =
     links.sort(key=lambda lk: lk.index)
     programs = tls.getPrograms()
     if not programs:
-        raise ValueError(f"tls_id {tls_id!r}: the signal has no program in {net_file}")
+        raise InputError(f"tls_id {tls_id!r}: the signal has no program in {net_file}")
     program_id = list(programs)[-1]  # SUMO runs the last program loaded for a signal
     phases = programs[program_id].getPhases()
     vehicle_links = [lk.index for lk in links if lk.approach >= 0]
@@ -111,11 +112,11 @@ def read_layout(net_file: str | Path, tls_id: str | None, jam_spacing_m: float =
     for ph in phases:
         state = ph.state
         if len(state) < n_links:
-            raise ValueError(f"tls_id {tls_id!r}: program state {state!r} is shorter than its {n_links} links")
+            raise InputError(f"tls_id {tls_id!r}: program state {state!r} is shorter than its {n_links} links")
         if is_green(state) and state not in greens:
             greens.append(state)
     if not greens:
-        raise ValueError(f"tls_id {tls_id!r}: program {program_id!r} has no green phase")
+        raise InputError(f"tls_id {tls_id!r}: program {program_id!r} has no green phase")
     approaches, groups = _approaches(net, order, lanes_of, links, greens, out_edges, float(jam_spacing_m),
                                      float(approach_length_m))
     program = []

@@ -27,6 +27,8 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any
 
+from estimation.checks import InputError
+
 _LOCK = threading.Lock()
 _LIBSUMO_OWNER: weakref.ref | None = None
 _LABELS = itertools.count()
@@ -55,7 +57,7 @@ def read_sumocfg(path: str) -> tuple[str, tuple[str, ...], tuple[str, ...]]:
     try:
         root = ET.parse(path).getroot()
     except ET.ParseError as exc:
-        raise ValueError(f"sumocfg {path}: not a SUMO configuration ({exc})") from None
+        raise InputError(f"sumocfg {path}: not a SUMO configuration ({exc})") from None
     base = os.path.dirname(os.path.abspath(path))
 
     def values(name: str) -> tuple[str, ...]:
@@ -69,10 +71,10 @@ def read_sumocfg(path: str) -> tuple[str, tuple[str, ...], tuple[str, ...]]:
 
     nets = values("net-file")
     if len(nets) != 1:
-        raise ValueError(f"sumocfg {path}: expected one net-file, found {len(nets)}")
+        raise InputError(f"sumocfg {path}: expected one net-file, found {len(nets)}")
     for p in nets + values("route-files") + values("additional-files"):
         if not os.path.isfile(p):
-            raise ValueError(f"sumocfg {path}: no such file: {p}")
+            raise InputError(f"sumocfg {path}: no such file: {p}")
     return nets[0], values("route-files"), values("additional-files")
 
 

@@ -103,6 +103,11 @@ def check_layout(config: Any) -> None:
     :raises InputError: the network or the signal is not usable.
     """
     if config.net_file is None and config.sumocfg is None:
+        from envs.scenario import TLS_ID
+
+        if config.tls_id not in (None, TLS_ID):
+            raise InputError(f"tls_id {config.tls_id!r} is not a traffic light of the default intersection; "
+                             f"valid choices: {TLS_ID}")
         return
     from envs.layout_reader import read_layout
 
