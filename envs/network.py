@@ -337,8 +337,9 @@ class ProbeCountNetworkEnv(ParallelEnv):
         ``mean_delay_s``, ``mean_travel_time_s``, ``mean_waiting_time_s``, ``mean_depart_delay_s``,
         ``completed_trips``, ``vehicles_in_network``, ``vehicles_waiting_to_depart``, ``probe_share``,
         ``sim_seconds``); the junctions' sums of ``total_delay_s``, ``total_waiting_s``, ``throughput_veh`` and
-        ``due_waiting_s``; and ``signals``, per signal: ``total_delay_s`` and ``total_waiting_s`` (vehicle-seconds
-        on its approaches), ``mean_queue_veh``, ``throughput_veh`` and ``due_waiting_s``. With ``tripinfo``
+        ``due_waiting_s``, the longest of its junctions' ``longest_standstill_s``; and ``signals``, per signal:
+        ``total_delay_s`` and ``total_waiting_s`` (vehicle-seconds on its approaches), ``mean_queue_veh``,
+        ``throughput_veh``, ``due_waiting_s`` and ``longest_standstill_s``. With ``tripinfo``
         (RESCO's scenarios) the last step's summary also has ``resco_delay_s``, RESCO's delay, from SUMO's
         tripinfo file."""
         return self.summary().network_dict()

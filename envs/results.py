@@ -185,8 +185,8 @@ class EpisodeSummary:
                 **self._tail()}
 
     def network_dict(self) -> dict[str, Any]:
-        """The network env's episode summary: the junctions' totals summed, the longest standstill the first
-        junction's, and ``signals``, each junction's measures."""
+        """The network env's episode summary: the junctions' totals summed, the longest standstill the longest of
+        any junction, and ``signals``, each junction's measures."""
         js = list(self.junctions.values())
         return {**self._head(), "throughput_veh": int(sum(j.throughput_veh for j in js)),
                 "total_delay_s": float(sum(j.total_delay_s for j in js)),
@@ -195,7 +195,6 @@ class EpisodeSummary:
                 "vehicles_in_network": self.vehicles_in_network,
                 "vehicles_waiting_to_depart": self.vehicles_waiting_to_depart, "probe_share": self.probe_share,
                 "sim_seconds": self.sim_seconds,
-                "longest_standstill_s": js[0].longest_standstill_s,
+                "longest_standstill_s": max(j.longest_standstill_s for j in js),
                 **self._tail(),
-                "signals": {tls: {k: v for k, v in j.as_dict().items() if k != "longest_standstill_s"}
-                            for tls, j in self.junctions.items()}}
+                "signals": {tls: j.as_dict() for tls, j in self.junctions.items()}}

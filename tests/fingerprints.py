@@ -12,7 +12,8 @@ rebuilt around one object per signal) with::
     python tests/fingerprints.py --write
 
 and ``tests/test_fingerprints.py`` checks the current code against them. Regenerate only when a change of
-behaviour is intended, and say so in CHANGELOG.md.
+behaviour is intended, and say so in CHANGELOG.md. Regenerated since: ``grid4x4`` (its last step), when the
+network env's ``longest_standstill_s`` became the longest of any junction's instead of the first junction's.
 """
 
 from __future__ import annotations

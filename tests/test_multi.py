@@ -129,6 +129,8 @@ def test_a_vehicle_is_drawn_once_and_info_is_the_single_envs_plus_network_totals
     assert network["true_count"] == sum(float(i["true_counts"].sum()) for i in infos.values())
     assert set(summary["signals"]) == set(env.possible_agents)
     assert summary["signals"]["J1"]["throughput_veh"] > 0
+    # the network's longest standstill is the longest of any signal's (each signal's in its own entry)
+    assert summary["longest_standstill_s"] == max(s["longest_standstill_s"] for s in summary["signals"].values())
     assert np.isfinite(summary["mean_delay_all_s"]) and summary["mean_delay_all_s"] > 0
 
 
