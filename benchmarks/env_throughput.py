@@ -14,6 +14,9 @@ Figures per network:
 * ``bare (replayed signal)``: the same loop replaying the signal states the environment
   set in its run (same seed), so its traffic is exactly the environment's: the ratio to it
   is the environment's own overhead;
+* ``bare (replayed, env's SUMO)``: that replay with the env's SUMO options, its induction loops and a tripinfo
+  device on every vehicle (the episode's trip statistics): ``env`` over it is the env's Python alone, it over
+  ``bare (replayed signal)`` what SUMO spends on the env's behalf;
 * ``env``: this environment in estimated mode with random actions (libsumo), with its defaults or
   ``--env-args``;
 * ``sumo-rl``: sumo-rl's ``SumoEnvironment`` (single agent, libsumo via
@@ -45,12 +48,14 @@ ROOT = Path(__file__).resolve().parent.parent
 
 # -- workers (run in subprocesses) ------------------------------------------------------
 
-def worker_bare(net: str, routes: str, seed: int, seconds: float, replay: str | None) -> dict:
+def worker_bare(net: str, routes: str, seed: int, seconds: float, replay: str | None,
+                sumo_options: str | None = None) -> dict:
     import libsumo
     import sumolib
 
     args = [sumolib.checkBinary("sumo"), "-n", net, "-r", routes, "--seed", str(seed), "--no-step-log", "true",
             "--no-warnings", "true", "--time-to-teleport", "-1", "--duration-log.disable", "true"]
+    args += json.loads(sumo_options or "[]")
     changes: dict[float, list] = {}
     if replay:
         data = json.loads(Path(replay).read_text())
@@ -104,6 +109,7 @@ def worker_env(kind: str, net: str | None, routes: str | None, tls: str | None, 
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     out = {"sim_seconds": info["sim_time"] - env.config.begin_time, "wall_s": wall, "cpu_s": cpu, "steps": steps,
            "net": env.net_file, "routes": ",".join(env.route_files), "sumo_seed": env.sumo_seed,
+           "loop_file": env.loop_file,
            "inserted": int(env.sumo_api.simulation.getParameter("", "stats.vehicles.inserted"))}
     env.close()
     if record:
@@ -157,7 +163,7 @@ def measure(network: str, runs: int, seconds: int, seed: int, sumo_rl_python: st
             env_args: str | None = None) -> dict[str, dict[str, list[float]]]:
     """Rates (simulated s per wall s, and per CPU s) of each kind, run by run."""
     me = str(Path(__file__).resolve())
-    kinds = ["bare (own program)", "bare (replayed signal)", "env"]
+    kinds = ["bare (own program)", "bare (replayed signal)", "bare (replayed, env's SUMO)", "env"]
     if sumo_rl_python and network == "sumo-rl":
         kinds.append("sumo-rl")
     rates: dict[str, dict[str, list[float]]] = {k: {"wall": [], "cpu": []} for k in kinds}
@@ -182,6 +188,9 @@ def measure(network: str, runs: int, seconds: int, seed: int, sumo_rl_python: st
         if b1["inserted"] != res["inserted"]:
             print(f"  warning: the replay inserted {b1['inserted']} vehicles, the env {res['inserted']}: traffic differs")
         add("bare (replayed signal)", b1)
+        # the same replay with the env's loops and tripinfo devices: what SUMO itself spends on the env's behalf
+        extra = json.dumps(["--additional-files", res["loop_file"], "--device.tripinfo.probability", "1"])
+        add("bare (replayed, env's SUMO)", run_worker(bare + ["--replay", record, "--sumo-options", extra]))
         add("bare (own program)", run_worker(bare))
         if "sumo-rl" in rates:
             sr = subprocess.run([sumo_rl_python, "-c", SUMO_RL_WORKER, net, routes, str(seconds), str(s)],
@@ -204,6 +213,9 @@ def report(network: str, rates: dict[str, dict[str, list[float]]]) -> dict:
             print(f"  {k:24s} {v:10,.0f}")
         ratios = {
             "env / bare (replayed signal)": med["env"] / med["bare (replayed signal)"],
+            "env / bare (replayed, env's SUMO)": med["env"] / med["bare (replayed, env's SUMO)"],
+            "bare (replayed, env's SUMO) / bare (replayed signal)":
+                med["bare (replayed, env's SUMO)"] / med["bare (replayed signal)"],
             "env / bare (own program)": med["env"] / med["bare (own program)"],
         }
         if "sumo-rl" in med:
@@ -233,10 +245,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--tls", help=argparse.SUPPRESS)
     p.add_argument("--record", help=argparse.SUPPRESS)
     p.add_argument("--replay", help=argparse.SUPPRESS)
+    p.add_argument("--sumo-options", help=argparse.SUPPRESS)
     p.add_argument("--cache-dir", help=argparse.SUPPRESS)
     a = p.parse_args(argv)
     if a.worker == "bare":
-        print(json.dumps(worker_bare(a.net, a.routes, a.seed, a.seconds, a.replay)))
+        print(json.dumps(worker_bare(a.net, a.routes, a.seed, a.seconds, a.replay, a.sumo_options)))
         return 0
     if a.worker == "env":
         print(json.dumps(worker_env(a.kind, a.net, a.routes, a.tls, a.seed, a.seconds, a.record, a.cache_dir,
