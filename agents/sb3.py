@@ -1,4 +1,12 @@
-"""PPO and DQN policies from stable-baselines3, loaded from a saved model, acting deterministically."""
+"""PPO and DQN policies from stable-baselines3, loaded from a saved model, acting deterministically.
+
+A policy trained on one intersection drives any signal whose spaces are its own (one intersection, or every
+signal of a network of that layout). A policy shared by every signal of a network (``python -m train.ppo
+--network``) saw each signal's observation padded with zeros at its end to the longest one, and chose among as
+many actions as the signal with the most (an action past a signal's own counts as its action 0, SuperSuit's
+rule): it drives any signal that fits in its spaces, padded the same way. Its run's ``config.json`` says which
+(``"network": true``).
+"""
 
 from __future__ import annotations
 
@@ -55,6 +63,25 @@ def run_interface(model_path: Path) -> tuple[str, str, str | None]:
     return "none", "phase", None
 
 
+def run_is_shared(model_path: Path) -> bool:
+    """Whether a model's training run shared one policy over a network's signals (its ``config.json`` says
+    ``"network": true``, at the top or in its ``ppo`` entry): its observations were padded.
+
+    :param model_path: the model file.
+    """
+    import json
+
+    for folder in (model_path.parent, model_path.parent.parent):
+        cfg = folder / "config.json"
+        if cfg.is_file():
+            try:
+                data = json.loads(cfg.read_text())
+                return bool(data.get("network") or data["ppo"].get("network"))
+            except (ValueError, KeyError, TypeError, AttributeError):
+                return False
+    return False
+
+
 def run_algorithm(model_path: Path) -> str | None:
     """The algorithm (``"ppo"`` or ``"dqn"``) a model's training run used, from its run's ``config.json`` (a run
     written before DQN existed is PPO); ``None`` without a readable one.
@@ -74,11 +101,12 @@ def run_algorithm(model_path: Path) -> str | None:
 
 
 class SB3Controller:
-    """A saved stable-baselines3 policy (``PPO`` or ``DQN``), deterministic actions.
+    """A saved stable-baselines3 policy (``PPO`` or ``DQN``), deterministic actions, on one signal.
 
     The model is loaded on construction (on the CPU). If its training run used extra
     observation features (:mod:`agents.features`, named in the run's ``config.json``), the
-    controller computes them the same way. Its observation space must match (checked at reset).
+    controller computes them the same way. The signal's spaces must be the policy's, or, for a policy
+    shared over a network's signals, fit in them (checked at reset; the observation is then padded).
 
     :param path: a model ``.zip`` or a training run folder.
     :param algo: ``"ppo"`` or ``"dqn"``.
@@ -99,7 +127,9 @@ class SB3Controller:
         self.actions = saved_actions if actions is None else actions
         choice("features", self.features, FEATURES)
         choice("actions", self.actions, ACTIONS)
+        self.shared = run_is_shared(self.path)
         self._n_greens = 0
+        self._width = 0
         self._features = None
         trained = run_algorithm(self.path)
         if trained is not None and trained != algo:
@@ -124,9 +154,10 @@ class SB3Controller:
         return out
 
     def reset(self, env: Any) -> None:
-        """Check that the policy fits the environment.
+        """Check that the policy fits the signal.
 
-        :param env: the environment, right after ``reset()``.
+        :param env: the environment or the network's junction (:meth:`envs.network.ProbeCountNetworkEnv.junction`),
+            right after ``reset()``.
         """
         from agents.features import PolicyFeatures
 
@@ -137,10 +168,13 @@ class SB3Controller:
         self._n_greens = n
         ours = (env.observation_space.shape[0] + self._features.size,)
         theirs = self.model.observation_space.shape
+        self._width = int(theirs[0])
         n_actions = 2 if self.actions == "cycle" else n
-        if ours != theirs or n_actions != self.model.action_space.n:
+        fits = ours[0] <= theirs[0] and n_actions <= self.model.action_space.n if self.shared \
+            else ours == theirs and n_actions == self.model.action_space.n
+        if not fits:
             raise InputError(f"{self.path}: the model was trained on observations {theirs} and "
-                             f"{self.model.action_space.n} actions; this environment gives {ours} and {n_actions}")
+                             f"{self.model.action_space.n} actions; this signal gives {ours} and {n_actions}")
 
     def act(self, obs: np.ndarray, info: dict[str, Any]) -> int:
         """The policy's deterministic action.
@@ -150,9 +184,12 @@ class SB3Controller:
         """
         if self._features is not None and self._features.size:
             obs = np.concatenate([obs, self._features.update(info)]).astype(np.float32)
+        if self.shared and len(obs) < self._width:  # padded with zeros at its end, as in training
+            obs = np.pad(np.asarray(obs, dtype=np.float32), (0, self._width - len(obs)))
         action, _ = self.model.predict(obs, deterministic=True)
+        action = int(action)
         if self.actions == "cycle":
             from agents.features import cycle_action
 
-            return cycle_action(int(action), info, self._n_greens)
-        return int(action)
+            return cycle_action(action, info, self._n_greens)
+        return action if action < self._n_greens else 0  # past the signal's own (a shared policy): its action 0

@@ -330,7 +330,7 @@ def test_tune_writes_the_best_trial_as_a_ppo_table_a_sweep_spec_takes(tmp_path, 
 
 
 def test_the_summary_is_the_mean_over_training_seeds_with_its_t_interval_and_rule_based_cells_keep_theirs(tmp_path):
-    from train.rollouts import METRICS
+    from train.figures import METRICS
     from train.stats import mean_ci
     from train.sweeps.cells import expand
     from train.sweeps.spec import from_toml

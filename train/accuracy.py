@@ -135,11 +135,12 @@ def measure(controller: Any, config: Any, episodes: int, seed: int, warmup_s: fl
     :param trace_approach: also return the first episode's per-second estimate and truth of this approach.
     """
     from agents import make_controller
-    from train.rollouts import make_env, run_episode
+    from train.rollouts import make_signals, run_episode
 
     if isinstance(controller, str):
         controller = make_controller(controller)
-    env = make_env(controller, config)
+    env = make_signals(controller, config)
+    controllers = dict.fromkeys(env.possible_agents, controller)  # the intersection's one signal
     lane = config.granularity == "lane"
     total, total_lane = Errors(), Errors()
     trace: dict[str, list[float]] = {"time": [], "estimate": [], "truth": []}
@@ -161,7 +162,7 @@ def measure(controller: Any, config: Any, episodes: int, seed: int, warmup_s: fl
                     trace["truth"].append(float(true[trace_approach]))
 
             env.unwrapped.every_step = record
-            run_episode(env, controller, seed + i)
+            run_episode(env, controllers, seed + i)
             if episode.n == 0:
                 raise InputError(f"--warmup: {warmup_s:g} s leaves no second of the episode to score")
             total.merge(episode)

@@ -161,7 +161,7 @@ def trace_counts(scenario: Any, seed: int, models: tuple[str, ...]) -> dict[str,
     :return: ``{"seed", "approaches", "lmps": {lmp: {"time", "true_counts", "estimated": {model: counts}}}}``.
     """
     from agents import ActuatedController
-    from train.rollouts import make_env, run_episode
+    from train.rollouts import make_signals, run_episode
 
     out: dict[str, Any] = {"seed": seed, "lmps": {}}
     for lmp in TRACE_LMPS:
@@ -169,10 +169,11 @@ def trace_counts(scenario: Any, seed: int, models: tuple[str, ...]) -> dict[str,
         for model in models:
             controller = ActuatedController()
             estimator = dataclasses.replace(scenario.filter_config, rho=lmp, model=model)
-            env = make_env(controller, dataclasses.replace(scenario, observation="estimated", lmp=lmp,
-                                                           estimator=estimator))
+            env = make_signals(controller, dataclasses.replace(scenario, observation="estimated", lmp=lmp,
+                                                               estimator=estimator))
             try:
-                episodes[model] = run_episode(env, controller, seed, trace=True)
+                episodes[model] = run_episode(env, dict.fromkeys(env.possible_agents, controller), seed,
+                                              trace=True).as_dict()
                 out["approaches"] = list(env.unwrapped.approach_ids)
             finally:
                 env.close()

@@ -13,7 +13,8 @@ resets with seed ``S+i`` for every controller, so all meet the same traffic; ``S
 
 ``--network`` (implied by a multi-signal ``--scenario`` such as ``resco:grid4x4``) runs the controller on
 every signal of the network (the default: the arterial of :mod:`envs.arterial`), each signal its own
-controller, and reports the network-wide delay with a per-signal breakdown (:mod:`train.network`).
+controller (:mod:`train.rollouts`: one loop for one signal or many), and reports the network-wide delay with a
+per-signal breakdown (:mod:`train.figures`).
 """
 
 from __future__ import annotations
@@ -74,7 +75,7 @@ def parse_greens(text: str | None, controller: str) -> tuple[float, ...] | None:
 
 
 def controller_and_env(args: argparse.Namespace, **controller_kwargs: Any) -> tuple[Any, Any]:
-    """The controller and the environment's configuration of a command line, checked.
+    """The controller and the environment's configuration of a command line, checked (one intersection).
 
     :param args: parsed arguments with ``controller``, ``observation``, ``lmp`` and the scenario options.
     :param controller_kwargs: passed to :func:`agents.make_controller`.
@@ -82,12 +83,57 @@ def controller_and_env(args: argparse.Namespace, **controller_kwargs: Any) -> tu
     """
     env = env_config(args, observation=args.observation, lmp=args.lmp)
     check_layout(env)
+    return checked_controller(args.controller, **controller_kwargs), env
+
+
+def checked_controller(name: str, **controller_kwargs: Any) -> Any:
+    """The controller of ``--controller NAME`` (:func:`agents.make_controller`).
+
+    :raises InputError: ``--controller: ...``, an unknown name or a model that cannot be loaded.
+    """
     from agents import make_controller
 
     try:
-        return make_controller(args.controller, **controller_kwargs), env
+        return make_controller(name, **controller_kwargs)
     except InputError as exc:
         raise InputError(f"--controller: {exc}") from None
+
+
+LABELS = {"mean_delay_s": "mean delay per vehicle (s)", "mean_delay_completed_s": "  of completed trips only (s)",
+          "mean_travel_time_s": "travel time, completed trips (s)", "mean_queue_veh": "mean queue (veh)",
+          "throughput_veh": "throughput (veh)", "unfinished_veh": "still waiting at the end (veh)",
+          "resco_delay_s": "RESCO's delay (s)"}
+NETWORK_LABELS = {"mean_delay_s": "network delay per vehicle (s)",
+                  "mean_delay_completed_s": "  of completed trips only (s)",
+                  "mean_travel_time_s": "travel time, completed trips (s)", "throughput_veh": "completed trips (veh)",
+                  "unfinished_veh": "still in or waiting at the end (veh)", "resco_delay_s": "RESCO's delay (s)"}
+
+
+def figure_lines(result: dict[str, Any], labels: dict[str, str], width: int, tripinfo: bool) -> list[str]:
+    """Each figure of ``labels`` with its 95% interval, one line each (RESCO's delay only where measured).
+
+    :param result: :func:`train.rollouts.evaluate`'s.
+    :param labels: the figures and their labels.
+    :param width: the labels' column.
+    :param tripinfo: whether RESCO's delay was measured.
+    """
+    return [f"  {label:{width}s} {result[key]:9.2f}   95% CI [{result[key + '_ci_low']:.2f}, "
+            f"{result[key + '_ci_high']:.2f}]" for key, label in labels.items() if key != "resco_delay_s" or tripinfo]
+
+
+def format_network(result: dict[str, Any], tripinfo: bool) -> list[str]:
+    """The lines ``train.evaluate`` prints for a network: its figures and the per-signal breakdown.
+
+    :param result: :func:`train.rollouts.evaluate`'s with ``network``.
+    :param tripinfo: whether RESCO's delay was measured.
+    """
+    lines = figure_lines(result, NETWORK_LABELS, 36, tripinfo)
+    lines.append(f"  {'per signal':36s} {'delay/served (s)':>16s} {'queue (veh)':>12s} {'throughput':>11s}")
+    for tls, row in result["signals"].items():
+        name = tls if len(tls) <= 36 else tls[:33] + "..."
+        lines.append(f"  {name:36s} {row['delay_per_served_s']:16.2f} {row['mean_queue_veh']:12.2f} "
+                     f"{row['throughput_veh']:11.0f}")
+    return lines
 
 
 def _main(argv: Sequence[str] | None) -> int:
@@ -95,65 +141,43 @@ def _main(argv: Sequence[str] | None) -> int:
     check_eval_seeds("--seed", args.seed, args.episodes)
     greens = parse_greens(args.greens, args.controller)
     env = env_config(args, observation=args.observation, lmp=args.lmp)
-    from train.network import is_network_config
+    from train.rollouts import is_network_config
 
-    if args.network or is_network_config(env):
-        return _network(args, env, greens)
-    if args.tls_ids is not None:
-        raise InputError("--tls-ids: only with --network (one signal: --tls-id)")
-    controller, env = controller_and_env(args, **({"greens": greens} if greens else {}))
+    network = args.network or is_network_config(env)
+    if network and env.tls_id is not None and env.scenario is None:
+        raise InputError("--tls-id: with --network give --tls-ids")
+    if not network:
+        if args.tls_ids is not None:
+            raise InputError("--tls-ids: only with --network (one signal: --tls-id)")
+        check_layout(env)
+    kwargs = {"greens": greens} if greens else {}
+    checked_controller(args.controller, **kwargs)
+    from train.figures import STANDSTILL_S
     from train.options import set_single_thread
-    from train.rollouts import STANDSTILL_S, evaluate
+    from train.rollouts import evaluate
 
     set_single_thread()
     t0 = time.perf_counter()
-    result = evaluate(controller, env, args.episodes, args.seed)  # a model that does not fit: InputError
+    # one controller per signal; a model that does not fit a signal: InputError
+    result = evaluate(args.controller, env, args.episodes, args.seed, network=network, tls_ids=args.tls_ids, **kwargs)
     result.update(controller=args.controller, observation=args.observation, lmp=args.lmp,
-                  env=env.to_dict(), wall_s=time.perf_counter() - t0)
+                  **({"network": True} if network else {}), env=env.to_dict(), wall_s=time.perf_counter() - t0)
     if args.json:
         print(json.dumps(json_safe(result)))
         return 0
-    print(f"{args.controller}, observation {args.observation}, LMP {args.lmp:g}: {result['episodes']} episodes, "
-          f"seeds {args.seed}..{args.seed + args.episodes - 1} ({result['wall_s']:.1f} s)")
-    labels = {"mean_delay_s": "mean delay per vehicle (s)", "mean_delay_completed_s": "  of completed trips only (s)",
-              "mean_travel_time_s": "travel time, completed trips (s)",
-              "mean_queue_veh": "mean queue (veh)", "throughput_veh": "throughput (veh)",
-              "unfinished_veh": "still waiting at the end (veh)", "resco_delay_s": "RESCO's delay (s)"}
-    for key, label in labels.items():
-        if key == "resco_delay_s" and not env.tripinfo:
-            continue
-        print(f"  {label:32s} {result[key]:9.2f}   95% CI [{result[key + '_ci_low']:.2f}, {result[key + '_ci_high']:.2f}]")
+    seeds = f"{result['episodes']} episodes, seeds {args.seed}..{args.seed + args.episodes - 1} ({result['wall_s']:.1f} s)"
+    if network:
+        print(f"{args.controller} on {len(result['signals'])} signals, observation {args.observation}, "
+              f"LMP {args.lmp:g}: {seeds}")
+        print("\n".join(format_network(result, env.tripinfo)))
+        return 0
+    print(f"{args.controller}, observation {args.observation}, LMP {args.lmp:g}: {seeds}")
+    print("\n".join(figure_lines(result, LABELS, 32, env.tripinfo)))
     if result["standstill_episodes"]:
         longest = max(result["per_episode"]["longest_standstill_s"])
         print(f"  {result['standstill_episodes']} of {result['episodes']} episodes stood still over {STANDSTILL_S:.0f} s "
               f"(vehicles halted, none crossed a stop bar; longest {longest:.0f} s): a deadlocked junction or a "
               f"starved approach")
-    return 0
-
-
-def _network(args: argparse.Namespace, env: Any, greens: tuple[float, ...] | None) -> int:
-    """``--network``: the controller on every signal (:func:`train.network.evaluate_network`)."""
-    from train.network import evaluate_network, format_network, make_network_controller
-    from train.options import set_single_thread
-
-    if env.tls_id is not None and env.scenario is None:
-        raise InputError("--tls-id: with --network give --tls-ids")
-    kwargs = {"greens": greens} if greens else {}
-    try:
-        make_network_controller(args.controller, **kwargs)
-    except InputError as exc:
-        raise InputError(f"--controller: {exc}") from None
-    set_single_thread()
-    t0 = time.perf_counter()
-    result = evaluate_network(args.controller, env, args.episodes, args.seed, tls_ids=args.tls_ids, **kwargs)
-    result.update(controller=args.controller, observation=args.observation, lmp=args.lmp, network=True,
-                  env=env.to_dict(), wall_s=time.perf_counter() - t0)
-    if args.json:
-        print(json.dumps(json_safe(result)))
-        return 0
-    print(f"{args.controller} on {len(result['signals'])} signals, observation {args.observation}, LMP {args.lmp:g}: "
-          f"{result['episodes']} episodes, seeds {args.seed}..{args.seed + args.episodes - 1} ({result['wall_s']:.1f} s)")
-    print("\n".join(format_network(result, env.tripinfo)))
     return 0
 
 

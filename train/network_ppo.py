@@ -8,7 +8,7 @@ turns the agents into the entries of a vector env (``pettingzoo_env_to_vec_env_v
 ``n_envs`` copies (``concat_vec_envs_v1``: worker processes, one SUMO each, for more than one).
 
 ``python -m train.ppo --network ...`` (or a multi-signal ``--scenario``) trains with :func:`train_shared`;
-:class:`agents.shared.SharedPolicyController` runs the saved policy on each signal.
+:class:`agents.sb3.SB3Controller` runs the saved policy on each signal, padded the same way.
 """
 
 from __future__ import annotations
@@ -198,10 +198,10 @@ def evaluate_shared(out: Path, cfg: PPOConfig, tls_ids: Any = None, log: Any = p
     :param tls_ids: the signals.
     :param log: where the result line goes.
     """
-    from train.network import evaluate_network
+    from train.rollouts import evaluate
 
-    ppo = evaluate_network(f"ppo:{Path(out) / 'model.zip'}", cfg.env, cfg.eval_episodes, cfg.eval_seed, tls_ids)
-    mp = evaluate_network("max-pressure", cfg.env, cfg.eval_episodes, cfg.eval_seed, tls_ids)
+    ppo = evaluate(f"ppo:{Path(out) / 'model.zip'}", cfg.env, cfg.eval_episodes, cfg.eval_seed, True, tls_ids)
+    mp = evaluate("max-pressure", cfg.env, cfg.eval_episodes, cfg.eval_seed, True, tls_ids)
     result = {"ppo": ppo, "max_pressure": mp, "seeds": list(range(cfg.eval_seed, cfg.eval_seed + cfg.eval_episodes))}
     write_json(Path(out) / "eval.json", result)
     log(f"held-out seeds {cfg.eval_seed}..{cfg.eval_seed + cfg.eval_episodes - 1}: shared PPO network delay "

@@ -173,7 +173,7 @@ def resume_config(args: argparse.Namespace) -> tuple[PPOConfig, Path]:
 def is_network(args: argparse.Namespace, env: object) -> bool:
     """Whether the run trains one policy shared by every signal of a network (``--network``, or a multi-signal
     ``--scenario``)."""
-    from train.network import is_network_config
+    from train.rollouts import is_network_config
 
     return bool(getattr(args, "network", False)) or is_network_config(env)
 

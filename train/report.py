@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from estimation.files import atomic_path, write_csv, write_text
-from train.rollouts import METRICS
+from train.figures import METRICS
 
 # Ducrocq and Farhi (2023): a DQN on connected-vehicle detections only loses 20-40 % of its full-information
 # performance at 10-40 % penetration, 50-80 % below 10 % (LMP range, loss range, as fractions)

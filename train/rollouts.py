@@ -1,56 +1,92 @@
-"""Evaluation rollouts: K episodes of one controller on K traffic seeds, with 95% confidence intervals.
+"""Evaluation rollouts: K episodes of a controller on K traffic seeds, on one intersection or every signal of a
+network, with 95% confidence intervals.
 
-Episode ``i`` resets the environment with ``seed=S+i`` whatever the controller, so every
-controller meets the same traffic (and, at the same LMP, the same probe vehicles): the
-differences come from the controller. A controller is deterministic (the SB3 policies act
-deterministically), so the same arguments give the same figures.
+One loop drives both (:func:`run_episode`): each signal has its own controller, reset with its junction
+(:class:`envs.junction.Junction`, the facts a controller reads) after every reset and asked with the signal's own
+observation and info. The network env (:class:`envs.network.ProbeCountNetworkEnv`) has a junction per signal;
+the single-intersection env is the one-junction case, behind :class:`OneSignalEnv`, which gives it the network
+env's parallel dict interface. So fixed time, actuated, max pressure and a saved policy run network-wide exactly
+as they run on one intersection.
 
-Figures per episode, from the environment's ``episode_summary``: mean delay per vehicle over
-every vehicle due in the episode (``mean_delay_all_s``: a controller that never serves a
-movement cannot hide the vehicles it keeps waiting), the same over completed trips only
-(SUMO's mean timeLoss), mean travel time of the completed trips, mean queue (halting vehicles
-on the approaches, time-averaged), throughput (vehicles that crossed a stop bar) and the
-vehicles still waiting at the end (in the network or not yet inserted), and, with the env's ``tripinfo``
-(RESCO's scenarios), RESCO's delay (``resco_delay_s``; NaN otherwise). Each is reported as the
-mean over episodes with a 95% confidence interval from the t distribution.
+Episode ``i`` resets the environment with ``seed=S+i`` whatever the controller, so every controller meets the
+same traffic (and, at the same LMP, the same probe vehicles): the differences come from the controller. A
+controller is deterministic (the SB3 policies act deterministically), so the same arguments give the same
+figures. The figures are :mod:`train.figures`'s: network-wide, with the signal's queue, throughput and
+standstill on one intersection and the per-signal breakdown on a network.
 """
 
 from __future__ import annotations
 
-import math
 import time
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
 from typing import Any
 
 from envs.config import EnvConfig
-from train.stats import mean_ci
-
-METRICS = ("mean_delay_s", "mean_delay_completed_s", "mean_travel_time_s", "mean_queue_veh", "throughput_veh",
-           "unfinished_veh", "resco_delay_s")
-STANDSTILL_S = 300.0  # an episode with a longer standstill (no stop-bar crossing while vehicles halt) is counted
+from estimation.checks import InputError
+from train.figures import EpisodeFigures, Evaluation, Trace
 
 
-def episode_metrics(summary: dict[str, Any]) -> dict[str, float]:
-    """The evaluation figures of one episode.
+def is_network_config(config: EnvConfig) -> bool:
+    """Whether ``config`` names a network of several signals to run as one (a RESCO map without one signal).
 
-    :param summary: ``info["episode_summary"]`` of the last step.
+    :param config: the environment's configuration.
     """
-    return {
-        "mean_delay_s": float(summary["mean_delay_all_s"]),
-        "mean_delay_completed_s": float(summary["mean_delay_s"]),
-        "mean_travel_time_s": float(summary["mean_travel_time_s"]),
-        "mean_queue_veh": float(summary["mean_queue_veh"]),
-        "throughput_veh": float(summary["throughput_veh"]),
-        "unfinished_veh": float(summary["vehicles_in_network"] + summary["vehicles_waiting_to_depart"]),
-        "resco_delay_s": float(summary.get("resco_delay_s", math.nan)),  # with the env's tripinfo only
-        "completed_trips": float(summary["completed_trips"]),
-        "probe_share": float(summary["probe_share"]),
-        "longest_standstill_s": float(summary.get("longest_standstill_s", math.nan)),  # single intersections
-    }
+    if config.scenario is None:
+        return False
+    from envs.resco import resco_map
+
+    return resco_map(config.scenario).tls_id is None
+
+
+class OneSignalEnv:
+    """The single-intersection env with the network env's parallel dict interface: one agent, its signal id.
+
+    :param env: a ProbeCountIntersection-v0 environment (possibly wrapped).
+    """
+
+    def __init__(self, env: Any) -> None:
+        self.env = env
+        self.tls = env.unwrapped.junction.tls_id
+        self.possible_agents = [self.tls]
+        self.agents: list[str] = []
+
+    @property
+    def unwrapped(self) -> Any:
+        """The intersection env itself."""
+        return self.env.unwrapped
+
+    def junction(self, agent: str) -> Any:
+        """The intersection's junction (its facts, what a controller is reset with).
+
+        :param agent: its signal id.
+        """
+        if agent != self.tls:
+            raise InputError(f"{agent!r} is not the intersection's signal ({self.tls!r})")
+        return self.env.unwrapped.junction
+
+    def reset(self, seed: int | None = None) -> tuple[dict[str, Any], dict[str, Any]]:
+        obs, info = self.env.reset(seed=seed)
+        self.agents = [self.tls]
+        return {self.tls: obs}, {self.tls: info}
+
+    def step(self, actions: Mapping[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
+        obs, reward, terminated, truncated, info = self.env.step(actions[self.tls])
+        if terminated or truncated:
+            self.agents = []
+        a = self.tls
+        return {a: obs}, {a: reward}, {a: terminated}, {a: truncated}, {a: info}
+
+    def summary(self) -> Any:
+        """The episode's typed summary (:class:`envs.results.EpisodeSummary`)."""
+        return self.env.unwrapped.summary()
+
+    def close(self) -> None:
+        self.env.close()
 
 
 def make_env(controller: Any, config: EnvConfig) -> Any:
-    """The environment for ``controller``: the user's configuration with the controller's overrides.
+    """The single-intersection environment for ``controller``: the user's configuration with its overrides.
 
     :param controller: a :class:`agents.base.Controller`.
     :param config: the environment's configuration.
@@ -62,72 +98,92 @@ def make_env(controller: Any, config: EnvConfig) -> Any:
     return gym.make(envs.ENV_ID, config=config, **controller.env_overrides(config))
 
 
-def run_episode(env: Any, controller: Any, seed: int, trace: bool = False) -> dict[str, Any]:
-    """One episode; returns its figures (and, with ``trace``, the counts at every decision).
+def make_signals(controller: Any, config: EnvConfig, network: bool = False, tls_ids: Any = None) -> Any:
+    """The environment for ``controller`` with the parallel dict interface: the network env, or the single
+    intersection's behind :class:`OneSignalEnv`.
 
-    :param env: the environment (made by :func:`make_env` for this controller).
-    :param controller: the controller.
+    :param controller: a controller (its overrides apply to every signal).
+    :param config: the environment's configuration.
+    :param network: every signal of the network (the network env), else one intersection.
+    :param tls_ids: with ``network``: the signals (``None``: every one).
+    """
+    if not network:
+        if tls_ids is not None:
+            raise InputError("tls_ids: only for a network (one signal: the configuration's tls_id)")
+        return OneSignalEnv(make_env(controller, config))
+    import envs
+
+    overrides = controller.env_overrides(config)
+    return envs.parallel_env(config=replace(config, **overrides) if overrides else config, tls_ids=tls_ids)
+
+
+def run_episode(env: Any, controllers: Mapping[str, Any], seed: int, trace: bool = False) -> EpisodeFigures:
+    """One episode, each signal driven by its controller; returns its figures (and, with ``trace``, each signal's
+    counts at every decision).
+
+    :param env: the environment (:func:`make_signals`).
+    :param controllers: a controller per agent (signal id).
     :param seed: the reset seed (traffic and probe draws).
-    :param trace: also return ``time``, ``true_counts`` and ``estimated_counts`` per decision.
+    :param trace: also record ``time``, ``true_counts`` and ``estimated_counts`` per decision.
     """
-    obs, info = env.reset(seed=int(seed))
-    controller.reset(env)
-    times, true, est = [], [], []
-    done = False
-    while not done:
-        obs, _reward, terminated, truncated, info = env.step(controller.act(obs, info))
-        done = terminated or truncated
-        if trace:
-            times.append(info["sim_time"])
-            true.append(info["true_counts"].tolist())
-            est.append(info["estimated_counts"].tolist())
-    out: dict[str, Any] = episode_metrics(info["episode_summary"])
-    out["seed"] = int(seed)
-    if trace:
-        out.update(time=times, true_counts=true, estimated_counts=est)
-    return out
+    observations, infos = env.reset(seed=int(seed))
+    for agent, controller in controllers.items():
+        controller.reset(env.junction(agent))
+    traces = {a: Trace([], [], []) for a in controllers} if trace else None
+    while env.agents:
+        actions = {a: controllers[a].act(observations[a], infos[a]) for a in env.agents}
+        observations, _rewards, _terms, _truncs, infos = env.step(actions)
+        if traces is not None:
+            for a, t in traces.items():
+                t.time.append(infos[a]["sim_time"])
+                t.true_counts.append(infos[a]["true_counts"].tolist())
+                t.estimated_counts.append(infos[a]["estimated_counts"].tolist())
+    return EpisodeFigures.of(env.summary(), seed, traces)
 
 
-def summarize(episodes: list[dict[str, Any]]) -> dict[str, Any]:
-    """Means and 95% confidence intervals over episodes.
+def evaluation(controller: Any, config: EnvConfig, episodes: int, seed: int, network: bool = False,
+               tls_ids: Any = None, **controller_kwargs: Any) -> Evaluation:
+    """``episodes`` episodes on the reset seeds ``seed .. seed+episodes-1``, each signal its own controller.
 
-    Keys: each of :data:`METRICS`, ``<metric>_ci_low`` and ``<metric>_ci_high``,
-    ``episodes`` (the count), ``seeds``, ``per_episode``, and ``standstill_episodes``: the episodes whose
-    longest standstill (no vehicle crossed a stop bar while vehicles halted) passed :data:`STANDSTILL_S`,
-    a junction deadlocked or an approach starved.
-
-    :param episodes: results of :func:`run_episode`.
+    :param controller: the controller's command-line name (see :func:`agents.make_controller`: one is made per
+        signal), or a controller (one intersection only).
+    :param config: the environment's configuration.
+    :param episodes: K.
+    :param seed: S.
+    :param network: every signal of the network (:func:`make_signals`), else one intersection.
+    :param tls_ids: with ``network``: the signals (``None``: every one; RESCO's lights on its Ingolstadt maps).
+    :param controller_kwargs: the controller class's arguments (with a name).
     """
-    out: dict[str, Any] = {}
-    for key in METRICS:
-        m, lo, hi = mean_ci([e[key] for e in episodes])
-        out[key], out[f"{key}_ci_low"], out[f"{key}_ci_high"] = m, lo, hi
-    out["episodes"] = len(episodes)
-    out["seeds"] = [e["seed"] for e in episodes]
-    out["per_episode"] = {key: [e[key] for e in episodes] for key in METRICS + ("completed_trips", "probe_share")}
-    out["per_episode"]["longest_standstill_s"] = [e.get("longest_standstill_s", math.nan) for e in episodes]
-    out["standstill_episodes"] = sum(1 for e in episodes if e.get("longest_standstill_s", 0.0) > STANDSTILL_S)
-    return out
+    from agents import make_controller
+
+    first = make_controller(controller, **controller_kwargs) if isinstance(controller, str) else controller
+    env = make_signals(first, config, network, tls_ids)
+    try:
+        agents = list(env.possible_agents)
+        if len(agents) > 1 and not isinstance(controller, str):
+            raise InputError(f"{len(agents)} signals: give the controller's name, one controller is made per signal")
+        controllers = {a: first if i == 0 else make_controller(controller, **controller_kwargs)
+                       for i, a in enumerate(agents)}
+        results = tuple(run_episode(env, controllers, seed + i) for i in range(episodes))
+    finally:
+        env.close()
+    return Evaluation(results, network=network)
 
 
-def evaluate(controller: Any, config: EnvConfig, episodes: int, seed: int) -> dict[str, Any]:
-    """``episodes`` episodes of ``controller`` on the reset seeds ``seed .. seed+episodes-1``.
+def evaluate(controller: Any, config: EnvConfig, episodes: int, seed: int, network: bool = False, tls_ids: Any = None,
+             **controller_kwargs: Any) -> dict[str, Any]:
+    """:func:`evaluation`'s figures as a dict (:meth:`train.figures.Evaluation.as_dict`: one intersection's, or the
+    network's with the per-signal breakdown).
 
     :param controller: a controller, or its command-line name (see :func:`agents.make_controller`).
     :param config: the environment's configuration.
     :param episodes: K.
     :param seed: S.
+    :param network: every signal of the network, each its own controller.
+    :param tls_ids: with ``network``: the signals (``None``: every one).
+    :param controller_kwargs: the controller class's arguments (with a name).
     """
-    from agents import make_controller
-
-    if isinstance(controller, str):
-        controller = make_controller(controller)
-    env = make_env(controller, config)
-    try:
-        results = [run_episode(env, controller, seed + i) for i in range(episodes)]
-    finally:
-        env.close()
-    return summarize(results)
+    return evaluation(controller, config, episodes, seed, network, tls_ids, **controller_kwargs).as_dict()
 
 
 @dataclass(frozen=True)
@@ -138,23 +194,25 @@ class EvalJob:
     :param env: the environment's configuration.
     :param episodes: K.
     :param seed: S, the first reset seed.
+    :param network: every signal of the network, each its own controller.
+    :param tls_ids: with ``network``: the signals (``None``: every one).
     """
 
     controller: str
     env: EnvConfig
     episodes: int
     seed: int
+    network: bool = False
+    tls_ids: tuple[str, ...] | None = None
 
 
 def run_job(job: EvalJob) -> dict[str, Any]:
     """A worker's job: :func:`evaluate` with the job's settings, and its wall time (``wall_s``)."""
-    from agents import make_controller
     from train.options import set_single_thread
 
     set_single_thread()
     t0 = time.perf_counter()
-    controller = make_controller(job.controller)
-    result = evaluate(controller, job.env, job.episodes, job.seed)
+    result = evaluate(job.controller, job.env, job.episodes, job.seed, job.network, job.tls_ids)
     result["wall_s"] = time.perf_counter() - t0
     return result
 

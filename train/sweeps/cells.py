@@ -207,7 +207,7 @@ def expand(spec: SweepSpec) -> list[Cell]:
 class CellOutput:
     """What a cell hands back to the store.
 
-    :param figures: :func:`train.rollouts.summarize`'s figures of its evaluation.
+    :param figures: :func:`train.rollouts.evaluate`'s figures of its evaluation.
     :param training: the training run's summary (``train`` cells), else ``None``.
     :param files: files to keep in the cell's folder (a training cell's policy), by name.
     :param wall_s: the cell's wall time.

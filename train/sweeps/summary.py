@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from estimation.files import write_csv, write_json, write_text
-from train.rollouts import METRICS, STANDSTILL_S
+from train.figures import METRICS, STANDSTILL_S
 from train.stats import mean_ci
 from train.sweeps.cells import Cell
 
@@ -45,9 +45,9 @@ class Group:
     :param model: the estimator model, or ``-``.
     :param seeds: the training seeds (empty for a rule-based cell).
     :param over: ``"training seeds"`` or ``"episodes"``: what the interval is over.
-    :param figures: each metric of :data:`train.rollouts.METRICS`.
+    :param figures: each metric of :data:`train.figures.METRICS`.
     :param keys: the cells' store keys.
-    :param standstill: the episodes, over all the cells, that stood still over :data:`train.rollouts.STANDSTILL_S`
+    :param standstill: the episodes, over all the cells, that stood still over :data:`train.figures.STANDSTILL_S`
         (a deadlocked junction or a starved approach), and the episodes counted; ``None`` when a result predates
         the measure.
     """
