@@ -40,7 +40,6 @@ import numpy as np
 from estimation.checks import InputError, choice, number
 
 FEATURES = ("none", "green-memory", "green-memory+flows")
-NETWORK_FEATURES = ("none", "green-memory")  # a network's signals get no flows (train.network_ppo)
 ACTIONS = ("phase", "cycle")
 DEFAULT_HORIZON_S = 120.0
 SATURATION_VEH_S_PER_LANE = 0.5
@@ -107,7 +106,8 @@ class PolicyFeatures:
     """The features ``name`` stands for, for one environment.
 
     :param name: one of :data:`FEATURES`.
-    :param env: a ProbeCountIntersection-v0 environment (possibly wrapped), for its greens, units and step.
+    :param env: a ProbeCountIntersection-v0 environment (possibly wrapped) or a network's junction, for its greens,
+        units and step.
     """
 
     def __init__(self, name: str, env: gym.Env) -> None:

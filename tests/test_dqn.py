@@ -45,6 +45,23 @@ def test_the_algorithm_round_trips_and_a_config_written_before_it_reads_back_as_
             PPOConfig(**bad)
 
 
+def test_a_network_run_round_trips_and_one_written_before_the_field_reads_back_as_a_network_run():
+    from train.config import saved_config
+
+    cfg = PPOConfig(network=True, tls_ids="J0, J2")
+    assert cfg.tls_ids == ("J0", "J2")
+    assert PPOConfig.from_json(json.loads(json.dumps(cfg.to_json()))) == cfg
+    assert PPOConfig.from_json(PPOConfig().to_json()) == PPOConfig() and not PPOConfig().network
+    old = {"network": True, "tls_ids": "J1", "ppo": PPOConfig().to_json()}  # config.json of a network run before
+    for name in ("network", "tls_ids"):
+        del old["ppo"][name]
+    assert saved_config(old) == PPOConfig(network=True, tls_ids=("J1",))
+    with pytest.raises(InputError, match="tls_ids: only for a network run"):
+        PPOConfig(tls_ids=("J0",))
+    with pytest.raises(InputError, match="network must be true or false"):
+        PPOConfig(network="yes")
+
+
 def test_a_controller_refuses_a_run_of_the_other_algorithm_and_reads_an_old_run_as_ppo(tmp_path):
     from agents.sb3 import run_algorithm
 

@@ -229,7 +229,7 @@ def test_evaluate_network_reports_network_delay_with_a_per_signal_breakdown(tmp_
 
 @pytest.mark.slow
 @pytest.mark.skipif(not (RESCO / "cologne3").is_dir(), reason="RESCO's maps come with sumo-rl (the resco extra)")
-def test_shared_ppo_trains_one_policy_over_signals_of_different_spaces_and_runs_it_per_signal(tmp_path, capsys):
+def test_shared_ppo_trains_one_policy_over_signals_of_different_spaces_and_runs_it_per_signal(tmp_path):
     """cologne3: observations of 9, 11 and 13 entries and 3 or 4 greens, padded to one policy's spaces."""
     from stable_baselines3 import PPO
 
@@ -248,10 +248,99 @@ def test_shared_ppo_trains_one_policy_over_signals_of_different_spaces_and_runs_
     assert set(result["ppo"]["signals"]) == set(result["max_pressure"]["signals"]) and len(result["ppo"]["signals"]) == 3
     assert np.isfinite(result["ppo"]["mean_delay_s"])
     config = json.loads((out / "config.json").read_text())
-    assert config["network"] is True
-    flows = tmp_path / "flows"
-    assert main(["--network", "--features", "green-memory+flows", "--out", str(flows), "--no-progress"]) == 2
-    assert "--features green-memory+flows: not for --network" in capsys.readouterr().err and not flows.exists()
+    assert config["network"] is True and config["ppo"]["network"] is True
+
+
+SHARED = ["--network", "--observation", "true", "--episode-seconds", "120", "--n-steps", "16", "--batch-size", "16",
+          "--n-epochs", "1", "--eval-episodes", "0", "--no-progress"]
+
+
+@pytest.mark.slow
+def test_shared_ppo_checkpoints_and_resumes_as_one_intersections_run_does(tmp_path, capsys):
+    """The arterial's 4 signals: 64 signal decisions per rollout of 16 steps; checkpoints, --resume with the saved
+    configuration and new training seeds, and the policy evaluated per signal from the run folder."""
+    from stable_baselines3 import PPO
+
+    from train.config import SEED_SPACE
+    from train.evaluate import main as evaluate_main
+    from train.ppo import main
+
+    out = tmp_path / "run"
+    assert main([*SHARED, "--timesteps", "128", "--checkpoint-every", "64", "--n-envs", "1", "--out", str(out)]) == 0
+    assert capsys.readouterr().out.startswith("shared PPO on every signal of the default arterial")
+    assert sorted(p.name for p in (out / "checkpoints").glob("ckpt_*")) == ["ckpt_128.zip", "ckpt_64.zip"]
+    assert json.loads((out / "checkpoints" / "latest.json").read_text())["steps"] == 128
+    first = json.loads((out / "summary.json").read_text())
+    assert first["network"] is True and first["reset_seeds"] == [first["reset_seed"]]
+    assert first["reset_seed"] >= SEED_SPACE
+    assert main(["--resume", str(out), "--network"]) == 2 and "only --timesteps" in capsys.readouterr().err
+    assert main(["--resume", str(out), "--timesteps", "256", "--no-progress"]) == 0
+    assert "resuming from" in capsys.readouterr().out
+    assert PPO.load(out / "model.zip", device="cpu").num_timesteps == 256
+    assert json.loads((out / "checkpoints" / "latest.json").read_text())["steps"] == 256
+    config = json.loads((out / "config.json").read_text())
+    assert config["ppo"]["network"] is True and config["ppo"]["timesteps"] == 256 and config["resumed"] is True
+    resumed = json.loads((out / "summary.json").read_text())
+    assert resumed["steps_this_run"] == 128 and resumed["reset_seed"] != first["reset_seed"]  # new traffic
+    assert evaluate_main(["--network", "--controller", f"ppo:{out}", "--observation", "true", "--episode-seconds",
+                          "120", "--episodes", "1", "--seed", "20000", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert set(result["signals"]) == {"J0", "J1", "J2", "J3"} and result["mean_delay_s"] > 0
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_a_shared_run_on_two_networks_with_a_checkpoint_and_it_resumes(tmp_path):
+    """Two copies of the network in worker processes, which leave Ctrl-C to the main process."""
+    import os
+    import signal
+    import sys
+    import time
+
+    out = tmp_path / "run"
+    args = [sys.executable, "-m", "train.ppo", *SHARED, "--timesteps", "1000000", "--checkpoint-every", "1000000",
+            "--n-envs", "2", "--out", str(out)]
+    proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True, env={**os.environ, "PYTHONFAULTHANDLER": "1"})
+    deadline = time.time() + 180
+    while time.time() < deadline and sum(f.stat().st_size for f in (out / "tb").rglob("events.out.tfevents.*")) < 2000:
+        time.sleep(0.5)
+    os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole process group
+    try:
+        stdout, stderr = proc.communicate(timeout=120)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+        pytest.fail(f"the run hung after Ctrl-C: {proc.communicate()[1][-4000:]}")
+    assert proc.returncode == 130 and "interrupted at step" in stdout and "--resume" in stderr, stderr
+    assert "Traceback" not in stderr, stderr
+    steps = json.loads((out / "checkpoints" / "latest.json").read_text())["steps"]
+    assert 0 < steps < 1000000
+    from train.ppo import main
+
+    assert main(["--resume", str(out), "--timesteps", str(steps + 128), "--no-progress"]) == 0
+
+
+@pytest.mark.slow
+def test_shared_dqn_with_flows_trains_on_two_networks_keeps_its_replay_buffer_and_runs_per_signal(tmp_path, capsys):
+    from stable_baselines3 import DQN
+
+    from train.evaluate import main as evaluate_main
+    from train.ppo import main
+
+    out = tmp_path / "run"
+    assert main(["--algorithm", "dqn", "--network", "--observation", "true", "--episode-seconds", "120",
+                 "--features", "green-memory+flows", "--timesteps", "256", "--learning-starts", "32", "--n-envs", "2",
+                 "--checkpoint-every", "128", "--eval-episodes", "0", "--out", str(out), "--no-progress"]) == 0
+    assert capsys.readouterr().out.startswith("shared DQN on every signal")
+    model = DQN.load(out / "model.zip", device="cpu")
+    assert model.observation_space.shape == (8 + 4 + 1 + 4 + 2 * 8,)  # green memory, departures and arrivals
+    assert model.num_timesteps == 256  # 4 steps (train_freq) x 8 entries (2 networks of 4 signals) at a time
+    latest = json.loads((out / "checkpoints" / "latest.json").read_text())
+    assert latest["replay_buffer"] == "replay_buffer_256.pkl"
+    assert main(["--resume", str(out), "--timesteps", "320", "--no-progress"]) == 0
+    assert "at step 256" in capsys.readouterr().out
+    assert evaluate_main(["--network", "--controller", f"dqn:{out}", "--observation", "true", "--episode-seconds",
+                          "120", "--episodes", "1", "--seed", "20000", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["mean_delay_s"] > 0
 
 
 @pytest.mark.slow

@@ -80,6 +80,7 @@ BAD_SPECS = [
     (spec_text(ppo="n_steps = 100\nbatch_size = 64"), "[ppo] batch_size"),
     (spec_text(ppo="timesteps = 100"), "[ppo] timesteps"),
     (spec_text(ppo="wings = 2"), "[ppo] wings"),
+    (spec_text(ppo="network = true"), "[ppo] network: a sweep trains on one intersection"),
     (spec_text(extra="[tune]\nx = 1"), "[tune]"),
     ("[scenario]\nepisode_seconds = 300\n", "[sweep]"),
     ("[sweep\ncontrollers = 1", "TOML"),
@@ -408,6 +409,9 @@ def test_a_training_key_ignores_the_other_algorithms_fields():
     assert training_key(dataclasses.replace(dqn, n_steps=720, ent_coef=0.0)) == training_key(dqn)
     assert training_key(dataclasses.replace(dqn, train_freq=1)) != training_key(dqn)
     assert training_key(dqn) != training_key(ppo)
+    shared = dataclasses.replace(ppo, network=True)  # a policy shared over a network's signals is another run
+    assert training_key(shared) != training_key(ppo)
+    assert training_key(dataclasses.replace(shared, tls_ids=("J0", "J1"))) != training_key(shared)
 
 
 def test_standstill_episodes_count_the_episodes_over_the_threshold_and_none_for_older_results():

@@ -92,6 +92,11 @@ class PPOConfig:
     :param checkpoint_every: steps between checkpoints.
     :param eval_episodes: held-out episodes evaluated at the end (0: none).
     :param eval_seed: first held-out reset seed.
+    :param network: one policy shared by every signal of the network env (``env`` names the network; its default
+        is the arterial of :mod:`envs.arterial`): each signal's decisions are steps (``timesteps``, ``n_steps`` and
+        ``checkpoint_every`` count them), its observation padded to the longest and its actions to the most
+        (docs/network.md), ``n_envs`` copies of the network.
+    :param tls_ids: with ``network``: the signals (``None``: every one).
     """
 
     env: EnvConfig = field(default_factory=EnvConfig)
@@ -121,6 +126,8 @@ class PPOConfig:
     checkpoint_every: int = 10_000
     eval_episodes: int = 5
     eval_seed: int = EVAL_SEED
+    network: bool = False
+    tls_ids: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
         from agents.features import ACTIONS, FEATURES
@@ -154,12 +161,20 @@ class PPOConfig:
             number("net_arch", width, 1, integer=True)
         choice("features", self.features, FEATURES)
         choice("actions", self.actions, ACTIONS)
+        if not isinstance(self.network, bool):
+            raise InputError(f"network must be true or false, got {self.network!r}")
+        if self.tls_ids is not None:
+            ids = self.tls_ids.split(",") if isinstance(self.tls_ids, str) else self.tls_ids
+            object.__setattr__(self, "tls_ids", tuple(str(t).strip() for t in ids if str(t).strip()))
+            if not self.network:
+                raise InputError("tls_ids: only for a network run (network = true)")
 
     def to_json(self) -> dict[str, Any]:
         """Plain data for ``config.json``."""
         data = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         data["env"] = self.env.to_dict()
         data["net_arch"] = list(self.net_arch)
+        data["tls_ids"] = list(self.tls_ids) if self.tls_ids is not None else None
         return data
 
     @classmethod
@@ -176,6 +191,20 @@ class PPOConfig:
         data = dict(data)
         data["env"] = EnvConfig.from_dict(data.get("env", {}))
         return cls(**data)
+
+
+def saved_config(data: dict[str, Any]) -> PPOConfig:
+    """The configuration a run folder's ``config.json`` holds (:func:`train.training.write_config`); a network run
+    written before :class:`PPOConfig` had ``network`` says so at the top (``"network": true``, ``"tls_ids"``).
+
+    :param data: the parsed ``config.json``.
+    :raises InputError: an unknown or a bad field.
+    :raises KeyError: no ``ppo`` entry.
+    """
+    ppo = dict(data["ppo"])
+    if "network" not in ppo and data.get("network"):
+        ppo.update(network=True, tls_ids=data.get("tls_ids"))
+    return PPOConfig.from_json(ppo)
 
 
 TrainConfig = PPOConfig  # the same class: PPOConfig names it from the time it held PPO's settings only

@@ -165,7 +165,8 @@ def _main(argv: Sequence[str] | None) -> int:
     if args.json:
         print(json.dumps(json_safe(result)))
         return 0
-    seeds = f"{result['episodes']} episodes, seeds {args.seed}..{args.seed + args.episodes - 1} ({result['wall_s']:.1f} s)"
+    last = args.seed + args.episodes - 1
+    seeds = f"{result['episodes']} episodes, seeds {args.seed}..{last} ({result['wall_s']:.1f} s)"
     if network:
         print(f"{args.controller} on {len(result['signals'])} signals, observation {args.observation}, "
               f"LMP {args.lmp:g}: {seeds}")

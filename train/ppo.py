@@ -1,9 +1,10 @@
-"""PPO or DQN (stable-baselines3) on ProbeCountIntersection-v0, one SUMO per worker process.
+"""PPO or DQN (stable-baselines3) on ProbeCountIntersection-v0, or one policy shared by every signal of a network
+(``--network``), one SUMO per worker process.
 
 ```
 python -m train.ppo [--algorithm ppo|dqn] [--observation estimated|true|probe] [--lmp 0.3] [--timesteps N]
        [--seed K] [--n-envs E] [--out DIR] [--checkpoint-every STEPS] [--eval-episodes K] [--eval-seed S]
-       [--net-arch 64,64] [PPO options] [DQN options] [scenario options]
+       [--net-arch 64,64] [--network [--tls-ids ID,ID,...]] [PPO options] [DQN options] [scenario options]
 python -m train.ppo --resume DIR [--timesteps N]
 ```
 
@@ -16,6 +17,12 @@ and at the end ``model.zip`` (with ``vecnormalize.pkl``; DQN's checkpoints also 
 and ``eval.json`` (the policy and the fixed-time plan on held-out traffic seeds
 ``S .. S+K-1``, which training never uses: training environments reset with seeds of their
 own, :func:`train.config.training_seed`).
+
+``--network`` (implied by a multi-signal ``--scenario`` such as ``resco:grid4x4``) trains one policy on every
+signal of the network (the default: the arterial of :mod:`envs.arterial`; independent learners with parameter
+sharing, docs/network.md): the steps are signal decisions, ``--n-envs`` counts copies of the network, and
+``eval.json`` holds the policy's and max pressure's network figures with the per-signal breakdown. Everything
+else is the same for one intersection and a network (:func:`train.training.train`).
 
 ``--resume DIR`` continues the run in ``DIR`` from its last checkpoint with the saved
 configuration (only ``--timesteps`` may be given, to change the total), the step count
@@ -32,7 +39,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from agents.features import ACTIONS, FEATURES, NETWORK_FEATURES
+from agents.features import ACTIONS, FEATURES
 from estimation.checks import InputError
 from estimation.cli import Parser, lmp_arg, number_arg, positive_float, positive_int, run_command
 from estimation.files import write_json
@@ -135,9 +142,14 @@ def config_from_args(args: argparse.Namespace) -> tuple[PPOConfig, Path]:
     if wrong:
         raise InputError(f"{wrong[0]} is not a {algorithm.upper()} option (--algorithm {algorithm})")
     env = env_config(args, observation=args.observation or "estimated", lmp=args.lmp or 0.3)
-    if not is_network(args, env):
+    from train.rollouts import is_network_config
+
+    network = args.network or is_network_config(env)
+    if not network:
+        if args.tls_ids is not None:
+            raise InputError("--tls-ids: only with --network")
         check_layout(env)
-    cfg = PPOConfig(env=env, algorithm=algorithm, **given)
+    cfg = PPOConfig(env=env, algorithm=algorithm, network=network, tls_ids=args.tls_ids, **given)
     if args.out:
         out = Path(args.out)
     else:
@@ -156,6 +168,7 @@ def resume_config(args: argparse.Namespace) -> tuple[PPOConfig, Path]:
     from train.training import read_config
 
     given = [f"--{n.replace('_', '-')}" for n in RUN_OPTIONS if getattr(args, n) is not None] + given_options(args)
+    given += ["--network"] * bool(args.network) + ["--tls-ids"] * (args.tls_ids is not None)
     if given:
         raise InputError(f"--resume: uses the run's saved configuration; only --timesteps may be given, not {given[0]}")
     out = Path(args.resume)
@@ -170,46 +183,8 @@ def resume_config(args: argparse.Namespace) -> tuple[PPOConfig, Path]:
     return cfg, out
 
 
-def is_network(args: argparse.Namespace, env: object) -> bool:
-    """Whether the run trains one policy shared by every signal of a network (``--network``, or a multi-signal
-    ``--scenario``)."""
-    from train.rollouts import is_network_config
-
-    return bool(getattr(args, "network", False)) or is_network_config(env)
-
-
-def _main_network(args: argparse.Namespace) -> int:
-    """``--network``: independent PPO with parameter sharing (:mod:`train.network_ppo`)."""
-    if args.resume:
-        raise InputError("--resume: not for --network runs yet")
-    cfg, out = config_from_args(args)
-    if cfg.features not in NETWORK_FEATURES:
-        raise InputError(f"--features {cfg.features}: not for --network runs (use one of {', '.join(NETWORK_FEATURES)})")
-    from train.network_ppo import evaluate_shared, train_shared
-    from train.options import set_single_thread
-    from train.training import write_config
-
-    set_single_thread()
-    write_config(out, cfg, {"network": True, "tls_ids": args.tls_ids})
-    env = cfg.env
-    print(f"shared PPO on every signal of {env.scenario or env.net_file or 'the default arterial'} "
-          f"({env.observation} counts, LMP {env.lmp:g}), {cfg.timesteps} signal decisions, {cfg.n_envs} network(s), "
-          f"run folder {out}", flush=True)
-    summary = train_shared(cfg, out, tls_ids=args.tls_ids, progress_bar=not args.no_progress)
-    print(f"trained to step {summary['timesteps']} in {summary['train_wall_s']:.0f} s "
-          f"({summary['steps_per_s']:.0f} steps/s); model {out / 'model.zip'}", flush=True)
-    if cfg.eval_episodes > 0:
-        evaluate_shared(out, cfg, tls_ids=args.tls_ids)
-    return 0
-
-
 def _main(argv: Sequence[str] | None, prog: str = "python -m train.ppo", algorithm: str = "ppo") -> int:
     args = build_parser(prog, algorithm).parse_args(argv)
-    if args.tls_ids is not None and not args.network:
-        raise InputError("--tls-ids: only with --network")
-    if not args.resume and is_network(args, env_config(args, observation=args.observation or "estimated",
-                                                         lmp=args.lmp or 0.3)):
-        return _main_network(args)
     cfg, out = resume_config(args) if args.resume else config_from_args(args)
     from train.checkpoints import Checkpoints
     from train.options import set_single_thread
@@ -217,10 +192,7 @@ def _main(argv: Sequence[str] | None, prog: str = "python -m train.ppo", algorit
 
     set_single_thread()  # torch is imported here, before the line below: a Ctrl-C after it meets no import
     write_config(out, cfg, {"resumed": True} if args.resume else None)
-    env = cfg.env
-    print(f"{cfg.algorithm.upper()} on ProbeCountIntersection-v0 ({env.observation} counts, LMP {env.lmp:g}, "
-          f"{env.filter_config.model} estimator), {cfg.timesteps} steps, {cfg.n_envs} SUMO worker(s), run folder {out}",
-          flush=True)
+    print(heading(cfg, out), flush=True)
     try:
         summary = train(cfg, out, resume=bool(args.resume), progress_bar=not args.no_progress)
     except KeyboardInterrupt:
@@ -240,6 +212,18 @@ def _main(argv: Sequence[str] | None, prog: str = "python -m train.ppo", algorit
             print(f"evaluation interrupted; the model is saved in {out / 'model.zip'}", file=sys.stderr)
             return 130
     return 0
+
+
+def heading(cfg: PPOConfig, out: Path) -> str:
+    """The line a run starts with: what trains where, for how long, on how many SUMO workers."""
+    env = cfg.env
+    counts = f"{env.observation} counts, LMP {env.lmp:g}"
+    if cfg.network:
+        where = env.scenario or env.net_file or env.sumocfg or "the default arterial"
+        return (f"shared {cfg.algorithm.upper()} on every signal of {where} ({counts}), {cfg.timesteps} signal "
+                f"decisions, {cfg.n_envs} network(s), run folder {out}")
+    return (f"{cfg.algorithm.upper()} on ProbeCountIntersection-v0 ({counts}, {env.filter_config.model} estimator), "
+            f"{cfg.timesteps} steps, {cfg.n_envs} SUMO worker(s), run folder {out}")
 
 
 def exit_watchdog(seconds: float = 60.0) -> None:

@@ -1,12 +1,15 @@
-"""Training a PPO or DQN policy on ProbeCountIntersection-v0, and evaluating the saved policy.
+"""Training a PPO or DQN policy on one intersection (ProbeCountIntersection-v0) or one shared by every signal of a
+network (the network env), and evaluating the saved policy.
 
 A run folder holds ``config.json`` (the run's exact configuration, its algorithm included), ``tb/``
 (TensorBoard logs), ``checkpoints/`` (:class:`train.checkpoints.Checkpoints`; a DQN run's also hold its
 replay buffer), and at the end ``model.zip`` (with ``vecnormalize.pkl``, the reward normaliser's statistics),
 ``summary.json`` and ``eval.json``.
 
-Both algorithms train on the same environments (:func:`train.vec.make_vec_env`, one SUMO per worker), the
-same reward normalisation, seeds, checkpoints and Ctrl-C handling.
+Both algorithms, on one intersection or a network, train through :func:`train` on the environments of
+:func:`train.vec.make_vec_env` (one SUMO per worker; on a network, an entry per signal), with the same reward
+normalisation, seeds, checkpoints, Ctrl-C handling and ``--resume``; :func:`evaluate_run` evaluates the saved
+policy beside a baseline through :func:`train.rollouts.evaluate`.
 """
 
 from __future__ import annotations
@@ -20,10 +23,11 @@ from typing import Any
 from estimation.checks import InputError
 from estimation.files import atomic_path, write_json
 from train.checkpoints import Checkpoints, StopRequest, checkpoint_callback
-from train.config import TRAINING_VERSION, PPOConfig, training_seed
+from train.config import TRAINING_VERSION, PPOConfig, saved_config, training_seed
 from train.vec import make_vec_env
 
 CONFIG_FILE = "config.json"
+ENV_IDS = {False: "ProbeCountIntersection-v0", True: "probecount_network_v0"}  # config.json's env_id
 
 
 def write_config(out: Path, cfg: PPOConfig, extra: dict[str, Any] | None = None) -> None:
@@ -41,8 +45,9 @@ def write_config(out: Path, cfg: PPOConfig, extra: dict[str, Any] | None = None)
             versions[pkg] = version(pkg)
         except Exception:  # noqa: BLE001
             versions[pkg] = "unknown"
-    data = {"algorithm": cfg.algorithm.upper(), "env_id": "ProbeCountIntersection-v0", "ppo": cfg.to_json(),
-            "versions": versions, "training_version": TRAINING_VERSION, **(extra or {})}
+    network = {"network": True, "tls_ids": ",".join(cfg.tls_ids) if cfg.tls_ids else None} if cfg.network else {}
+    data = {"algorithm": cfg.algorithm.upper(), "env_id": ENV_IDS[cfg.network], "ppo": cfg.to_json(),
+            "versions": versions, "training_version": TRAINING_VERSION, **network, **(extra or {})}
     write_json(Path(out) / CONFIG_FILE, data)
 
 
@@ -54,8 +59,7 @@ def read_config(out: Path) -> PPOConfig:
     """
     path = Path(out) / CONFIG_FILE
     try:
-        data = json.loads(path.read_text())
-        return PPOConfig.from_json(data["ppo"])
+        return saved_config(json.loads(path.read_text()))
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise InputError(f"{out}: no usable {CONFIG_FILE} ({exc})") from None
 
@@ -83,7 +87,7 @@ def _start(cfg: PPOConfig, out: Path, resume: bool, log: Any, stop: StopRequest)
     from stable_baselines3.common.vec_env import VecNormalize
 
     try:
-        venv = make_vec_env(cfg.env, cfg.n_envs, cfg.features, cfg.actions)
+        venv = make_vec_env(cfg)
     except (EOFError, ConnectionError) as exc:
         # a worker died: a Ctrl-C sent to it alone can still do that (the group's is blocked while they start,
         # train.vec); nothing trained yet
@@ -152,7 +156,7 @@ def _train(cfg: PPOConfig, out: Path, resume: bool, progress_bar: bool, log: Any
 
     checkpoints = Checkpoints(out)
     model, venv, first = _start(cfg, out, resume, log, stop)
-    seeds = [first + i for i in range(cfg.n_envs)]  # each worker's first reset (SB3's VecEnv.seed)
+    seeds = [first + i for i in range(cfg.n_envs)]  # each worker's (network's) first reset (SB3's VecEnv.seed)
     remaining = max(0, cfg.timesteps - int(model.num_timesteps))
     t0 = time.perf_counter()
     steps0 = int(model.num_timesteps)
@@ -179,30 +183,42 @@ def _train(cfg: PPOConfig, out: Path, resume: bool, progress_bar: bool, log: Any
             venv.save(str(tmp))
     venv.close()
     steps = int(model.num_timesteps)
-    return {"timesteps": steps, "steps_this_run": steps - steps0, "train_wall_s": train_s,
-            "steps_per_s": (steps - steps0) / train_s if train_s > 0 else math.nan, "reset_seeds": seeds}
+    summary = {"timesteps": steps, "steps_this_run": steps - steps0, "train_wall_s": train_s,
+               "steps_per_s": (steps - steps0) / train_s if train_s > 0 else math.nan, "reset_seeds": seeds}
+    if cfg.network:  # the keys of a network run's summary before it had checkpoints
+        summary.update(reset_seed=first, network=True)
+    return summary
 
 
 def evaluate_run(out: Path, cfg: PPOConfig, log: Any = print) -> dict[str, Any]:
-    """Evaluate the saved policy and the fixed-time plan on the held-out seeds; writes ``eval.json`` (the
-    policy's figures under ``cfg.algorithm``, ``"ppo"`` or ``"dqn"``, the plan's under ``"fixed"``).
+    """Evaluate the saved policy and a baseline on the held-out seeds; writes ``eval.json``: the policy's figures
+    under ``cfg.algorithm`` (``"ppo"`` or ``"dqn"``) and, on one intersection, the fixed-time plan's under
+    ``"fixed"`` with the policy's ``delay_reduction_vs_fixed``, on a network max pressure's under
+    ``"max_pressure"`` (:func:`train.rollouts.evaluate`: the network's figures with the per-signal breakdown).
 
     :param out: the run folder (``model.zip`` is evaluated).
     :param cfg: the configuration (its algorithm, environment and evaluation settings).
     :param log: where the result line goes.
     """
-    from agents import FixedTimeController, make_controller
     from train.rollouts import evaluate
 
-    ppo = evaluate(make_controller(f"{cfg.algorithm}:{Path(out) / 'model.zip'}"), cfg.env, cfg.eval_episodes,
-                   cfg.eval_seed)
-    fixed = evaluate(FixedTimeController(), cfg.env, cfg.eval_episodes, cfg.eval_seed)
-    gain = 1.0 - ppo["mean_delay_s"] / fixed["mean_delay_s"] if fixed["mean_delay_s"] > 0 else math.nan
-    result = {cfg.algorithm: ppo, "fixed": fixed, "delay_reduction_vs_fixed": gain,
-              "seeds": list(range(cfg.eval_seed, cfg.eval_seed + cfg.eval_episodes))}
+    baseline, key, label = ("max-pressure", "max_pressure", "max pressure") if cfg.network \
+        else ("fixed", "fixed", "fixed time")
+    where = {"network": cfg.network, "tls_ids": cfg.tls_ids}
+    policy = evaluate(f"{cfg.algorithm}:{Path(out) / 'model.zip'}", cfg.env, cfg.eval_episodes, cfg.eval_seed, **where)
+    base = evaluate(baseline, cfg.env, cfg.eval_episodes, cfg.eval_seed, **where)
+    result: dict[str, Any] = {cfg.algorithm: policy, key: base}
+    seeds = f"held-out seeds {cfg.eval_seed}..{cfg.eval_seed + cfg.eval_episodes - 1}"
+    figures = {name: f"{r['mean_delay_s']:.1f} s [{r['mean_delay_s_ci_low']:.1f}, {r['mean_delay_s_ci_high']:.1f}]"
+               for name, r in result.items()}
+    if cfg.network:
+        line = f"{seeds}: shared {cfg.algorithm.upper()} network delay {figures[cfg.algorithm]}, {label} {figures[key]}"
+    else:
+        gain = 1.0 - policy["mean_delay_s"] / base["mean_delay_s"] if base["mean_delay_s"] > 0 else math.nan
+        result["delay_reduction_vs_fixed"] = gain
+        line = (f"{seeds}: {cfg.algorithm.upper()} mean delay {figures[cfg.algorithm]}, {label} {figures[key]}: "
+                f"{100 * gain:+.1f}% delay reduction")
+    result["seeds"] = list(range(cfg.eval_seed, cfg.eval_seed + cfg.eval_episodes))
     write_json(Path(out) / "eval.json", result)
-    log(f"held-out seeds {cfg.eval_seed}..{cfg.eval_seed + cfg.eval_episodes - 1}: {cfg.algorithm.upper()} "
-        f"mean delay {ppo['mean_delay_s']:.1f} s [{ppo['mean_delay_s_ci_low']:.1f}, {ppo['mean_delay_s_ci_high']:.1f}], "
-        f"fixed time {fixed['mean_delay_s']:.1f} s [{fixed['mean_delay_s_ci_low']:.1f}, "
-        f"{fixed['mean_delay_s_ci_high']:.1f}]: {100 * gain:+.1f}% delay reduction")
+    log(line)
     return result

@@ -1,15 +1,41 @@
-"""The training environments: one SUMO per worker process (libsumo runs one simulation per process)."""
+"""The training environments, one intersection or every signal of a network: one SUMO per worker process
+(libsumo runs one simulation per process).
+
+One intersection: ``n_envs`` ProbeCountIntersection-v0 environments with the policy's features and actions
+(:func:`agents.features.wrap`), an SB3 ``SubprocVecEnv`` (``DummyVecEnv`` for one). A network (independent
+learners with parameter sharing): each signal's observation gets the policy's features and actions
+(:class:`SharedPolicyEnv`), SuperSuit pads the observations to the longest (``pad_observations_v0``) and the
+actions to the most (``pad_action_space_v0``; an action past a signal's own counts as its action 0), turns the
+signals into the entries of a vector env (``pettingzoo_env_to_vec_env_v1``) and concatenates ``n_envs`` copies of
+the network (one worker process each, for more than one). Either way one SB3 policy learns from every entry, and
+Ctrl-C is the main process's to handle (:class:`train.checkpoints.StopRequest`).
+"""
 
 from __future__ import annotations
 
+import os
 import signal
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from pettingzoo import ParallelEnv
 
 from envs.config import EnvConfig
 
 
+def worker_setup() -> None:
+    """In a worker process: Ctrl-C is the main process's to handle, one torch thread."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    from train.options import set_single_thread
+
+    set_single_thread()
+
+
 def env_factory(config: EnvConfig, features: str, actions: str, in_worker: bool):
-    """A function that builds one training environment, wrapped as the policy sees it.
+    """A function that builds one training environment of one intersection, wrapped as the policy sees it.
 
     :param config: the environment's configuration.
     :param features: the policy's extra observation features (:mod:`agents.features`).
@@ -19,11 +45,7 @@ def env_factory(config: EnvConfig, features: str, actions: str, in_worker: bool)
 
     def make():
         if in_worker:
-            # Ctrl-C is the main process's to handle (see train.checkpoints.StopRequest)
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-            from train.options import set_single_thread
-
-            set_single_thread()
+            worker_setup()
         import gymnasium as gym
 
         import envs
@@ -34,27 +56,175 @@ def env_factory(config: EnvConfig, features: str, actions: str, in_worker: bool)
     return make
 
 
-def make_vec_env(config: EnvConfig, n_envs: int, features: str, actions: str) -> Any:
-    """``n_envs`` monitored training environments: a SubprocVecEnv of worker processes (DummyVecEnv for one).
+class SharedPolicyEnv(ParallelEnv):
+    """The network env as the shared policy sees it: per signal, the policy's observation features and actions
+    (:class:`agents.features.PolicyFeatures`, :func:`agents.features.cycle_action`), as on one intersection.
+
+    :param env: a :class:`envs.network.ProbeCountNetworkEnv`.
+    :param features: one of :data:`agents.features.FEATURES`.
+    :param actions: ``"phase"`` or ``"cycle"``.
+    """
+
+    def __init__(self, env: Any, features: str, actions: str) -> None:
+        from agents.features import PolicyFeatures
+
+        self.env = env
+        self.features, self.actions = features, actions
+        self.metadata = env.metadata
+        self.render_mode = None
+        self.possible_agents = list(env.possible_agents)
+        self.agents: list[str] = []
+        self._n = {a: int(env.action_space(a).n) for a in self.possible_agents}
+        self._features = {a: PolicyFeatures(features, env.junction(a)) for a in self.possible_agents}
+        self.observation_spaces, self.action_spaces = {}, {}
+        for a in self.possible_agents:
+            space, extra = env.observation_space(a), self._features[a]
+            self.observation_spaces[a] = space if not extra.size else spaces.Box(
+                low=np.concatenate([space.low, np.zeros(extra.size, dtype=np.float32)]),
+                high=np.concatenate([space.high, extra.high.astype(np.float32)]), dtype=np.float32)
+            self.action_spaces[a] = spaces.Discrete(2) if actions == "cycle" else env.action_space(a)
+        self._infos: dict[str, dict] = {}
+
+    def observation_space(self, agent: str) -> spaces.Box:
+        return self.observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Discrete:
+        return self.action_spaces[agent]
+
+    def _obs(self, observations: dict, infos: dict, first: bool) -> dict:
+        out = {}
+        for a, obs in observations.items():
+            extra = self._features[a]
+            if not extra.size:
+                out[a] = obs
+                continue
+            features = extra.reset(infos[a]) if first else extra.update(infos[a])
+            out[a] = np.concatenate([obs, features]).astype(np.float32)
+        return out
+
+    def reset(self, seed: int | None = None, options: dict | None = None) -> tuple[dict, dict]:
+        observations, infos = self.env.reset(seed=seed, options=options)
+        self.agents = list(self.env.agents)
+        self._infos = infos
+        return self._obs(observations, infos, True), infos
+
+    def step(self, actions: dict) -> tuple[dict, dict, dict, dict, dict]:
+        if self.actions == "cycle":
+            from agents.features import cycle_action
+
+            actions = {a: cycle_action(int(act), self._infos[a], self._n[a]) for a, act in actions.items()}
+        observations, rewards, terms, truncs, infos = self.env.step(actions)
+        self.agents = list(self.env.agents)
+        self._infos = infos
+        return self._obs(observations, infos, False), rewards, terms, truncs, infos
+
+    def close(self) -> None:
+        self.env.close()
+
+    def render(self) -> None:
+        return None
+
+
+def network_factory(config: EnvConfig, tls_ids: Any, features: str, actions: str, parent: int):
+    """A function that builds one network's vector env (an entry per signal, padded as SuperSuit pads).
+
+    :param config: the environment's configuration.
+    :param tls_ids: the signals (``None``: every one).
+    :param features: the policy's extra observation features.
+    :param actions: the policy's actions.
+    :param parent: the main process's id: built in another process (a worker), Ctrl-C is left to the main one.
+    """
+
+    def make():
+        if os.getpid() != parent:
+            worker_setup()
+        import supersuit as ss
+
+        import envs
+
+        env = SharedPolicyEnv(envs.parallel_env(config=config, tls_ids=tls_ids), features, actions)
+        return ss.pettingzoo_env_to_vec_env_v1(ss.pad_action_space_v0(ss.pad_observations_v0(env)))
+
+    return make
+
+
+def seeded_sb3_vec_env(venv: Any) -> Any:
+    """SuperSuit's stable-baselines3 wrapper of ``venv``, with SB3's ``seed``: the seed goes to the next reset
+    (SuperSuit's concatenated envs take it there, copy ``i`` with seed + ``i``; their SB3 wrapper passes ``seed`` on
+    to them, which have none).
+
+    :param venv: SuperSuit's concatenated vector env.
+    """
+    from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
+
+    class Seeded(SB3VecEnvWrapper):
+        def __init__(self, inner: Any) -> None:
+            super().__init__(inner)
+            self._next_seed: int | None = None
+
+        def seed(self, seed: int | None = None) -> list:
+            self._next_seed = seed
+            return [seed] * self.num_envs
+
+        def get_attr(self, attr_name: str, indices: Any = None) -> list:
+            if attr_name == "render_mode":  # the network env does not render (SB3 asks every entry)
+                return [None] * self.num_envs
+            return super().get_attr(attr_name, indices)
+
+        def reset(self) -> Any:
+            seed, self._next_seed = self._next_seed, None
+            observations, self.reset_infos = self.venv.reset(seed=seed)
+            return observations
+
+    return Seeded(venv)
+
+
+def make_vec_env(cfg: Any) -> Any:
+    """The training environments of ``cfg`` (a :class:`train.config.PPOConfig`), monitored: ``n_envs``
+    intersections, or ``n_envs`` copies of the network (``cfg.network``) with an entry per signal each.
 
     Seed them (``venv.seed``) after the model is built: SB3 reseeds its environments with the model's seed.
     """
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor
 
-    if n_envs == 1:
-        venv = DummyVecEnv([env_factory(config, features, actions, in_worker=False)])
-    else:
-        # A worker ignores Ctrl-C only once its factory runs; one that arrives while its interpreter starts kills
-        # it with a traceback. Blocked here, SIGINT stays blocked in the processes started meanwhile (the
-        # forkserver and, forked from it, the workers); the main process receives it when the block ends. The
-        # resource tracker is started first: starting it unblocks SIGINT in the calling thread.
-        from multiprocessing import resource_tracker
+    with workers_starting(cfg.n_envs > 1):
+        if cfg.network:
+            from supersuit.vector import MakeCPUAsyncConstructor
 
-        resource_tracker.ensure_running()
-        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-        try:
-            venv = SubprocVecEnv([env_factory(config, features, actions, in_worker=True) for _ in range(n_envs)],
-                                 start_method="forkserver")
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
-    return VecMonitor(venv)
+            make = network_factory(cfg.env, cfg.tls_ids, cfg.features, cfg.actions, os.getpid())
+            first = make()  # in this process: the spaces, and the one network's entries when n_envs is 1
+            if cfg.n_envs == 1:
+                fns = [lambda: first]
+            else:
+                first.close()
+                fns = [make] * cfg.n_envs
+            venv = MakeCPUAsyncConstructor(cfg.n_envs if cfg.n_envs > 1 else 0)(
+                fns, first.observation_space, first.action_space)
+            return VecMonitor(seeded_sb3_vec_env(venv))
+        if cfg.n_envs == 1:
+            return VecMonitor(DummyVecEnv([env_factory(cfg.env, cfg.features, cfg.actions, in_worker=False)]))
+        venv = SubprocVecEnv([env_factory(cfg.env, cfg.features, cfg.actions, in_worker=True)
+                              for _ in range(cfg.n_envs)], start_method="forkserver")
+        return VecMonitor(venv)
+
+
+@contextmanager
+def workers_starting(workers: bool) -> Iterator[None]:
+    """While worker processes start (``workers``: there are some to start), SIGINT is blocked.
+
+    A worker ignores Ctrl-C only once its factory runs; one that arrives while its interpreter starts kills it with
+    a traceback. Blocked here, SIGINT stays blocked in the processes started meanwhile (the forkserver and, forked
+    from it, the workers); the main process receives it when the block ends. The resource tracker is started
+    first: starting it unblocks SIGINT in the calling thread.
+    """
+    if not workers:
+        yield
+        return
+    from multiprocessing import resource_tracker
+
+    resource_tracker.ensure_running()
+    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, blocked)

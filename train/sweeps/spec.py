@@ -44,6 +44,18 @@ TABLES = ("sweep", "scenario", "ppo")
 # PPOConfig fields the sweep sets itself
 PPO_OWN = ("env", "timesteps", "seed", "eval_episodes", "eval_seed", "algorithm")
 SCENARIO_OWN = ("observation", "lmp")
+NETWORK_FIELDS = ("network", "tls_ids")  # PPOConfig fields of a policy shared over a network: not in a sweep
+
+
+def check_one_intersection(where: str, values: dict[str, Any]) -> None:
+    """A ``[ppo]`` table trains on one intersection: its cells evaluate the policy there.
+
+    :raises InputError: ``<where> network: ...`` (or ``tls_ids``).
+    """
+    for key in NETWORK_FIELDS:
+        if key in values:
+            raise InputError(f"{where} {key}: a sweep trains on one intersection (a policy shared over a network's "
+                             "signals: python -m train.ppo --network)")
 
 
 def rule_based() -> tuple[str, ...]:
@@ -248,6 +260,7 @@ def from_toml(data: dict[str, Any], where: str = "spec") -> SweepSpec:
     args = {k: (tuple(v) if isinstance(v, list) else v) for k, v in sweep.items()}
     try:
         scenario = table("[scenario]", data.get("scenario", {}), EnvConfig, SCENARIO_OWN, "environment argument")
+        check_one_intersection("[ppo]", data.get("ppo", {}))
         ppo = table("[ppo]", data.get("ppo", {}), PPOConfig, PPO_OWN, "PPO setting")
         return SweepSpec(**args, scenario=scenario, ppo=ppo)
     except InputError as exc:

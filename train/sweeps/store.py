@@ -124,7 +124,7 @@ class Library:
         """Training key -> policy folder, for every folder whose ``config.json`` reads back with this code's
         training version."""
         if self._index is None:
-            from train.config import TRAINING_VERSION, PPOConfig
+            from train.config import TRAINING_VERSION, saved_config
             from train.sweeps.cells import training_key
 
             self._index = {}
@@ -133,7 +133,7 @@ class Library:
                     data = json.loads(cfg.read_text())
                     if data.get("training_version") != TRAINING_VERSION or not (cfg.parent / "model.zip").is_file():
                         continue
-                    self._index.setdefault(training_key(PPOConfig.from_json(data["ppo"])), cfg.parent)
+                    self._index.setdefault(training_key(saved_config(data)), cfg.parent)
                 except (OSError, ValueError, KeyError, TypeError):
                     continue
         return self._index

@@ -145,7 +145,7 @@ def load(path: str | Path) -> TuneSpec:
 
     :raises InputError: a wrong table, key or value, naming it.
     """
-    from train.sweeps.spec import PPO_OWN, SCENARIO_OWN, table
+    from train.sweeps.spec import PPO_OWN, SCENARIO_OWN, check_one_intersection, table
 
     path = Path(path)
     try:
@@ -164,6 +164,7 @@ def load(path: str | Path) -> TuneSpec:
                 raise InputError(f"[tune] {key}: unknown key (keys: {', '.join(TUNE_KEYS)})")
         own = PPO_OWN + ("learning_rate", "n_steps", "batch_size", "gamma", "net_arch")
         scenario = table("[scenario]", data.get("scenario", {}), EnvConfig, SCENARIO_OWN, "environment argument")
+        check_one_intersection("[ppo]", data.get("ppo", {}))
         ppo = table("[ppo]", data.get("ppo", {}), PPOConfig, (), "PPO setting")
         searched = sorted(set(data.get("ppo", {})) & set(own) - {"env"})
         if searched:
