@@ -433,3 +433,42 @@ def test_a_rule_based_controller_takes_its_arguments_as_json_after_its_name():
                       ('max-pressure:{"speed": 3}', "speed"), ('max-pressure:{"switch_threshold": -1}', "switch")):
         with pytest.raises(InputError, match=word):
             make_controller(bad)
+
+
+def test_a_shared_policy_is_padded_onto_a_smaller_signal_and_any_other_policy_must_fit_exactly(tmp_path):
+    """A run that shared one policy over a network's signals (config.json "network": true) saw padded observations;
+    a policy trained on one intersection runs only where the spaces are its own."""
+    import json
+    from types import SimpleNamespace
+
+    import gymnasium as gym
+    from stable_baselines3 import PPO
+
+    class Wide(gym.Env):  # the policy's spaces: 13 entries and a green memory of 4, keep/advance
+        observation_space = gym.spaces.Box(0.0, 3.0, (13 + 4,), np.float32)
+        action_space = gym.spaces.Discrete(2)
+
+    run = tmp_path / "run"
+    run.mkdir()
+    PPO("MlpPolicy", Wide(), n_steps=64, batch_size=64, seed=0, device="cpu").save(run / "model.zip")
+
+    def signal(entries: int, greens: int) -> SimpleNamespace:
+        s = SimpleNamespace(observation_space=gym.spaces.Box(0.0, 3.0, (entries,), np.float32),
+                            action_space=gym.spaces.Discrete(greens), sim_time=0.0)
+        s.unwrapped = s
+        return s
+
+    interface = {"features": "green-memory", "actions": "cycle", "env": {"granularity": "lane"}}
+    (run / "config.json").write_text(json.dumps({"network": True, "ppo": interface}))
+    shared = make_controller(f"ppo:{run}")
+    small = signal(9, 3)  # 9 + 3 entries, padded to 17
+    shared.reset(small)
+    info = {"phase": 2, "in_transition": False, "sim_time": 5.0}
+    assert shared.act(np.zeros(9, np.float32), info) in (0, 2)  # keep, or advance past the last green to the first
+    with pytest.raises(InputError, match=r"trained on observations \(17,\)"):
+        shared.reset(signal(15, 4))  # 15 + 4 entries: wider than the policy's
+    (run / "config.json").write_text(json.dumps({"ppo": interface}))  # trained on one intersection
+    single = make_controller(f"ppo:{run}")
+    single.reset(signal(13, 4))
+    with pytest.raises(InputError, match=r"this signal gives \(12,\)"):
+        single.reset(small)

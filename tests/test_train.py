@@ -251,6 +251,8 @@ BAD = [
     ("train/ppo.py", ["--timesteps", "ten"], "--timesteps"),
     ("-m train.ppo", ["--eval-seed", str(2**32)], "--eval-seed"),
     ("-m train.ppo", ["--seed", str(2**32)], "--seed"),
+    ("-m train.ppo", ["--tls-ids", "J0"], "--tls-ids: only with --network"),
+    ("-m train.ppo", ["--network", "--tls-id", "J0"], "--tls-id: with --network give --tls-ids"),
     ("-m train.accuracy", ["--warmup", "400", "--episode-seconds", "300"], "--warmup"),
     ("-m train.accuracy", ["--figure", "accuracy.txt"], "--figure"),
     ("-m train.compare", ["--lmps", "0.3,1.5"], "--lmps"),

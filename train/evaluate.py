@@ -31,7 +31,14 @@ from estimation.checks import InputError
 from estimation.cli import Parser, lmp_arg, number_arg, positive_int, run_command
 from estimation.files import json_safe
 from train.config import EVAL_SEED, SEED_SPACE, check_eval_seeds
-from train.options import OBSERVATION_CHOICES, add_scenario_options, check_layout, controller_help, env_config
+from train.options import (
+    OBSERVATION_CHOICES,
+    add_scenario_options,
+    check_layout,
+    controller_help,
+    env_config,
+    runs_network,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -141,15 +148,7 @@ def _main(argv: Sequence[str] | None) -> int:
     check_eval_seeds("--seed", args.seed, args.episodes)
     greens = parse_greens(args.greens, args.controller)
     env = env_config(args, observation=args.observation, lmp=args.lmp)
-    from train.rollouts import is_network_config
-
-    network = args.network or is_network_config(env)
-    if network and env.tls_id is not None and env.scenario is None:
-        raise InputError("--tls-id: with --network give --tls-ids")
-    if not network:
-        if args.tls_ids is not None:
-            raise InputError("--tls-ids: only with --network (one signal: --tls-id)")
-        check_layout(env)
+    network = runs_network(args, env)
     kwargs = {"greens": greens} if greens else {}
     checked_controller(args.controller, **kwargs)
     from train.figures import STANDSTILL_S

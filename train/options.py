@@ -118,6 +118,36 @@ def check_layout(config: Any) -> None:
         raise InputError(str(exc)) from None
 
 
+def is_network_config(config: Any) -> bool:
+    """Whether ``config`` names a network of several signals to run as one (a RESCO map without one signal).
+
+    :param config: an :class:`envs.config.EnvConfig`.
+    """
+    if config.scenario is None:
+        return False
+    from envs.resco import resco_map
+
+    return resco_map(config.scenario).tls_id is None
+
+
+def runs_network(args: argparse.Namespace, config: Any) -> bool:
+    """Whether a command line runs every signal of a network (``--network``, or a multi-signal ``--scenario``), its
+    signal options checked; one intersection's network is read as :func:`check_layout` does.
+
+    :param args: parsed arguments with ``network`` and ``tls_ids``.
+    :param config: their :class:`envs.config.EnvConfig`.
+    :raises InputError: ``--tls-id`` on a network, ``--tls-ids`` on one intersection, or a bad network or signal.
+    """
+    network = bool(args.network) or is_network_config(config)
+    if network and config.tls_id is not None and config.scenario is None:
+        raise InputError("--tls-id: with --network give --tls-ids")
+    if not network:
+        if args.tls_ids is not None:
+            raise InputError("--tls-ids: only with --network (one signal: --tls-id)")
+        check_layout(config)
+    return network
+
+
 def set_single_thread() -> None:
     """One torch thread per process (several SUMO workers share the cores)."""
     import torch

@@ -44,7 +44,7 @@ from estimation.checks import InputError
 from estimation.cli import Parser, lmp_arg, number_arg, positive_float, positive_int, run_command
 from estimation.files import write_json
 from train.config import ALGORITHM_FIELDS, ALGORITHMS, EVAL_SEED, SEED_SPACE, PPOConfig
-from train.options import OBSERVATION_CHOICES, add_scenario_options, check_layout, env_config, given_options
+from train.options import OBSERVATION_CHOICES, add_scenario_options, env_config, given_options, runs_network
 
 DQN_FIELDS = ALGORITHM_FIELDS["dqn"]
 RUN_OPTIONS = ("algorithm", "observation", "lmp", "seed", "n_envs", "out", "checkpoint_every", "eval_episodes",
@@ -142,13 +142,7 @@ def config_from_args(args: argparse.Namespace) -> tuple[PPOConfig, Path]:
     if wrong:
         raise InputError(f"{wrong[0]} is not a {algorithm.upper()} option (--algorithm {algorithm})")
     env = env_config(args, observation=args.observation or "estimated", lmp=args.lmp or 0.3)
-    from train.rollouts import is_network_config
-
-    network = args.network or is_network_config(env)
-    if not network:
-        if args.tls_ids is not None:
-            raise InputError("--tls-ids: only with --network")
-        check_layout(env)
+    network = runs_network(args, env)
     cfg = PPOConfig(env=env, algorithm=algorithm, network=network, tls_ids=args.tls_ids, **given)
     if args.out:
         out = Path(args.out)

@@ -27,18 +27,6 @@ from estimation.checks import InputError
 from train.figures import EpisodeFigures, Evaluation, Trace
 
 
-def is_network_config(config: EnvConfig) -> bool:
-    """Whether ``config`` names a network of several signals to run as one (a RESCO map without one signal).
-
-    :param config: the environment's configuration.
-    """
-    if config.scenario is None:
-        return False
-    from envs.resco import resco_map
-
-    return resco_map(config.scenario).tls_id is None
-
-
 class OneSignalEnv:
     """The single-intersection env with the network env's parallel dict interface: one agent, its signal id.
 
