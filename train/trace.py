@@ -50,17 +50,17 @@ def trace(controller: Any, config: Any, seed: int, approach: int) -> dict[str, A
     import numpy as np
 
     from agents import make_controller
-    from train.rollouts import make_env, run_episode
+    from train.rollouts import make_signals, run_episode
 
     if isinstance(controller, str):
         controller = make_controller(controller)
-    env = make_env(controller, config)
+    env = make_signals(controller, config)
     try:
         n = env.unwrapped.n_approaches
         if not 0 <= approach < n:
             raise InputError(f"--approach: the scenario has approaches 0..{n - 1}, got {approach}")
         env.unwrapped.record_events = True
-        episode = run_episode(env, controller, seed, trace=True)
+        episode = run_episode(env, dict.fromkeys(env.possible_agents, controller), seed, trace=True).as_dict()
         records = env.unwrapped.estimators[approach].records
         exits = [(e[2], e[4]) for e in env.unwrapped.probe_events if e[0] == "exited" and e[1] == approach]
     finally:
