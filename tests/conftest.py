@@ -9,10 +9,15 @@
 
 Tests that start SUMO or train a policy are marked ``slow`` (``pytest -m "not slow"`` is the
 fast loop, ``make test-fast``).
+
+Every process a test starts imports this checkout's code: the checkout's folder is put first on
+``PYTHONPATH`` (a script run by path, ``python train/ppo.py``, and its worker processes would otherwise
+import whatever checkout the venv's editable install points at).
 """
 
 from __future__ import annotations
 
+import os
 import subprocess
 from pathlib import Path
 
@@ -20,6 +25,10 @@ import numpy as np
 import pytest
 
 from estimation.trips import Trips
+
+ROOT = Path(__file__).resolve().parents[1]
+if os.environ.get("PYTHONPATH", "").split(os.pathsep)[0] != str(ROOT):
+    os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH", "")) if p)
 
 
 def synthetic_approach(seed: int = 0, vehicles: int = 600, headway_s: float = 4.0, free_flow_s: float = 36.0,
