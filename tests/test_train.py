@@ -31,17 +31,22 @@ TINY_PPO = ["--timesteps", "128", "--n-steps", "64", "--batch-size", "64", "--n-
 
 
 def finish(proc: subprocess.Popen, timeout: float) -> tuple[str, str]:
-    """Wait for a process started in its own session; if it hangs, make every Python process of its group
-    print its stack (started with PYTHONFAULTHANDLER=1, they dump it on SIGABRT), kill the group and fail
-    with those stacks."""
+    """Wait for a process started in its own session; if it hangs, fail with its group's stacks (:func:`hung`)."""
     try:
         return proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGABRT)
-        time.sleep(2)
-        os.killpg(proc.pid, signal.SIGKILL)
-        _out, err = proc.communicate()
-        pytest.fail(f"{' '.join(map(str, proc.args[:3]))} hung for {timeout} s; its stacks:\n{err[-6000:]}")
+        hung(proc, f"hung for {timeout} s")
+
+
+def hung(proc: subprocess.Popen, what: str) -> None:
+    """Make every Python process of ``proc``'s group print its stack (started with PYTHONFAULTHANDLER=1, they
+    dump it on SIGABRT), kill the group and fail with those stacks."""
+    os.killpg(proc.pid, signal.SIGCONT)  # in case it was stopped
+    os.killpg(proc.pid, signal.SIGABRT)
+    time.sleep(2)
+    os.killpg(proc.pid, signal.SIGKILL)
+    _out, err = proc.communicate()
+    pytest.fail(f"{' '.join(map(str, proc.args[:3]))} {what}; its stacks:\n{err[-6000:]}")
 
 
 FAULTHANDLER_ENV = {**os.environ, "PYTHONFAULTHANDLER": "1"}
@@ -155,11 +160,11 @@ def test_ctrl_c_saves_a_checkpoint_and_the_run_resumes_from_it(tmp_path):
             "--checkpoint-every", "100000", "--episode-seconds", "300", "--no-progress", "--eval-episodes", "0"]
     proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True, env=FAULTHANDLER_ENV)
+    # a few updates in: the TensorBoard file grows with each logged update (a fixed sleep raced on a loaded
+    # machine); the state only moves on from there, so a Ctrl-C sent late still meets it
     tb = out / "tb"
-    deadline = time.time() + 180
-    # a few updates in: the TensorBoard file grows with each logged update (a fixed sleep raced on a loaded machine)
-    while time.time() < deadline and sum(f.stat().st_size for f in tb.rglob("events.out.tfevents.*")) < 2000:
-        time.sleep(0.5)
+    wait_for(lambda: sum(f.stat().st_size for f in tb.rglob("events.out.tfevents.*")) >= 2000, proc,
+             "a few training updates logged to TensorBoard")
     os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole process group
     stdout, stderr = finish(proc, 120)
     assert proc.returncode == 130, stderr
@@ -169,29 +174,78 @@ def test_ctrl_c_saves_a_checkpoint_and_the_run_resumes_from_it(tmp_path):
     proc = run_cli("train/ppo.py", "--resume", str(out), "--timesteps", str(latest["steps"] + 128))
     assert proc.returncode == 0, proc.stderr
     assert f"at step {latest['steps']}" in proc.stdout
-    # Ctrl-C while the SUMO workers start: a clean exit too, nothing to save yet
+    # Ctrl-C while the SUMO workers start: a clean exit too, nothing to save yet. It is sent while the
+    # forkserver's interpreter starts (a Ctrl-C there once killed it in its site import): the group is frozen
+    # (SIGSTOP) when the forkserver is first seen, the state is read off /proc, and the Ctrl-C is queued
+    # before the group runs on (SIGCONT), so that it lands in the state the test saw.
     early = subprocess.Popen([*args[:7], str(tmp_path / "early"), *args[8:]], cwd=ROOT, stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True, start_new_session=True, env=FAULTHANDLER_ENV)
     assert early.stdout.readline().startswith("PPO on")  # printed just before the workers start
-    deadline = time.time() + 60
-    while time.time() < deadline and not forkserver_started(early.pid):
-        time.sleep(0.002)
-    time.sleep(0.02)  # the forkserver's interpreter is importing its site module: a Ctrl-C here once killed it
-    os.killpg(early.pid, signal.SIGINT)
+    server = wait_for(lambda: forkserver_of(early.pid), early, "the forkserver started", poll_s=0.001)
+    os.killpg(early.pid, signal.SIGSTOP)
+    try:
+        wait_for(lambda: all(stopped(p) for p in (early.pid, server)), early, "the process group stopped")
+        # the main process blocks SIGINT while its workers start (train.vec), and the forkserver has not yet
+        # set it to be ignored (multiprocessing.forkserver.main does once its imports are done)
+        assert signal_mask(early.pid, "SigBlk") & SIGINT_BIT, "the main process was past starting its workers"
+        assert not signal_mask(server, "SigIgn") & SIGINT_BIT, "the forkserver was past starting"
+    except BaseException:
+        os.killpg(early.pid, signal.SIGKILL)
+        early.communicate()
+        raise
+    os.killpg(early.pid, signal.SIGINT)  # pending until the group runs on, in the state just read
+    os.killpg(early.pid, signal.SIGCONT)
     _out, err = finish(early, 120)
     assert early.returncode == 130 and "Traceback" not in err and "Fatal" not in err, err
     assert "nothing to resume" in err
 
 
-def forkserver_started(pgid: int) -> bool:
-    """Whether a process of group ``pgid`` runs multiprocessing's forkserver (Linux: reads /proc)."""
-    for pid in filter(str.isdigit, os.listdir("/proc")):
+SIGINT_BIT = 1 << (signal.SIGINT - 1)
+
+
+def wait_for(state, proc: subprocess.Popen, what: str, timeout: float = 300, poll_s: float = 0.2):
+    """Poll ``state()`` until it is true and return it; fail if ``proc`` ends or ``timeout`` passes first."""
+    deadline = time.monotonic() + timeout
+    while True:
+        found = state()
+        if found:
+            return found
+        if proc.poll() is not None:
+            pytest.fail(f"the run ended (exit status {proc.returncode}) before {what}: {proc.stderr.read()[-3000:]}")
+        if time.monotonic() > deadline:
+            hung(proc, f"reached no state of {what} in {timeout} s")
+        time.sleep(poll_s)
+
+
+def forkserver_of(pid: int) -> int | None:
+    """The pid of multiprocessing's forkserver among the children of process ``pid`` (Linux: reads /proc)."""
+    try:
+        children = [int(c) for t in os.listdir(f"/proc/{pid}/task")
+                    for c in Path(f"/proc/{pid}/task/{t}/children").read_text().split()]
+    except OSError:  # the process or a thread has ended
+        return None
+    for child in children:
         try:
-            if os.getpgid(int(pid)) == pgid and b"forkserver" in Path(f"/proc/{pid}/cmdline").read_bytes():
-                return True
-        except OSError:  # the process has ended
+            if b"forkserver" in Path(f"/proc/{child}/cmdline").read_bytes():
+                return child
+        except OSError:
             continue
-    return False
+    return None
+
+
+def proc_status(pid: int) -> dict[str, str]:
+    """The fields of /proc/PID/status (its main thread's)."""
+    lines = Path(f"/proc/{pid}/status").read_text().splitlines()
+    return {k: v.strip() for k, _, v in (line.partition(":") for line in lines)}
+
+
+def stopped(pid: int) -> bool:
+    return proc_status(pid)["State"].startswith("T")
+
+
+def signal_mask(pid: int, field: str) -> int:
+    """A signal set of /proc/PID/status (``SigBlk``, ``SigIgn``, ...) as an int: bit n - 1 is signal n."""
+    return int(proc_status(pid)[field], 16)
 
 
 # -- the comparison ----------------------------------------------------------------------------------
