@@ -22,11 +22,14 @@ install: $(STAMP)
 demo: $(STAMP)
 	$(PY) -m train.compare
 
+# On every core (pytest-xdist); the tests of one xdist_group (Ray's, the study's) stay on one worker.
+XDIST := -n auto --dist loadgroup
+
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q $(XDIST)
 
 test-fast: $(STAMP)
-	$(PY) -m pytest -q -m "not slow"
+	$(PY) -m pytest -q $(XDIST) -m "not slow"
 
 # Speed measurements (not tests): the estimator against filterpy, the env against a bare
 # libsumo loop and against sumo-rl, which gets a venv of its own so it cannot disturb .venv.

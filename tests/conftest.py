@@ -13,6 +13,10 @@ fast loop, ``make test-fast``).
 Every process a test starts imports this checkout's code: the checkout's folder is put first on
 ``PYTHONPATH`` (a script run by path, ``python train/ppo.py``, and its worker processes would otherwise
 import whatever checkout the venv's editable install points at).
+
+``make test`` runs the suite on every core (pytest-xdist, ``-n auto --dist loadgroup``). The tests of one
+``xdist_group`` run on one worker, one after another: ``"ray"``, the tests that start Ray (never two Ray
+clusters at once), and ``"study"``, the tests sharing the study's simulations (a module fixture, made once).
 """
 
 from __future__ import annotations
@@ -29,6 +33,17 @@ from estimation.trips import Trips
 ROOT = Path(__file__).resolve().parents[1]
 if os.environ.get("PYTHONPATH", "").split(os.pathsep)[0] != str(ROOT):
     os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH", "")) if p)
+
+
+def pytest_collection_modifyitems(config, items):
+    """On xdist's workers, the slow tests first (each worker collects, and all sort alike): with the longest
+    work handed out first, the fast tests fill the workers' ends instead of a 45 s test starting last.
+
+    ``--dist loadgroup`` hands out each xdist_group first anyway (larger work units first), then single tests
+    in this order.
+    """
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        items.sort(key=lambda item: item.get_closest_marker("slow") is None)  # stable: collection order within
 
 
 def synthetic_approach(seed: int = 0, vehicles: int = 600, headway_s: float = 4.0, free_flow_s: float = 36.0,

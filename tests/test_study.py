@@ -18,6 +18,9 @@ from estimation.study import TABLES, Context, per_lmp, run
 from estimation.tables import paper_tables
 
 ROOT = Path(__file__).resolve().parents[1]
+# the module's tests share ctx's simulations (two SUMO workers, the module's slowest part): on one xdist worker,
+# they are simulated once (conftest)
+pytestmark = pytest.mark.xdist_group("study")
 PAPER_KEY = {"table2": "II", "table3": "III", "table4": "IV", "table5": "V", "table6": "VI", "table7": "VII",
              "table8": "VIII", "table9": "IX", "table10": "X"}
 

@@ -176,6 +176,7 @@ def sequential(tmp_path_factory):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("ray")  # one Ray at a time (conftest)
 def test_embedded_ray_with_two_workers_gives_the_sequential_numbers_and_a_rerun_runs_only_new_cells(
         tmp_path, sequential, capsys):
     spec = write_spec(tmp_path, TINY.format(lmps="0.3"))
@@ -215,6 +216,7 @@ def free_port() -> int:
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("ray")  # one Ray at a time (conftest)
 def test_a_head_started_here_on_the_loopback_runs_the_same_spec_joined_by_its_address(tmp_path, sequential):
     ray = str(Path(PY).parent / "ray")
     temp = tempfile.mkdtemp(prefix="rt", dir="/tmp")  # Ray's socket paths must be short
@@ -250,6 +252,7 @@ def test_a_head_started_here_on_the_loopback_runs_the_same_spec_joined_by_its_ad
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("ray")  # one Ray at a time (conftest)
 def test_a_cell_whose_worker_is_killed_mid_cell_is_retried_and_the_sweep_ends_with_the_same_numbers(
         tmp_path, sequential):
     # the tiny spec's training cell alone
@@ -310,6 +313,7 @@ def test_a_wrong_search_is_one_line_exit_2(tmp_path, capsys, text, word):
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("ray")  # one Ray at a time (conftest)
 def test_tune_writes_the_best_trial_as_a_ppo_table_a_sweep_spec_takes(tmp_path, capsys):
     import tomllib
 
