@@ -33,9 +33,9 @@ import numpy as np
 from estimation.batch import BatchResult, draw_probes, run_batch
 from estimation.checks import InputError
 from estimation.cli import Parser, lmp_arg, number_arg, positive_int, run_command, subparsers
-from estimation.config import MODELS, RHO_SOURCES, FilterConfig, Stretch
+from estimation.config import RHO_SOURCES, FilterConfig, Stretch
 from estimation.files import json_safe, write_csv
-from estimation.models import get_model
+from estimation.models import MODELS, check_config, get_model
 from estimation.trajectories import SignalPlan, StreamingRun, read_trajectories, run_streaming
 from estimation.trips import read_trips_csv
 
@@ -60,7 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = subparsers(parser, dest="command", required=True)
     est = sub.add_parser("estimate", help="estimate the vehicle count on one approach from a trips CSV")
     est.add_argument("trips", metavar="TRIPS.csv", help="columns vehicle_id,entry_time,exit_time[,is_probe][,middle_time]")
-    est.add_argument("--model", choices=MODELS, default="paper", help="the paper's filter or the improved one")
+    est.add_argument("--model", choices=tuple(MODELS), default="paper", help="the paper's filter or the improved one")
     est.add_argument("--rho", type=lmp_arg("--rho"),
                      help="the LMP the filter assumes (required with the file's is_probe column; default --lmp)")
     est.add_argument("--sample-size", type=positive_int("--sample-size"), default=5,
@@ -143,6 +143,7 @@ def run(args: argparse.Namespace) -> tuple[dict, BatchResult | StreamingRun]:
     config = FilterConfig(rho=rho, model=args.model, sample_size=n, interval=args.interval,
                           rho_source=args.rho_source, cycle_s=args.cycle, green_s=args.green,
                           green_start_s=args.green_start)
+    check_config(config)
     if args.trajectories is not None:
         return _run_streaming(args, trips, probes, config)
     result = run_batch(trips, probes, config)

@@ -19,9 +19,9 @@ import numpy as np
 
 from estimation.checks import InputError
 from estimation.config import FilterConfig
-from estimation.counting import cumulative, forward_fill
+from estimation.counting import BatchData, cumulative, forward_fill
 from estimation.kalman import Interval, Plan, apply_plan
-from estimation.models import get_model
+from estimation.models import check_config
 from estimation.trips import Trips
 
 GRID_STEP_S = 1.0  # the time grid on which the estimate between instants is scored
@@ -153,52 +153,6 @@ def draw_probes(n_vehicles: int, lmp: float, samples: int, rng: np.random.Genera
     return rng.random((samples, n_vehicles)) < lmp
 
 
-@dataclass
-class BatchData:
-    """What a batch run has computed before the models' fields: the vehicles sorted by entry and by
-    exit time, each sample's cumulative probe counts along those orders, and the instants.
-
-    Shapes: S samples, V vehicles, K instants. ``*_sorted`` (V,), ``cum_*`` (S, V + 1), the rest (S, K)
-    unless said.
-
-    :param trips: the approach's vehicles.
-    :param config: the filter configuration.
-    :param t0: t_0.
-    :param times: the instants t_k.
-    :param dt: t_k - t_{k-1}.
-    :param ent_sorted: entry times, sorted.
-    :param ext_sorted: exit times, sorted.
-    :param p_ext: the probe flags in exit order (S, V).
-    :param tt_ext: travel times in exit order (V,).
-    :param cum_ent: probes entered up to each vehicle in entry order.
-    :param cum_ext: probes exited up to each vehicle in exit order.
-    :param ent_start: probes entered before t_0 (S,).
-    :param ext_start: probes exited before t_0 (S,).
-    :param i_ent: vehicles entered by t_k (the gather index into ``cum_ent``).
-    :param i_ext: vehicles exited by t_k (the gather index into ``cum_ext``).
-    :param ent_k: probes entered by t_k.
-    :param ext_k: probes exited by t_k.
-    """
-
-    trips: Trips
-    config: FilterConfig
-    t0: float
-    times: np.ndarray
-    dt: np.ndarray
-    ent_sorted: np.ndarray
-    ext_sorted: np.ndarray
-    p_ext: np.ndarray
-    tt_ext: np.ndarray
-    cum_ent: np.ndarray
-    cum_ext: np.ndarray
-    ent_start: np.ndarray
-    ext_start: np.ndarray
-    i_ent: np.ndarray
-    i_ext: np.ndarray
-    ent_k: np.ndarray
-    ext_k: np.ndarray
-
-
 def run_batch(
     trips: Trips,
     probes: np.ndarray,
@@ -227,6 +181,7 @@ def run_batch(
     :param grid_end: the grid's last time (default: ``end``).
     :param keep_grid: keep the grid estimates themselves (S x G floats), e.g. to plot them.
     """
+    model = check_config(config)
     probes = np.atleast_2d(np.asarray(probes, dtype=bool))
     n_samples, n_veh = probes.shape
     if n_veh != len(trips):
@@ -275,7 +230,6 @@ def run_batch(
     data = BatchData(trips=trips, config=config, t0=t0, times=times, dt=dt, ent_sorted=ent_sorted,
                      ext_sorted=ext_sorted, p_ext=p_ext, tt_ext=tt_ext, cum_ent=cum_ent, cum_ext=cum_ext,
                      ent_start=ent_start, ext_start=ext_start, i_ent=i_ent, i_ext=i_ext, ent_k=ent_k, ext_k=ext_k)
-    model = get_model(config.model)
     iv = model.batch_interval(data, base)
 
     # 3. every interval's state-independent part at once, then the recursion over k

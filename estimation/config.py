@@ -1,23 +1,33 @@
-"""Filter configuration: a frozen dataclass validated on construction (the paper's numbers are its defaults)."""
+"""Filter configuration: a frozen dataclass of every model's parameters (the paper's numbers are its defaults).
+
+It checks on construction what every model shares (the paper's filter and the runners' fields); the parameters of
+one model are checked by that model (``Model.check``), where the configuration meets it:
+:func:`estimation.models.check_config`, which ``make_estimator`` and ``run_batch`` call. This module imports no
+model, so that the models can import it.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 from estimation.checks import InputError, choice, number
-from estimation.improved import DEFAULT_FEATURES, FEATURES
-from estimation.models import MODELS as MODEL_REGISTRY
 
-MODELS = tuple(MODEL_REGISTRY)
 RHO_SOURCES = ("fixed", "entrance", "middle", "exit")
+# the parts of the improved model on by default: those that help on the simulated study (docs/reproduction.md has
+# the ablation); the model checks the names (estimation.improved.FEATURES)
+DEFAULT_FEATURES = ("binomial_q", "fifo", "dispersion", "queue", "learn_headway", "clip", "follow_signal")
 
 
 @dataclass(frozen=True)
 class FilterConfig:
     """Parameters of the scalar Kalman filter (defaults: the paper's).
 
+    Construction checks the fields every model reads (``rho`` to ``rho_source``); the model named by ``model``
+    checks the name itself and the rest (:func:`estimation.models.check_config`).
+
     :param rho: the historic market penetration rate (LMP) the filter assumes, in (0, 1].
-    :param model: ``"paper"`` (Aljamal et al. 2020 exactly) or ``"improved"``.
+    :param model: a model of :data:`estimation.models.MODELS`: ``"paper"`` (Aljamal et al. 2020 exactly),
+        ``"improved"`` or ``"trajectory"``.
     :param sample_size: n, probes crossing the stop bar per variable interval.
     :param interval: ``"variable"`` (the paper's) or a fixed interval length in seconds.
     :param n0: initial posterior count N+(0) (veh).
@@ -54,30 +64,22 @@ class FilterConfig:
     sat_headway_s: float = 2.0
 
     def __post_init__(self) -> None:
+        """Check the fields every model reads; keep ``interval`` as a float and ``features`` as a tuple (a JSON
+        list reads back as the tuple it was)."""
         number("rho", self.rho, 0.0, 1.0, low_open=True)
-        choice("model", self.model, MODELS)
         number("sample_size", self.sample_size, 1, integer=True)
         if self.interval != "variable":
             if isinstance(self.interval, str):
                 raise InputError(f"interval must be 'variable' or a number of seconds, got {self.interval!r}")
             object.__setattr__(self, "interval", number("interval", self.interval, 0.0, low_open=True))
-        for name in ("n0", "green_start_s"):
-            number(name, getattr(self, name))
+        number("n0", self.n0)
         number("p0", self.p0, 0.0)
         number("q", self.q, 0.0)
         number("r", self.r, 0.0, low_open=True)
         number("rho_min", self.rho_min, 0.0, 1.0)
         choice("rho_source", self.rho_source, RHO_SOURCES)
-        if self.cycle_s is not None:
-            number("cycle_s", self.cycle_s, 0.0, low_open=True)
-        number("sat_headway_s", self.sat_headway_s, 0.0, low_open=True)
-        if self.green_s is not None:
-            number("green_s", self.green_s, 0.0, self.period, low_open=True)
-        unknown = [f for f in self.features if f not in FEATURES]
-        if unknown or isinstance(self.features, str):
-            raise InputError(f"features must be a tuple of {', '.join(FEATURES)}, got {self.features!r}")
-        object.__setattr__(self, "features", tuple(self.features))
-        number("profile_cycles", self.profile_cycles, 1, integer=True)
+        if not isinstance(self.features, str):  # a string is no tuple of names: the improved model refuses it
+            object.__setattr__(self, "features", tuple(self.features))
 
     @property
     def period(self) -> float:

@@ -5,9 +5,12 @@ prediction's drift, Q and the measurements; the recursion is :func:`estimation.k
 for every model), the state a streaming estimator keeps for it (:meth:`~Model.stream`), and the
 same interval fields computed for many probe samples at once (:meth:`~Model.batch_interval`).
 Both runners compute the paper's :class:`~estimation.kalman.Interval`; a model that needs more
-builds its own interval type from it.
+builds its own interval type from it. A model also checks its own parameters (:meth:`~Model.check`):
+``FilterConfig`` checks only the fields every model reads, and :func:`check_config` the rest, where a
+configuration meets its model (both runners call it; so can anything that takes a ``FilterConfig``
+from a user, to refuse it before any work starts).
 
-To add a model: write those three (``estimation/improved/`` is the example), add it to
+To add a model: write those three and its check (``estimation/improved/`` is the example), add it to
 :data:`MODELS`, and the ``model=`` choice of ``FilterConfig``, the env and every command has it.
 """
 
@@ -15,13 +18,14 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Protocol
 
+from estimation.checks import choice
 from estimation.improved import ImprovedModel
 from estimation.kalman import Interval, Number, Plan, paper_plan, propagate
 from estimation.trajectory import TrajectoryModel
 
 if TYPE_CHECKING:
-    from estimation.batch import BatchData
     from estimation.config import FilterConfig
+    from estimation.counting import BatchData
 
 
 class StreamState(Protocol):
@@ -41,6 +45,10 @@ class Model(Protocol):
     """An estimator model (see the module docstring)."""
 
     name: str
+
+    def check(self, config: FilterConfig) -> None:
+        """Refuse a configuration this model cannot run: an :class:`~estimation.checks.InputError` naming the field,
+        for the parameters the model reads beyond those ``FilterConfig`` checks itself."""
 
     def plan(self, config: FilterConfig, iv: Interval, rho: Number | None = None) -> Plan:
         """The state-independent part of one interval."""
@@ -84,6 +92,9 @@ class PaperModel:
 
     name = "paper"
 
+    def check(self, config: FilterConfig) -> None:
+        """Nothing beyond ``FilterConfig``'s own checks: the paper's filter reads only the fields every model reads."""
+
     def plan(self, config: FilterConfig, iv: Interval, rho: Number | None = None) -> Plan:
         """Eq. 15's drift and the travel-time measurement (:func:`estimation.kalman.paper_plan`)."""
         return paper_plan(config, iv, rho)
@@ -109,6 +120,20 @@ MODELS: dict[str, Model] = {"paper": PaperModel(), "improved": ImprovedModel(), 
 def get_model(name: str) -> Model:
     """The registered model called ``name``.
 
-    :raises KeyError: no such model (``FilterConfig`` checks the name first).
+    :raises KeyError: no such model (:func:`check_config` checks the name first).
     """
     return MODELS[name]
+
+
+def check_config(config: FilterConfig) -> Model:
+    """Check ``config`` against its model, before any work starts: the name ``config.model``, then the model's own
+    parameters (:meth:`Model.check`); the fields every model reads were checked when ``config`` was made.
+
+    :param config: the filter configuration.
+    :return: the model ``config.model`` names.
+    :raises InputError: one line naming the field, e.g. ``"model must be one of 'paper', 'improved',
+        'trajectory'; got 'kalman'"`` or ``"green_s must be a number in (0, 120], got 200"``.
+    """
+    model = MODELS[choice("model", config.model, tuple(MODELS))]
+    model.check(config)
+    return model

@@ -24,7 +24,7 @@ from typing import Any
 
 from estimation.config import FilterConfig, Stretch
 from estimation.kalman import Interval, apply_plan
-from estimation.models import get_model
+from estimation.models import check_config
 
 
 @dataclass(frozen=True)
@@ -49,6 +49,7 @@ class StreamingEstimator:
 
     :param config: the filter configuration (model, rho, n, interval, ...).
     :param start_time: t_0, the time the estimation starts (s).
+    :raises InputError: ``config`` fails its model's checks (:func:`estimation.models.check_config`).
     """
 
     def __init__(self, config: FilterConfig, start_time: float = 0.0) -> None:
@@ -71,7 +72,7 @@ class StreamingEstimator:
         self._k = 0
         self._now = self.start_time  # the latest time the estimator has been told of (events, advance)
         self._last_interval: Interval | None = None  # the model's interval of the last instant
-        self.model = get_model(config.model)
+        self.model = check_config(config)
         self.state = self.model.stream(config, self.start_time)  # what the model keeps of the probe events
 
     # -- events ---------------------------------------------------------------------------
@@ -234,8 +235,9 @@ def make_estimator(config: FilterConfig, start_time: float = 0.0, stretch: Stret
     :param config: the filter configuration.
     :param start_time: t_0 (s).
     :param stretch: the road the estimator covers (models built on positions need it).
+    :raises InputError: ``config`` fails its model's checks (:func:`estimation.models.check_config`).
     """
-    build = getattr(get_model(config.model), "streaming", None)
+    build = getattr(check_config(config), "streaming", None)
     if build is None:
         return StreamingEstimator(config, start_time)
     return build(config, start_time, stretch)

@@ -20,9 +20,8 @@ import numpy as np
 
 from estimation.batch import BatchResult, draw_probes, run_batch
 from estimation.checks import InputError
-from estimation.config import FilterConfig
+from estimation.config import DEFAULT_FEATURES, FilterConfig
 from estimation.files import atomic_path
-from estimation.improved import DEFAULT_FEATURES
 from estimation.sim import PAPER_LENGTHS_M, Scenario, empirical_standin, simulate_many, vc_scenario
 from estimation.sim.network import ONE_TYPE_VTYPE
 from estimation.tables import paper_tables

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import json
 import math
 import os
+from dataclasses import asdict, replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,15 +14,18 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from estimation.batch import draw_probes, run_batch
-from estimation.config import FilterConfig
-from estimation.models import MODELS
+from estimation.config import DEFAULT_FEATURES, FilterConfig, Stretch
+from estimation.improved import FEATURES
+from estimation.models import MODELS, check_config
 
 # the models both runners run (a model with its own streaming class, built on probe positions, has no batch run)
 BATCH_MODELS = [name for name, model in MODELS.items() if getattr(model, "streaming", None) is None]
 from estimation.reproduce import table1
-from estimation.streaming import StreamingEstimator
+from estimation.streaming import StreamingEstimator, make_estimator
 from estimation.tables import paper_tables
 from estimation.trips import InputError, Trips
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_table1_equals_the_paper_exactly():
@@ -267,14 +273,80 @@ def test_variable_interval_ends_at_every_nth_probe_exit_with_ties(approach):
     assert np.sum(exits > t_prev) < 4  # the last partial interval is not estimated
 
 
-def test_config_rejects_bad_values():
-    for kwargs in ({"rho": 0.0}, {"rho": 1.5}, {"rho": 0.3, "sample_size": 0}, {"rho": 0.3, "interval": -5.0},
-                   {"rho": 0.3, "model": "kalman"}, {"rho": 0.3, "rho_source": "loop"}, {"rho": 0.3, "r": 0.0}):
-        with pytest.raises(InputError):
-            FilterConfig(**kwargs)
+FEATURE_NAMES = ("unbounded_rho, binomial_q, travel_time, cycle_flow, tt_noise, fifo, dispersion, clip, queue, "
+                 "learn_headway, follow_signal")
+# a bad value of a field every model reads, and its one line, given on construction
+COMMON_BAD = [
+    ({"rho": 0.0}, "rho must be a number in (0, 1], got 0.0"),
+    ({"rho": 1.5}, "rho must be a number in (0, 1], got 1.5"),
+    ({"rho": 0.3, "sample_size": 0}, "sample_size must be an integer >= 1, got 0"),
+    ({"rho": 0.3, "interval": -5.0}, "interval must be a number > 0, got -5.0"),
+    ({"rho": 0.3, "interval": "fixed"}, "interval must be 'variable' or a number of seconds, got 'fixed'"),
+    ({"rho": 0.3, "rho_source": "loop"}, "rho_source must be one of 'fixed', 'entrance', 'middle', 'exit'; got 'loop'"),
+    ({"rho": 0.3, "r": 0.0}, "r must be a number > 0, got 0.0"),
+    ({"rho": 0.3, "p0": -1.0}, "p0 must be a number >= 0, got -1.0"),
+    ({"rho": 0.3, "q": -1.0}, "q must be a number >= 0, got -1.0"),
+    ({"rho": 0.3, "n0": float("nan")}, "n0 must be a finite number, got nan"),
+    ({"rho": 0.3, "rho_min": 2.0}, "rho_min must be a number in [0, 1], got 2.0"),
+]
+# a bad model name or a bad parameter of the model named, and its one line, given where the config meets the model
+MODEL_BAD = [
+    ({"model": "kalman"}, "model must be one of 'paper', 'improved', 'trajectory'; got 'kalman'"),
+    ({"model": "improved", "cycle_s": 0.0}, "cycle_s must be a number > 0, got 0.0"),
+    ({"model": "improved", "green_s": 200.0}, "green_s must be a number in (0, 120], got 200.0"),
+    ({"model": "improved", "cycle_s": 90.0, "green_s": 100.0}, "green_s must be a number in (0, 90], got 100.0"),
+    ({"model": "improved", "green_start_s": math.inf}, "green_start_s must be a finite number, got inf"),
+    ({"model": "improved", "sat_headway_s": 0.0}, "sat_headway_s must be a number > 0, got 0.0"),
+    ({"model": "improved", "features": ("fifo", "nope")},
+     f"features must be a tuple of {FEATURE_NAMES}, got ('fifo', 'nope')"),
+    ({"model": "improved", "features": "fifo"}, f"features must be a tuple of {FEATURE_NAMES}, got 'fifo'"),
+    ({"model": "improved", "profile_cycles": 0}, "profile_cycles must be an integer >= 1, got 0"),
+    ({"model": "trajectory", "sat_headway_s": -2.0}, "sat_headway_s must be a number > 0, got -2.0"),
+]
+
+
+@pytest.mark.parametrize("kwargs, message", COMMON_BAD)
+def test_config_rejects_a_bad_common_value_on_construction(kwargs, message):
+    with pytest.raises(InputError) as err:
+        FilterConfig(**kwargs)
+    assert str(err.value) == message
+
+
+@pytest.mark.parametrize("kwargs, message", MODEL_BAD)
+def test_a_model_rejects_its_bad_parameters_wherever_the_config_meets_it(approach, kwargs, message):
+    config = FilterConfig(rho=0.3, **kwargs)  # construction checks only what every model reads
+    meets = {"check_config": check_config, "make_estimator": lambda c: make_estimator(c, 0.0, Stretch(200.0)),
+             "StreamingEstimator": StreamingEstimator, "run_batch": lambda c: run_batch(approach, approach.is_probe, c)}
+    for where, meet in meets.items():
+        with pytest.raises(InputError) as err:
+            meet(config)
+        assert str(err.value) == message, where
+
+
+def test_a_model_checks_only_the_parameters_it_reads():
+    # the paper's filter reads no signal, headway or feature; the trajectory model reads the headway prior only
+    assert check_config(FilterConfig(rho=0.3, green_s=500.0, features=("nope",), profile_cycles=0)) is MODELS["paper"]
+    assert check_config(FilterConfig(rho=0.3, model="trajectory", green_s=500.0)) is MODELS["trajectory"]
+    assert set(DEFAULT_FEATURES) <= set(FEATURES)
+    assert check_config(FilterConfig(rho=0.3, model="improved", features=["fifo", "clip"])).name == "improved"
     with pytest.raises(TypeError):
         FilterConfig(rho=0.3, sampel_size=5)  # a typo in a keyword is an error
     assert FilterConfig(rho=np.float64(0.3), sample_size=np.int64(5)).sample_size == 5  # numpy numbers are numbers
+
+
+def test_committed_configs_read_back_to_the_same_fields_and_pass_their_models_checks():
+    """Every policy of the library trained on estimates: its estimator's fields (every field, the improved model's
+    too) read back to the same JSON and pass the checks of every model."""
+    estimators = [(path, json.loads(path.read_text())["ppo"]["env"]["estimator"])
+                  for path in sorted((ROOT / "results" / "models").glob("*/config.json"))]
+    estimators = [(path, fields) for path, fields in estimators if fields is not None]
+    assert len(estimators) >= 10
+    for path, fields in estimators:
+        config = FilterConfig(**fields)
+        assert json.loads(json.dumps(asdict(config))) == fields, path
+        assert isinstance(config.features, tuple) and len(fields) == len(asdict(config))
+        for name in MODELS:
+            assert check_config(replace(config, model=name)).name == name
 
 
 def test_trips_and_event_streams_refuse_what_cannot_be_counted():

@@ -91,7 +91,7 @@ def test_the_papers_filter_depends_on_nothing_of_the_project_and_the_improved_mo
     assert {m for m in runtime_imports(ROOT / "estimation/kalman.py") if m.startswith("estimation")} == set()
     for path in sources("estimation/improved"):
         deps = {m for m in runtime_imports(path) if m.startswith("estimation")}
-        assert deps <= {"estimation.kalman", "estimation.counting", "estimation.improved.measurements",
+        assert deps <= {"estimation.kalman", "estimation.counting", "estimation.checks", "estimation.improved.measurements",
                         "estimation.improved.streaming", "estimation.improved.batch"}, (path, deps)
 
 

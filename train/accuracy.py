@@ -33,7 +33,8 @@ import numpy as np
 
 from estimation.checks import InputError
 from estimation.cli import Parser, lmp_arg, number_arg, positive_int, run_command
-from estimation.config import MODELS, FilterConfig
+from estimation.config import FilterConfig
+from estimation.models import MODELS
 from train.config import EVAL_SEED, SEED_SPACE, check_eval_seeds
 from train.options import add_scenario_options
 from train.stats import mean_ci

@@ -36,7 +36,8 @@ def add_scenario_options(parser: argparse.ArgumentParser, without: tuple[str, ..
     :param without: options the command defines itself (``"model"`` ...).
     """
     from envs.resco import SCENARIOS
-    from estimation.config import MODELS, RHO_SOURCES
+    from estimation.config import RHO_SOURCES
+    from estimation.models import MODELS
 
     g = parser.add_argument_group("scenario (ProbeCountIntersection-v0 arguments)")
     g.add_argument("--scenario", choices=SCENARIOS,

@@ -64,9 +64,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from estimation.checks import InputError, number
 from estimation.improved.batch import improved_interval
 from estimation.improved.measurements import (
-    DEFAULT_FEATURES,
     FEATURES,
     ImprovedInterval,
     follows_signal,
@@ -78,14 +78,30 @@ from estimation.improved.streaming import ImprovedStream
 from estimation.kalman import Interval, Number, Plan
 
 if TYPE_CHECKING:
-    from estimation.batch import BatchData
     from estimation.config import FilterConfig
+    from estimation.counting import BatchData
 
 
 class ImprovedModel:
     """The improved model as the runners use it (see :class:`estimation.models.Model`)."""
 
     name = "improved"
+
+    def check(self, config: FilterConfig) -> None:
+        """The signal a controller knows (``cycle_s``, ``green_s`` within the profile's period, ``green_start_s``),
+        the headway prior, ``features`` (names of :data:`FEATURES`) and ``profile_cycles``.
+
+        :raises InputError: one line naming the field.
+        """
+        number("green_start_s", config.green_start_s)
+        if config.cycle_s is not None:
+            number("cycle_s", config.cycle_s, 0.0, low_open=True)
+        number("sat_headway_s", config.sat_headway_s, 0.0, low_open=True)
+        if config.green_s is not None:
+            number("green_s", config.green_s, 0.0, config.period, low_open=True)
+        if isinstance(config.features, str) or any(f not in FEATURES for f in config.features):
+            raise InputError(f"features must be a tuple of {', '.join(FEATURES)}, got {config.features!r}")
+        number("profile_cycles", config.profile_cycles, 1, integer=True)
 
     def plan(self, config: FilterConfig, iv: ImprovedInterval, rho: Number | None = None) -> Plan:
         """The interval's drift, Q and measurements (:func:`improved_plan`)."""
@@ -114,4 +130,4 @@ class ImprovedModel:
         return improved_interval(data, base)
 
 
-__all__ = ["DEFAULT_FEATURES", "FEATURES", "ImprovedInterval", "ImprovedModel", "ImprovedStream", "improved_plan"]
+__all__ = ["FEATURES", "ImprovedInterval", "ImprovedModel", "ImprovedStream", "improved_plan"]

@@ -31,7 +31,7 @@ from estimation.improved.measurements import (
 from estimation.kalman import Interval, safe_div
 
 if TYPE_CHECKING:
-    from estimation.batch import BatchData
+    from estimation.counting import BatchData
 
 
 def improved_interval(data: BatchData, base: Interval) -> ImprovedInterval:

@@ -16,8 +16,6 @@ if TYPE_CHECKING:
 
 FEATURES = ("unbounded_rho", "binomial_q", "travel_time", "cycle_flow", "tt_noise", "fifo", "dispersion", "clip", "queue",
             "learn_headway", "follow_signal")
-# the parts that help on the simulated study (docs/reproduction.md has the ablation)
-DEFAULT_FEATURES = ("binomial_q", "fifo", "dispersion", "queue", "learn_headway", "clip", "follow_signal")
 
 
 @dataclass

@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, NoReturn
 
 from estimation.checks import InputError
 from estimation.trajectory.lane import LaneCurves, ProbeTrack
-from estimation.trajectory.streaming import RateEstimate, TrajectoryEstimator
+from estimation.trajectory.streaming import RateEstimate, TrajectoryEstimator, check_parameters
 
 if TYPE_CHECKING:
     from estimation.config import FilterConfig, Stretch
@@ -31,6 +31,10 @@ class TrajectoryModel:
     """The trajectory model as the registry holds it (see :class:`estimation.models.Model`)."""
 
     name = "trajectory"
+
+    def check(self, config: FilterConfig) -> None:
+        """The headway prior (:func:`~estimation.trajectory.streaming.check_parameters`)."""
+        check_parameters(config)
 
     def streaming(self, config: FilterConfig, start_time: float, stretch: Stretch | None) -> TrajectoryEstimator:
         """The model's own streaming estimator, for :func:`estimation.streaming.make_estimator`.

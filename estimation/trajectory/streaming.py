@@ -6,7 +6,7 @@ import math
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Union
 
-from estimation.checks import InputError
+from estimation.checks import InputError, number
 from estimation.trajectory.lane import STOPPED_MPS, LaneCurves, ProbeTrack
 
 if TYPE_CHECKING:
@@ -23,6 +23,14 @@ LOST_TIME_S = 2.0  # prior start-up lost time: onset to the first queued vehicle
 HEADWAY_PRIOR_PAIRS = 3.0  # the configured saturation headway counts as this many measured headways
 FREE_PRIOR_PROBES = 3.0  # the free travel time length / speed limit counts as this many probes
 LEFT_NEAR_M = 15.0  # without an exit event, a probe that vanished this close to the stop bar crossed it
+
+
+def check_parameters(config: FilterConfig) -> None:
+    """The model's parameters beyond those ``FilterConfig`` checks itself: the headway prior ``sat_headway_s``.
+
+    :raises InputError: one line naming the field.
+    """
+    number("sat_headway_s", config.sat_headway_s, 0.0, low_open=True)
 
 
 class RateEstimate:
@@ -123,6 +131,7 @@ class TrajectoryEstimator:
     def __init__(self, config: FilterConfig, start_time: float = 0.0, stretch: Stretch | None = None,
                  arrival_rate: ArrivalRate | None = None, *, memory_counts: float | None = COUNTS,
                  memory_s: float = MEMORY_S, prior_rate: float = PRIOR_RATE) -> None:
+        check_parameters(config)
         if stretch is None:
             raise InputError("model 'trajectory' needs the stretch it covers (stretch=Stretch(length_m, lanes, ...))")
         if not (memory_s > 0 and prior_rate >= 0 and math.isfinite(memory_s) and math.isfinite(prior_rate)):

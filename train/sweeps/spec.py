@@ -94,7 +94,7 @@ class SweepSpec:
     :param observations: ``true``, ``estimated`` and ``true-on-estimated`` (a policy trained on true counts,
         evaluated on the estimates).
     :param lmps: LMPs of the estimated counts.
-    :param models: estimator models of the estimated counts (:data:`estimation.config.MODELS`).
+    :param models: estimator models of the estimated counts (:data:`estimation.models.MODELS`).
     :param train_seeds: training seeds of every learned cell.
     :param timesteps: training steps per learned cell.
     :param eval_episodes: K, held-out episodes per evaluation.
@@ -119,7 +119,7 @@ class SweepSpec:
     lmp_train_seeds: dict[float, tuple[int, ...]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        from estimation.config import MODELS
+        from estimation.models import MODELS
 
         w = "[sweep]"
         known = (*LEARNED, *rule_based())

@@ -73,7 +73,7 @@ class TuneSpec:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        from estimation.config import MODELS
+        from estimation.models import MODELS
 
         w = "[tune]"
         choice(f"{w} observation", self.observation, ("true", "estimated"))
