@@ -51,7 +51,7 @@ from envs.scenario import (
     vtypes_xml,
 )
 from estimation.checks import InputError, number
-from estimation.sim.network import DriverMix
+from estimation.sim.approach import DriverMix
 
 ARTERIAL_VERSION = 1
 SIDES = ("N", "E", "S", "W")  # approach order at every signal (the default scenario's)

@@ -23,7 +23,7 @@ Bernoulli and drawn by SUMO's RNG, seeded from the environment's seed); two peri
 equal length: N-S heavy, then E-W heavy.
 
 Drivers: the flows' type ``car`` is a ``vTypeDistribution`` of ``driver_types`` vTypes drawn
-around :data:`BASE_VTYPE` from :data:`ENV_DRIVERS` (``estimation.sim.network.DriverMix``)
+around :data:`BASE_VTYPE` from :data:`ENV_DRIVERS` (``estimation.sim.approach.DriverMix``)
 with ``numpy.random.default_rng(driver_seed)``; SUMO picks each vehicle's type with its own
 seeded RNG. Saturated discharge headways at the stop bars then spread as in the field (SD
 about 0.4-0.8 s, `python -m train.headways`) instead of SUMO's
@@ -47,7 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from estimation.checks import InputError, number
-from estimation.sim.network import DriverMix, VehicleType
+from estimation.sim.approach import DriverMix, VehicleType
 
 APPROACHES = ("N", "E", "S", "W")
 MOVEMENTS = ("right", "through", "left")

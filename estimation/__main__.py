@@ -16,7 +16,7 @@ second from the first entry to the last exit: ``grid_rrmse``, ``grid_rmse``, ``g
 ``vehicle_id,time,distance_to_stop_bar,speed[,lane]`` or SUMO's ``--fcd-output`` with ``--net NET.xml``
 (distance = lane length - pos on the approach edge, ``--approach EDGE`` or the edge the probes were on before
 their exit; rows elsewhere are off the stretch). Only the probes' rows are kept; every row is checked
-(:mod:`estimation.trajectories`). The stretch is ``--length`` (default: the approach edge's length from
+(:mod:`estimation.probe_tracks`). The stretch is ``--length`` (default: the approach edge's length from
 ``--net``; required for a CSV), ``--lanes`` (default: the edge's lanes from ``--net``, else 1) and
 ``--jam-spacing``. ``--out`` then writes ``time,estimate,truth`` every grid second of the one probe sample.
 """
@@ -36,7 +36,7 @@ from estimation.cli import Parser, lmp_arg, number_arg, positive_int, run_comman
 from estimation.config import RHO_SOURCES, FilterConfig, Stretch
 from estimation.files import json_safe, write_csv
 from estimation.models import MODELS, check_config, get_model
-from estimation.trajectories import SignalPlan, StreamingRun, read_trajectories, run_streaming
+from estimation.probe_tracks import SignalPlan, StreamingRun, read_trajectories, run_streaming
 from estimation.trips import read_trips_csv
 
 STREAM_OUT_COLUMNS = ["time", "estimate", "truth"]

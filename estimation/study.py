@@ -23,7 +23,7 @@ from estimation.checks import InputError
 from estimation.config import DEFAULT_FEATURES, FilterConfig
 from estimation.files import atomic_path
 from estimation.sim import PAPER_LENGTHS_M, Scenario, empirical_standin, simulate_many, vc_scenario
-from estimation.sim.network import ONE_TYPE_VTYPE
+from estimation.sim.approach import ONE_TYPE_VTYPE
 from estimation.tables import paper_tables
 from estimation.trips import Trips
 

@@ -16,7 +16,7 @@ from estimation.sim import run as sim_run
 from estimation.sim.calibrate import calibrate
 from estimation.sim.demand import poisson_departures, routes_xml
 from estimation.sim.headways import HeadwayStats, queue_headways
-from estimation.sim.network import (
+from estimation.sim.approach import (
     CALIBRATED_VTYPE,
     CAPACITY_VEH_H,
     FEEDER_M,

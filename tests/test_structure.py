@@ -62,7 +62,7 @@ def test_no_controller_calls_sumo():
 
 def test_files_are_renamed_into_place_only_by_the_atomic_writer():
     """estimation/files.py renames files; the three netconvert builds rename their finished build folder."""
-    allowed = {"estimation/files.py", "envs/scenario.py", "envs/arterial.py", "estimation/sim/network.py"}
+    allowed = {"estimation/files.py", "envs/scenario.py", "envs/arterial.py", "estimation/sim/approach.py"}
     found = []
     for path in sources(*PACKAGES):
         for node in ast.walk(tree(path)):

@@ -4,7 +4,7 @@ Importing this package starts nothing and reads no environment variable; SUMO ru
 inside worker processes that :func:`simulate_many` spawns.
 """
 
-from estimation.sim.network import (
+from estimation.sim.approach import (
     CALIBRATED_VTYPE,
     CAPACITY_VEH_H,
     HETEROGENEOUS_DRIVERS,

@@ -87,7 +87,7 @@ def _simulate(args: argparse.Namespace) -> int:
 
 
 def _timing(args: argparse.Namespace) -> int:
-    from estimation.sim.network import DEFAULT_OFFSET_S, downstream_timing
+    from estimation.sim.approach import DEFAULT_OFFSET_S, downstream_timing
 
     t = downstream_timing(args.warmup)
     print(f"downstream signal: cycle {t.cycle_s:g} s, green {t.green_s:g} s, yellow {t.yellow_s:g} s, red {t.red_s:g} s, "
@@ -123,7 +123,7 @@ def _headways(args: argparse.Namespace) -> int:
     arrivals = args.arrivals or "metered"
     options = {"upstream_signal": arrivals == "metered"}
     if args.drivers == "one":
-        from estimation.sim.network import ONE_TYPE_VTYPE
+        from estimation.sim.approach import ONE_TYPE_VTYPE
 
         options.update(drivers=None, vtype=ONE_TYPE_VTYPE)
     calibration, stats = study_headways(duration, seed, vc, cache_dir=args.cache_dir, **options)
@@ -194,7 +194,7 @@ def _main(argv: Sequence[str] | None) -> int:
 
     args = parser.parse_args(argv)
     if getattr(args, "offset", "absent") is None:
-        from estimation.sim.network import DEFAULT_OFFSET_S
+        from estimation.sim.approach import DEFAULT_OFFSET_S
 
         args.offset = DEFAULT_OFFSET_S
     try:

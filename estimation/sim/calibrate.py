@@ -23,7 +23,7 @@ import numpy as np
 
 from estimation.checks import InputError
 from estimation.sim.headways import QUEUE_SKIP, HeadwayStats, queue_headways
-from estimation.sim.network import CAPACITY_VEH_H, SATURATION_FLOW_VEH_H
+from estimation.sim.approach import CAPACITY_VEH_H, SATURATION_FLOW_VEH_H
 from estimation.sim.run import Scenario, simulate_scenario, vc_scenario
 from estimation.trips import Trips
 

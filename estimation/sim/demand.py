@@ -8,7 +8,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from estimation.checks import number
-from estimation.sim.network import ROUTE_EDGES, DriverMix, VehicleType
+from estimation.sim.approach import ROUTE_EDGES, DriverMix, VehicleType
 
 
 def poisson_departures(flow_veh_h: float, horizon_s: float, seed: int) -> np.ndarray:

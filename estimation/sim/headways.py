@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from estimation.checks import InputError
-from estimation.sim.network import SPEED_LIMIT_MS, pypi_sumo_home
+from estimation.sim.approach import SPEED_LIMIT_MS, pypi_sumo_home
 from estimation.trips import Trips
 
 QUEUE_SKIP = 4  # headways counted from the 5th queued vehicle

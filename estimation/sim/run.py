@@ -41,7 +41,7 @@ from pathlib import Path
 
 from estimation.checks import InputError, number
 from estimation.files import write_text
-from estimation.sim.network import (
+from estimation.sim.approach import (
     CALIBRATED_VTYPE,
     CAPACITY_VEH_H,
     DEFAULT_OFFSET_S,

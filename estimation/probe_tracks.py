@@ -1,4 +1,5 @@
-"""Probe trajectories for the streaming ``estimate`` run: the reader and the message stream it feeds.
+"""The probes' tracks for the streaming ``estimate`` run: trajectory files read, and replayed as the message stream
+a streaming estimator is fed (the data; the model built on it is :mod:`estimation.trajectory`).
 
 A trajectory file is one of two formats (told apart by content: XML starts with ``<``):
 

@@ -15,7 +15,7 @@ from estimation.__main__ import STREAM_OUT_COLUMNS, main
 from estimation.batch import draw_probes, run_batch
 from estimation.checks import InputError
 from estimation.config import FilterConfig
-from estimation.trajectories import SignalPlan, messages, read_trajectories
+from estimation.probe_tracks import SignalPlan, messages, read_trajectories
 from estimation.trips import Trips, read_trips_csv, write_trips_csv
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -157,7 +157,7 @@ def test_the_message_stream_of_a_hand_case(tmp_path):
 
 def test_run_streaming_gives_the_stream_to_the_models_estimator(files, monkeypatch):
     """What make_estimator returns gets every message, with the stretch (no model is registered for this)."""
-    import estimation.trajectories as trajectories
+    import estimation.probe_tracks as probe_tracks
     from estimation.config import Stretch
     from estimation.streaming import StreamingEstimator
 
@@ -180,11 +180,11 @@ def test_run_streaming_gives_the_stream_to_the_models_estimator(files, monkeypat
         made.append((start_time, stretch))
         return Recorder(config, start_time)
 
-    monkeypatch.setattr(trajectories, "make_estimator", factory)
+    monkeypatch.setattr(probe_tracks, "make_estimator", factory)
     traj = read_trajectories(traj_csv, trips, trips.is_probe)
     stretch = Stretch(length_m=200.0)
     signal = SignalPlan(120.0, 57.0)
-    trajectories.run_streaming(trips, trips.is_probe, FilterConfig(rho=0.3), traj, stretch, signal)
+    probe_tracks.run_streaming(trips, trips.is_probe, FilterConfig(rho=0.3), traj, stretch, signal)
     grid = np.arange(trips.entry.min(), trips.exit.max() + 1e-9, 1.0)
     assert made == [(float(trips.entry.min()), stretch)]
     assert calls == list(messages(trips, trips.is_probe, traj, grid, signal))
@@ -200,7 +200,7 @@ def test_signal_plan_changes():
 # -- SUMO FCD ----------------------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def net(tmp_path_factory) -> Path:
-    from estimation.sim.network import build_network
+    from estimation.sim.approach import build_network
 
     return build_network(100.0, tmp_path_factory.mktemp("net"))  # feeder (300 m) -> approach (100 m) -> exit
 
@@ -335,7 +335,7 @@ def test_a_real_sumo_fcd_file(net, tmp_path, capsys):
     import os
     import xml.etree.ElementTree as ET
 
-    from estimation.sim.network import pypi_sumo_home, sumo_binary
+    from estimation.sim.approach import pypi_sumo_home, sumo_binary
 
     routes = tmp_path / "r.rou.xml"
     routes.write_text('<routes><vType id="car" length="5" minGap="1.25"/>'
