@@ -3,8 +3,10 @@
 The filter's rho is the LMP the user assumes (``--rho``), as for a probe-only user, who cannot
 know the realized probe share without counting every vehicle; with ``--lmp`` the probes are
 drawn at that LMP and rho defaults to it. Bad input gets one line on stderr naming the file,
-line and column, and exit status 2; no output file is written unless the run succeeds. The
-estimates CSV writes every number so that it reads back to the same float.
+line and column (or the option), and exit status 2; no output file is written unless the run succeeds.
+``--out`` names a file, never a folder; ``--green`` needs ``--cycle``, and in a batch run the trips'
+``middle_time`` (the improved model's queue measurement reads it), so that no option is silently
+ignored. The estimates CSV writes every number so that it reads back to the same float.
 
 With ``--trajectories FILE`` the run is streaming: per probe sample, the model's streaming estimator
 (``make_estimator(config, t_0, stretch)``, so a model built on positions gets them) is fed, in time order, the
@@ -34,7 +36,7 @@ from estimation.batch import BatchResult, draw_probes, run_batch
 from estimation.checks import InputError
 from estimation.cli import Parser, lmp_arg, number_arg, positive_int, run_command, subparsers
 from estimation.config import RHO_SOURCES, FilterConfig, Stretch
-from estimation.files import json_safe, write_csv
+from estimation.files import check_output_file, json_safe, write_csv
 from estimation.models import MODELS, check_config, get_model
 from estimation.probe_tracks import SignalPlan, StreamingRun, read_trajectories, run_streaming
 from estimation.trips import read_trips_csv
@@ -70,8 +72,9 @@ def build_parser() -> argparse.ArgumentParser:
     est.add_argument("--cycle", type=number_arg("--cycle", 0.0, low_open=True), default=None,
                      help="signal cycle length (s), used by --model improved")
     est.add_argument("--green", type=number_arg("--green", 0.0, low_open=True), default=None,
-                     help="seconds of each cycle in which the stop bar discharges (green plus yellow); with --cycle "
-                          "it enables the improved model's queue measurement (needs middle_time)")
+                     help="seconds of each cycle in which the stop bar discharges (green plus yellow); needs --cycle; "
+                          "enables the improved model's queue measurement, which needs the trips' middle_time (with "
+                          "--trajectories, also the signal the estimator is told)")
     est.add_argument("--green-start", type=number_arg("--green-start"), default=0.0,
                      help="time of one green onset (s, default 0)")
     est.add_argument("--lmp", type=lmp_arg(), help="draw probe samples at this LMP, ignoring is_probe")
@@ -112,6 +115,10 @@ def run(args: argparse.Namespace) -> tuple[dict, BatchResult | StreamingRun]:
     """The estimate command's work; returns its summary and the batch result (the streaming run's with
     ``--trajectories``)."""
     n = args.sample_size
+    if args.out:
+        check_output_file(args.out, "--out")
+    if args.green is not None and args.cycle is None:
+        raise InputError("--green: needs --cycle (the green is the part of each cycle in which the stop bar discharges)")
     if args.trajectories is None:
         for name in TRAJECTORY_OPTIONS:
             if getattr(args, name) is not None:
@@ -125,25 +132,27 @@ def run(args: argparse.Namespace) -> tuple[dict, BatchResult | StreamingRun]:
     if args.lmp is None and args.rho is None:
         raise InputError("--rho: give the LMP the filter assumes (the file's realized probe share needs every "
                          "vehicle, which a probe-only user does not have), or draw probes with --lmp")
+    rho = args.lmp if args.rho is None else args.rho
+    config = FilterConfig(rho=rho, model=args.model, sample_size=n, interval=args.interval,
+                          rho_source=args.rho_source, cycle_s=args.cycle, green_s=args.green,
+                          green_start_s=args.green_start)
+    check_config(config)
     trips = read_trips_csv(args.trips)
     if args.lmp is not None:
         probes = draw_probes(len(trips), args.lmp, args.samples, np.random.default_rng(args.seed))
-        rho = args.lmp if args.rho is None else args.rho
     else:
         if trips.is_probe is None:
             raise InputError(f"{args.trips}:1: missing column 'is_probe' (or draw probes with --lmp)")
         probes = trips.is_probe[None, :]
-        rho = args.rho
         if not trips.is_probe.any():
             raise InputError(f"{args.trips}: column 'is_probe': no probe vehicles in the file")
         if args.interval == "variable" and trips.is_probe.sum() < n:
             raise InputError(f"{args.trips}: column 'is_probe': {int(trips.is_probe.sum())} probes, fewer than the sample size {n}")
     if args.rho_source == "middle" and trips.middle is None:
         raise InputError(f"{args.trips}:1: missing column 'middle_time' (needed by --rho-source middle)")
-    config = FilterConfig(rho=rho, model=args.model, sample_size=n, interval=args.interval,
-                          rho_source=args.rho_source, cycle_s=args.cycle, green_s=args.green,
-                          green_start_s=args.green_start)
-    check_config(config)
+    if args.green is not None and trips.middle is None and args.trajectories is None:
+        raise InputError(f"{args.trips}:1: missing column 'middle_time' (needed by --green: the improved model's "
+                         "queue measurement tells the queued probes by it)")
     if args.trajectories is not None:
         return _run_streaming(args, trips, probes, config)
     result = run_batch(trips, probes, config)
@@ -214,10 +223,12 @@ def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     summary, result = run(args)
     if args.out:
-        if isinstance(result, StreamingRun):
-            write_csv(args.out, STREAM_OUT_COLUMNS, stream_rows(result))
-        else:
-            write_csv(args.out, OUT_COLUMNS, estimate_rows(result))
+        columns, rows = ((STREAM_OUT_COLUMNS, stream_rows(result)) if isinstance(result, StreamingRun)
+                         else (OUT_COLUMNS, estimate_rows(result)))
+        try:
+            write_csv(args.out, columns, rows)
+        except OSError as exc:  # what check_output_file cannot see before the run (permissions, a full disk)
+            raise InputError(f"--out: cannot write {args.out} ({exc.strerror or exc})") from None
     if args.json:
         print(json.dumps(json_safe(summary)))
     elif isinstance(result, StreamingRun):

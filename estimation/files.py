@@ -40,6 +40,21 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
             os.unlink(tmp)
 
 
+def check_output_file(path: str | os.PathLike, option: str) -> None:
+    """Refuse, before any work, a file path no writer can write: a folder, or a path below a file.
+
+    :param path: the file a command will write.
+    :param option: the option that names it, for the message (``"--out"``).
+    :raises InputError: ``"--out: results is a folder; give the file to write"``.
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise InputError(f"{option}: {path} is a folder; give the file to write")
+    parent = next((p for p in path.parents if p.exists()), None)
+    if parent is not None and not parent.is_dir():
+        raise InputError(f"{option}: {parent} is a file, so {path} cannot be written below it")
+
+
 def write_text(path: str | os.PathLike, text: str) -> Path:
     """Write ``text`` to ``path`` atomically."""
     with atomic_path(path) as tmp:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -95,6 +96,10 @@ BAD_INPUTS = [
     (HEADER + "a,1,5,1\nb,2,6,1\n", ["--interval", "100"], "--interval 100 s is longer than the trips"),
     ("vehicle_id,entry_time,exit_time\n\"" + "x" * 200_000 + "\",1,5\n", [], ":2: not a CSV file"),
     (HEADER + "a,1,5,1\nb,2,6,1\n", ["--model", "trajectory"], "--model trajectory: is built on probe positions"),
+    (HEADER + "a,1,5,1\nb,2,6,1\n", ["--green", "57"], "--green: needs --cycle"),
+    (HEADER + "a,1,5,1\nb,2,6,1\n", ["--model", "improved", "--green", "57"], "--green: needs --cycle"),
+    (HEADER + "a,1,5,1\nb,2,6,1\n", ["--sample-size", "2", "--cycle", "120", "--green", "57"],
+     ":1: missing column 'middle_time' (needed by --green"),
 ]
 
 
@@ -117,6 +122,68 @@ def test_bad_input_is_one_line_exit_2_and_no_output(tmp_path, text, extra, messa
     if text is not None and "--" not in message:
         assert str(path) in lines[0]  # names the file
     assert not out.exists() and list(tmp_path.iterdir()) == ([path] if text is not None else [])
+
+
+@pytest.mark.parametrize("make", ["folder", "below a file"])
+def test_out_that_cannot_be_a_file_is_one_line_exit_2_before_any_work(trips_csv, tmp_path, make):
+    if make == "folder":
+        out = tmp_path / "results"
+        out.mkdir()
+        (out / "kept.txt").write_text("x")
+        expected = f"--out: {out} is a folder; give the file to write"
+    else:
+        (tmp_path / "notes.txt").write_text("x")
+        out = tmp_path / "notes.txt" / "est.csv"
+        expected = f"--out: {tmp_path / 'notes.txt'} is a file, so {out} cannot be written below it"
+    before = sorted(p.name for p in tmp_path.rglob("*"))
+    proc = subprocess.run([sys.executable, "-m", "estimation", "estimate", str(trips_csv), "--rho", "0.3", "--out",
+                           str(out)], capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.splitlines() == [f"error: {expected}"]
+    assert sorted(p.name for p in tmp_path.rglob("*")) == before  # nothing written, nothing left behind
+
+
+@pytest.mark.parametrize("where", ["read-only folder", "/proc"])
+def test_out_that_fails_at_the_write_is_one_line_exit_2_and_no_partial_file(trips_csv, tmp_path, where):
+    """A folder that refuses the file (a read-only one, unless the tests run as root; /proc refuses even root)."""
+    folder = tmp_path / "locked" if where == "read-only folder" else Path("/proc")
+    if where == "read-only folder":
+        folder.mkdir()
+        folder.chmod(0o500)
+    try:
+        if not folder.is_dir() or os.access(folder, os.W_OK) and where != "/proc":
+            pytest.skip(f"{folder} does not refuse a new file here")
+        proc = subprocess.run([sys.executable, "-m", "estimation", "estimate", str(trips_csv), "--rho", "0.3",
+                               "--out", str(folder / "est.csv")], capture_output=True, text=True, cwd=ROOT)
+        assert proc.returncode == 2 and proc.stdout == ""
+        lines = proc.stderr.splitlines()
+        assert len(lines) == 1 and lines[0].startswith(f"error: --out: cannot write {folder / 'est.csv'} ("), lines
+        assert [p for p in folder.iterdir() if p.suffix == ".csv" and "est" in p.name] == []  # no partial file
+    finally:
+        if where == "read-only folder":
+            folder.chmod(0o700)
+
+
+def test_a_bad_parameter_of_the_model_is_one_line_exit_2_before_the_trips_are_read(tmp_path):
+    args = ["--rho", "0.3", "--model", "improved", "--cycle", "90", "--green", "100", "--out", str(tmp_path / "e.csv")]
+    proc = subprocess.run([sys.executable, "-m", "estimation", "estimate", str(tmp_path / "no-such.csv"), *args],
+                          capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 2 and proc.stdout == ""
+    assert proc.stderr.splitlines() == ["error: green_s must be a number in (0, 90], got 100.0"]
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_green_needs_no_middle_time_in_a_streaming_run(tmp_path):
+    """With --trajectories, --cycle and --green are the signal the streaming estimator is told: no middle_time
+    needed (the trajectory model reads the signal)."""
+    write(tmp_path / "trips.csv", HEADER + "".join(f"v{i},{10 * i},{10 * i + 30},1\n" for i in range(12)))
+    write(tmp_path / "traj.csv", "vehicle_id,time,distance_to_stop_bar,speed\n" +
+          "".join(f"v{i},{10 * i + t},{100 - 3 * t},3\n" for i in range(12) for t in range(0, 30, 5)))
+    args = ["estimate", str(tmp_path / "trips.csv"), "--rho", "1", "--trajectories", str(tmp_path / "traj.csv"),
+            "--length", "100", "--model", "trajectory", "--cycle", "60", "--green", "30", "--json"]
+    proc = subprocess.run([sys.executable, "-m", "estimation", *args], capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(proc.stdout)["signal"] is True
 
 
 def test_reproduce_table1_json_uses_the_paper_columns():
