@@ -1,13 +1,16 @@
 """Speed of the batch Monte Carlo estimator against filterpy run one sample at a time.
 
 100 probe samples x 9 LMPs (0.1 .. 0.9) on a 2-hour, ~1,800-vehicle signalized approach.
-Goals: the batch estimator under 1 s on one core, and at least 50x faster than the same
-updates run through ``filterpy.kalman.KalmanFilter`` one sample at a time in Python.
+Goals: the batch estimator under 1 s on one core, at least 50x faster than the same
+updates run through ``filterpy.kalman.KalmanFilter`` one sample at a time in Python, and
+the scoring of its estimate every second no slower than the filter itself.
 
 What is timed:
 
 (a) ONE ``run_batch`` call on all 900 probe rows at once (each row's filter rho is its
     LMP); probes are drawn beforehand. Best and median of ``--repeats`` runs.
+(g) ONE ``score_grid`` call on that result: the estimate scored every second of the run
+    (what ``estimate`` and the study report as ``grid_*``), timed the same way.
 (b) the very same updates (the intervals, A, Dp, TT and rho that run (a) produced, read
     from its BatchResult) through filterpy's ``KalmanFilter(dim_x=1, dim_z=1)``: per sample
     x = N+(0), P = P+(0), R, Q = 0, F = 1; per instant ``predict(u=A - Dp)`` with
@@ -25,7 +28,7 @@ Run from the repository root::
 
     python benchmarks/estimator.py            # the benchmark
     python benchmarks/estimator.py --quick    # smoke run (10 samples per LMP)
-    python benchmarks/estimator.py --profile  # also cProfile the batch call
+    python benchmarks/estimator.py --profile  # also cProfile the batch call and the grid scoring
 """
 
 from __future__ import annotations
@@ -48,7 +51,7 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 from filterpy.kalman import KalmanFilter  # noqa: E402  (imported here: its import time is not timed)
 
-from estimation.batch import BatchResult, draw_probes, run_batch  # noqa: E402
+from estimation.batch import BatchResult, draw_probes, run_batch, score_grid  # noqa: E402
 from estimation.config import FilterConfig  # noqa: E402
 from estimation.trips import Trips  # noqa: E402
 
@@ -213,6 +216,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"(a) run_batch, one call on all rows: best {t_batch * 1e3:.1f} ms, median {statistics.median(walls) * 1e3:.1f} ms "
           f"of {repeats} (CPU best {min(cpus) * 1e3:.1f} ms); {result.posterior.shape[1]} loop steps, "
           f"{instants} estimation instants, {int(result.updated.sum())} updates")
+    score_grid(result)  # warm-up
+    g_walls, g_cpus, grid = timed(lambda: score_grid(result), repeats)
+    t_grid = min(g_walls)
+    print(f"(g) score_grid on that result: best {t_grid * 1e3:.1f} ms, median {statistics.median(g_walls) * 1e3:.1f} ms "
+          f"of {repeats} (CPU best {min(g_cpus) * 1e3:.1f} ms); {len(grid.time) * probes.shape[0]} estimates "
+          f"({len(grid.time)} grid seconds x {probes.shape[0]} rows)")
 
     fp_walls, fp_cpus, (fp_prior, fp_post, fp_var) = timed(lambda: run_filterpy(result, config, rho_row), args.filterpy_repeats)
     t_fp = min(fp_walls)
@@ -231,20 +240,24 @@ def main(argv: list[str] | None = None) -> int:
     ratio = t_fp / t_batch
     batch_ok = t_batch < BATCH_GOAL_S
     ratio_ok = ratio >= RATIO_GOAL
+    grid_ok = t_grid <= t_batch
     scale = "" if samples == 100 else f" [scaled run: {samples} samples per LMP, the goals refer to 100]"
-    print(f"ratio filterpy / batch: {ratio:.1f}x")
+    print(f"ratio filterpy / batch: {ratio:.1f}x; grid scoring / batch: {t_grid / t_batch:.2f}")
     print(f"goal batch < {BATCH_GOAL_S:g} s on one core: {'MET' if batch_ok else 'NOT MET'} ({t_batch:.3f} s){scale}")
     print(f"goal ratio >= {RATIO_GOAL:g}x: {'MET' if ratio_ok else 'NOT MET'} ({ratio:.1f}x){scale}")
+    print(f"goal grid scoring <= batch: {'MET' if grid_ok else 'NOT MET'} ({t_grid * 1e3:.1f} ms against "
+          f"{t_batch * 1e3:.1f} ms){scale}")
 
     if args.profile or not batch_ok:
-        prof = cProfile.Profile()
-        prof.enable()
-        batch()
-        prof.disable()
-        buf = io.StringIO()
-        pstats.Stats(prof, stream=buf).sort_stats("tottime").print_stats(15)
-        print("cProfile of one run_batch call (sorted by own time):")
-        print(buf.getvalue())
+        for name, call in (("run_batch", batch), ("score_grid", lambda: score_grid(result))):
+            prof = cProfile.Profile()
+            prof.enable()
+            call()
+            prof.disable()
+            buf = io.StringIO()
+            pstats.Stats(prof, stream=buf).sort_stats("tottime").print_stats(15)
+            print(f"cProfile of one {name} call (sorted by own time):")
+            print(buf.getvalue())
 
     return 0 if check_ok else 1
 

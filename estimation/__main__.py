@@ -32,7 +32,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from estimation.batch import BatchResult, draw_probes, run_batch
+from estimation.batch import BatchResult, draw_probes, run_batch, score_grid
 from estimation.checks import InputError
 from estimation.cli import Parser, lmp_arg, number_arg, positive_int, run_command, subparsers
 from estimation.config import RHO_SOURCES, FilterConfig, Stretch
@@ -156,6 +156,7 @@ def run(args: argparse.Namespace) -> tuple[dict, BatchResult | StreamingRun]:
     if args.trajectories is not None:
         return _run_streaming(args, trips, probes, config)
     result = run_batch(trips, probes, config)
+    result.grid = score_grid(result)
     summary = result.summary()
     if summary["samples_with_estimates"] == 0:
         if config.variable:

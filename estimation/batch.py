@@ -13,19 +13,19 @@ position ``searchsorted(sorted_times, t, side="right")``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
 from estimation.checks import InputError
 from estimation.config import FilterConfig
-from estimation.counting import BatchData, cumulative, forward_fill
+from estimation.counting import BatchData, cumulative, cumulative_sum, first_at_or_after, forward_fill
 from estimation.kalman import Interval, Plan, apply_plan
-from estimation.models import check_config
+from estimation.models import Model, check_config
 from estimation.trips import Trips
 
 GRID_STEP_S = 1.0  # the time grid on which the estimate between instants is scored
-GRID_ROWS = 64  # samples scored on the grid at a time (bounds the (rows, grid) arrays)
+GRID_ROWS = 16  # samples scored on the grid at a time (bounds the (rows, grid) arrays)
 
 
 @dataclass
@@ -38,7 +38,7 @@ class GridScore:
     :param truth: the vehicles on the approach at each grid time (G,).
     :param sq_err: per sample, the summed squared error over the grid (S,).
     :param err: per sample, the summed error (estimate minus truth) over the grid (S,).
-    :param estimate: the estimates (S, G), kept only when asked for (``keep_grid``).
+    :param estimate: the estimates (S, G), kept only when asked for (:func:`score_grid`'s ``keep``).
     """
 
     time: np.ndarray
@@ -66,12 +66,31 @@ class GridScore:
 
 
 @dataclass
+class BatchRun:
+    """What scoring the estimate between instants reads of a batch run besides its results.
+
+    :param data: the sorted vehicles, cumulative counts and instants the run computed.
+    :param model: the model the run ran.
+    :param interval: the model's interval fields of every sample and instant.
+    :param rho: each sample's filter rho (S,).
+    :param end: the run's last time (the grid's default end).
+    """
+
+    data: BatchData
+    model: Model
+    interval: Interval
+    rho: np.ndarray
+    end: float
+
+
+@dataclass
 class BatchResult:
     """Per-sample, per-instant results; arrays of shape (S, K), ``valid`` marks real instants.
 
     Entries where ``valid`` is False (a sample that ran out of probes before others) carry no
     meaning: they repeat the sample's last instant with an empty interval. ``grid`` scores the
-    estimate between instants too (:class:`GridScore`).
+    estimate between instants too (:class:`GridScore`), once a caller asks for it
+    (``result.grid = score_grid(result)``); ``run`` is what that step reads.
     """
 
     time: np.ndarray
@@ -89,6 +108,7 @@ class BatchResult:
     valid: np.ndarray
     score_from: float = -np.inf
     grid: GridScore | None = None
+    run: BatchRun | None = field(default=None, repr=False, compare=False)
 
     @property
     def scored(self) -> np.ndarray:
@@ -161,11 +181,8 @@ def run_batch(
     start: float | None = None,
     end: float | None = None,
     score_from: float | None = None,
-    grid_step: float | None = GRID_STEP_S,
-    grid_end: float | None = None,
-    keep_grid: bool = False,
 ) -> BatchResult:
-    """Run the filter on every probe sample.
+    """Run the filter on every probe sample (the estimate between instants is a separate step: :func:`score_grid`).
 
     :param trips: the approach's vehicles.
     :param probes: boolean array (S, V), or (V,) for one sample: which vehicles are probes.
@@ -176,10 +193,7 @@ def run_batch(
     :param end: last time a fixed interval may end (default: latest exit time).
     :param score_from: the metrics use only instants at or after this time (default: all),
         e.g. the end of a simulation's warm-up.
-    :param grid_step: also score the estimate every ``grid_step`` seconds of [max(t_0, score_from),
-        grid_end] (:class:`GridScore`); ``None``: only at the instants.
-    :param grid_end: the grid's last time (default: ``end``).
-    :param keep_grid: keep the grid estimates themselves (S x G floats), e.g. to plot them.
+    :raises InputError: ``config`` fails its model's checks (before any work).
     """
     model = check_config(config)
     probes = np.atleast_2d(np.asarray(probes, dtype=bool))
@@ -189,140 +203,213 @@ def run_batch(
     rho_row = np.full(n_samples, float(config.rho)) if rho is None else np.broadcast_to(np.asarray(rho, dtype=float), (n_samples,)).copy()
     t0 = float(trips.entry.min()) if start is None else float(start)
     t_end = float(trips.exit.max()) if end is None else float(end)
+    data, base, valid = _aggregates(trips, probes, config, t0, t_end, rho_row)
+    iv = model.batch_interval(data, base)
+    pl = model.plan(config, iv, rho_row[:, None])
+    prior, posterior, gain, variance = _recursion(pl, valid, float(config.n0), float(config.p0))
+    shape = data.times.shape
+    return BatchResult(
+        time=data.times, interval=data.dt, probe_arrivals=base.arrivals, probe_departures=base.departures,
+        travel_time=np.broadcast_to(pl.travel_time, shape).astype(float), prior=prior, posterior=posterior,
+        gain=gain, variance=variance, truth=(data.i_ent - data.i_ext).astype(float),  # entry <= t_k < exit
+        updated=valid & np.broadcast_to(pl.measured, shape), rho_h=base.rho_h, valid=valid,
+        score_from=-np.inf if score_from is None else float(score_from),
+        run=BatchRun(data=data, model=model, interval=iv, rho=rho_row, end=t_end))
 
+
+def _aggregates(trips: Trips, probes: np.ndarray, config: FilterConfig, t0: float, t_end: float,
+                rho_row: np.ndarray) -> tuple[BatchData, Interval, np.ndarray]:
+    """What the models read, the paper's aggregates of every interval ((S, K) arrays) and which instants are
+    valid."""
     # vehicles ordered by entry and by exit; cumulative probe counts along those orders
     ent_order = np.argsort(trips.entry, kind="stable")
     ext_order = np.argsort(trips.exit, kind="stable")
     ent_sorted = trips.entry[ent_order]
     ext_sorted = trips.exit[ext_order]
     p_ext = probes[:, ext_order]
-    cum_ent = cumulative(probes[:, ent_order])
+    cum_ent = cumulative(_in_order(probes, ent_order))
     cum_ext = cumulative(p_ext)
     tt_ext = (trips.exit - trips.entry)[ext_order]
-    cum_tt = cumulative(p_ext * tt_ext[None, :], dtype=float)
+    cum_tt = cumulative_sum(p_ext, tt_ext)
 
     # 1. the estimation instants t_k, shape (S, K); invalid ones repeat the last valid time
     ent_start = cum_ent[:, np.searchsorted(ent_sorted, t0, side="left")]
     ext_start = cum_ext[:, np.searchsorted(ext_sorted, t0, side="left")]
     if config.variable:
-        times, valid = _variable_instants(p_ext, ext_sorted, ext_start, t0, config.sample_size)
+        at, valid = _variable_instants(p_ext, cum_ext, ext_sorted, ext_start, config.sample_size)
+        # each instant is a vehicle's exit (a sample without an instant yet: t_0), so its searches are lookups;
+        # the arrays keep the memory layouts of the searches they replace, which the metrics' sums depend on
+        times = np.append(ext_sorted, t0)[at].T
+        at = np.ascontiguousarray(at.T)
+        i_ent = np.append(np.searchsorted(ent_sorted, ext_sorted, side="right"),
+                          np.searchsorted(ent_sorted, t0, side="right"))[at]
+        i_ext = np.append(np.searchsorted(ext_sorted, ext_sorted, side="right"),
+                          np.searchsorted(ext_sorted, t0, side="right"))[at]
     else:
         k_max = _fixed_count(t0, t_end, float(config.interval))
-        times = np.broadcast_to(t0 + np.arange(1, k_max + 1) * float(config.interval), (n_samples, k_max)).copy()
-        valid = np.ones((n_samples, k_max), dtype=bool)
-    k_max = times.shape[1]
+        times = np.broadcast_to(t0 + np.arange(1, k_max + 1) * float(config.interval), (len(probes), k_max)).copy()
+        valid = np.ones(times.shape, dtype=bool)
+        i_ent = np.broadcast_to(np.searchsorted(ent_sorted, times[:1], side="right"), times.shape).copy()
+        i_ext = np.broadcast_to(np.searchsorted(ext_sorted, times[:1], side="right"), times.shape).copy()
 
     # 2. every interval's aggregates at once, as (S, K) arrays
-    i_ent = np.searchsorted(ent_sorted, times, side="right")
-    i_ext = np.searchsorted(ext_sorted, times, side="right")
-    ent_k = np.take_along_axis(cum_ent, i_ent, axis=1)
-    ext_k = np.take_along_axis(cum_ext, i_ext, axis=1)
-    tt_k = np.take_along_axis(cum_tt, i_ext, axis=1)
-    truth = (i_ent - i_ext).astype(float)  # all vehicles: entry <= t_k < exit
+    ent_k = _gather_rows(cum_ent, i_ent)
+    ext_k, tt_k = _gather_rows(cum_ext, i_ext), _gather_rows(cum_tt, i_ext)
     tt_start = cum_tt[:, np.searchsorted(ext_sorted, t0, side="left")]
     arrivals = np.diff(ent_k, axis=1, prepend=ent_start[:, None]).astype(float)
     departures = np.diff(ext_k, axis=1, prepend=ext_start[:, None]).astype(float)
     tt_sum = np.diff(tt_k, axis=1, prepend=tt_start[:, None])
-    t_prev = np.concatenate([np.full((n_samples, 1), t0), times[:, :-1]], axis=1)
+    t_prev = np.concatenate([np.full((len(probes), 1), t0), times[:, :-1]], axis=1)
     dt = times - t_prev
     base = Interval(dt=dt, arrivals=arrivals, departures=departures, tt_sum=tt_sum,
                     rho_h=measurement_rho(trips, probes, config, times, t0, rho_row))
     data = BatchData(trips=trips, config=config, t0=t0, times=times, dt=dt, ent_sorted=ent_sorted,
                      ext_sorted=ext_sorted, p_ext=p_ext, tt_ext=tt_ext, cum_ent=cum_ent, cum_ext=cum_ext,
                      ent_start=ent_start, ext_start=ext_start, i_ent=i_ent, i_ext=i_ext, ent_k=ent_k, ext_k=ext_k)
-    iv = model.batch_interval(data, base)
+    return data, base, valid
 
-    # 3. every interval's state-independent part at once, then the recursion over k
-    pl = model.plan(config, iv, rho_row[:, None])
-    shape = times.shape
 
-    def by_k(x) -> np.ndarray:  # (S, K) or a scalar -> contiguous (K, S)
-        return np.ascontiguousarray(np.broadcast_to(x, shape).T)
+def _gather_rows(table: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """``np.take_along_axis(table, index, axis=1)`` for a C-contiguous (S, W) ``table``, by one flat gather."""
+    return np.take(table.ravel(), index + np.arange(0, table.size, table.shape[1])[:, None])
+
+
+def _in_order(probes: np.ndarray, order: np.ndarray) -> np.ndarray:
+    """The probe flags with the vehicles in ``order`` (the array itself when it is in that order already, as
+    trips usually are by entry)."""
+    return probes if np.array_equal(order, np.arange(len(order))) else probes[:, order]
+
+
+def _recursion(pl: Plan, valid: np.ndarray, n0: float, p0: float) -> tuple[np.ndarray, ...]:
+    """The filter's recursion over the instants, all samples at once: :func:`apply_plan` of each instant's part of
+    the plan ``pl`` ((S, K) arrays or scalars), the state kept where an instant is not ``valid``.
+
+    :return: prior, posterior, gain and variance, (S, K) each.
+    """
+    shape = valid.shape
+    k_max, n_samples = shape[1], shape[0]
+
+    def by_k(x) -> np.ndarray:  # (S, K) -> contiguous (K, S); a scalar (R, a constant Q) is read, not copied
+        return np.broadcast_to(x, shape[::-1]) if np.ndim(x) == 0 else np.ascontiguousarray(np.broadcast_to(x, shape).T)
 
     drift, q = by_k(pl.drift), by_k(pl.q)
     updates = [tuple(by_k(x) for x in u) for u in pl.updates]
     valid_t = np.ascontiguousarray(valid.T)
-    out_t = {name: np.zeros((k_max, n_samples)) for name in ("prior", "posterior", "gain", "variance")}
-    n_post = np.full(n_samples, float(config.n0))
-    p_post = np.full(n_samples, float(config.p0))
+    every = valid_t.all(axis=1)  # instants valid in every sample: nothing to keep
+    out: list[list[np.ndarray]] = [[], [], [], []]  # prior, posterior, gain, variance by instant
+    n_post = np.full(n_samples, n0)
+    p_post = np.full(n_samples, p0)
     for k in range(k_max):
         step_k = Plan(drift[k], q[k], tuple((h[k], z[k], r[k]) for h, z, r in updates), 0.0, False, pl.clip)
         prior, posterior, gain, variance = apply_plan(step_k, n_post, p_post)
-        ok = valid_t[k]
-        n_post = np.where(ok, posterior, n_post)
-        p_post = np.where(ok, variance, p_post)
-        out_t["prior"][k], out_t["posterior"][k], out_t["gain"][k], out_t["variance"][k] = prior, posterior, gain, variance
-    travel_time = np.broadcast_to(pl.travel_time, shape).astype(float)
-    updated_all = np.broadcast_to(pl.measured, shape)
-
-    posterior = out_t["posterior"].T
-    grid = None
-    if grid_step is not None:
-        lo = t0 if score_from is None else max(t0, float(score_from))
-        hi = t_end if grid_end is None else float(grid_end)
-        grid = score_grid(data, model, iv, valid, posterior, rho_row, np.arange(lo, hi + 1e-9, float(grid_step)),
-                          keep_grid)
-    return BatchResult(
-        time=times, interval=dt, probe_arrivals=arrivals, probe_departures=departures,
-        travel_time=travel_time, prior=out_t["prior"].T, posterior=posterior,
-        gain=out_t["gain"].T, variance=out_t["variance"].T, truth=truth, updated=valid & updated_all,
-        rho_h=base.rho_h, valid=valid, score_from=-np.inf if score_from is None else float(score_from), grid=grid)
+        if every[k]:
+            n_post, p_post = posterior, variance
+        else:
+            ok = valid_t[k]
+            n_post = np.where(ok, posterior, n_post)
+            p_post = np.where(ok, variance, p_post)
+        out[0].append(prior)
+        out[1].append(posterior)
+        out[2].append(gain)
+        out[3].append(variance)
+    return tuple(_by_instant(part, shape).T for part in out)
 
 
-def score_grid(data: BatchData, model, iv: Interval, valid: np.ndarray, posterior: np.ndarray, rho_row: np.ndarray,
-               grid: np.ndarray, keep: bool = False) -> GridScore:
-    """The estimate at every grid time: the posterior of the sample's last instant at or before it
-    (``n0`` before the first) carried forward by the model's ``predict`` over the probe arrivals
-    and departures since that instant (the interval semantics of the runners: an event at an instant
-    belongs to the interval it closes; before the first instant, events from t_0 on count), given the
-    grid time, the instant's time (t_0 before the first) and the model's interval ``iv`` of that instant
-    (each field 0 before the first).
+def _by_instant(values: list, shape: tuple[int, int]) -> np.ndarray:
+    """One (S,) array (or a scalar) per instant -> (K, S)."""
+    if not values:
+        return np.zeros(shape[::-1])
+    return np.stack(values) if np.ndim(values[0]) else np.broadcast_to(np.asarray(values, dtype=float)[:, None],
+                                                                       shape[::-1]).copy()
 
-    Computed ``GRID_ROWS`` samples at a time; each sample's valid instants are a prefix of its row.
+
+def score_grid(result: BatchResult, step: float = GRID_STEP_S, end: float | None = None,
+               keep: bool = False) -> GridScore:
+    """The estimate scored every ``step`` seconds of [max(t_0, ``score_from``), ``end``] (default: the run's end),
+    what a controller reads at its decisions: the posterior of the sample's last instant at or before each grid
+    time (``n0`` before the first) carried forward by the model's ``predict`` over the probe arrivals and departures
+    since that instant (the interval semantics of the runners: an event at an instant belongs to the interval it
+    closes; before the first instant, events from t_0 on count), given, for a model that reads them
+    (``Model.reads_time``), the grid time, the instant's time (t_0 before the first) and the model's interval of
+    that instant (each field 0 before the first).
+
+    Each sample's valid instants are a prefix of its row, so the values of its last instant are constant over runs
+    of the grid: they are repeated over those runs (``np.repeat``), ``GRID_ROWS`` samples at a time.
+
+    :param result: a :func:`run_batch` result.
+    :param step: the grid step (s).
+    :param end: the grid's last time (default: the run's ``end``).
+    :param keep: keep the grid estimates themselves (S x G floats), e.g. to plot them.
     """
-    cfg, times = data.config, data.times
-    n_samples, k_max = times.shape
-    truth = data.trips.truth(grid)
-    n_valid = valid.sum(axis=1)
+    run = result.run
+    data, cfg = run.data, run.data.config
+    lo = data.t0 if not np.isfinite(result.score_from) else max(data.t0, result.score_from)
+    grid = np.arange(lo, (run.end if end is None else float(end)) + 1e-9, float(step))
     g_ent = np.searchsorted(data.ent_sorted, grid, side="right")  # vehicles entered by each grid time
     g_ext = np.searchsorted(data.ext_sorted, grid, side="right")
+    truth = (g_ent - g_ext).astype(float)  # data.trips.truth(grid)
+    n_samples = len(result.valid)
+    # how many grid times each instant's values hold: from the first grid time at or after it to the next one's
+    first_read = first_at_or_after(grid, np.where(result.valid, data.times, np.inf))
+    runs = np.diff(first_read, axis=1, prepend=0, append=len(grid))  # (S, K + 1): before t_1, after t_1, ...
+    reads_time = run.model.reads_time(cfg)
     sq_err, err = np.zeros(n_samples), np.zeros(n_samples)
     estimates = np.zeros((n_samples, len(grid))) if keep else None
     for r0 in range(0, n_samples, GRID_ROWS):
         rows = slice(r0, min(r0 + GRID_ROWS, n_samples))
-        t_rows = np.where(np.arange(k_max)[None, :] < n_valid[rows, None], times[rows], np.inf)
-        # k: how many of the row's valid instants are at or before each grid time; column 0 is "before any"
-        k = np.stack([np.searchsorted(t, grid, side="right") for t in t_rows])
-        n_post = np.take_along_axis(_before(posterior[rows], float(cfg.n0)), k, axis=1)
-        ent_since = np.take_along_axis(_before(data.ent_k[rows], data.ent_start[rows]), k, axis=1)
-        ext_since = np.take_along_axis(_before(data.ext_k[rows], data.ext_start[rows]), k, axis=1)
-        arrivals = data.cum_ent[rows][:, g_ent] - ent_since
-        departures = data.cum_ext[rows][:, g_ext] - ext_since
-        since = np.take_along_axis(_before(times[rows], data.t0), k, axis=1)
-        est = model.predict(cfg, n_post, arrivals, departures, rho_row[rows, None], now=grid[None, :], since=since,
-                            last=_at_reads(iv, rows, k))
-        e = est - truth[None, :]
-        sq_err[rows] = (e * e).sum(axis=1)
-        err[rows] = e.sum(axis=1)
+        reads = _Reads(runs[rows], len(grid))
+        n_post = reads.of(_before(result.posterior[rows], float(cfg.n0)))
+        # the probe counts since the read's instant, as integers (what a model computes of them is exact in floats)
+        arrivals = np.take(data.cum_ent[rows], g_ent, axis=1)
+        arrivals -= reads.of(_counts_before(data.ent_k[rows], data.ent_start[rows]))
+        departures = np.take(data.cum_ext[rows], g_ext, axis=1)
+        departures -= reads.of(_counts_before(data.ext_k[rows], data.ext_start[rows]))
+        since = last = now = None
+        if reads_time:
+            now, since = grid[None, :], reads.of(_before(data.times[rows], data.t0))
+            last = reads.interval(run.interval, rows, data.times.shape)
+        est = run.model.predict(cfg, n_post, arrivals, departures, run.rho[rows, None], now=now, since=since,
+                                last=last)
         if keep:
             estimates[rows] = est
+        e = est - truth[None, :]
+        err[rows] = e.sum(axis=1)
+        sq_err[rows] = np.multiply(e, e, out=e).sum(axis=1)
     return GridScore(time=grid, truth=truth, sq_err=sq_err, err=err, estimate=estimates)
 
 
-def _at_reads(iv: Interval, rows: slice, k: np.ndarray) -> Interval:
-    """The interval fields of each read's last instant: (S, K) and (S, K, B) fields gathered at ``k`` (0 before the
-    first instant), other fields as they are."""
-    gathered = {}
-    for f in fields(iv):
-        value = getattr(iv, f.name)
-        if np.ndim(value) == 2:
-            value = np.take_along_axis(_before(np.asarray(value)[rows], 0.0), k, axis=1)
-        elif np.ndim(value) == 3:  # a vector per instant (the last axis)
-            value = np.asarray(value)[rows]
-            lead = np.zeros((value.shape[0], 1, value.shape[2]))
-            value = np.take_along_axis(np.concatenate([lead, value], axis=1), k[..., None], axis=1)
-        gathered[f.name] = value
-    return type(iv)(**gathered)
+class _Reads:
+    """Values of each sample's last instant at every grid time of a block of samples: the row's values before the
+    first instant and at each instant (``(rows, K + 1)``), each repeated over the grid times it holds for."""
+
+    def __init__(self, runs: np.ndarray, n_grid: int) -> None:
+        self.runs = runs.ravel()
+        self.shape = (runs.shape[0], n_grid)
+
+    def of(self, values: np.ndarray) -> np.ndarray:
+        """(rows, K + 1) -> (rows, G)."""
+        return np.repeat(values.ravel(), self.runs).reshape(self.shape)
+
+    def interval(self, iv: Interval, rows: slice, shape: tuple[int, int]) -> Interval:
+        """The model's interval fields at each read: (S, K) and (S, K, B) fields (0 before the first instant), other
+        fields as they are."""
+        read = {}
+        for f in fields(iv):
+            value = getattr(iv, f.name)
+            if np.ndim(value) == 2:
+                value = self.of(_before(np.broadcast_to(value, shape)[rows], 0.0))
+            elif np.ndim(value) == 3:  # a vector per instant (the last axis)
+                value = np.broadcast_to(value, shape + np.shape(value)[2:])[rows]
+                lead = np.zeros((value.shape[0], 1, value.shape[2]))
+                value = np.concatenate([lead, value], axis=1)
+                value = np.repeat(value.reshape(-1, value.shape[2]), self.runs, axis=0).reshape(*self.shape, -1)
+            read[f.name] = value
+        return type(iv)(**read)
+
+
+def _counts_before(counts: np.ndarray, first: np.ndarray) -> np.ndarray:
+    """Integer ``counts`` (rows, K) with a leading column ``first`` (one per row), in their own integer type."""
+    return np.concatenate([np.asarray(first, dtype=counts.dtype)[:, None], counts], axis=1)
 
 
 def _before(values: np.ndarray, first: float | np.ndarray) -> np.ndarray:
@@ -342,40 +429,77 @@ def _fixed_count(t0: float, t_end: float, length: float) -> int:
     return k
 
 
-def _variable_instants(p_ext: np.ndarray, ext_sorted: np.ndarray, ext_start: np.ndarray,
-                       t0: float, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """t_k = the n-th probe exit after t_{k-1} (ties at t_k included), per row.
+def _variable_instants(p_ext: np.ndarray, cum_ext: np.ndarray, ext_sorted: np.ndarray, ext_start: np.ndarray,
+                       n: int) -> tuple[np.ndarray, np.ndarray]:
+    """t_k = the n-th probe exit after t_{k-1} (ties at t_k included), per row, as the place in the exit order of
+    the vehicle whose exit it is.
 
-    All rows' probe exits are laid end to end in one array, each row's in exit order. If
-    ``i`` is the index of a row's first probe exit after t_{k-1}, t_k is the exit time at
-    ``i + n - 1`` and the next interval starts one past the last probe exiting at that same
-    time (``tie_end``), so that ties count in the interval. Each step of the loop over k is
-    then two gathers for all rows.
+    All rows' probes are laid end to end in one array, each row's in exit order. If ``i`` is the index of a row's
+    first probe exit after t_{k-1}, t_k is the exit of the probe at ``i + n - 1`` and the next interval starts one
+    past the row's last probe exiting at that same time, so that ties count in the interval. In a row where no two
+    probes exit at one time that is ``i + n``: its instants are every n-th probe exit, found at once; the rows with
+    such ties walk the instants one by one (:func:`_tied_instants`).
+
+    :param cum_ext: probes exited up to each vehicle in exit order (S, V + 1).
+    :return: ``at``, each instant's place in the exit order (K, S): V (t_0) for an invalid instant before any valid
+        one, else an invalid one repeats the last valid one's; and ``valid`` (S, K).
     """
     n_samples, width = p_ext.shape
-    flat = np.flatnonzero(p_ext)  # row-major: each row's probes in exit order
-    exit_time = ext_sorted[flat % width]
-    m = len(flat)
-    row_end = np.cumsum(p_ext.sum(axis=1))
-    row_start = row_end - p_ext.sum(axis=1)
-    new_group = np.ones(m + 1, dtype=bool)  # a new (row, exit time) group starts here
-    new_group[1:m] = exit_time[1:] != exit_time[:-1]
-    new_group[row_start] = True
-    group_start = np.flatnonzero(new_group)
-    tie_end = group_start[np.cumsum(new_group[:m])]  # one past the end of each one's group
+    flat = np.flatnonzero(p_ext)  # row-major: each row's probes in exit order, at row * V + place
+    row_end = np.cumsum(cum_ext[:, -1])
+    row_start = row_end - cum_ext[:, -1]
     first = row_start + ext_start.astype(np.int64)
     k_max = int(((row_end - first) // n).max()) if n_samples else 0
-    times = np.zeros((k_max, n_samples))
-    valid = np.zeros((k_max, n_samples), dtype=bool)
-    t_prev = np.full(n_samples, t0)
-    for k in range(k_max):
+    if not k_max:
+        return np.zeros((0, n_samples), dtype=np.int64), np.zeros((n_samples, 0), dtype=bool)
+    row_place = np.arange(n_samples) * width
+    # every n-th probe exit from the first after t_0: valid while that probe is the row's
+    last = first[None, :] + n * np.arange(1, k_max + 1)[:, None] - 1
+    valid = last < row_end[None, :]
+    place = np.take(flat, np.minimum(last, len(flat) - 1)) - row_place[None, :]
+    count = valid.sum(axis=0)
+    latest = np.where(count > 0, place[np.maximum(count - 1, 0), np.arange(n_samples)], width)
+    at = np.where(valid, place, latest[None, :])
+    tied = _rows_with_ties(cum_ext, ext_sorted)
+    if tied.any():
+        at[:, tied], valid[:, tied] = _tied_instants(flat, cum_ext[tied], ext_sorted, first[tied], row_start[tied],
+                                                     row_end[tied], row_place[tied], n, k_max)
+    return at, valid.T
+
+
+def _rows_with_ties(cum_ext: np.ndarray, ext_sorted: np.ndarray) -> np.ndarray:
+    """The rows two of whose probes exit at one time (S,)."""
+    starts = np.flatnonzero(np.diff(ext_sorted, prepend=-np.inf) != 0)  # each exit time's group of vehicles
+    ends = np.append(starts[1:], len(ext_sorted))
+    shared = ends - starts > 1
+    if not shared.any():
+        return np.zeros(len(cum_ext), dtype=bool)
+    return ((cum_ext[:, ends[shared]] - cum_ext[:, starts[shared]]) > 1).any(axis=1)
+
+
+def _tied_instants(flat: np.ndarray, cum_ext: np.ndarray, ext_sorted: np.ndarray, first: np.ndarray,
+                   row_start: np.ndarray, row_end: np.ndarray, row_place: np.ndarray, n: int,
+                   k_max: int) -> tuple[np.ndarray, np.ndarray]:
+    """The instants of some rows, one step of all of them at a time: the next interval starts at the row's start
+    plus its probes that exited by t_k (``cum_ext`` of those rows at the end of the exit time's group of vehicles).
+
+    :param flat: every row's probes, as in :func:`_variable_instants`; the other arrays are the rows'.
+    :return: ``at`` (K, R) and ``valid`` (K, R), as :func:`_variable_instants` gives them.
+    """
+    rows, width = cum_ext.shape[0], cum_ext.shape[1] - 1
+    # one past each vehicle's exit-time group, and for the place V (no instant yet) anything in range
+    group_end = np.append(np.searchsorted(ext_sorted, ext_sorted, side="right"), 0)
+    exited, row_offset = cum_ext.ravel(), np.arange(rows) * (width + 1)
+    places, valids = [], []
+    place = np.full(rows, width)
+    for _ in range(k_max):
         last = first + (n - 1)
         ok = last < row_end
-        g = np.minimum(last, m - 1)
-        t_prev = times[k] = np.where(ok, exit_time[g], t_prev)
-        first = np.where(ok, tie_end[g], first)
-        valid[k] = ok
-    return times.T, valid.T
+        place = np.where(ok, flat[np.minimum(last, len(flat) - 1)] - row_place, place)
+        first = np.where(ok, row_start + exited[row_offset + group_end[place]], first)
+        places.append(place)
+        valids.append(ok)
+    return np.stack(places), np.stack(valids)
 
 
 def measurement_rho(trips: Trips, probes: np.ndarray, config: FilterConfig, times: np.ndarray, t0: float,

@@ -24,6 +24,18 @@ def cumulative(values: np.ndarray, dtype=np.int32) -> np.ndarray:
     return out
 
 
+def cumulative_sum(flags: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Row-wise cumulative sums of ``values`` where ``flags`` (0 elsewhere), with a leading 0 column: (S, V) flags
+    and (V,) values -> (S, V + 1) floats; the numbers of ``cumulative(flags * values, dtype=float)``, written in
+    place.
+    """
+    out = np.empty((flags.shape[0], flags.shape[1] + 1))
+    out[:, 0] = 0.0
+    np.multiply(flags, values[None, :], out=out[:, 1:])
+    np.cumsum(out[:, 1:], axis=1, out=out[:, 1:])
+    return out
+
+
 def forward_fill(values: np.ndarray, have: np.ndarray, first: np.ndarray) -> np.ndarray:
     """Along axis 1, each entry where ``have`` is False takes the last one where it is True
     (``first`` before any)."""
@@ -32,6 +44,29 @@ def forward_fill(values: np.ndarray, have: np.ndarray, first: np.ndarray) -> np.
     np.maximum.accumulate(idx, axis=1, out=idx)
     padded = np.concatenate([first[:, None], values], axis=1)
     return np.take_along_axis(padded, idx, axis=1)
+
+
+def first_at_or_after(grid: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """``np.searchsorted(grid, times, side="left")`` for an evenly spaced ``grid`` (``np.arange``), in a few passes
+    over ``times`` rather than a search each: the index of the first grid time >= each time (``len(grid)`` after
+    the last, and for ``inf``), from the spacing, then checked against the grid itself.
+
+    :param grid: increasing, evenly spaced times.
+    :param times: any shape; ``inf`` allowed.
+    """
+    n = len(grid)
+    if n < 2:
+        return np.searchsorted(grid, times, side="left")
+    with np.errstate(invalid="ignore"):
+        guess = np.ceil((times - grid[0]) / (grid[1] - grid[0]))
+    index = np.clip(np.nan_to_num(guess, nan=n, posinf=n, neginf=0), 0, n).astype(np.int64)
+    padded = np.concatenate([[-np.inf], grid, [np.inf]])  # padded[i + 1] is grid[i]
+    while True:  # on an even grid the guess is one off at most, in either direction
+        late = (index > 0) & (padded[index] >= times)  # grid[index - 1] >= t: too far right
+        early = (index < n) & (padded[index + 1] < times)  # grid[index] < t: too far left
+        if not (late.any() or early.any()):
+            return index
+        index = index - late + early
 
 
 @dataclass

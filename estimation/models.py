@@ -66,6 +66,10 @@ class Model(Protocol):
         A model may ignore the three (``None``: the read's time is not known).
         """
 
+    def reads_time(self, config: FilterConfig) -> bool:
+        """Whether :meth:`predict` reads ``now``, ``since`` and ``last`` with this configuration (where they cost a
+        runner work to gather, it passes ``None`` when the model does not read them)."""
+
     def stream(self, config: FilterConfig, start_time: float) -> StreamState:
         """A fresh streaming state."""
 
@@ -104,6 +108,10 @@ class PaperModel:
                 last: Interval | None = None) -> Number:
         """Eq. 15 (:func:`estimation.kalman.propagate`); the read's time is not used."""
         return propagate(config, n_post, arrivals, departures, rho)
+
+    def reads_time(self, config: FilterConfig) -> bool:
+        """Never: Eq. 15 carries the posterior over the probe counts alone."""
+        return False
 
     def stream(self, config: FilterConfig, start_time: float) -> PaperStream:
         """A state that keeps nothing."""

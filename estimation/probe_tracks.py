@@ -384,7 +384,7 @@ def messages(trips: Trips, probe: np.ndarray, trajectories: Trajectories | None,
 
 
 def grid_times(trips: Trips, step: float = GRID_STEP_S) -> np.ndarray:
-    """The batch run's scoring grid (:func:`estimation.batch.run_batch` with its defaults): every ``step`` s from
+    """The batch run's scoring grid (:func:`estimation.batch.score_grid` with its defaults): every ``step`` s from
     the first entry to the last exit."""
     return np.arange(float(trips.entry.min()), float(trips.exit.max()) + 1e-9, float(step))
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from estimation.batch import BatchResult, draw_probes, run_batch
+from estimation.batch import BatchResult, draw_probes, run_batch, score_grid
 from estimation.checks import InputError
 from estimation.config import DEFAULT_FEATURES, FilterConfig
 from estimation.files import atomic_path
@@ -133,7 +133,9 @@ def run(ctx: Context, scenario: Scenario, probes: np.ndarray, rho: np.ndarray, m
     timing = scenario.timing
     options = {"green_s": timing.green_s + timing.yellow_s, "green_start_s": timing.green_start_s, **options}
     cfg = FilterConfig(rho=0.5, model=model, cycle_s=timing.cycle_s, **options)
-    return run_batch(ctx.trips(scenario), probes, cfg, rho=rho, score_from=0.0, grid_end=scenario.duration_s)
+    result = run_batch(ctx.trips(scenario), probes, cfg, rho=rho, score_from=0.0)
+    result.grid = score_grid(result, end=scenario.duration_s)
+    return result
 
 
 def per_lmp(result: BatchResult, lmps: tuple[float, ...], samples: int, metric: str = "rrmse") -> list[float]:

@@ -13,8 +13,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from estimation.batch import draw_probes, run_batch
+from estimation.batch import draw_probes, run_batch, score_grid
 from estimation.config import DEFAULT_FEATURES, FilterConfig, Stretch
+from estimation.counting import first_at_or_after
 from estimation.improved import FEATURES
 from estimation.models import MODELS, check_config
 
@@ -176,8 +177,8 @@ def test_the_grid_estimate_is_what_the_streaming_estimator_reports_at_every_seco
     cfg = FilterConfig(rho=0.3, model=model, interval=interval, cycle_s=120.0, green_s=60.0)
     probe = approach.is_probe
     t0, t_end = float(approach.entry.min()), float(approach.exit.max())
-    res = run_batch(approach, probe, cfg, score_from=t0 + 300.0, keep_grid=True)
-    grid = res.grid
+    res = run_batch(approach, probe, cfg, score_from=t0 + 300.0)
+    grid = res.grid = score_grid(res, keep=True)
     assert grid.time[0] == t0 + 300.0 and np.all(np.diff(grid.time) == 1.0) and grid.time[-1] <= t_end
     est = StreamingEstimator(cfg, start_time=t0)
     events = sorted([(float(approach.entry[i]), 0, i) for i in np.flatnonzero(probe)]
@@ -229,6 +230,31 @@ def test_a_batch_of_several_lmps_equals_separate_runs(approach):
         np.testing.assert_array_equal(together.posterior[s, :k], alone.posterior[0, :k])
 
 
+def test_samples_with_and_without_exits_at_one_time_in_one_batch_equal_the_streaming_estimator(approach):
+    """Exits rounded up to 4 s make pairs of vehicles leave at one time: a sample with both of a pair as probes has
+    intervals that stretch over the tie, one with at most one probe of each pair has none (the batch runner finds
+    those instants at once and walks the others one by one)."""
+    trips = Trips(vehicle_id=approach.vehicle_id, entry=approach.entry, exit=np.ceil(approach.exit / 4.0) * 4.0)
+    rng = np.random.default_rng(3)
+    _, group = np.unique(trips.exit, return_inverse=True)
+    first_of_group = np.r_[True, np.diff(group[np.argsort(trips.exit, kind="stable")]) != 0]
+    untied = np.zeros(len(trips), dtype=bool)
+    untied[np.argsort(trips.exit, kind="stable")[first_of_group]] = True
+    probes = np.stack([rng.random(len(trips)) < 0.8, untied & (rng.random(len(trips)) < 0.6),
+                       rng.random(len(trips)) < 0.3])
+    assert np.bincount(group[probes[0]]).max() > 1 and np.bincount(group[probes[1]]).max() == 1
+    cfg = FilterConfig(rho=0.5, sample_size=3)
+    batch = run_batch(trips, probes, cfg)
+    t0, t_end = float(trips.entry.min()), float(trips.exit.max())
+    for s, probe in enumerate(probes):
+        stream = feed_streaming(trips, probe, cfg, t0, t_end)
+        k = int(batch.estimates[s])
+        assert k == len(stream.records) > 20
+        for name in ("time", "posterior", "probe_departures"):
+            np.testing.assert_allclose([getattr(r, name) for r in stream.records], getattr(batch, name)[s, :k],
+                                       rtol=0, atol=1e-9, err_msg=name)
+
+
 def test_fixed_interval_gaps_predict_only_and_never_nan(approach):
     probes = draw_probes(len(approach), 0.1, 20, np.random.default_rng(1))
     res = run_batch(approach, probes, FilterConfig(rho=0.1, interval=15.0))
@@ -252,6 +278,19 @@ def test_rrmse_is_equation_17(approach):
         eq18 = math.sqrt(np.sum((est - truth) ** 2) / k)
         assert res.rrmse()[s] == pytest.approx(eq17)
         assert res.rmse()[s] == pytest.approx(eq18)
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(start=st.floats(-1e5, 1e5), step=st.sampled_from([1.0, 0.1, 0.25, 1 / 3, 7.7]), n=st.integers(0, 400),
+       offsets=st.lists(st.floats(-20.0, 450.0), max_size=60), on_grid=st.lists(st.integers(0, 399), max_size=20))
+def test_first_grid_index_at_or_after_a_time_is_searchsorted(start, step, n, offsets, on_grid):
+    grid = np.arange(start, start + n * step + 1e-9, step)
+    exact = [grid[i] for i in on_grid if i < len(grid)]
+    times = np.array([start + o * step for o in offsets] + exact + [np.nextafter(t, -np.inf) for t in exact]
+                     + [np.nextafter(t, np.inf) for t in exact] + [np.inf, -np.inf])
+    np.testing.assert_array_equal(first_at_or_after(grid, times), np.searchsorted(grid, times, side="left"))
+    np.testing.assert_array_equal(first_at_or_after(grid, times.reshape(1, -1)),
+                                  np.searchsorted(grid, times, side="left").reshape(1, -1))
 
 
 def test_truth_counts_vehicles_with_entry_at_or_before_and_exit_after():
@@ -417,10 +456,10 @@ def test_the_improved_grid_follows_the_signal_and_falls_back_without_it(approach
     t0 = float(approach.entry.min())
     cfg = FilterConfig(rho=0.3, model="improved", cycle_s=120.0, green_s=60.0)
     assert "follow_signal" in cfg.features
-    follow = run_batch(approach, probe, cfg, score_from=t0 + 300.0, keep_grid=True).grid.estimate[0]
+    follow = score_grid(run_batch(approach, probe, cfg, score_from=t0 + 300.0), keep=True).estimate[0]
     off = FilterConfig(rho=0.3, model="improved", cycle_s=120.0, green_s=60.0,
                        features=tuple(f for f in cfg.features if f != "follow_signal"))
-    carried = run_batch(approach, probe, off, score_from=t0 + 300.0, keep_grid=True).grid.estimate[0]
+    carried = score_grid(run_batch(approach, probe, off, score_from=t0 + 300.0), keep=True).estimate[0]
     assert np.abs(follow - carried).max() > 1.0
     # a streaming read between instants: the same counts, later in the signal, give another estimate
     est = StreamingEstimator(cfg, start_time=t0)

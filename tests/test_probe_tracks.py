@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from estimation.__main__ import STREAM_OUT_COLUMNS, main
-from estimation.batch import draw_probes, run_batch
+from estimation.batch import draw_probes, run_batch, score_grid
 from estimation.checks import InputError
 from estimation.config import FilterConfig
 from estimation.probe_tracks import SignalPlan, messages, read_trajectories
@@ -64,7 +64,8 @@ def test_streaming_grid_score_equals_the_batch_grid_score(files, tmp_path, capsy
                        rho_source="exit" if "exit" in extra else "fixed",
                        model="improved" if "improved" in extra else "paper",
                        cycle_s=120.0 if "120" in extra else None, green_s=57.0 if "57" in extra else None)
-    res = run_batch(trips, trips.is_probe, cfg, keep_grid=True)
+    res = run_batch(trips, trips.is_probe, cfg)
+    res.grid = score_grid(res, keep=True)
     rows = list(csv.DictReader(out.open()))
     assert list(rows[0]) == STREAM_OUT_COLUMNS
     assert [float(r["time"]) for r in rows] == res.grid.time.tolist()
@@ -82,8 +83,8 @@ def test_monte_carlo_streaming_equals_batch_per_sample(files, capsys):
         assert stream[key] == pytest.approx(batch[key], rel=1e-12), key
     # the draws are the batch run's: the same rng, the same probes
     probes = draw_probes(len(trips), 0.3, 4, np.random.default_rng(5))
-    res = run_batch(trips, probes, FilterConfig(rho=0.3))
-    assert stream["grid_rmse"] == pytest.approx(float(np.mean(res.grid.rmse())), rel=1e-12)
+    grid = score_grid(run_batch(trips, probes, FilterConfig(rho=0.3)))
+    assert stream["grid_rmse"] == pytest.approx(float(np.mean(grid.rmse())), rel=1e-12)
 
 
 def test_text_output_names_the_streaming_run(files, capsys):

@@ -121,6 +121,11 @@ class ImprovedModel:
         return np.where(np.asarray(last.headway) > 0,
                         signal_prediction(config, n_post, arrivals, departures, rho, now, since, last), carried)
 
+    def reads_time(self, config: FilterConfig) -> bool:
+        """With ``follow_signal`` and the signal known (:func:`follows_signal`): the point queue runs from ``since``
+        to ``now`` on ``last``'s profile and headway."""
+        return follows_signal(config)
+
     def stream(self, config: FilterConfig, start_time: float) -> ImprovedStream:
         """The state a streaming estimator keeps for this model."""
         return ImprovedStream(config, start_time)

@@ -48,7 +48,7 @@ class TrajectoryModel:
     def _refuse(self, *args: object, **kwargs: object) -> NoReturn:
         raise InputError(STREAMING_ONLY)
 
-    plan = predict = stream = batch_interval = _refuse
+    plan = predict = reads_time = stream = batch_interval = _refuse
 
 
 __all__ = ["STREAMING_ONLY", "LaneCurves", "ProbeTrack", "RateEstimate", "TrajectoryEstimator", "TrajectoryModel"]
