@@ -350,8 +350,7 @@ def score_grid(result: BatchResult, step: float = GRID_STEP_S, end: float | None
     truth = (g_ent - g_ext).astype(float)  # data.trips.truth(grid)
     n_samples = len(result.valid)
     # how many grid times each instant's values hold: from the first grid time at or after it to the next one's
-    first_read = first_at_or_after(grid, np.where(result.valid, data.times, np.inf))
-    runs = np.diff(first_read, axis=1, prepend=0, append=len(grid))  # (S, K + 1): before t_1, after t_1, ...
+    runs = np.diff(_first_reads(data, result.valid, grid), axis=1, prepend=0, append=len(grid))  # (S, K + 1)
     reads_time = run.model.reads_time(cfg)
     sq_err, err = np.zeros(n_samples), np.zeros(n_samples)
     estimates = np.zeros((n_samples, len(grid))) if keep else None
@@ -376,6 +375,16 @@ def score_grid(result: BatchResult, step: float = GRID_STEP_S, end: float | None
         err[rows] = e.sum(axis=1)
         sq_err[rows] = np.multiply(e, e, out=e).sum(axis=1)
     return GridScore(time=grid, truth=truth, sq_err=sq_err, err=err, estimate=estimates)
+
+
+def _first_reads(data: BatchData, valid: np.ndarray, grid: np.ndarray) -> np.ndarray:
+    """The first grid time at or after each valid instant, ``len(grid)`` for the others (S, K). A variable interval
+    ends at a vehicle's exit, the last of its exit time's group (``i_ext - 1``), so it is looked up by vehicle; fixed
+    intervals end at the same times in every sample."""
+    if data.config.variable:
+        by_vehicle = np.append(first_at_or_after(grid, data.ext_sorted), len(grid))
+        return np.where(valid, by_vehicle[data.i_ext - 1], len(grid))
+    return np.broadcast_to(first_at_or_after(grid, data.times[:1]), valid.shape)
 
 
 class _Reads:

@@ -3,7 +3,8 @@
 A :class:`Scenario` is everything a run depends on. Its trips CSV lives in the cache folder
 under a name derived from a hash of the scenario, the SUMO version and :data:`CODE_VERSION`,
 so a rerun loads the CSV instead of simulating; bump :data:`CODE_VERSION` whenever a change
-here or in the network/vehicle code changes what a run produces.
+here or in the approach's network and vehicle code (:mod:`estimation.sim.approach`) changes what a run
+produces.
 
 Time frame and what is recorded
 -------------------------------
