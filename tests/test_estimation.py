@@ -255,6 +255,32 @@ def test_samples_with_and_without_exits_at_one_time_in_one_batch_equal_the_strea
                                        rtol=0, atol=1e-9, err_msg=name)
 
 
+# the batch summary of a fixed case as the code of 0.2.0 gave it (commit 288be92): the paper's filter to the last bit
+# (its arithmetic and numpy's pairwise sums are the same on every platform), the improved model to 1e-12
+PINNED = {
+    "paper": (FilterConfig(rho=0.5), 30.17291274041702, 5.654892678261927, 31.483988088986575, 6.130078887405698,
+              -3.829731329074511),
+    "paper-30s-exit": (FilterConfig(rho=0.5, interval=30.0, rho_source="exit"), 45.05982439775216, 8.84862301610858,
+                       45.13540630803076, 8.788073496321902, -7.0879246079714),
+    "improved": (FilterConfig(rho=0.5, model="improved", cycle_s=120.0, green_s=57.0), 24.128659994029878,
+                 4.489575088217899, 26.863601539882453, 5.2304681406266305, -2.519079727370206),
+}
+
+
+@pytest.mark.parametrize("case", sorted(PINNED))
+def test_batch_and_grid_numbers_are_those_of_before(approach, case):
+    """A refactoring of the runners must give the numbers ``estimate --json`` and ``reproduce`` printed before."""
+    cfg, *expected = PINNED[case]
+    lmps = (0.1, 0.5, 0.9)
+    rng = np.random.default_rng(2024)
+    probes = np.vstack([draw_probes(len(approach), p, 4, rng) for p in lmps])
+    res = run_batch(approach, probes, cfg, rho=np.repeat(lmps, 4), score_from=300.0)
+    res.grid = score_grid(res)
+    summary = res.summary()
+    got = [summary[k] for k in ("rrmse", "rmse", "grid_rrmse", "grid_rmse", "grid_bias")]
+    assert got == (expected if cfg.model == "paper" else pytest.approx(expected, rel=1e-12, abs=0))
+
+
 def test_fixed_interval_gaps_predict_only_and_never_nan(approach):
     probes = draw_probes(len(approach), 0.1, 20, np.random.default_rng(1))
     res = run_batch(approach, probes, FilterConfig(rho=0.1, interval=15.0))
