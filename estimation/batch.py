@@ -226,7 +226,7 @@ def _aggregates(trips: Trips, probes: np.ndarray, config: FilterConfig, t0: floa
     ext_order = np.argsort(trips.exit, kind="stable")
     ent_sorted = trips.entry[ent_order]
     ext_sorted = trips.exit[ext_order]
-    p_ext = probes[:, ext_order]
+    p_ext = np.take(probes, ext_order, axis=1)  # C-contiguous, as probes[:, order] is not
     cum_ent = cumulative(_in_order(probes, ent_order))
     cum_ext = cumulative(p_ext)
     tt_ext = (trips.exit - trips.entry)[ext_order]
@@ -277,7 +277,7 @@ def _gather_rows(table: np.ndarray, index: np.ndarray) -> np.ndarray:
 def _in_order(probes: np.ndarray, order: np.ndarray) -> np.ndarray:
     """The probe flags with the vehicles in ``order`` (the array itself when it is in that order already, as
     trips usually are by entry)."""
-    return probes if np.array_equal(order, np.arange(len(order))) else probes[:, order]
+    return probes if np.array_equal(order, np.arange(len(order))) else np.take(probes, order, axis=1)
 
 
 def _recursion(pl: Plan, valid: np.ndarray, n0: float, p0: float) -> tuple[np.ndarray, ...]:
@@ -352,17 +352,24 @@ def score_grid(result: BatchResult, step: float = GRID_STEP_S, end: float | None
     # how many grid times each instant's values hold: from the first grid time at or after it to the next one's
     runs = np.diff(_first_reads(data, result.valid, grid), axis=1, prepend=0, append=len(grid))  # (S, K + 1)
     reads_time = run.model.reads_time(cfg)
+    # the probe counts in the smallest integer type that holds them: the passes over the grid move fewer bytes
+    count = np.int16 if len(data.ent_sorted) <= np.iinfo(np.int16).max else np.int32
+    cum_ent, cum_ext = data.cum_ent.astype(count), data.cum_ext.astype(count)
+    # each sample's values before its first instant and at each one (S, K + 1)
+    posterior = _before(result.posterior, float(cfg.n0))
+    entered = _counts_before(data.ent_k.astype(count), data.ent_start)
+    exited = _counts_before(data.ext_k.astype(count), data.ext_start)
     sq_err, err = np.zeros(n_samples), np.zeros(n_samples)
     estimates = np.zeros((n_samples, len(grid))) if keep else None
     for r0 in range(0, n_samples, GRID_ROWS):
         rows = slice(r0, min(r0 + GRID_ROWS, n_samples))
         reads = _Reads(runs[rows], len(grid))
-        n_post = reads.of(_before(result.posterior[rows], float(cfg.n0)))
+        n_post = reads.of(posterior[rows])
         # the probe counts since the read's instant, as integers (what a model computes of them is exact in floats)
-        arrivals = np.take(data.cum_ent[rows], g_ent, axis=1)
-        arrivals -= reads.of(_counts_before(data.ent_k[rows], data.ent_start[rows]))
-        departures = np.take(data.cum_ext[rows], g_ext, axis=1)
-        departures -= reads.of(_counts_before(data.ext_k[rows], data.ext_start[rows]))
+        arrivals = np.take(cum_ent[rows], g_ent, axis=1)
+        arrivals -= reads.of(entered[rows])
+        departures = np.take(cum_ext[rows], g_ext, axis=1)
+        departures -= reads.of(exited[rows])
         since = last = now = None
         if reads_time:
             now, since = grid[None, :], reads.of(_before(data.times[rows], data.t0))
@@ -371,7 +378,7 @@ def score_grid(result: BatchResult, step: float = GRID_STEP_S, end: float | None
                                 last=last)
         if keep:
             estimates[rows] = est
-        e = est - truth[None, :]
+        e = _error(est, truth, n_post)
         err[rows] = e.sum(axis=1)
         sq_err[rows] = np.multiply(e, e, out=e).sum(axis=1)
     return GridScore(time=grid, truth=truth, sq_err=sq_err, err=err, estimate=estimates)
@@ -414,6 +421,13 @@ class _Reads:
                 value = np.repeat(value.reshape(-1, value.shape[2]), self.runs, axis=0).reshape(*self.shape, -1)
             read[f.name] = value
         return type(iv)(**read)
+
+
+def _error(est: np.ndarray, truth: np.ndarray, n_post: np.ndarray) -> np.ndarray:
+    """``est - truth``, written over ``est`` when the model made it afresh (a new float array, not ``n_post``)."""
+    fresh = isinstance(est, np.ndarray) and est.dtype == np.float64 and est.base is None and est.flags.writeable \
+        and est is not n_post
+    return np.subtract(est, truth[None, :], out=est if fresh else None)
 
 
 def _counts_before(counts: np.ndarray, first: np.ndarray) -> np.ndarray:
@@ -522,7 +536,7 @@ def measurement_rho(trips: Trips, probes: np.ndarray, config: FilterConfig, time
         raise InputError(f"{trips.source}: rho source 'middle' needs the column 'middle_time'")
     order = np.argsort(loop_times, kind="stable")
     loop_sorted = loop_times[order]
-    cum_probe = cumulative(probes[:, order])
+    cum_probe = cumulative(np.take(probes, order, axis=1))
     i0 = np.searchsorted(loop_sorted, t0, side="left")
     idx = np.searchsorted(loop_sorted, times, side="right")
     passed = np.diff(idx, axis=1, prepend=np.full((times.shape[0], 1), i0))
