@@ -10,7 +10,7 @@ builds its own interval type from it. A model also checks its own parameters (:m
 configuration meets its model (both runners call it; so can anything that takes a ``FilterConfig``
 from a user, to refuse it before any work starts).
 
-To add a model: write those three and its check (``estimation/improved/`` is the example), add it to
+To add a model: write the methods of :class:`Model` (``estimation/improved/`` is the example), add it to
 :data:`MODELS`, and the ``model=`` choice of ``FilterConfig``, the env and every command has it.
 """
 
@@ -140,7 +140,7 @@ def check_config(config: FilterConfig) -> Model:
     :param config: the filter configuration.
     :return: the model ``config.model`` names.
     :raises InputError: one line naming the field, e.g. ``"model must be one of 'paper', 'improved',
-        'trajectory'; got 'kalman'"`` or ``"green_s must be a number in (0, 120], got 200"``.
+        'trajectory'; got 'kalman'"`` or ``"green_s must be a number in (0, 120], got 200.0"``.
     """
     model = MODELS[choice("model", config.model, tuple(MODELS))]
     model.check(config)
