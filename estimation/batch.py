@@ -342,6 +342,8 @@ def score_grid(result: BatchResult, step: float = GRID_STEP_S, end: float | None
     :param keep: keep the grid estimates themselves (S x G floats), e.g. to plot them.
     """
     run = result.run
+    if run is None:
+        raise ValueError("score_grid scores a run_batch result: this one has no run (BatchResult.run)")
     data, cfg = run.data, run.data.config
     lo = data.t0 if not np.isfinite(result.score_from) else max(data.t0, result.score_from)
     grid = np.arange(lo, (run.end if end is None else float(end)) + 1e-9, float(step))
