@@ -13,6 +13,7 @@ from typing import Any, Callable, Protocol, runtime_checkable
 
 from estimation.checks import InputError, choice, number
 from estimation.config import FilterConfig
+from estimation.models import check_config
 
 OBSERVATIONS = ("estimated", "true", "probe")
 GRANULARITIES = ("lane", "approach")
@@ -228,6 +229,8 @@ class EnvConfig:
         elif self.estimator is not None and not isinstance(self.estimator, FilterConfig) and not callable(self.estimator):
             raise InputError("estimator must be a FilterConfig, a dict of its fields, an estimator factory "
                              f"(or its 'module:name') or None; got {self.estimator!r}")
+        if isinstance(self.estimator, FilterConfig):
+            check_config(self.estimator)  # the model's own parameters (the junction checks again with its cycle)
         choice("reward", self.reward, REWARDS)
         number("reward_scale", self.reward_scale, 0.0, low_open=True)
         step = number("step_length", self.step_length, 0.0, 10.0, low_open=True)

@@ -33,6 +33,7 @@ from envs.reads import StepReads, Take
 from envs.results import JunctionSummary, StepInfo
 from envs.signal import TrafficSignal
 from envs.sumo import fast_getter
+from estimation.models import check_config
 
 SATURATION_FLOW_VEH_H_PER_LANE = 1800.0
 SHORT_MOVEMENTS = {"through": "T", "left": "L", "right": "R", "uturn": "U"}
@@ -69,6 +70,7 @@ class Junction:
         if filter_config.cycle_s is None:  # the cycle a controller knows: its network program's
             cycle = sum(p.duration for p in layout.program)
             filter_config = replace(filter_config, cycle_s=cycle if cycle > 0 else None)
+            check_config(filter_config)  # the improved model's green bound depends on the cycle
         self.filter_config = filter_config
         self.fusion = None if filter_config.rho_source == "fixed" else filter_config.rho_source
         self.signal = TrafficSignal(layout, config.signal_control, config.min_green, config.max_green,

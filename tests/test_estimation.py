@@ -2,24 +2,31 @@
 
 from __future__ import annotations
 
+import json
 import math
 import os
+from dataclasses import asdict, replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from estimation.batch import draw_probes, run_batch
-from estimation.config import FilterConfig
-from estimation.models import MODELS
+from estimation.batch import draw_probes, run_batch, score_grid
+from estimation.config import DEFAULT_FEATURES, FilterConfig, Stretch
+from estimation.counting import first_at_or_after
+from estimation.improved import FEATURES
+from estimation.models import MODELS, check_config
 
 # the models both runners run (a model with its own streaming class, built on probe positions, has no batch run)
 BATCH_MODELS = [name for name, model in MODELS.items() if getattr(model, "streaming", None) is None]
 from estimation.reproduce import table1
-from estimation.streaming import StreamingEstimator
+from estimation.streaming import StreamingEstimator, make_estimator
 from estimation.tables import paper_tables
 from estimation.trips import InputError, Trips
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_table1_equals_the_paper_exactly():
@@ -170,8 +177,8 @@ def test_the_grid_estimate_is_what_the_streaming_estimator_reports_at_every_seco
     cfg = FilterConfig(rho=0.3, model=model, interval=interval, cycle_s=120.0, green_s=60.0)
     probe = approach.is_probe
     t0, t_end = float(approach.entry.min()), float(approach.exit.max())
-    res = run_batch(approach, probe, cfg, score_from=t0 + 300.0, keep_grid=True)
-    grid = res.grid
+    res = run_batch(approach, probe, cfg, score_from=t0 + 300.0)
+    grid = res.grid = score_grid(res, keep=True)
     assert grid.time[0] == t0 + 300.0 and np.all(np.diff(grid.time) == 1.0) and grid.time[-1] <= t_end
     est = StreamingEstimator(cfg, start_time=t0)
     events = sorted([(float(approach.entry[i]), 0, i) for i in np.flatnonzero(probe)]
@@ -223,6 +230,57 @@ def test_a_batch_of_several_lmps_equals_separate_runs(approach):
         np.testing.assert_array_equal(together.posterior[s, :k], alone.posterior[0, :k])
 
 
+def test_samples_with_and_without_exits_at_one_time_in_one_batch_equal_the_streaming_estimator(approach):
+    """Exits rounded up to 4 s make pairs of vehicles leave at one time: a sample with both of a pair as probes has
+    intervals that stretch over the tie, one with at most one probe of each pair has none (the batch runner finds
+    those instants at once and walks the others one by one)."""
+    trips = Trips(vehicle_id=approach.vehicle_id, entry=approach.entry, exit=np.ceil(approach.exit / 4.0) * 4.0)
+    rng = np.random.default_rng(3)
+    _, group = np.unique(trips.exit, return_inverse=True)
+    first_of_group = np.r_[True, np.diff(group[np.argsort(trips.exit, kind="stable")]) != 0]
+    untied = np.zeros(len(trips), dtype=bool)
+    untied[np.argsort(trips.exit, kind="stable")[first_of_group]] = True
+    probes = np.stack([rng.random(len(trips)) < 0.8, untied & (rng.random(len(trips)) < 0.6),
+                       rng.random(len(trips)) < 0.3])
+    assert np.bincount(group[probes[0]]).max() > 1 and np.bincount(group[probes[1]]).max() == 1
+    cfg = FilterConfig(rho=0.5, sample_size=3)
+    batch = run_batch(trips, probes, cfg)
+    t0, t_end = float(trips.entry.min()), float(trips.exit.max())
+    for s, probe in enumerate(probes):
+        stream = feed_streaming(trips, probe, cfg, t0, t_end)
+        k = int(batch.estimates[s])
+        assert k == len(stream.records) > 20
+        for name in ("time", "posterior", "probe_departures"):
+            np.testing.assert_allclose([getattr(r, name) for r in stream.records], getattr(batch, name)[s, :k],
+                                       rtol=0, atol=1e-9, err_msg=name)
+
+
+# the batch summary of a fixed case as the code of 0.2.0 gave it (commit 288be92): the paper's filter to the last bit
+# (its arithmetic and numpy's pairwise sums are the same on every platform), the improved model to 1e-12
+PINNED = {
+    "paper": (FilterConfig(rho=0.5), 30.17291274041702, 5.654892678261927, 31.483988088986575, 6.130078887405698,
+              -3.829731329074511),
+    "paper-30s-exit": (FilterConfig(rho=0.5, interval=30.0, rho_source="exit"), 45.05982439775216, 8.84862301610858,
+                       45.13540630803076, 8.788073496321902, -7.0879246079714),
+    "improved": (FilterConfig(rho=0.5, model="improved", cycle_s=120.0, green_s=57.0), 24.128659994029878,
+                 4.489575088217899, 26.863601539882453, 5.2304681406266305, -2.519079727370206),
+}
+
+
+@pytest.mark.parametrize("case", sorted(PINNED))
+def test_batch_and_grid_numbers_are_those_of_before(approach, case):
+    """A refactoring of the runners must give the numbers ``estimate --json`` and ``reproduce`` printed before."""
+    cfg, *expected = PINNED[case]
+    lmps = (0.1, 0.5, 0.9)
+    rng = np.random.default_rng(2024)
+    probes = np.vstack([draw_probes(len(approach), p, 4, rng) for p in lmps])
+    res = run_batch(approach, probes, cfg, rho=np.repeat(lmps, 4), score_from=300.0)
+    res.grid = score_grid(res)
+    summary = res.summary()
+    got = [summary[k] for k in ("rrmse", "rmse", "grid_rrmse", "grid_rmse", "grid_bias")]
+    assert got == (expected if cfg.model == "paper" else pytest.approx(expected, rel=1e-12, abs=0))
+
+
 def test_fixed_interval_gaps_predict_only_and_never_nan(approach):
     probes = draw_probes(len(approach), 0.1, 20, np.random.default_rng(1))
     res = run_batch(approach, probes, FilterConfig(rho=0.1, interval=15.0))
@@ -248,6 +306,19 @@ def test_rrmse_is_equation_17(approach):
         assert res.rmse()[s] == pytest.approx(eq18)
 
 
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(start=st.floats(-1e5, 1e5), step=st.sampled_from([1.0, 0.1, 0.25, 1 / 3, 7.7]), n=st.integers(0, 400),
+       offsets=st.lists(st.floats(-20.0, 450.0), max_size=60), on_grid=st.lists(st.integers(0, 399), max_size=20))
+def test_first_grid_index_at_or_after_a_time_is_searchsorted(start, step, n, offsets, on_grid):
+    grid = np.arange(start, start + n * step + 1e-9, step)
+    exact = [grid[i] for i in on_grid if i < len(grid)]
+    times = np.array([start + o * step for o in offsets] + exact + [np.nextafter(t, -np.inf) for t in exact]
+                     + [np.nextafter(t, np.inf) for t in exact] + [np.inf, -np.inf])
+    np.testing.assert_array_equal(first_at_or_after(grid, times), np.searchsorted(grid, times, side="left"))
+    np.testing.assert_array_equal(first_at_or_after(grid, times.reshape(1, -1)),
+                                  np.searchsorted(grid, times, side="left").reshape(1, -1))
+
+
 def test_truth_counts_vehicles_with_entry_at_or_before_and_exit_after():
     trips = hand_case()
     np.testing.assert_array_equal(trips.truth([0.0, 1.0, 21.0, 24.9, 25.0, 100.0, 200.0]), [1, 2, 6, 3, 2, 1, 0])
@@ -267,14 +338,80 @@ def test_variable_interval_ends_at_every_nth_probe_exit_with_ties(approach):
     assert np.sum(exits > t_prev) < 4  # the last partial interval is not estimated
 
 
-def test_config_rejects_bad_values():
-    for kwargs in ({"rho": 0.0}, {"rho": 1.5}, {"rho": 0.3, "sample_size": 0}, {"rho": 0.3, "interval": -5.0},
-                   {"rho": 0.3, "model": "kalman"}, {"rho": 0.3, "rho_source": "loop"}, {"rho": 0.3, "r": 0.0}):
-        with pytest.raises(InputError):
-            FilterConfig(**kwargs)
+FEATURE_NAMES = ("unbounded_rho, binomial_q, travel_time, cycle_flow, tt_noise, fifo, dispersion, clip, queue, "
+                 "learn_headway, follow_signal")
+# a bad value of a field every model reads, and its one line, given on construction
+COMMON_BAD = [
+    ({"rho": 0.0}, "rho must be a number in (0, 1], got 0.0"),
+    ({"rho": 1.5}, "rho must be a number in (0, 1], got 1.5"),
+    ({"rho": 0.3, "sample_size": 0}, "sample_size must be an integer >= 1, got 0"),
+    ({"rho": 0.3, "interval": -5.0}, "interval must be a number > 0, got -5.0"),
+    ({"rho": 0.3, "interval": "fixed"}, "interval must be 'variable' or a number of seconds, got 'fixed'"),
+    ({"rho": 0.3, "rho_source": "loop"}, "rho_source must be one of 'fixed', 'entrance', 'middle', 'exit'; got 'loop'"),
+    ({"rho": 0.3, "r": 0.0}, "r must be a number > 0, got 0.0"),
+    ({"rho": 0.3, "p0": -1.0}, "p0 must be a number >= 0, got -1.0"),
+    ({"rho": 0.3, "q": -1.0}, "q must be a number >= 0, got -1.0"),
+    ({"rho": 0.3, "n0": float("nan")}, "n0 must be a finite number, got nan"),
+    ({"rho": 0.3, "rho_min": 2.0}, "rho_min must be a number in [0, 1], got 2.0"),
+]
+# a bad model name or a bad parameter of the model named, and its one line, given where the config meets the model
+MODEL_BAD = [
+    ({"model": "kalman"}, "model must be one of 'paper', 'improved', 'trajectory'; got 'kalman'"),
+    ({"model": "improved", "cycle_s": 0.0}, "cycle_s must be a number > 0, got 0.0"),
+    ({"model": "improved", "green_s": 200.0}, "green_s must be a number in (0, 120], got 200.0"),
+    ({"model": "improved", "cycle_s": 90.0, "green_s": 100.0}, "green_s must be a number in (0, 90], got 100.0"),
+    ({"model": "improved", "green_start_s": math.inf}, "green_start_s must be a finite number, got inf"),
+    ({"model": "improved", "sat_headway_s": 0.0}, "sat_headway_s must be a number > 0, got 0.0"),
+    ({"model": "improved", "features": ("fifo", "nope")},
+     f"features must be a tuple of {FEATURE_NAMES}, got ('fifo', 'nope')"),
+    ({"model": "improved", "features": "fifo"}, f"features must be a tuple of {FEATURE_NAMES}, got 'fifo'"),
+    ({"model": "improved", "profile_cycles": 0}, "profile_cycles must be an integer >= 1, got 0"),
+    ({"model": "trajectory", "sat_headway_s": -2.0}, "sat_headway_s must be a number > 0, got -2.0"),
+]
+
+
+@pytest.mark.parametrize("kwargs, message", COMMON_BAD)
+def test_config_rejects_a_bad_common_value_on_construction(kwargs, message):
+    with pytest.raises(InputError) as err:
+        FilterConfig(**kwargs)
+    assert str(err.value) == message
+
+
+@pytest.mark.parametrize("kwargs, message", MODEL_BAD)
+def test_a_model_rejects_its_bad_parameters_wherever_the_config_meets_it(approach, kwargs, message):
+    config = FilterConfig(rho=0.3, **kwargs)  # construction checks only what every model reads
+    meets = {"check_config": check_config, "make_estimator": lambda c: make_estimator(c, 0.0, Stretch(200.0)),
+             "StreamingEstimator": StreamingEstimator, "run_batch": lambda c: run_batch(approach, approach.is_probe, c)}
+    for where, meet in meets.items():
+        with pytest.raises(InputError) as err:
+            meet(config)
+        assert str(err.value) == message, where
+
+
+def test_a_model_checks_only_the_parameters_it_reads():
+    # the paper's filter reads no signal, headway or feature; the trajectory model reads the headway prior only
+    assert check_config(FilterConfig(rho=0.3, green_s=500.0, features=("nope",), profile_cycles=0)) is MODELS["paper"]
+    assert check_config(FilterConfig(rho=0.3, model="trajectory", green_s=500.0)) is MODELS["trajectory"]
+    assert set(DEFAULT_FEATURES) <= set(FEATURES)
+    assert check_config(FilterConfig(rho=0.3, model="improved", features=["fifo", "clip"])).name == "improved"
     with pytest.raises(TypeError):
         FilterConfig(rho=0.3, sampel_size=5)  # a typo in a keyword is an error
     assert FilterConfig(rho=np.float64(0.3), sample_size=np.int64(5)).sample_size == 5  # numpy numbers are numbers
+
+
+def test_committed_configs_read_back_to_the_same_fields_and_pass_their_models_checks():
+    """Every policy of the library trained on estimates: its estimator's fields (every field, the improved model's
+    too) read back to the same JSON and pass the checks of every model."""
+    estimators = [(path, json.loads(path.read_text())["ppo"]["env"]["estimator"])
+                  for path in sorted((ROOT / "results" / "models").glob("*/config.json"))]
+    estimators = [(path, fields) for path, fields in estimators if fields is not None]
+    assert len(estimators) >= 10
+    for path, fields in estimators:
+        config = FilterConfig(**fields)
+        assert json.loads(json.dumps(asdict(config))) == fields, path
+        assert isinstance(config.features, tuple) and len(fields) == len(asdict(config))
+        for name in MODELS:
+            assert check_config(replace(config, model=name)).name == name
 
 
 def test_trips_and_event_streams_refuse_what_cannot_be_counted():
@@ -345,10 +482,10 @@ def test_the_improved_grid_follows_the_signal_and_falls_back_without_it(approach
     t0 = float(approach.entry.min())
     cfg = FilterConfig(rho=0.3, model="improved", cycle_s=120.0, green_s=60.0)
     assert "follow_signal" in cfg.features
-    follow = run_batch(approach, probe, cfg, score_from=t0 + 300.0, keep_grid=True).grid.estimate[0]
+    follow = score_grid(run_batch(approach, probe, cfg, score_from=t0 + 300.0), keep=True).estimate[0]
     off = FilterConfig(rho=0.3, model="improved", cycle_s=120.0, green_s=60.0,
                        features=tuple(f for f in cfg.features if f != "follow_signal"))
-    carried = run_batch(approach, probe, off, score_from=t0 + 300.0, keep_grid=True).grid.estimate[0]
+    carried = score_grid(run_batch(approach, probe, off, score_from=t0 + 300.0), keep=True).estimate[0]
     assert np.abs(follow - carried).max() > 1.0
     # a streaming read between instants: the same counts, later in the signal, give another estimate
     est = StreamingEstimator(cfg, start_time=t0)

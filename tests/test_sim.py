@@ -13,10 +13,7 @@ import numpy as np
 import pytest
 
 from estimation.sim import run as sim_run
-from estimation.sim.calibrate import calibrate
-from estimation.sim.demand import poisson_departures, routes_xml
-from estimation.sim.headways import HeadwayStats, queue_headways
-from estimation.sim.network import (
+from estimation.sim.approach import (
     CALIBRATED_VTYPE,
     CAPACITY_VEH_H,
     FEEDER_M,
@@ -27,6 +24,9 @@ from estimation.sim.network import (
     build_network,
     downstream_timing,
 )
+from estimation.sim.calibrate import calibrate
+from estimation.sim.demand import poisson_departures, routes_xml
+from estimation.sim.headways import HeadwayStats, queue_headways
 from estimation.sim.run import (
     Scenario,
     empirical_standin,

@@ -3,7 +3,8 @@
 A :class:`Scenario` is everything a run depends on. Its trips CSV lives in the cache folder
 under a name derived from a hash of the scenario, the SUMO version and :data:`CODE_VERSION`,
 so a rerun loads the CSV instead of simulating; bump :data:`CODE_VERSION` whenever a change
-here or in the network/vehicle code changes what a run produces.
+here or in the approach's network and vehicle code (:mod:`estimation.sim.approach`) changes what a run
+produces.
 
 Time frame and what is recorded
 -------------------------------
@@ -41,7 +42,7 @@ from pathlib import Path
 
 from estimation.checks import InputError, number
 from estimation.files import write_text
-from estimation.sim.network import (
+from estimation.sim.approach import (
     CALIBRATED_VTYPE,
     CAPACITY_VEH_H,
     DEFAULT_OFFSET_S,

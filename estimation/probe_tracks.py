@@ -1,4 +1,5 @@
-"""Probe trajectories for the streaming ``estimate`` run: the reader and the message stream it feeds.
+"""The probes' tracks for the streaming ``estimate`` run: trajectory files read, and replayed as the message stream
+a streaming estimator is fed (the data; the model built on it is :mod:`estimation.trajectory`).
 
 A trajectory file is one of two formats (told apart by content: XML starts with ``<``):
 
@@ -383,7 +384,7 @@ def messages(trips: Trips, probe: np.ndarray, trajectories: Trajectories | None,
 
 
 def grid_times(trips: Trips, step: float = GRID_STEP_S) -> np.ndarray:
-    """The batch run's scoring grid (:func:`estimation.batch.run_batch` with its defaults): every ``step`` s from
+    """The batch run's scoring grid (:func:`estimation.batch.score_grid` with its defaults): every ``step`` s from
     the first entry to the last exit."""
     return np.arange(float(trips.entry.min()), float(trips.exit.max()) + 1e-9, float(step))
 

@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from estimation.__main__ import STREAM_OUT_COLUMNS, main
-from estimation.batch import draw_probes, run_batch
+from estimation.batch import draw_probes, run_batch, score_grid
 from estimation.checks import InputError
 from estimation.config import FilterConfig
-from estimation.trajectories import SignalPlan, messages, read_trajectories
+from estimation.probe_tracks import SignalPlan, messages, read_trajectories
 from estimation.trips import Trips, read_trips_csv, write_trips_csv
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -64,7 +64,8 @@ def test_streaming_grid_score_equals_the_batch_grid_score(files, tmp_path, capsy
                        rho_source="exit" if "exit" in extra else "fixed",
                        model="improved" if "improved" in extra else "paper",
                        cycle_s=120.0 if "120" in extra else None, green_s=57.0 if "57" in extra else None)
-    res = run_batch(trips, trips.is_probe, cfg, keep_grid=True)
+    res = run_batch(trips, trips.is_probe, cfg)
+    res.grid = score_grid(res, keep=True)
     rows = list(csv.DictReader(out.open()))
     assert list(rows[0]) == STREAM_OUT_COLUMNS
     assert [float(r["time"]) for r in rows] == res.grid.time.tolist()
@@ -82,8 +83,8 @@ def test_monte_carlo_streaming_equals_batch_per_sample(files, capsys):
         assert stream[key] == pytest.approx(batch[key], rel=1e-12), key
     # the draws are the batch run's: the same rng, the same probes
     probes = draw_probes(len(trips), 0.3, 4, np.random.default_rng(5))
-    res = run_batch(trips, probes, FilterConfig(rho=0.3))
-    assert stream["grid_rmse"] == pytest.approx(float(np.mean(res.grid.rmse())), rel=1e-12)
+    grid = score_grid(run_batch(trips, probes, FilterConfig(rho=0.3)))
+    assert stream["grid_rmse"] == pytest.approx(float(np.mean(grid.rmse())), rel=1e-12)
 
 
 def test_text_output_names_the_streaming_run(files, capsys):
@@ -157,7 +158,7 @@ def test_the_message_stream_of_a_hand_case(tmp_path):
 
 def test_run_streaming_gives_the_stream_to_the_models_estimator(files, monkeypatch):
     """What make_estimator returns gets every message, with the stretch (no model is registered for this)."""
-    import estimation.trajectories as trajectories
+    import estimation.probe_tracks as probe_tracks
     from estimation.config import Stretch
     from estimation.streaming import StreamingEstimator
 
@@ -180,11 +181,11 @@ def test_run_streaming_gives_the_stream_to_the_models_estimator(files, monkeypat
         made.append((start_time, stretch))
         return Recorder(config, start_time)
 
-    monkeypatch.setattr(trajectories, "make_estimator", factory)
+    monkeypatch.setattr(probe_tracks, "make_estimator", factory)
     traj = read_trajectories(traj_csv, trips, trips.is_probe)
     stretch = Stretch(length_m=200.0)
     signal = SignalPlan(120.0, 57.0)
-    trajectories.run_streaming(trips, trips.is_probe, FilterConfig(rho=0.3), traj, stretch, signal)
+    probe_tracks.run_streaming(trips, trips.is_probe, FilterConfig(rho=0.3), traj, stretch, signal)
     grid = np.arange(trips.entry.min(), trips.exit.max() + 1e-9, 1.0)
     assert made == [(float(trips.entry.min()), stretch)]
     assert calls == list(messages(trips, trips.is_probe, traj, grid, signal))
@@ -200,7 +201,7 @@ def test_signal_plan_changes():
 # -- SUMO FCD ----------------------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def net(tmp_path_factory) -> Path:
-    from estimation.sim.network import build_network
+    from estimation.sim.approach import build_network
 
     return build_network(100.0, tmp_path_factory.mktemp("net"))  # feeder (300 m) -> approach (100 m) -> exit
 
@@ -335,7 +336,7 @@ def test_a_real_sumo_fcd_file(net, tmp_path, capsys):
     import os
     import xml.etree.ElementTree as ET
 
-    from estimation.sim.network import pypi_sumo_home, sumo_binary
+    from estimation.sim.approach import pypi_sumo_home, sumo_binary
 
     routes = tmp_path / "r.rou.xml"
     routes.write_text('<routes><vType id="car" length="5" minGap="1.25"/>'
