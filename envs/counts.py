@@ -8,13 +8,15 @@ passed the loop in the step where it first shows. The loop readings are compared
 whole first: a step in which no loop changed costs no more Python than that comparison.
 
 The true counts are read when asked for (at a decision, or by an observer of every step): one getter per
-stretch lane, and on a lane the stretch covers in part (cut by the approach length) its vehicles' positions.
-The outgoing lanes the links feed: one vehicle-id getter per lane (and, on a lane longer than ``outgoing_m``,
-its vehicles' positions).
+stretch lane, and on a lane the stretch covers in part (cut by the approach length) the positions of a few of
+its vehicles, found by bisection (SUMO keeps a lane's vehicles in order of position, back to front). The
+outgoing lanes the links feed: one vehicle-id getter per lane (and, on a lane longer than ``outgoing_m``, a
+bisection of its vehicles' positions).
 """
 
 from __future__ import annotations
 
+from bisect import bisect_left, bisect_right
 from typing import Any
 
 import numpy as np
@@ -203,7 +205,8 @@ class Counts:
                 out[g] += number(lane)
             pos = self._lane_pos
             for lane, start, g in self._truth_part:  # a lane the stretch covers in part: the vehicles past its start
-                out[g] += sum(1 for vid in self._lane_ids(lane) if pos(vid) >= start)
+                ids = self._lane_ids(lane)  # back to front: SUMO keeps a lane's vehicles in order of position
+                out[g] += len(ids) - bisect_left(ids, start, key=pos)
             self._lane_truth = out
         return self._lane_truth.copy()
 
@@ -232,8 +235,8 @@ class Counts:
             ids_of, pos = self._lane_ids, self._lane_pos
             for k, (lane, cut) in enumerate(self.out_lanes):
                 ids = ids_of(lane)
-                if cut is not None:
-                    ids = [vid for vid in ids if pos(vid) <= cut]
+                if cut is not None:  # the vehicles up to the cut: a prefix, the lane's vehicles being in order
+                    ids = ids[:bisect_right(ids, cut, key=pos)]
                 true[k] = len(ids)
                 probe[k] = len(probes.intersection(ids))
             self._outgoing = (true, probe)
