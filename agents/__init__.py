@@ -24,13 +24,16 @@ from agents.fixed import (
 )
 from agents.pressure import LongestQueueController, MaxPressureController, downstream_weights, phase_weights
 from agents.sb3 import ALGORITHMS
+from agents.stopbar import EfficientPressure, QueuePressure, StopBarActuated, StopBarGreedy
 from estimation.checks import InputError
 
 # the one registry of rule-based controllers: name -> class (learned ones are "ppo:PATH" and "dqn:PATH")
 CONTROLLER_CLASSES: dict[str, type] = {"fixed": FixedTimeController, "fixed-oracle": FixedTimeController,
                                        "fixed-detector": DetectorFixedTimeController,
                                        "fixed-probe": ProbeFixedTimeController, "max-pressure": MaxPressureController,
-                                       "longest-queue": LongestQueueController, "actuated": ActuatedController}
+                                       "longest-queue": LongestQueueController, "actuated": ActuatedController,
+                                       "stop-bar-greedy": StopBarGreedy, "max-pressure-queue": QueuePressure,
+                                       "efficient-pressure": EfficientPressure, "probe-actuated": StopBarActuated}
 LEARNED = ALGORITHMS  # "ppo:PATH", "dqn:PATH": a saved stable-baselines3 policy
 CONTROLLERS = (*CONTROLLER_CLASSES, "NAME:{JSON arguments}", *(f"{algo}:PATH" for algo in LEARNED))
 
@@ -71,6 +74,7 @@ def make_controller(spec: str, **kwargs: Any) -> Controller:
 __all__ = [
     "CONTROLLERS", "CONTROLLER_CLASSES", "ActuatedController", "Controller", "DetectorFixedTimeController",
     "FixedTimeController", "LongestQueueController", "MaxPressureController", "MeasuredFixedTimeController",
-    "ProbeFixedTimeController", "counts_from_obs", "critical_ratios", "downstream_weights", "green_elapsed_s",
+    "EfficientPressure", "ProbeFixedTimeController", "QueuePressure", "StopBarActuated", "StopBarGreedy",
+    "counts_from_obs", "critical_ratios", "downstream_weights", "green_elapsed_s",
     "make_controller", "measured_ratios", "phase_weights", "webster_plan",
 ]

@@ -17,6 +17,7 @@ from estimation.models import check_config
 
 OBSERVATIONS = ("estimated", "true", "probe")
 GRANULARITIES = ("lane", "approach")
+UNIT_QUANTITIES = ("counts", "queue", "arriving")  # what the observation may carry per unit (``observe``)
 REWARDS = ("waiting", "queue", "pressure")
 BACKENDS = ("auto", "libsumo", "traci")
 SIGNAL_CONTROLS = ("agent", "sumo")
@@ -117,6 +118,11 @@ class EnvConfig:
     :param observation: ``"estimated"`` (KF estimate from probes), ``"true"`` or ``"probe"``.
     :param granularity: ``"lane"`` (one count per lane group: the lanes of an approach that share the same
         greens) or ``"approach"`` (one count per approach); the estimators run at that level.
+    :param observe: what the observation carries per unit, in this order, each of the observation mode:
+        ``"counts"`` (the vehicles on the unit's stretch), ``"queue"`` (those halting), ``"arriving"`` (those
+        moving within ``near_m`` of the stop bar: :mod:`envs.stopbar`); with either of the last two, ``info`` has
+        them too (``queue``, ``arriving`` and their ``true_``, ``estimated_``, ``probe_`` versions).
+    :param near_m: how far upstream of the stop bar a moving vehicle counts as arriving (m).
     :param lmp: level of market penetration: each vehicle is a probe with this probability, in (0, 1].
     :param estimator: the estimator's :class:`estimation.config.FilterConfig` (model, rho, n, interval,
         rho source ...), or a dict of its fields (``rho`` defaults to ``lmp``); ``None``: the paper's filter
@@ -172,6 +178,8 @@ class EnvConfig:
 
     observation: str = "estimated"
     granularity: str = "lane"
+    observe: tuple[str, ...] = ("counts",)
+    near_m: float = 50.0
     lmp: float = 0.3
     estimator: FilterConfig | None = None
     reward: str = "waiting"
@@ -218,6 +226,14 @@ class EnvConfig:
             raise InputError(f"tripinfo must be true or false; got {self.tripinfo!r}")
         choice("observation", self.observation, OBSERVATIONS)
         choice("granularity", self.granularity, GRANULARITIES)
+        observe = (self.observe,) if isinstance(self.observe, str) else tuple(self.observe)
+        if not observe:
+            raise InputError(f"observe: give at least one of {', '.join(UNIT_QUANTITIES)}")
+        for name in observe:
+            choice("observe", name, UNIT_QUANTITIES)
+        if len(set(observe)) != len(observe):
+            raise InputError(f"observe: {next(n for n in observe if observe.count(n) > 1)!r} is given twice")
+        object.__setattr__(self, "observe", observe)
         number("lmp", self.lmp, 0.0, 1.0, low_open=True)
         if isinstance(self.estimator, dict):
             try:
@@ -251,6 +267,7 @@ class EnvConfig:
         number("approach_length_m", self.approach_length_m, 20.0, 5000.0)
         number("demand_scale", self.demand_scale, 0.0, 5.0, low_open=True)
         number("jam_spacing_m", self.jam_spacing_m, 1.0, 50.0)
+        number("near_m", self.near_m, 0.0, self.approach_length_m, low_open=True)
         if self.render_mode is not None:
             choice("render_mode", self.render_mode, RENDER_MODES)
         if isinstance(self.sumo_options, str):
@@ -318,6 +335,11 @@ class EnvConfig:
         return self.estimator if isinstance(self.estimator, FilterConfig) else FilterConfig(rho=float(self.lmp))
 
     @property
+    def stop_bar(self) -> bool:
+        """Whether the queue and the arrivals near the stop bar are observed (``observe`` names one of them)."""
+        return "queue" in self.observe or "arriving" in self.observe
+
+    @property
     def default_scenario(self) -> bool:
         return self.net_file is None and self.sumocfg is None
 
@@ -336,7 +358,7 @@ class EnvConfig:
             data["estimator"] = asdict(self.estimator)
         elif self.estimator is not None:
             data["estimator"] = factory_name(self.estimator)
-        for key in ("route_file", "sumo_options", "scenario_overrides"):
+        for key in ("route_file", "sumo_options", "scenario_overrides", "observe"):
             if isinstance(data[key], tuple):
                 data[key] = list(data[key])
         if self.scenario is not None:  # the scenario's files are found again where it is installed
@@ -360,7 +382,7 @@ class EnvConfig:
         if isinstance(est, dict) and "features" in est:
             est = {**est, "features": tuple(est["features"])}
         data["estimator"] = est
-        for key in ("sumo_options", "scenario_overrides"):
+        for key in ("sumo_options", "scenario_overrides", "observe"):
             if isinstance(data.get(key), list):
                 data[key] = tuple(data[key])
         return cls(**data)

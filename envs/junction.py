@@ -25,21 +25,22 @@ from gymnasium import spaces
 from envs.config import EnvConfig, Estimator
 from envs.counts import Counts
 from envs.demand import Demand
+from envs.facts import JunctionFacts
 from envs.feed import ProbeFeed
 from envs.layout import DISCHARGING, Approach, IntersectionLayout, LaneGroup
 from envs.measures import Measures, StepMeasures
 from envs.probes import ProbeDraws, ProbeTracker
 from envs.reads import StepReads, Take
 from envs.results import JunctionSummary, StepInfo
-from envs.signal import TrafficSignal
+from envs.signal import OBS_COUNT_HIGH, TrafficSignal, scaled
+from envs.stopbar import StopBar
 from envs.sumo import fast_getter
 from estimation.models import check_config
 
-SATURATION_FLOW_VEH_H_PER_LANE = 1800.0
 SHORT_MOVEMENTS = {"through": "T", "left": "L", "right": "R", "uturn": "U"}
 
 
-class Junction:
+class Junction(JunctionFacts):
     """One signal: its layout, signal, counts, probes, estimators and measures; its observation, reward and info.
 
     :param layout: the intersection.
@@ -82,7 +83,18 @@ class Junction:
         self.measures = Measures(layout, due=config.reward != "pressure")
         self.n_approaches = len(layout.approaches)
         self.action_space = spaces.Discrete(self.signal.n_greens)
+        # the queue and the arrivals near the stop bar, when observed
+        self.stop_bar = StopBar(layout, self.counts.unit_of_group, len(self.units), config.near_m) \
+            if config.stop_bar else None
+        self._norms = {"counts": [float(u.jam_capacity) for u in self.units],
+                       "queue": [float(u.jam_capacity) for u in self.units],
+                       "arriving": self.stop_bar.zone_capacities(self.units, config.jam_spacing_m).tolist()
+                       if self.stop_bar is not None else []}
         low, high = self.signal.observation_bounds()
+        if config.observe != ("counts",):
+            n_values = len(config.observe) * len(self.units)
+            low = np.concatenate([np.zeros(n_values, dtype=np.float32), low[len(self.units):]])
+            high = np.concatenate([np.full(n_values, OBS_COUNT_HIGH, dtype=np.float32), high[len(self.units):]])
         self.observation_space = spaces.Box(low=low, high=high, dtype=np.float32)
         self.feed: ProbeFeed | None = None
         self.every_second = False  # an estimator reads positions or the signal: its feed advances every second
@@ -130,6 +142,8 @@ class Junction:
         self.every_second = self.feed.wants_positions or self.feed.wants_signal
         self._signal_state = ""
         self.counts.start(api)
+        if self.stop_bar is not None:
+            self.stop_bar.start(api)
         self.tracker.start(api, self.feed)
         self.measures.start(self.reads)
         self._out_number = fast_getter(api, "edge", "getLastStepVehicleNumber")
@@ -209,7 +223,13 @@ class Junction:
             observed = true_lane if lane else true
         else:
             observed = (probe_lane if lane else probe) / rho
-        obs = self.signal.observation(observed)
+        stop = self._stop_bar(mode, rho) if self.stop_bar is not None else None
+        if stop is None:
+            obs = self.signal.observation(observed)
+        else:
+            blocks = {"counts": observed.tolist(), "queue": stop["queue"].tolist(), "arriving": stop["arriving"].tolist()}
+            values = [x for name in self.config.observe for x in scaled(blocks[name], self._norms[name])]
+            obs = np.array(values + self.signal.phase_features(), dtype=np.float32)
         # downstream occupancy and stop-bar departures (docs/env.md: "Outgoing lanes and departures")
         probes = self.draws.probes
         out_true, out_probe = counts.outgoing(probes)
@@ -230,8 +250,19 @@ class Junction:
             detector_departures=crossed, probe_departures=probe_crossed,
             departures=crossed.copy() if truth else probe_crossed / rho,
             detector_arrivals=arrived, probe_arrivals=probe_arrived,
-            arrivals=arrived.copy() if truth else probe_arrived / rho)
+            arrivals=arrived.copy() if truth else probe_arrived / rho, stop_bar=stop)
         return obs, info
+
+    def _stop_bar(self, mode: str, rho: float) -> dict[str, np.ndarray]:
+        """The queue and the arrivals near the stop bar now: true, the probes' (/ rho), the estimators', and in the
+        observation mode (:mod:`envs.stopbar`)."""
+        sb = self.stop_bar
+        true_q, true_a = sb.truth()
+        probe_q, probe_a = sb.from_probes(self.tracker.snapshot(self.reads.time, len(self.units)), rho)
+        est_q, est_a = sb.estimated(self.feed.estimators, probe_q, probe_a)
+        q, a = {"true": (true_q, true_a), "probe": (probe_q, probe_a)}.get(mode, (est_q, est_a))
+        return {"queue": q.copy(), "true_queue": true_q, "estimated_queue": est_q, "probe_queue": probe_q,
+                "arriving": a.copy(), "true_arriving": true_a, "estimated_arriving": est_a, "probe_arriving": probe_a}
 
     def reward(self, measures: StepMeasures, info: StepInfo) -> float:
         """The reward of the decision interval that just ended (docs/env.md, "Rewards").
@@ -289,99 +320,6 @@ class Junction:
         return self.reads.time
 
     @property
-    def approach_ids(self) -> tuple[str, ...]:
-        """Edge id of each approach, in observation order."""
-        return tuple(a.edge for a in self.layout.approaches)
-
-    @property
-    def approach_lengths(self) -> np.ndarray:
-        """Length of each approach (m)."""
-        return np.array([a.length for a in self.layout.approaches])
-
-    @property
-    def granularity(self) -> str:
-        """``"lane"`` (the observation counts lane groups) or ``"approach"``."""
-        return self.config.granularity
-
-    @property
-    def count_names(self) -> tuple[str, ...]:
-        """The observation's counts, in order: lane group names (``edge_0+1``) or approach edge ids."""
-        return tuple(u.name if isinstance(u, LaneGroup) else u.edge for u in self.units)
-
-    @property
-    def jam_capacities(self) -> np.ndarray:
-        """Vehicles each observed unit (lane group or approach) holds at jam density (the observation's normaliser)."""
-        return np.array([u.jam_capacity for u in self.units])
-
-    @property
-    def approach_jam_capacities(self) -> np.ndarray:
-        """Vehicles each approach's stretch holds at jam density."""
-        return np.array([a.jam_capacity for a in self.layout.approaches])
-
-    @property
-    def phase_group_share(self) -> tuple[tuple[float, ...], ...]:
-        """``[phase][group]``: share of the lane group's links that phase shows green."""
-        return self.layout.phase_group_share
-
-    @property
-    def green_states(self) -> tuple[str, ...]:
-        """The green phases (SUMO state strings), indexed by action."""
-        return self.layout.green_states
-
-    @property
-    def phase_approaches(self) -> tuple[tuple[int, ...], ...]:
-        """For each green phase, the approaches it serves (indices into the observation)."""
-        return self.layout.phase_approaches
-
-    @property
-    def phase_movements(self) -> tuple[tuple[tuple[int, str, str, str], ...], ...]:
-        """For each green phase, its movements ``(approach, movement, in_lane, out_lane)``."""
-        return self.layout.phase_movements
-
-    @property
-    def phase_lane_share(self) -> tuple[tuple[float, ...], ...]:
-        """``[phase][approach]``: share of the approach's lanes that phase serves."""
-        return self.layout.phase_lane_share
-
-    @property
-    def outgoing_lanes(self) -> tuple[str, ...]:
-        """The outgoing lanes the signal's vehicle links feed, in the order of ``info["outgoing_counts"]``."""
-        return tuple(lane for lane, _length in self.layout.out_lanes)
-
-    @property
-    def unit_movements(self) -> tuple[tuple[tuple[int, str, int], ...], ...]:
-        """For each observed unit (lane group or approach, in observation order), its links as ``(link index in the
-        signal state, stop-bar lane, index of the outgoing lane it feeds in`` :attr:`outgoing_lanes` ``)``: the
-        static map that pairs ``info["outgoing_counts"]`` with the counts."""
-        index = {lane: k for k, lane in enumerate(self.outgoing_lanes)}
-        lanes = [set(u.lanes) for u in self.units]
-        return tuple(tuple((lk.index, lk.in_lane, index[lk.out_lane]) for lk in self.layout.links
-                           if lk.approach >= 0 and lk.in_lane in unit) for unit in lanes)
-
-    @property
-    def demand_veh_h(self) -> dict[str, dict[str, float]] | None:
-        """The scenario's episode-average demand on the approaches ``{approach edge: {movement: veh/h}}`` where it
-        is known (the default intersection and arterial), else ``None``."""
-        return None if self._demand is None else self._demand.average
-
-    @property
-    def period_demand_veh_h(self) -> list[dict[str, Any]] | None:
-        """Each demand period's ``begin``, ``end`` and ``demand`` (as :attr:`demand_veh_h`), where it is known."""
-        return None if self._demand is None else self._demand.periods
-
-    @property
-    def saturation_flow_veh_h_per_lane(self) -> float:
-        """Nominal saturation flow per lane (veh/h) for Webster's method."""
-        return SATURATION_FLOW_VEH_H_PER_LANE
-
-    @property
-    def timing(self) -> dict[str, float]:
-        """Signal timing constraints and the decision interval (s)."""
-        c = self.config
-        return {"delta_time": c.delta_time, "min_green": c.min_green, "max_green": c.max_green,
-                "yellow_time": c.yellow_time, "all_red_time": c.all_red_time}
-
-    @property
     def estimators(self) -> list:
         """The streaming estimators of the current episode, one per observed unit."""
         return list(self.feed.estimators) if self.feed is not None else []
@@ -391,9 +329,3 @@ class Junction:
         """The probe event stream fed to the estimators (when the simulation records it)."""
         return list(self.feed.events) if self.feed is not None else []
 
-    def stretch_of(self, unit: LaneGroup | Approach) -> Any:
-        """The :class:`estimation.config.Stretch` an estimator of ``unit`` (a lane group or an approach) covers."""
-        from estimation.config import Stretch
-
-        return Stretch(length_m=float(unit.length), lanes=len(unit.lanes), jam_spacing_m=float(self.config.jam_spacing_m),
-                       speed_limit_mps=float(unit.speed_limit))

@@ -142,6 +142,8 @@ class ProbeTracker:
         self._track_ids: list[str] | None = None  # the probes whose lane is read, in the order of _track_lanes
         self._track_lanes: list[str | None] = []  # their lanes at the last second (None: not read yet)
         self._track_last_ids: list[str] = []  # the probes those lanes are of
+        self._reports: dict[int, list] = {}  # the last second's position reports, by unit (with positions)
+        self._reports_time = -1.0
 
     def start(self, api: Any, feed: ProbeFeed) -> None:
         """Prepare the readers (after every start or reload of SUMO) and start an episode.
@@ -276,8 +278,29 @@ class ProbeTracker:
         for vid, rec in gone:
             self._remove(vid, rec)
             feed.moved(rec[1], None, t, vid)
+        if positions:
+            self._reports, self._reports_time = reports, t
         if reports:
             feed.positions(t, reports)
+
+    def snapshot(self, t: float, n_units: int) -> list[list[tuple[float, float]]]:
+        """Per unit, its probes' ``(distance to the stop bar (m), speed (m/s))`` at ``t``: the second's position
+        reports where they were read (an estimator reads positions), else read now (three getters a probe).
+
+        :param t: now (s).
+        :param n_units: how many units.
+        """
+        out: list[list[tuple[float, float]]] = [[] for _ in range(n_units)]
+        if self._reports_time == t:
+            for u, unit_reports in self._reports.items():
+                out[u] = [(distance, speed) for _n, distance, speed, _lane in unit_reports]
+            return out
+        stretch_lane, lane_of, lane_pos, speed = self.stretch_lane, self._lane, self._lane_pos, self._speed
+        for vid, rec in self.on_stretch.items():
+            info = stretch_lane.get(lane_of(vid))
+            if info is not None and info[0] == rec[0]:  # on its stretch (not inside a junction of it)
+                out[info[4]].append((info[3] - lane_pos(vid), speed(vid)))
+        return out
 
     def take_crossings(self) -> tuple[list[int], list[int]]:
         """Per lane group, since the last call: probes that crossed its stop bar, probes that entered its stretch."""

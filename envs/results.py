@@ -17,7 +17,8 @@ class StepInfo:
     Counts are per approach (``true_counts``, ``estimated_counts``, ``probe_counts``) or per lane group
     (``*_lane_counts``); ``outgoing_counts``, ``departures`` and ``arrivals`` are per observed unit in the
     observation's mode (the truth with ``observation="true"``, the probes' scaled by 1 / rho otherwise), beside
-    their ``true_``/``detector_`` (every vehicle) and ``probe_`` versions.
+    their ``true_``/``detector_`` (every vehicle) and ``probe_`` versions; ``stop_bar``, when the queue and the
+    arrivals near the stop bar are observed (:mod:`envs.stopbar`), those per unit by name.
     """
 
     true_counts: np.ndarray
@@ -43,16 +44,20 @@ class StepInfo:
     detector_arrivals: np.ndarray
     probe_arrivals: np.ndarray
     arrivals: np.ndarray
+    stop_bar: dict[str, np.ndarray] | None = None
 
     def as_dict(self) -> dict[str, Any]:
-        """The env's ``info`` dict (``estimated_lane_counts`` only with lane groups)."""
+        """The env's ``info`` dict (``estimated_lane_counts`` only with lane groups; the stop bar's ``queue``,
+        ``arriving`` and their ``true_``, ``estimated_``, ``probe_`` versions only when observed)."""
         out = {f: getattr(self, f) for f in _STEP_FIELDS}
         if out["estimated_lane_counts"] is None:
             del out["estimated_lane_counts"]
+        if self.stop_bar is not None:
+            out.update(self.stop_bar)
         return out
 
 
-_STEP_FIELDS = tuple(f.name for f in fields(StepInfo))
+_STEP_FIELDS = tuple(f.name for f in fields(StepInfo) if f.name != "stop_bar")
 
 
 @dataclass(frozen=True)

@@ -259,13 +259,17 @@ class TrafficSignal:
 
         :param counts: per observed unit (lane group or approach), the vehicle count of the chosen observation mode.
         """
-        values = [0.0 if x < 0.0 else (OBS_COUNT_HIGH if x > OBS_COUNT_HIGH else x)
-                  for x in map(float.__truediv__, counts.tolist(), self._jam)]
+        values = scaled(counts.tolist(), self._jam)
+        values += self.phase_features()
+        return np.array(values, dtype=np.float32)
+
+    def phase_features(self) -> list[float]:
+        """The observation's signal part: the one-hot of the current green (during a transition: the next), then the
+        seconds it has been shown / ``max_green``, clipped to [0, 1] (0 during a transition)."""
         greens = [0.0] * self.n_greens
         greens[self.green] = 1.0
-        values += greens
-        values.append(0.0 if self.in_transition else min(1.0, self.elapsed / self.max_green))
-        return np.array(values, dtype=np.float32)
+        greens.append(0.0 if self.in_transition else min(1.0, self.elapsed / self.max_green))
+        return greens
 
     def observation_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper bounds of :meth:`observation`."""
@@ -273,6 +277,16 @@ class TrafficSignal:
         high = np.ones(self.n_observations, dtype=np.float32)
         high[: len(self.jam_capacity)] = OBS_COUNT_HIGH
         return low, high
+
+
+def scaled(values: list[float], norms: list[float]) -> list[float]:
+    """``value / norm`` of each, clipped to [0, :data:`OBS_COUNT_HIGH`] (the observation's counts).
+
+    :param values: the vehicles.
+    :param norms: what each is divided by (a jam capacity).
+    """
+    return [0.0 if x < 0.0 else (OBS_COUNT_HIGH if x > OBS_COUNT_HIGH else x)
+            for x in map(float.__truediv__, values, norms)]
 
 
 def _traci_module(api: Any) -> Any:

@@ -38,6 +38,7 @@ from dataclasses import dataclass
 STOPPED_MPS = 0.3  # a probe slower than this stands in the queue (m/s)
 FOLLOW_TAU_S = 1.0  # car-following reaction time in the moving-spacing bound (s): SUMO's default tau
 GAP_SIGMAS = 3.0  # a measured gap further than this many Poisson sigmas from the curve's is two queues, not one
+START_WAVE_MPS = 5.0  # how fast a green's start-up wave runs upstream through a standing queue (m/s)
 
 
 @dataclass
@@ -86,6 +87,7 @@ class LaneCurves:
         self._window: float | None = None  # this red: entries after it are all still on the lane (None: unknown)
         self._red_start = -math.inf  # the start of the last red
         self._last_exit: tuple[float, float, float, float, bool] | None = None  # n, entry, exit, red before, queued
+        self._d_onset = 0.0  # d at the last green onset
 
     # -- the arrival curve ----------------------------------------------------------------
     def arrive(self, mu_dt: float) -> None:
@@ -231,6 +233,7 @@ class LaneCurves:
     def green(self) -> None:
         """The stop bar started discharging: the red's count of arrivals is closed."""
         self._window = None
+        self._d_onset = self.d
 
     def constrain(self, t: float, discharging: bool) -> None:
         """Pin the departure curve to the probes' reports (see the module docstring).
@@ -269,3 +272,37 @@ class LaneCurves:
     def count(self) -> float:
         """``N = a - d``, at least the probes on the lane and at most its jam capacity (veh)."""
         return min(max(self.a - self.d, float(len(self.probes))), self.capacity)
+
+    def stop_bar(self, t: float, t_free: float, near_m: float, green_since: float | None = None) -> tuple[float, float]:
+        """The vehicles standing in the lane's queue, and those moving within ``near_m`` of the stop bar, at ``t``.
+
+        The queue takes every vehicle that, driving at the free speed ``v_f = L / T_f`` since its entry, has reached
+        its back, ``q = a(t - (L - q s_j) / v_f) - d`` (solved by iteration), and on red at least every
+        vehicle up to the last probe standing in it. On green the queue's front moves off in a wave that travels
+        upstream at :data:`START_WAVE_MPS`: the vehicles it has reached since the onset drive, the rest stand.
+        Behind the queue, the vehicles that have come within ``near_m`` of the stop bar at the free speed are
+        arriving, ``a(t - (L - near_m) / v_f) - d - q``; those the wave has set moving within the zone too.
+
+        :param t: now (the last advance, s).
+        :param t_free: T_f, the free travel time over the lane (s).
+        :param near_m: the zone upstream of the stop bar (m).
+        :param green_since: the onset of the green under way (s), or ``None`` on red.
+        """
+        v_free = self.length / max(t_free, 1e-9)
+        anchor = 0.0 if green_since is not None else \
+            max((p.n - self.d for p in self.probes if p.speed < STOPPED_MPS), default=0.0)
+        queue = max(anchor, 0.0)
+        for _ in range(12):  # a contraction (by s_j / (v_f h) per step): a dozen steps settle it
+            reached = self.a_at(t - max(self.length - queue * self.s_j, 0.0) / v_free) - self.d
+            last, queue = queue, min(max(anchor, reached, 0.0), self.capacity)
+            if abs(queue - last) < 0.05:
+                break
+        moving = 0.0
+        if green_since is not None:  # the start wave has set moving the queue's first vehicles since the onset
+            started = max(t - green_since, 0.0) * START_WAVE_MPS / self.s_j - (self.d - self._d_onset)
+            moving = min(max(started, 0.0), queue)
+        standing = queue - moving
+        near = self.a_at(t - max(self.length - near_m, 0.0) / v_free) - self.d - queue  # behind the queue
+        zone = near_m / self.s_j
+        arriving = min(max(near, 0.0), max(zone - queue, 0.0)) + min(moving, zone)
+        return standing, arriving

@@ -330,6 +330,20 @@ class TrajectoryEstimator:
         """The count of each lane (veh)."""
         return [curves.count() for curves in self.lanes]
 
+    def stop_bar(self, near_m: float) -> tuple[float, float]:
+        """The vehicles standing in the stretch's queues and those moving within ``near_m`` of its stop bar, after
+        the last :meth:`advance` (:meth:`LaneCurves.stop_bar`, summed over the lanes).
+
+        :param near_m: the zone upstream of the stop bar (m).
+        """
+        queue = arriving = 0.0
+        since = self._onset if self.green else None
+        for curves in self.lanes:
+            q, a = curves.stop_bar(self._t, self.free_time, near_m, since)
+            queue += q
+            arriving += a
+        return queue, arriving
+
     # -- internals ------------------------------------------------------------------------
     def _gone(self, now: float) -> None:
         """Probes not reported this step left: those matching an exit event crossed the stop bar."""
