@@ -27,15 +27,23 @@ step cost grows with vehicles, so ``env / bare (own program)`` mixes the environ
 cost with the traffic's; ``env / bare (replayed signal)`` does not.
 
 Each measurement runs in its own subprocess (libsumo allows one simulation per process),
-the kinds interleaved round by round so that machine load hits them alike. Run:
+the kinds interleaved round by round so that machine load hits them alike. On a shared VM the
+ratio of one invocation can move by 0.2 between invocations; ``--instructions S1,S2`` counts
+instructions instead (valgrind's callgrind: the same count for the same run whatever the machine
+does), per simulated second between seconds S1 and S2 of one episode of each kind (the difference
+of two runs, so that imports and SUMO's load cancel out). Instructions leave out what memory costs
+(a Python step between SUMO's steps evicts SUMO's data from the caches), so the two measures
+bracket the truth. Run:
 
     .venv/bin/python benchmarks/env_throughput.py --runs 5 --sumo-rl-python /tmp/bench-venv/bin/python
+    .venv/bin/python benchmarks/env_throughput.py --instructions 600,1800 --sumo-rl-python .venv-bench/bin/python
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -81,7 +89,8 @@ def worker_bare(net: str, routes: str, seed: int, seconds: float, replay: str | 
 
 
 def worker_env(kind: str, net: str | None, routes: str | None, tls: str | None, seed: int, seconds: float,
-               record: str | None, cache_dir: str | None, env_args: str | None = None) -> dict:
+               record: str | None, cache_dir: str | None, env_args: str | None = None,
+               stop: float | None = None) -> dict:
     import numpy as np
 
     from envs.intersection import ProbeCountIntersectionEnv
@@ -101,10 +110,11 @@ def worker_env(kind: str, net: str | None, routes: str | None, tls: str | None, 
     n = env.action_space.n
     c0, t0 = time.process_time(), time.perf_counter()
     steps = 0
+    end = env.config.begin_time + (stop if stop is not None else seconds)
     while True:
         *_, truncated, info = env.step(int(rng.integers(0, n)))
         steps += 1
-        if truncated:
+        if truncated or info["sim_time"] >= end - 1e-9:
             break
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     out = {"sim_seconds": info["sim_time"] - env.config.begin_time, "wall_s": wall, "cpu_s": cpu, "steps": steps,
@@ -151,11 +161,69 @@ print(os.path.join(d, "single-intersection.rou.xml"))
 
 # -- driver ------------------------------------------------------------------------------
 
-def run_worker(argv: list[str], python: str = sys.executable) -> dict:
-    proc = subprocess.run([python] + argv, capture_output=True, text=True, cwd=str(ROOT))
+VALGRIND = ["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null"]
+
+
+def run_worker(argv: list[str], python: str = sys.executable, count: bool = False) -> dict:
+    """Run one worker; with ``count``, under callgrind, its instructions in ``instructions``."""
+    proc = subprocess.run((VALGRIND if count else []) + [python] + argv, capture_output=True, text=True,
+                          cwd=str(ROOT))
     if proc.returncode != 0:
         raise RuntimeError(f"worker {' '.join(argv[:3])} failed:\n{proc.stderr[-3000:]}")
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    if count:
+        found = [line for line in proc.stderr.splitlines() if "Collected :" in line]
+        if not found:
+            raise RuntimeError(f"callgrind printed no instruction count:\n{proc.stderr[-2000:]}")
+        out["instructions"] = int(found[-1].split("Collected :")[1].strip())
+    return out
+
+
+def count_instructions(network: str, spans: tuple[int, int], seed: int, sumo_rl_python: str | None, tmp: Path,
+                       net: str | None = None, routes: str | None = None, tls: str | None = None,
+                       env_args: str | None = None) -> dict[str, float]:
+    """Instructions per simulated second of each kind (callgrind: the same count for the same run whatever else
+    the machine does), between the first ``spans[0]`` and ``spans[1]`` simulated seconds of one episode: the
+    difference of two runs, so that the start (imports, SUMO's load) cancels out."""
+    me = str(Path(__file__).resolve())
+    cache = str(tmp / "cache")
+    counts: dict[str, list[int]] = {}
+    for stop in spans:
+        record = str(tmp / f"count-{network}-{stop}.json")
+        env_argv = [me, "--worker", "env", "--kind", network, "--seed", str(seed), "--seconds", "3600",
+                    "--stop", str(stop), "--record", record, "--cache-dir", cache] + \
+            (["--env-args", env_args] if env_args else [])
+        if network == "sumo-rl":
+            env_argv += ["--net", net, "--routes", routes, "--tls", tls]
+        res = run_worker(env_argv, count=True)
+        counts.setdefault("env", []).append(res["instructions"])
+        bare = [me, "--worker", "bare", "--net", res["net"], "--routes", res["routes"], "--seed",
+                str(res["sumo_seed"]), "--seconds", str(stop), "--replay", record]
+        counts.setdefault("bare (replayed signal)", []).append(run_worker(bare, count=True)["instructions"])
+        extra = json.dumps(["--additional-files", res["loop_file"], "--device.tripinfo.probability", "1"])
+        counts.setdefault("bare (replayed, env's SUMO)", []).append(
+            run_worker(bare + ["--sumo-options", extra], count=True)["instructions"])
+        if sumo_rl_python and network == "sumo-rl":
+            sr = subprocess.run(VALGRIND + [sumo_rl_python, "-c", SUMO_RL_WORKER, net, routes, str(stop), str(seed)],
+                                capture_output=True, text=True)
+            found = [line for line in sr.stderr.splitlines() if "Collected :" in line]
+            if sr.returncode != 0 or not found:
+                raise RuntimeError(f"sumo-rl worker failed:\n{sr.stderr[-3000:]}")
+            counts.setdefault("sumo-rl", []).append(int(found[-1].split("Collected :")[1].strip()))
+        print(f"  {stop} s: " + ", ".join(f"{k} {v[-1]:,}" for k, v in counts.items()), flush=True)
+    per_s = {k: (v[1] - v[0]) / (spans[1] - spans[0]) for k, v in counts.items()}
+    print(f"\n{network}: instructions per simulated second, seconds {spans[0]} to {spans[1]}")
+    for k, v in per_s.items():
+        print(f"  {k:28s} {v:14,.0f}")
+    ratios = {"env / bare (replayed signal)": per_s["bare (replayed signal)"] / per_s["env"],
+              "env / bare (replayed, env's SUMO)": per_s["bare (replayed, env's SUMO)"] / per_s["env"],
+              "bare (replayed, env's SUMO) / bare (replayed signal)":
+                  per_s["bare (replayed signal)"] / per_s["bare (replayed, env's SUMO)"]}
+    if "sumo-rl" in per_s:
+        ratios["env / sumo-rl"] = per_s["sumo-rl"] / per_s["env"]
+    for k, v in ratios.items():
+        print(f"  {k:52s} {v:6.2f}x")
+    return {"instructions_per_s": per_s, "ratios": ratios}
 
 
 def measure(network: str, runs: int, seconds: int, seed: int, sumo_rl_python: str | None, tmp: Path,
@@ -235,6 +303,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--network", choices=["default", "sumo-rl", "both"], default="both")
     p.add_argument("--sumo-rl-python", default=None, help="interpreter with sumo-rl installed (a separate venv)")
     p.add_argument("--json", action="store_true", help="print the medians and ratios as JSON at the end")
+    p.add_argument("--out", help="also write them, with the command line and the machine's load, to this JSON file")
+    p.add_argument("--instructions", metavar="S1,S2",
+                   help="count instructions with callgrind (valgrind) instead of timing: per simulated second "
+                        "between seconds S1 and S2 of one episode per kind (e.g. 600,1800; about 10 min a network)")
     p.add_argument("--env-args", help='environment arguments as JSON, e.g. \'{"granularity": "approach"}\' or '
                                       '\'{"estimator": {"model": "trajectory"}}\' (default: its defaults)')
     # worker mode
@@ -246,6 +318,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--record", help=argparse.SUPPRESS)
     p.add_argument("--replay", help=argparse.SUPPRESS)
     p.add_argument("--sumo-options", help=argparse.SUPPRESS)
+    p.add_argument("--stop", type=float, help=argparse.SUPPRESS)
     p.add_argument("--cache-dir", help=argparse.SUPPRESS)
     a = p.parse_args(argv)
     if a.worker == "bare":
@@ -253,17 +326,32 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if a.worker == "env":
         print(json.dumps(worker_env(a.kind, a.net, a.routes, a.tls, a.seed, a.seconds, a.record, a.cache_dir,
-                                    a.env_args)))
+                                    a.env_args, a.stop)))
         return 0
     if a.runs < 1 or a.seconds < 10:
         p.error("--runs must be >= 1 and --seconds >= 10")
+    spans = None
+    if a.instructions is not None:
+        try:
+            spans = tuple(int(x) for x in a.instructions.split(","))
+        except ValueError:
+            spans = ()
+        if len(spans) != 2 or not 0 < spans[0] < spans[1] <= 3600:
+            p.error(f"--instructions: expected two seconds 0 < S1 < S2 <= 3600, got {a.instructions!r}")
+
+    def run(network: str, label: str, **where: str) -> dict:
+        if spans is not None:
+            print(f"{label}: instructions (callgrind), seconds {spans[0]} to {spans[1]} of one episode, seed {a.seed}")
+            return count_instructions(network, spans, a.seed, a.sumo_rl_python, tmp, env_args=a.env_args, **where)
+        print(f"{label}, {a.seconds} s per run")
+        return report(label, measure(network, a.runs, a.seconds, a.seed, a.sumo_rl_python, tmp, env_args=a.env_args,
+                                     **where))
+
     results = {}
     with tempfile.TemporaryDirectory(prefix="env-throughput-") as tmpdir:
         tmp = Path(tmpdir)
         if a.network in ("default", "both"):
-            print(f"default scenario, {a.seconds} s per run")
-            results["default"] = report("default scenario", measure("default", a.runs, a.seconds, a.seed, None, tmp,
-                                                                    env_args=a.env_args))
+            results["default"] = run("default", "default scenario")
         if a.network in ("sumo-rl", "both"):
             if not a.sumo_rl_python:
                 print("\nsumo-rl network: skipped (give --sumo-rl-python PATH, an interpreter with sumo-rl, "
@@ -271,12 +359,15 @@ def main(argv: list[str] | None = None) -> int:
             else:
                 out = subprocess.run([a.sumo_rl_python, "-c", SUMO_RL_NET], capture_output=True, text=True, check=True)
                 net, routes = out.stdout.split()
-                print(f"\nsumo-rl single-intersection network, {a.seconds} s per run")
-                rates = measure("sumo-rl", a.runs, a.seconds, a.seed, a.sumo_rl_python, tmp, net, routes, "t",
-                                env_args=a.env_args)
-                results["sumo-rl"] = report("sumo-rl single-intersection", rates)
+                print()
+                results["sumo-rl"] = run("sumo-rl", "sumo-rl single-intersection", net=net, routes=routes, tls="t")
     if a.json:
         print(json.dumps(results, indent=1))
+    if a.out:
+        from estimation.files import write_json
+
+        write_json(a.out, {"command": "python benchmarks/env_throughput.py " + " ".join(argv or sys.argv[1:]),
+                           "load_average": list(os.getloadavg()), "results": results})
     return 0
 
 

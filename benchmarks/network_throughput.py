@@ -14,6 +14,7 @@ Each measurement runs in its own subprocess (libsumo allows one simulation per p
 
     .venv/bin/python benchmarks/network_throughput.py --runs 3
     .venv/bin/python benchmarks/network_throughput.py --profile     # where one env run's time goes
+    .venv/bin/python benchmarks/network_throughput.py --instructions 600,1800 --network arterial  # instructions
 """
 
 from __future__ import annotations
@@ -43,7 +44,8 @@ def grid_files() -> tuple[str, str]:
     return str(folder / grid.net), str(folder / grid.route)
 
 
-def worker_env(network: str, seed: int, seconds: float, record: str, cache_dir: str, profile: bool = False) -> dict:
+def worker_env(network: str, seed: int, seconds: float, record: str, cache_dir: str, profile: bool = False,
+               stop: float | None = None) -> dict:
     import cProfile
     import io
     import pstats
@@ -69,7 +71,8 @@ def worker_env(network: str, seed: int, seconds: float, record: str, cache_dir: 
     steps = 0
     if profiler:
         profiler.enable()
-    while env.agents:
+    end = env.config.begin_time + (stop if stop is not None else seconds)
+    while env.agents and env.sim_time < end - 1e-9:
         env.step({a: int(rng.integers(0, n[a])) for a in env.agents})
         steps += 1
     if profiler:
@@ -88,11 +91,34 @@ def worker_env(network: str, seed: int, seconds: float, record: str, cache_dir: 
     return out
 
 
-def run(argv: list[str]) -> dict:
-    proc = subprocess.run([sys.executable] + argv, capture_output=True, text=True, cwd=str(ROOT))
-    if proc.returncode != 0:
-        raise RuntimeError(f"worker {' '.join(argv[:3])} failed:\n{proc.stderr[-3000:]}")
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+def run(argv: list[str], count: bool = False) -> dict:
+    """One worker (with ``count``, under callgrind: its instructions in ``instructions``)."""
+    from env_throughput import run_worker  # the sibling script (this folder is first on sys.path)
+
+    return run_worker(argv, count=count)
+
+
+def count_instructions(network: str, spans: tuple[int, int], seed: int, tmp: str) -> dict:
+    """Instructions per simulated second of the env and of the bare replay, between the first ``spans[0]`` and
+    ``spans[1]`` simulated seconds of one episode (the difference of two runs; see benchmarks/env_throughput.py)."""
+    me, bare_worker = str(Path(__file__).resolve()), str(ROOT / "benchmarks" / "env_throughput.py")
+    counts: dict[str, list[int]] = {"env": [], "bare (replayed signal)": []}
+    for stop in spans:
+        record = str(Path(tmp) / f"count-{stop}.json")
+        res = run([me, "--worker", "--network", network, "--seed", str(seed), "--seconds", "3600", "--stop", str(stop),
+                   "--record", record, "--cache-dir", str(Path(tmp) / "cache")], count=True)
+        counts["env"].append(res["instructions"])
+        bare = run([bare_worker, "--worker", "bare", "--net", res["net"], "--routes", res["routes"],
+                    "--seed", str(res["sumo_seed"]), "--seconds", str(stop), "--replay", record], count=True)
+        counts["bare (replayed signal)"].append(bare["instructions"])
+        print(f"  {stop} s: " + ", ".join(f"{k} {v[-1]:,}" for k, v in counts.items()), flush=True)
+    per_s = {k: (v[1] - v[0]) / (spans[1] - spans[0]) for k, v in counts.items()}
+    ratio = per_s["bare (replayed signal)"] / per_s["env"]
+    print(f"\n{network}: instructions per simulated second, seconds {spans[0]} to {spans[1]}")
+    for k, v in per_s.items():
+        print(f"  {k:24s} {v:14,.0f}")
+    print(f"  {'env / bare (replayed signal)':32s} {ratio:6.2f}x")
+    return {"instructions_per_s": per_s, "ratio": ratio}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -102,13 +128,29 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--network", choices=["grid4x4", "arterial"], default="grid4x4")
     p.add_argument("--json", action="store_true", help="print the medians and the ratio as JSON at the end")
+    p.add_argument("--out", help="also write them, with the command line and the machine's load, to this JSON file")
+    p.add_argument("--instructions", metavar="S1,S2", help="count instructions with callgrind instead of timing, "
+                   "per simulated second between seconds S1 and S2 of one episode (benchmarks/env_throughput.py)")
+    p.add_argument("--stop", type=float, help=argparse.SUPPRESS)
     p.add_argument("--profile", action="store_true", help="one env run under cProfile: its 15 costliest functions")
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--record", help=argparse.SUPPRESS)
     p.add_argument("--cache-dir", help=argparse.SUPPRESS)
     a = p.parse_args(argv)
     if a.worker:
-        print(json.dumps(worker_env(a.network, a.seed, a.seconds, a.record, a.cache_dir, a.profile)))
+        print(json.dumps(worker_env(a.network, a.seed, a.seconds, a.record, a.cache_dir, a.profile, a.stop)))
+        return 0
+    if a.instructions is not None:
+        try:
+            spans = tuple(int(x) for x in a.instructions.split(","))
+        except ValueError:
+            spans = ()
+        if len(spans) != 2 or not 0 < spans[0] < spans[1] <= 3600:
+            p.error(f"--instructions: expected two seconds 0 < S1 < S2 <= 3600, got {a.instructions!r}")
+        with tempfile.TemporaryDirectory() as tmp:
+            print(f"{a.network}: instructions (callgrind), seconds {spans[0]} to {spans[1]} of one episode, seed {a.seed}")
+            result = count_instructions(a.network, spans, a.seed, tmp)
+        write_out(a.out, argv, {"instructions": result})
         return 0
     if a.profile:
         with tempfile.TemporaryDirectory() as tmp:
@@ -145,7 +187,19 @@ def main(argv: list[str] | None = None) -> int:
         out[clock] = {"rates": med, "ratio": ratio}
     if a.json:
         print(json.dumps(out))
+    write_out(a.out, argv, out)
     return 0
+
+
+def write_out(path: str | None, argv: list[str] | None, results: dict) -> None:
+    """``--out``: the figures, with the command line and the machine's load average."""
+    if path:
+        import os
+
+        from estimation.files import write_json
+
+        write_json(path, {"command": "python benchmarks/network_throughput.py " + " ".join(argv or sys.argv[1:]),
+                          "load_average": list(os.getloadavg()), "results": results})
 
 
 if __name__ == "__main__":
