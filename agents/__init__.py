@@ -35,6 +35,19 @@ LEARNED = ALGORITHMS  # "ppo:PATH", "dqn:PATH": a saved stable-baselines3 policy
 CONTROLLERS = (*CONTROLLER_CLASSES, "NAME:{JSON arguments}", *(f"{algo}:PATH" for algo in LEARNED))
 
 
+def controller_arguments(cls: type) -> tuple[str, ...]:
+    """The keyword arguments a rule-based controller class takes (what ``NAME:{JSON}`` may give), in order.
+
+    :param cls: a class of :data:`CONTROLLER_CLASSES`.
+    """
+    import inspect
+
+    if cls.__init__ is object.__init__:
+        return ()
+    params = list(inspect.signature(cls.__init__).parameters.values())[1:]  # without self
+    return tuple(p.name for p in params if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY))
+
+
 def make_controller(spec: str, **kwargs: Any) -> Controller:
     """A controller from its command-line name.
 
@@ -55,10 +68,16 @@ def make_controller(spec: str, **kwargs: Any) -> Controller:
                              f"'{algo}:' ({exc})") from None
         if not isinstance(given, dict):
             raise InputError(f"controller {spec!r}: expected a JSON object of {algo}'s arguments after '{algo}:'")
+        cls = CONTROLLER_CLASSES[algo]
+        takes = controller_arguments(cls)
+        unknown = [k for k in given if k not in takes and k not in kwargs]
+        if unknown:
+            raise InputError(f"controller {spec!r}: {algo} takes no argument {unknown[0]!r} (its arguments: "
+                             f"{', '.join(takes) or 'none'})")
         try:
-            return CONTROLLER_CLASSES[algo](**{**given, **kwargs})
+            return cls(**{**given, **kwargs})
         except TypeError as exc:
-            raise InputError(f"controller {spec!r}: {exc}") from None
+            raise InputError(f"controller {spec!r}: {algo}: {exc}") from None
     if sep and algo in LEARNED:
         if not path:
             raise InputError(f"controller {spec!r}: give the model's path after '{algo}:'")
@@ -72,5 +91,5 @@ __all__ = [
     "CONTROLLERS", "CONTROLLER_CLASSES", "ActuatedController", "Controller", "DetectorFixedTimeController",
     "FixedTimeController", "LongestQueueController", "MaxPressureController", "MeasuredFixedTimeController",
     "ProbeFixedTimeController", "counts_from_obs", "critical_ratios", "downstream_weights", "green_elapsed_s",
-    "make_controller", "measured_ratios", "phase_weights", "webster_plan",
+    "controller_arguments", "make_controller", "measured_ratios", "phase_weights", "webster_plan",
 ]

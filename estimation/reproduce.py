@@ -10,6 +10,7 @@ signal; ``--drivers one`` gives every vehicle one vType (the traffic before the 
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 import time
@@ -157,7 +158,8 @@ def write_report(results: list[dict], figures: list[str], out: Path, command: st
     return path
 
 
-def _main(argv: Sequence[str] | None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The command's parser (its options, for ``--help`` and the tests)."""
     parser = Parser(prog="python -m estimation.reproduce", description=__doc__.splitlines()[0])
     parser.add_argument("table", choices=["table1", *STUDY_TABLES, "all"], help="which table to reproduce")
     parser.add_argument("--samples", type=positive_int("--samples"), default=100,
@@ -172,6 +174,11 @@ def _main(argv: Sequence[str] | None) -> int:
                         help="v/c scenarios (Tables VIII-X): arrivals through the upstream signal (default) or unmetered")
     parser.add_argument("--drivers", choices=["mixed", "one"], default="mixed",
                         help="heterogeneous drivers (default) or one vehicle type for all")
+    return parser
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    parser = build_parser()
     args = parser.parse_args(argv)
     if args.out and Path(args.out).exists() and not Path(args.out).is_dir():
         raise InputError(f"--out: {args.out} exists and is not a folder")

@@ -141,7 +141,8 @@ def _headways(args: argparse.Namespace) -> int:
     return 0
 
 
-def _main(argv: Sequence[str] | None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The command's parser (its options, for ``--help`` and the tests)."""
     from estimation.sim.run import DEFAULT_CACHE_DIR, DEFAULT_DURATION_S, DEFAULT_WARMUP_S
 
     parser = Parser(prog="python -m estimation.sim", description="SUMO simulation of the test approach")
@@ -192,6 +193,11 @@ def _main(argv: Sequence[str] | None) -> int:
     p.add_argument("--cache-dir", default=None, help=f"simulation cache (default {DEFAULT_CACHE_DIR})")
     p.set_defaults(func=_headways)
 
+    return parser
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    parser = build_parser()
     args = parser.parse_args(argv)
     if getattr(args, "offset", "absent") is None:
         from estimation.sim.approach import DEFAULT_OFFSET_S
