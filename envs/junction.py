@@ -36,7 +36,6 @@ from envs.sumo import fast_getter
 from estimation.models import check_config
 
 SATURATION_FLOW_VEH_H_PER_LANE = 1800.0
-SHORT_MOVEMENTS = {"through": "T", "left": "L", "right": "R", "uturn": "U"}
 
 
 class Junction:
@@ -260,16 +259,15 @@ class Junction:
 
     def frame(self, api: Any, net_file: str) -> np.ndarray:
         """An HxWx3 uint8 picture of the intersection (:class:`envs.render.IntersectionRenderer`): probes in orange,
-        each observed unit labelled with its estimated count and its true count."""
+        each observed unit labelled with its estimated count and its true count, the clock, the current green and a
+        legend below."""
         if self._renderer is None:
-            from envs.render import IntersectionRenderer
+            from envs.render import IntersectionRenderer, unit_labels
 
-            units = [(g.approach, "+".join(SHORT_MOVEMENTS[m] for m in g.movements) + ": ")
-                     if isinstance(g, LaneGroup) else (i, "") for i, g in enumerate(self.units)]
-            self._renderer = IntersectionRenderer(self.layout, net_file, units=units)
+            self._renderer = IntersectionRenderer(self.layout, net_file, units=unit_labels(self.units))
         true = self.counts.lane_counts if self._lane_units else self.counts.counts
         counts = list(zip(self.unit_estimates().tolist(), true.tolist()))
-        return self._renderer.frame(api, self.tracker.is_probe, counts)
+        return self._renderer.frame(api, self.tracker.is_probe, counts, signal=self.signal)
 
     def close(self) -> None:
         """Close its picture's figure, if one was drawn."""

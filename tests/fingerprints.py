@@ -98,9 +98,19 @@ def sumo_rl_net(name: str) -> dict[str, str]:
     return {"net_file": str(folder / f"{name}.net.xml"), "route_file": str(folder / f"{name}.rou.xml")}
 
 
-def run_case(name: str, keys: dict[str, list[str]] | None = None) -> dict[str, Any]:
-    """Run one case; its per-step digests (12 hex digits of the running sha256) and the dict keys it saw."""
-    kind, kwargs, steps = CASES[name]
+def run_case(name: str, keys: dict[str, list[str]] | None = None, overrides: dict[str, Any] | None = None,
+             steps: int | None = None, each_step: Any = None) -> dict[str, Any]:
+    """Run one case; its per-step digests (12 hex digits of the running sha256) and the dict keys it saw.
+
+    :param name: the case.
+    :param keys: the dict keys to hash, by path (the recorded ones).
+    :param overrides: other env arguments (``render_mode``, ``sumo_gui`` ...: what must change no digest).
+    :param steps: the first this many steps only (a digest is of every step before it too).
+    :param each_step: called with the env after the reset and after every step (``env.render()``).
+    """
+    kind, kwargs, recorded_steps = CASES[name]
+    steps = recorded_steps if steps is None else steps
+    kwargs = {**kwargs, **(overrides or {})}
     if "sumo_rl_net" in kwargs:
         kwargs = {**{k: v for k, v in kwargs.items() if k != "sumo_rl_net"}, **sumo_rl_net(kwargs["sumo_rl_net"])}
     rng = np.random.default_rng(SEED)
@@ -119,12 +129,15 @@ def run_case(name: str, keys: dict[str, list[str]] | None = None) -> dict[str, A
         import envs  # noqa: F401  (registers the env)
 
         env = gym.make("ProbeCountIntersection-v0", **kwargs).unwrapped
+        watch = each_step or (lambda env: None)
         try:
             obs, info = env.reset(seed=SEED)
+            watch(env)
             dict_keys(info, "info", seen)
             add(canonical(obs), canonical(info, keys, "info"))
             for _ in range(steps):
                 obs, reward, terminated, truncated, info = env.step(int(rng.integers(0, env.action_space.n)))
+                watch(env)
                 dict_keys(info, "info", seen)
                 add(canonical(obs), canonical(reward), canonical(terminated), canonical(truncated),
                     canonical(info, keys, "info"))
@@ -136,14 +149,18 @@ def run_case(name: str, keys: dict[str, list[str]] | None = None) -> dict[str, A
         import envs
 
         env = envs.parallel_env(**kwargs)
+        watch = each_step or (lambda env: None)
         try:
             obs, info = env.reset(seed=SEED)
+            watch(env)
             for a in sorted(info):
                 dict_keys(info[a], "info", seen)
             add(*(canonical(obs[a]) + canonical(info[a], keys, "info") for a in sorted(obs)))
             for _ in range(steps):
                 actions = {a: int(rng.integers(0, env.action_space(a).n)) for a in sorted(env.agents)}
                 obs, rewards, terms, truncs, info = env.step(actions)
+                if env.agents:
+                    watch(env)
                 parts = []
                 for a in sorted(obs):
                     dict_keys(info[a], "info", seen)
