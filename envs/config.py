@@ -21,7 +21,8 @@ REWARDS = ("waiting", "queue", "pressure")
 BACKENDS = ("auto", "libsumo", "traci")
 SIGNAL_CONTROLS = ("agent", "sumo")
 SUMO_PROGRAMS = ("network", "static", "actuated")
-RENDER_MODES = ("rgb_array",)
+RENDER_MODES = ("rgb_array", "human")
+DISPLAY_FIELDS = ("render_mode", "render_fps")  # how a run is shown: they change no number
 
 
 @runtime_checkable
@@ -150,7 +151,8 @@ class EnvConfig:
     :param demand_scale: default scenario: factor applied to every flow.
     :param jam_spacing_m: space per vehicle at jam density (m), for the jam capacity.
     :param cache_dir: folder for generated files (default ``results/cache/env``).
-    :param render_mode: ``None`` or ``"rgb_array"``.
+    :param render_mode: ``None``, ``"rgb_array"`` or ``"human"`` (the frames in a window, :mod:`envs.window`).
+    :param render_fps: the window's decisions per second of wall time (default 4; ``0``: as fast as SUMO runs).
     :param sumo_options: extra SUMO command-line options, appended last.
     :param scenario: ``"resco:NAME"``, one of RESCO's maps with RESCO's settings (:mod:`envs.resco`; needs
         the optional extra ``probecount[resco]``). It sets ``net_file``, ``route_file``, ``tls_id`` (the
@@ -202,6 +204,7 @@ class EnvConfig:
     scenario_overrides: tuple[str, ...] = ()
     sumo_binary: str | None = None
     tripinfo: bool = False
+    render_fps: float | None = None
 
     def __post_init__(self) -> None:
         if self.scenario is not None:
@@ -253,6 +256,10 @@ class EnvConfig:
         number("jam_spacing_m", self.jam_spacing_m, 1.0, 50.0)
         if self.render_mode is not None:
             choice("render_mode", self.render_mode, RENDER_MODES)
+        if self.render_fps is not None:
+            number("render_fps", self.render_fps, 0.0, 1e3)
+            if self.render_mode != "human":
+                raise InputError(f"render_fps: paces the window of render_mode 'human', not {self.render_mode!r}")
         if isinstance(self.sumo_options, str):
             object.__setattr__(self, "sumo_options", tuple(self.sumo_options.split()))
         object.__setattr__(self, "sumo_options", tuple(str(o) for o in self.sumo_options))

@@ -22,6 +22,7 @@ from envs.layout_reader import read_layout
 from envs.results import EpisodeSummary
 from envs.scenario import TLS_ID, ScenarioConfig, build_scenario
 from envs.sumo import SumoError, read_sumocfg  # noqa: F401  (SumoError: raised from step/reset)
+from envs.window import Window
 
 
 class JunctionFact:
@@ -130,7 +131,8 @@ class ProbeCountIntersectionEnv(gym.Env):
     | `approach_length_m` | `400` | how far upstream an approach reaches (m) |
     | `demand_scale` | `1` | default scenario |
     | `jam_spacing_m` | `7.5` | space per vehicle at jam density (m) |
-    | `cache_dir`, `render_mode`, `sumo_options` | `None`, `None`, `()` | generated files, `"rgb_array"`, extra SUMO options |
+    | `cache_dir`, `render_mode`, `sumo_options` | `None`, `None`, `()` | generated files, `"rgb_array"` or `"human"` (a window), extra SUMO options |
+    | `render_fps`, `sumo_gui`, `initial_count` | `None`, `False`, `None` | the window's pace (4/s); sumo-gui; each unit's starting estimate (n0: 5) |
     | `scenario`, `scenario_overrides` | `None`, `()` | `"resco:NAME"`: one of RESCO's maps with RESCO's settings (docs/resco.md) |
     | `sumo_binary`, `tripinfo` | `None`, `False` | another `sumo` run over TraCI; RESCO's delay from SUMO's tripinfo (on for RESCO's maps) |
 
@@ -148,7 +150,8 @@ class ProbeCountIntersectionEnv(gym.Env):
 
     ## Version History
 
-    * v0 (unreleased): RESCO's maps (`scenario`), `sumo_binary`, `tripinfo` and `resco_delay_s`; `info` has the
+    * v0 (unreleased): `render_mode="human"`, `sumo_gui`, `initial_count`; frames with a panel (clock, green,
+      legend), labels that never overlap, larger signal heads, a mark where a queue leaves it; RESCO's maps (`scenario`), `sumo_binary`, `tripinfo` and `resco_delay_s`; `info` has the
       outgoing lanes' occupancy and each unit's departures and arrivals; counts per lane group by default
       (`granularity`), lane-level `info`; approaches
       across short edges up to `approach_length_m`; the probe feed (lane-group moves, positions, speeds,
@@ -163,7 +166,7 @@ class ProbeCountIntersectionEnv(gym.Env):
     * v0 (0.1.0): initial version.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 4}
 
     # the junction's static facts, read by controllers on env.unwrapped
     layout = JunctionFact()
@@ -233,6 +236,8 @@ class ProbeCountIntersectionEnv(gym.Env):
         self.observation_space = self.junction.observation_space
         self._observer: Callable[[ProbeCountIntersectionEnv, float], None] | None = None
         self._closed = False
+        self.window = Window(f"ProbeCountIntersection-v0: {self.tls_id}", config.render_fps, self.metadata) \
+            if config.render_mode == "human" else None  # render_mode="human": opened at the first frame
 
     # -- the simulation ------------------------------------------------------------------
     @property
@@ -323,9 +328,13 @@ class ProbeCountIntersectionEnv(gym.Env):
         super().reset(seed=seed)
         if self._closed:
             raise RuntimeError("the environment is closed")
+        if self.window is not None:  # no display: said before SUMO starts
+            self.window.check()
         self.core.reset(self.np_random)
         j = self.junction
         obs, info = j.observe(j.measures.step)
+        if self.window is not None:
+            self.window.show(self._frame())
         return obs, info.as_dict()
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
@@ -348,6 +357,8 @@ class ProbeCountIntersectionEnv(gym.Env):
         info["switched"] = bool(switched)
         reward = j.reward(measures, step_info)
         truncated = core.done
+        if self.window is not None:  # before the episode's end, which may close SUMO (tripinfo)
+            self.window.show(self._frame())
         if truncated:
             info["episode_summary"] = core.end().as_dict()
         return obs, reward, False, bool(truncated), info
@@ -369,15 +380,21 @@ class ProbeCountIntersectionEnv(gym.Env):
         return self.summary().as_dict()
 
     def render(self) -> np.ndarray | None:
-        """``rgb_array``: an HxWx3 uint8 picture of the intersection (probes in orange), each observed unit (lane
-        group, named by its movements, or approach) labelled with its estimated count and its true count."""
+        """``rgb_array``: an HxWx3 uint8 picture (:class:`envs.render.IntersectionRenderer`: probes in orange, each
+        unit's estimated and true count, the clock, the green, a legend); ``human``: it is shown in the window (as
+        every reset and step does) and ``None`` returned."""
         if self.render_mode is None:
             return None
         if not self.core.running:
             raise RuntimeError("call reset() before render()")
+        return self._frame() if self.window is None else self.window.show(self._frame())
+
+    def _frame(self) -> np.ndarray:
         return self.junction.frame(self.core.api, self.core.net_file)
 
     def close(self) -> None:
-        """Close SUMO and free the libsumo slot. Safe to call more than once."""
+        """Close SUMO and free the libsumo slot, and close the window. Safe to call more than once."""
         self.core.close()
+        if self.window is not None:
+            self.window.close()
         self._closed = True

@@ -36,6 +36,7 @@ from envs.junction import Junction
 from envs.layout_reader import read_layout
 from envs.results import EpisodeSummary, NetworkTotals
 from envs.sumo import SumoError, read_sumocfg  # noqa: F401  (SumoError: raised from step/reset)
+from envs.window import Window
 from estimation.checks import InputError
 
 TILE_COLUMNS = 4  # signals per row of a rendered frame
@@ -108,7 +109,7 @@ class ProbeCountNetworkEnv(ParallelEnv):
     :param kwargs: :class:`envs.config.EnvConfig` fields.
     """
 
-    metadata = {"name": "probecount_network_v0", "render_modes": ["rgb_array"], "render_fps": 4,
+    metadata = {"name": "probecount_network_v0", "render_modes": ["rgb_array", "human"], "render_fps": 4,
                 "is_parallelizable": True}
 
     def __init__(self, config: EnvConfig | None = None, tls_ids: str | list[str] | tuple[str, ...] | None = None,
@@ -160,6 +161,8 @@ class ProbeCountNetworkEnv(ParallelEnv):
         self.np_random, _ = seeding.np_random(None)
         self._started = False
         self._closed = False
+        self.window = Window(f"probecount network: {', '.join(self.tls_ids)}", config.render_fps, self.metadata) \
+            if config.render_mode == "human" else None  # render_mode="human": opened at the first frame
 
     # -- PettingZoo ------------------------------------------------------------------------
     def observation_space(self, agent: str) -> spaces.Box:
@@ -264,6 +267,8 @@ class ProbeCountNetworkEnv(ParallelEnv):
         if seed is not None or not self._started:
             self.np_random, _ = seeding.np_random(seed)
         self._started = True
+        if self.window is not None:  # no display: said before SUMO starts
+            self.window.check()
         self.core.reset(self.np_random)
         self.agents = list(self.possible_agents)
         observations, infos, steps = {}, {}, []
@@ -273,6 +278,8 @@ class ProbeCountNetworkEnv(ParallelEnv):
             infos[a] = step_info.as_dict()
             steps.append((j.measures.step, step_info))
         self._add_totals(infos, steps)
+        if self.window is not None:
+            self.window.show(self._frame())
         return observations, infos
 
     def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
@@ -305,6 +312,8 @@ class ProbeCountNetworkEnv(ParallelEnv):
             steps.append((measures, step_info))
         self._add_totals(infos, steps)
         done = self.core.done
+        if self.window is not None:  # before the episode's end, which may close SUMO (tripinfo)
+            self.window.show(self._frame())
         terminations = {a: False for a in self.agents}
         truncations = {a: bool(done) for a in self.agents}
         if done:
@@ -348,11 +357,15 @@ class ProbeCountNetworkEnv(ParallelEnv):
         """``rgb_array``: the signals' pictures side by side (row by row, in agent order, :data:`TILE_COLUMNS` at
         most per row; an empty tile where a row ends short), each the single env's frame of that intersection
         (:class:`envs.render.IntersectionRenderer`: probes in orange, the signal heads, each lane group's
-        estimated and true count)."""
+        estimated and true count, the clock, the green, a legend). ``human``: shown in the window (as every reset and
+        step does), and ``None`` returned."""
         if self.render_mode is None:
             return None
         if not self.core.running:
             raise RuntimeError("call reset() before render()")
+        return self._frame() if self.window is None else self.window.show(self._frame())
+
+    def _frame(self) -> np.ndarray:
         frames = [self.junctions[a].frame(self.core.api, self.core.net_file) for a in self.possible_agents]
         columns = min(len(frames), TILE_COLUMNS)
         rows = -(-len(frames) // columns)
@@ -361,8 +374,10 @@ class ProbeCountNetworkEnv(ParallelEnv):
         return np.ascontiguousarray(np.vstack([np.hstack(frames[r * columns:(r + 1) * columns]) for r in range(rows)]))
 
     def close(self) -> None:
-        """Close SUMO and free the libsumo slot. Safe to call more than once."""
+        """Close SUMO and free the libsumo slot, and close the window. Safe to call more than once."""
         self.core.close()
+        if self.window is not None:
+            self.window.close()
         self._closed = True
 
 

@@ -6,6 +6,8 @@
   one after the test, so that a failing test never leaves the process's libsumo slot taken.
 - ``byo``: a bring-your-own four-leg network built with netconvert's own signal program;
   ``byo_network(folder, ...)`` builds others.
+- ``dummy_video``: SDL's dummy video driver (a pygame window without a screen); ``no_display``: no display at
+  all.
 
 Tests that start SUMO or train a policy are marked ``slow`` (``pytest -m "not slow"`` is the
 fast loop, ``make test-fast``).
@@ -152,3 +154,16 @@ def byo_network():
 @pytest.fixture(scope="session")
 def byo(tmp_path_factory) -> dict:
     return build_byo_network(tmp_path_factory.mktemp("byo"))
+
+
+@pytest.fixture
+def dummy_video(monkeypatch):
+    """pygame's display without a screen (SDL's dummy video driver), as highway-env's headless runs use it."""
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+
+
+@pytest.fixture
+def no_display(monkeypatch):
+    """No display at all: neither X11's nor Wayland's, and no SDL video driver asked for."""
+    for name in ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER"):
+        monkeypatch.delenv(name, raising=False)
