@@ -22,7 +22,7 @@ BACKENDS = ("auto", "libsumo", "traci")
 SIGNAL_CONTROLS = ("agent", "sumo")
 SUMO_PROGRAMS = ("network", "static", "actuated")
 RENDER_MODES = ("rgb_array", "human")
-DISPLAY_FIELDS = ("render_mode", "render_fps")  # how a run is shown: they change no number
+DISPLAY_FIELDS = ("render_mode", "render_fps", "sumo_gui")  # how a run is shown: they change no number
 
 
 @runtime_checkable
@@ -153,6 +153,8 @@ class EnvConfig:
     :param cache_dir: folder for generated files (default ``results/cache/env``).
     :param render_mode: ``None``, ``"rgb_array"`` or ``"human"`` (the frames in a window, :mod:`envs.window`).
     :param render_fps: the window's decisions per second of wall time (default 4; ``0``: as fast as SUMO runs).
+    :param sumo_gui: run ``sumo-gui`` (the installed one, or the one beside ``sumo_binary``) over TraCI, probes
+        coloured as in the frames; it needs a display (``DISPLAY``; Xvfb works) and changes no number.
     :param sumo_options: extra SUMO command-line options, appended last.
     :param scenario: ``"resco:NAME"``, one of RESCO's maps with RESCO's settings (:mod:`envs.resco`; needs
         the optional extra ``probecount[resco]``). It sets ``net_file``, ``route_file``, ``tls_id`` (the
@@ -205,6 +207,7 @@ class EnvConfig:
     sumo_binary: str | None = None
     tripinfo: bool = False
     render_fps: float | None = None
+    sumo_gui: bool = False
 
     def __post_init__(self) -> None:
         if self.scenario is not None:
@@ -260,6 +263,13 @@ class EnvConfig:
             number("render_fps", self.render_fps, 0.0, 1e3)
             if self.render_mode != "human":
                 raise InputError(f"render_fps: paces the window of render_mode 'human', not {self.render_mode!r}")
+        if not isinstance(self.sumo_gui, bool):
+            raise InputError(f"sumo_gui must be true or false; got {self.sumo_gui!r}")
+        if self.sumo_gui and self.backend == "libsumo":
+            raise InputError("sumo_gui: sumo-gui runs over TraCI, not backend 'libsumo' (use 'auto' or 'traci')")
+        gui = os.path.join(os.path.dirname(self.sumo_binary or ""), "sumo-gui")
+        if self.sumo_gui and self.sumo_binary is not None and not (os.path.isfile(gui) and os.access(gui, os.X_OK)):
+            raise InputError(f"sumo_gui: no sumo-gui beside sumo_binary {self.sumo_binary}")
         if isinstance(self.sumo_options, str):
             object.__setattr__(self, "sumo_options", tuple(self.sumo_options.split()))
         object.__setattr__(self, "sumo_options", tuple(str(o) for o in self.sumo_options))

@@ -69,7 +69,7 @@ class Core:
         for j, (lp, ed, up) in zip(self._list, places):
             j.place(self.reads, lp, ed, up)
         self.loop_file = self._write_loops()
-        self.sim: SumoSimulation | None = SumoSimulation(config.backend, owner, binary=config.sumo_binary)
+        self.sim: SumoSimulation | None = SumoSimulation(config.backend, owner, binary=config.sumo_binary, gui=config.sumo_gui)
         self.record_events = False  # set True before reset() to keep each junction's probe event stream
         self.every_step: Callable[[float], None] | None = None  # called after every simulation step with its time
         self.keep_tripinfo = False  # with config.tripinfo: keep the episodes' files (tripinfo_path names the last)
@@ -193,6 +193,7 @@ class Core:
         ticks = [j.signal.after_step for j in junctions]
         every = [j for j in junctions if j.every_second]
         observer = self.every_step
+        paint = self._paint if self.config.sumo_gui else None
         k = self._k
         t = reads.time
         try:  # every SUMO call of the interval: a SUMO error closes SUMO and becomes a SumoError
@@ -203,6 +204,8 @@ class Core:
                 reads.time = t
                 read()
                 reads.new_probes = draw(reads.departed)
+                if paint is not None and reads.departed:  # sumo-gui: each vehicle in its colour of the frames
+                    paint(reads.departed, reads.new_probes)
                 for j, tick in zip(junctions, ticks):
                     j.after_second(t, dt)
                     tick(dt)
@@ -223,6 +226,16 @@ class Core:
             raise self.sim.wrap_error(exc, t) from None
         self._k = k
         return switched
+
+    def _paint(self, departed: list | tuple, probes: list | tuple) -> None:
+        """sumo-gui: the departed vehicles coloured as the frames draw them (probes orange, the others blue); a
+        colour changes nothing of the simulation."""
+        from envs.render import PROBE_COLOR, VEHICLE_COLOR
+
+        set_color = self.sim.api.vehicle.setColor
+        probe = set(probes)
+        for vid in departed:
+            set_color(vid, (*(PROBE_COLOR if vid in probe else VEHICLE_COLOR), 255))
 
     # -- the episode's measures --------------------------------------------------------------
     def summary(self) -> EpisodeSummary:
@@ -346,7 +359,8 @@ class Core:
 
         :param owner: the environment the copy belongs to.
         """
-        self.sim = SumoSimulation(self.config.backend, owner, binary=self.config.sumo_binary)
+        self.sim = SumoSimulation(self.config.backend, owner, binary=self.config.sumo_binary,
+                                  gui=self.config.sumo_gui)
 
     @property
     def running(self) -> bool:

@@ -9,8 +9,9 @@ TraCI instead (the same trajectories, slower); with ``backend="libsumo"`` it rai
 ``RuntimeError`` that points to ``SubprocVecEnv`` or ``backend="traci"``. TraCI simulations
 use labelled connections, so several can live in one process. Resets reload the simulation
 (``load``) instead of restarting SUMO. SUMO's errors become :class:`SumoError` with SUMO's
-own message. Nothing happens at import time: libsumo and traci are imported when a
-simulation starts.
+own message. With ``gui=True`` the simulation is ``sumo-gui`` over TraCI (:data:`GUI_OPTIONS`: it starts
+running at once and quits when the connection closes), which needs an X display. Nothing happens at import
+time: libsumo and traci are imported, and ``DISPLAY`` read, when a simulation starts.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from estimation.checks import InputError
 _LOCK = threading.Lock()
 _LIBSUMO_OWNER: weakref.ref | None = None
 _LABELS = itertools.count()
+GUI_OPTIONS = ("--start", "--quit-on-end", "--window-size", "900,900")  # sumo-gui: run at once, quit with TraCI
 
 
 def fast_getter(api: Any, domain: str, name: str) -> Any:
@@ -119,13 +121,18 @@ class SumoSimulation:
     :param owner: the object the libsumo slot is held for (weakly referenced), e.g. the environment.
     :param binary: a ``sumo`` binary to run instead of the installed one's (TraCI only: ``backend`` must not
         be ``"libsumo"``; ``"auto"`` means TraCI then).
+    :param gui: run ``sumo-gui`` (the one beside ``binary``, or the installed SUMO's) over TraCI, with
+        :data:`GUI_OPTIONS`.
     """
 
-    def __init__(self, backend: str, owner: object, binary: str | None = None) -> None:
-        if binary is not None:
+    def __init__(self, backend: str, owner: object, binary: str | None = None, gui: bool = False) -> None:
+        if binary is not None or gui:
             if backend == "libsumo":
-                raise ValueError("a sumo binary of its own runs over TraCI, not libsumo")
+                raise ValueError("a sumo binary of its own, or sumo-gui, runs over TraCI, not libsumo")
             backend = "traci"
+        if gui and binary is not None:
+            binary = os.path.join(os.path.dirname(binary), "sumo-gui")
+        self.gui = bool(gui)
         self.binary = binary
         self.requested = backend
         self.backend: str | None = None  # the backend in use once started: "libsumo" or "traci"
@@ -192,7 +199,10 @@ class SumoSimulation:
         if self._closed:
             raise RuntimeError("the simulation was closed")
         Path(self._error_log).write_text("")
-        args = list(args) + ["--error-log", self._error_log]
+        args = list(args) + ["--error-log", self._error_log] + (list(GUI_OPTIONS) if self.gui else [])
+        if self.gui and not self._running and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            raise SumoError("SUMO failed to start: sumo_gui needs a display and DISPLAY is not set (on a machine "
+                            "without one, run under Xvfb: xvfb-run -a python ...)")
         if not self._running:
             self.backend = None
             self.backend = self._choose_backend()
@@ -200,7 +210,7 @@ class SumoSimulation:
             if self._running:
                 self.api.load(args)
                 return
-            binary = self.binary or sumo_binary("sumo")
+            binary = self.binary or sumo_binary("sumo-gui" if self.gui else "sumo")
             if self.backend == "libsumo":
                 import libsumo
 

@@ -41,6 +41,8 @@ def no_sumo_start(monkeypatch):
         (dict(min_green=30, max_green=20), ["max_green", "min_green"]),
         (dict(render_mode="window"), ["render_mode", "'rgb_array'", "'human'"]),
         (dict(render_fps=4), ["render_fps", "human"]),
+        (dict(sumo_gui="yes"), ["sumo_gui"]),
+        (dict(sumo_gui=True, backend="libsumo"), ["sumo_gui", "libsumo"]),
         (dict(tls_id="nosuch"), ["tls_id", "'nosuch'", "valid choices: C"]),
         (dict(net_file="/no/such.net.xml", route_file="/no/such.rou.xml"), ["net_file", "/no/such.net.xml"]),
         (dict(sumocfg="/no/such.sumocfg"), ["sumocfg", "/no/such.sumocfg"]),

@@ -18,7 +18,8 @@ from estimation.cli import number_arg, positive_float, positive_int
 
 OBSERVATION_CHOICES = OBSERVATIONS
 ENV_OPTIONS = ("net_file", "route_file", "sumocfg", "tls_id", "begin_time", "episode_seconds", "delta_time",
-               "granularity", "approach_length_m", "scenario", "sumo_binary", "backend", "min_green", "max_green")
+               "granularity", "approach_length_m", "scenario", "sumo_binary", "backend", "min_green", "max_green",
+               "sumo_gui")
 ESTIMATOR_OPTIONS = ("sample_size", "rho_source", "model")
 
 
@@ -44,6 +45,9 @@ def add_scenario_options(parser: argparse.ArgumentParser, without: tuple[str, ..
                    help="one of RESCO's maps with RESCO's settings (needs: pip install 'probecount[resco]'); "
                         "other scenario options given override them (docs/resco.md)")
     g.add_argument("--sumo-binary", help="path of a sumo binary to run over TraCI (another SUMO version, e.g. 1.9.2)")
+    g.add_argument("--sumo-gui", action="store_true", default=None,
+                   help="watch the run in sumo-gui (over TraCI, probes in orange); needs a display: DISPLAY, or "
+                        "xvfb-run -a")
     g.add_argument("--backend", choices=BACKENDS,
                    help="libsumo (in this process, fast), traci (SUMO in a process of its own) or auto (libsumo when "
                         "free; default). On RESCO's cologne1, libsumo does not reproduce an episode after a process's "
@@ -91,6 +95,9 @@ def env_config(args: argparse.Namespace, **fields: Any) -> Any:
         from envs.resco import SCENARIO_FIELDS
 
         env["scenario_overrides"] = tuple(n for n in env if n in SCENARIO_FIELDS)
+    if env.get("sumo_gui") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise InputError("--sumo-gui: sumo-gui needs a display and DISPLAY is not set (without one: xvfb-run -a "
+                         "python -m ...)")
     try:
         return EnvConfig(**{**fields, **env})
     except TypeError as exc:
