@@ -155,6 +155,9 @@ class EnvConfig:
     :param render_fps: the window's decisions per second of wall time (default 4; ``0``: as fast as SUMO runs).
     :param sumo_gui: run ``sumo-gui`` (the installed one, or the one beside ``sumo_binary``) over TraCI, probes
         coloured as in the frames; it needs a display (``DISPLAY``; Xvfb works) and changes no number.
+    :param initial_count: each observed unit's estimate when an episode starts (veh, >= 0): the filter's ``n0``;
+        ``None``: the estimator's own (the paper's 5 per unit: 10 per approach of two lane groups on an empty
+        road). Not with an estimator factory of your own nor the ``trajectory`` model (it counts from its curves).
     :param sumo_options: extra SUMO command-line options, appended last.
     :param scenario: ``"resco:NAME"``, one of RESCO's maps with RESCO's settings (:mod:`envs.resco`; needs
         the optional extra ``probecount[resco]``). It sets ``net_file``, ``route_file``, ``tls_id`` (the
@@ -208,6 +211,7 @@ class EnvConfig:
     tripinfo: bool = False
     render_fps: float | None = None
     sumo_gui: bool = False
+    initial_count: float | None = None
 
     def __post_init__(self) -> None:
         if self.scenario is not None:
@@ -270,6 +274,15 @@ class EnvConfig:
         gui = os.path.join(os.path.dirname(self.sumo_binary or ""), "sumo-gui")
         if self.sumo_gui and self.sumo_binary is not None and not (os.path.isfile(gui) and os.access(gui, os.X_OK)):
             raise InputError(f"sumo_gui: no sumo-gui beside sumo_binary {self.sumo_binary}")
+        if self.initial_count is not None:  # the filter's n0
+            object.__setattr__(self, "initial_count", float(number("initial_count", self.initial_count, 0.0, 1e6)))
+            est, n0 = self.estimator, next(f.default for f in fields(FilterConfig) if f.name == "n0")
+            if self.factory is not None or (isinstance(est, FilterConfig) and est.model == "trajectory"):
+                raise InputError("initial_count: sets the filter's n0; an estimator factory of your own, or the "
+                                 "trajectory model, starts from its own count")
+            if isinstance(est, FilterConfig) and est.n0 not in (n0, self.initial_count):
+                raise InputError(f"initial_count ({self.initial_count:g}) and the estimator's n0 ({est.n0:g}) "
+                                 "disagree; give one of them")
         if isinstance(self.sumo_options, str):
             object.__setattr__(self, "sumo_options", tuple(self.sumo_options.split()))
         object.__setattr__(self, "sumo_options", tuple(str(o) for o in self.sumo_options))
@@ -331,8 +344,12 @@ class EnvConfig:
     @property
     def filter_config(self) -> FilterConfig:
         """The estimator's configuration: ``estimator``, or the paper's filter with ``rho = lmp`` (also what
-        the env assumes of a bring-your-own estimator: its rho for ``observation="probe"``, no loop fusion)."""
-        return self.estimator if isinstance(self.estimator, FilterConfig) else FilterConfig(rho=float(self.lmp))
+        the env assumes of a bring-your-own estimator: its rho for ``observation="probe"``, no loop fusion), its
+        ``n0`` the ``initial_count`` when one is given."""
+        config = self.estimator if isinstance(self.estimator, FilterConfig) else FilterConfig(rho=float(self.lmp))
+        if self.initial_count is not None and config.n0 != self.initial_count:
+            config = replace(config, n0=self.initial_count)
+        return config
 
     @property
     def default_scenario(self) -> bool:
