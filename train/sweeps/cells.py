@@ -1,8 +1,9 @@
 """A sweep's cells: one training run and its evaluation, or one evaluation, and what a cell does when it runs.
 
 A :class:`Cell` is typed and complete: its :meth:`Cell.key` hashes every field that changes its numbers (the
-environment, the training run, the evaluation seeds) with :data:`train.config.TRAINING_VERSION`, so a stored
-result is reused only by the same cell. :func:`expand` turns a :class:`~train.sweeps.spec.SweepSpec` into
+environment, the training run, the evaluation seeds) with :data:`train.config.TRAINING_VERSION` and the fingerprint
+of the code it runs (:func:`train.sweeps.fingerprint.code_fingerprint`), so a stored result is reused only by the
+same cell run by the same code. :func:`expand` turns a :class:`~train.sweeps.spec.SweepSpec` into
 its cells; :func:`run_cell` runs one in this process (Ray's tasks call it too), in a scratch folder, and
 returns what the store keeps (:class:`CellOutput`).
 """
@@ -16,7 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from envs.config import EnvConfig
+from envs.config import DISPLAY_FIELDS, EnvConfig
 from train.config import ALGORITHM_FIELDS, TRAINING_VERSION, PPOConfig
 from train.sweeps.spec import LEARNED, SweepSpec, reads_counts
 
@@ -58,26 +59,28 @@ class Cell:
     source: Cell | None = field(default=None, compare=False)
 
     def to_json(self) -> dict[str, Any]:
-        """Every field, as plain data (the source as its key)."""
+        """Every field, as plain data (the source as its key), and the fingerprint of the code that runs it."""
+        from train.sweeps.fingerprint import code_fingerprint
+
         return {"kind": self.kind, "controller": self.controller, "observation": self.observation, "lmp": self.lmp,
                 "model": self.model, "train_seed": self.train_seed, "env": self.env.to_dict(),
                 "episodes": self.episodes, "eval_seed": self.eval_seed,
                 "training": self.training.to_json() if self.training else None,
-                "source": self.source.key if self.source else None, "training_version": TRAINING_VERSION}
+                "source": self.source.key if self.source else None, "training_version": TRAINING_VERSION,
+                "code": code_fingerprint()}
 
     @property
     def key(self) -> str:
-        """The cell's store key: a hash of :meth:`to_json` (its full configuration and the training code's version),
-        the environment's and the training's fields at their defaults left out, so that a field added to the code
-        with a default that changes nothing keeps the stored cells."""
-        data = self.to_json()
-        if self.kind == "evaluate":  # a rule-based controller's defaults: a changed default is another cell
-            data["controller_defaults"] = controller_defaults(self.controller)
-        data["env"] = _lean(data["env"], _env_defaults())
-        if data["training"] is not None:
-            data["training"] = _lean_training(data["training"])
-        text = json.dumps(data, sort_keys=True, default=str)
-        return hashlib.sha256(text.encode()).hexdigest()[:16]
+        """The cell's store key: a hash of :meth:`to_json` (its full configuration, the training code's version and
+        the fingerprint of the code it runs), the environment's and the training's fields at their defaults left
+        out, so that a field added to the code with a default that changes nothing keeps its key, and the fields of
+        how a run is shown (:data:`envs.config.DISPLAY_FIELDS`) left out. Computed once per cell (a pickled cell
+        keeps it: a worker uses the driver's key)."""
+        cached = self.__dict__.get("_key")
+        if cached is None:
+            cached = cell_key(self.to_json(), self.kind, self.controller)
+            object.__setattr__(self, "_key", cached)
+        return cached
 
     @property
     def group(self) -> tuple[str, str, float | None, str]:
@@ -97,6 +100,23 @@ class Cell:
     def cpus(self) -> int:
         """CPUs the cell's task asks for: a training cell's SUMO workers (``n_envs``), else 1."""
         return self.training.n_envs if self.training is not None and self.training.n_envs > 1 else 1
+
+
+def cell_key(data: dict[str, Any], kind: str, controller: str) -> str:
+    """A cell's key from its :meth:`Cell.to_json` (16 hex digits of a sha256).
+
+    :param data: the cell as plain data, with its ``code`` fingerprint.
+    :param kind: the cell's kind.
+    :param controller: its controller.
+    """
+    data = dict(data)
+    if kind == "evaluate":  # a rule-based controller's defaults: a changed default is another cell
+        data["controller_defaults"] = controller_defaults(controller)
+    data["env"] = _lean(data["env"], _env_defaults())
+    if data["training"] is not None:
+        data["training"] = _lean_training(data["training"])
+    text = json.dumps(data, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def probes_only(name: str) -> bool:
@@ -123,7 +143,8 @@ def controller_defaults(name: str) -> dict[str, str]:
 def training_key(training: PPOConfig) -> str:
     """A training run's key: a hash of its configuration (fields at their defaults, and the other algorithm's
     fields, left out) and :data:`train.config.TRAINING_VERSION`; two cells with the same key train the same
-    policy."""
+    policy. It leaves the code's fingerprint out: a policy library (:class:`train.sweeps.store.Library`) finds a
+    policy trained by older code (the cell that evaluates it is keyed by the code, so its figures are this code's)."""
     data = {**_lean_training(training.to_json()), "training_version": TRAINING_VERSION}
     return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
@@ -138,8 +159,9 @@ def policy_name(cell: Cell) -> str:
 
 
 def _lean(data: dict[str, Any], defaults: dict[str, Any]) -> dict[str, Any]:
-    """``data`` without the entries equal to their default."""
-    return {k: v for k, v in data.items() if k not in defaults or defaults[k] != v}
+    """``data`` without the entries equal to their default, nor those of how a run is shown
+    (:data:`envs.config.DISPLAY_FIELDS`: a window or sumo-gui changes no number)."""
+    return {k: v for k, v in data.items() if k not in DISPLAY_FIELDS and (k not in defaults or defaults[k] != v)}
 
 
 def _lean_training(data: dict[str, Any]) -> dict[str, Any]:
