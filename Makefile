@@ -1,4 +1,5 @@
-# Quickstart targets: `make demo` runs the project's main job (the comparison, python -m train.compare),
+# Quickstart targets: `make demo` runs the project's main job (the comparison, python -m train.compare on
+# train/specs/demo.toml; its report goes to runs/demo, which git ignores: results/ is the full study's),
 # `make test` the whole test suite; `make test-fast` the tests that start no SUMO and train nothing.
 # Both create .venv on first use. The CPU build of torch is installed before anything pulls torch in.
 PYTHON ?= python3

@@ -2,7 +2,7 @@
 run as sweeps (:mod:`train.sweeps`) and reported.
 
 ```
-python -m train.compare [--spec FILE ...] [--quick] [--out results] [--sweeps runs/sweeps]
+python -m train.compare [--spec FILE ...] [--quick] [--out DIR] [--sweeps runs/sweeps]
        [--policies results/models] [--export-policies] [--workers N] [--address ADDR] [--sequential]
        [--timesteps N] [--episodes K] [--seed S] [--lmps 0.1,0.3] [--episode-seconds T] [--no-trace]
        [--stored-only]
@@ -24,7 +24,12 @@ python -m train.compare [--spec FILE ...] [--quick] [--out results] [--sweeps ru
    measured, :mod:`train.goals`), ``OUT/comparison.csv``, ``OUT/comparison.json``,
    ``OUT/figures/comparison_delay_vs_lmp.png``, ``OUT/figures/comparison_loss_vs_lmp.png`` (delay lost
    against the LMP per recipe, beside the published band) and ``OUT/figures/comparison_counts.png``
-   (:mod:`train.report`).
+   (:mod:`train.report`), and prints the table's mean delays and the goals.
+
+``OUT`` (``--out``) defaults to ``results``, the committed report, only for the full study's specs
+(:data:`REPORT_SPECS`, in that order); any other run (the demo, ``--quick``, a spec of your own) writes to
+``runs/<spec name>`` (``runs/demo`` for ``make demo``; several specs: their names joined by ``+``), which git
+ignores, so that only the full command changes the committed report.
 
 ``--timesteps``, ``--episodes``, ``--seed``, ``--lmps`` and ``--episode-seconds`` override every spec's
 (``--quick``'s numbers are a first look, not the study's).
@@ -34,6 +39,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import shlex
 import sys
 import time
@@ -51,6 +57,9 @@ SPECS = Path(__file__).resolve().parent / "specs"
 DEFAULT_SPEC = SPECS / "demo.toml"
 QUICK_SPEC = SPECS / "quick.toml"
 TRACE_LMPS = (0.1, 0.3, 0.9)
+REPORT_SPECS = (SPECS / "compare.toml", SPECS / "compare-models.toml")  # the full study: its report is committed
+REPORT_OUT = Path("results")
+RUNS = Path("runs")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -169,8 +178,9 @@ def trace_counts(scenario: Any, seed: int, models: tuple[str, ...]) -> dict[str,
         for model in models:
             controller = ActuatedController()
             estimator = dataclasses.replace(scenario.filter_config, rho=lmp, model=model)
+            initial = None if model == "trajectory" else scenario.initial_count  # it has no initial count
             env = make_signals(controller, dataclasses.replace(scenario, observation="estimated", lmp=lmp,
-                                                               estimator=estimator))
+                                                               estimator=estimator, initial_count=initial))
             try:
                 episodes[model] = run_episode(env, dict.fromkeys(env.possible_agents, controller), seed,
                                               trace=True).as_dict()
@@ -181,6 +191,44 @@ def trace_counts(scenario: Any, seed: int, models: tuple[str, ...]) -> dict[str,
         out["lmps"][lmp] = {"time": first["time"], "true_counts": first["true_counts"],
                             "estimated": {m: e["estimated_counts"] for m, e in episodes.items()}}
     return out
+
+
+def spec_paths(args: argparse.Namespace) -> list[Path]:
+    """The specs a command line runs: ``--spec`` (in order), ``--quick``'s or the demo's."""
+    return [Path(p) for p in (args.spec or [QUICK_SPEC if args.quick else DEFAULT_SPEC])]
+
+
+def default_out(paths: list[Path]) -> Path:
+    """Where the report goes without ``--out``: ``results`` (the committed report) for the full study's specs
+    (:data:`REPORT_SPECS`), else ``runs/<spec names joined by +>``.
+
+    :param paths: the specs, in the order given.
+    """
+    if [p.resolve() for p in paths] == [p.resolve() for p in REPORT_SPECS]:
+        return REPORT_OUT
+    return RUNS / "+".join(p.stem for p in paths)
+
+
+def _missing(x: float | None) -> bool:
+    return x is None or math.isnan(x)
+
+
+def table_lines(data: dict[str, Any]) -> list[str]:
+    """The comparison's table as aligned text (what the command prints): each group's mean delay per vehicle with its
+    95% interval and what it is over.
+
+    :param data: what ``comparison.json`` holds (:func:`run`).
+    """
+    rows = [("controller", "observation", "estimator", "LMP", "n", "mean delay (s) [95% interval]")]
+    for g in data["groups"]:
+        f = g["figures"]["mean_delay_s"]
+        n = f"{len(g['seeds'])} seeds" if g["seeds"] else f"{len(f['values'])} ep."
+        ci = "" if _missing(f["ci_low"]) or _missing(f["ci_high"]) else f" [{f['ci_low']:.1f}, {f['ci_high']:.1f}]"
+        mean = "n/a" if _missing(f["mean"]) else f"{f['mean']:.1f}{ci}"
+        rows.append((g["controller"], g["observation"], g["model"], "-" if g["lmp"] is None else f"{g['lmp']:g}", n,
+                     mean))
+    widths = [max(len(r[k]) for r in rows) for k in range(len(rows[0]))]
+    return ["  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows]
 
 
 def run(args: argparse.Namespace, command: str, log: Any = print) -> dict[str, Any]:
@@ -194,7 +242,7 @@ def run(args: argparse.Namespace, command: str, log: Any = print) -> dict[str, A
     from train.goals import goals
     from train.report import Table, plot, write_comparison_csv, write_report
 
-    paths = [Path(p) for p in (args.spec or [QUICK_SPEC if args.quick else DEFAULT_SPEC])]
+    paths = spec_paths(args)
     t0 = time.perf_counter()
     sweeps = run_sweeps(paths, args, log)
     t1 = time.perf_counter()
@@ -224,7 +272,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = Parser(prog="python -m train.compare", description=__doc__.split("\n\n")[0])
     p.add_argument("--spec", action="append", help="a sweep spec (repeatable; default train/specs/demo.toml)")
     p.add_argument("--quick", action="store_true", help="a first look in a few minutes (train/specs/quick.toml)")
-    p.add_argument("--out", default="results", help="report folder (default results)")
+    p.add_argument("--out", help="report folder (default: results for the full study's two specs, the committed "
+                                 "report; else runs/<spec name>, e.g. runs/demo)")
     p.add_argument("--sweeps", default=str(Path("runs") / "sweeps"),
                    help="where each spec's cells are stored (default runs/sweeps/<spec name>)")
     p.add_argument("--policies", default=str(Path("results") / "models"),
@@ -260,12 +309,18 @@ def _main(argv: Sequence[str] | None) -> int:
     for path in args.spec or []:
         if not Path(path).is_file():
             raise InputError(f"--spec {path}: no such file")
+    if args.out is None:
+        args.out = str(default_out(spec_paths(args)))
+    if Path(args.out).exists() and not Path(args.out).is_dir():
+        raise InputError(f"--out: {args.out} exists and is not a folder")
     from train.options import set_single_thread
 
     set_single_thread()
     command = "python -m train.compare" + ("" if not argv else " " + shlex.join(argv))
     data = run(args, command)
     print(f"report in {Path(args.out) / 'comparison.md'} ({data['timings']['total']:.0f} s)")
+    for line in table_lines(data):
+        print("  " + line)
     for g in data["goals"]:
         met = "-" if g["met"] is None else ("met" if g["met"] else "NOT met")
         print(f"  [{met}] {g['goal']}: {g['measured']}")
