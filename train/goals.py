@@ -25,6 +25,12 @@ def _ci(g: Any) -> str:
     return f"{f.mean:.1f} s [{f.ci_low:.1f}, {f.ci_high:.1f}]"
 
 
+def _at_most(gap: float, limit: float) -> bool:
+    """``gap <= limit``, a gap on the limit itself counted as met (36 s against 40 s is -10%, whatever the last bit of
+    36 / 40 - 1)."""
+    return gap <= limit + 1e-9
+
+
 def _n(g: Any) -> str:
     return f", {len(g.seeds)} seeds" if g.seeds else ""
 
@@ -40,11 +46,11 @@ def goals(table: Table) -> list[Goal]:
         gap = delay(ppo_true) / delay(actuated) - 1.0
         out.append(Goal("true counts: PPO at least 10% below SUMO actuated's mean delay (seed mean)",
                         f"{100 * gap:+.1f}% (PPO {_ci(ppo_true)}{_n(ppo_true)}; actuated {_ci(actuated)})",
-                        gap <= -0.10))
+                        _at_most(gap, -0.10)))
     if actuated and mp_true:
         gap = delay(mp_true) / delay(actuated) - 1.0
         out.append(Goal("true counts: max pressure within 5% of SUMO actuated",
-                        f"{100 * gap:+.1f}% (max pressure {_ci(mp_true)}; actuated {_ci(actuated)})", gap <= 0.05))
+                        f"{100 * gap:+.1f}% (max pressure {_ci(mp_true)}; actuated {_ci(actuated)})", _at_most(gap, 0.05)))
     if ppo_true:
         recipes = [(name, table.get("ppo", obs, 0.3, "paper")) for name, obs in
                    (("trained on the estimates", "estimated"),
@@ -57,12 +63,12 @@ def goals(table: Table) -> list[Goal]:
                                for n, g in recipes)
             out.append(Goal("LMP 0.3: the better estimated-count PPO recipe within 10% of PPO on true counts "
                             "(seed means)", f"best: {name}, {100 * gap:+.1f}%. {others}; PPO true {_ci(ppo_true)}",
-                            gap <= 0.10))
+                            _at_most(gap, 0.10)))
     mp03 = table.get("max-pressure", "estimated", 0.3, "paper")
     if mp_true and mp03:
         gap = delay(mp03) / delay(mp_true) - 1.0
         out.append(Goal("LMP 0.3: max pressure on the estimates within 10% of max pressure on true counts",
-                        f"{100 * gap:+.1f}% ({_ci(mp03)} vs {_ci(mp_true)})", gap <= 0.10))
+                        f"{100 * gap:+.1f}% ({_ci(mp03)} vs {_ci(mp_true)})", _at_most(gap, 0.10)))
     fixed, ppo_fixed = table.get("fixed-oracle"), ppo_true
     if fixed and ppo_fixed:
         gain = 1.0 - delay(ppo_fixed) / delay(fixed)
