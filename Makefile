@@ -7,7 +7,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test test-fast bench sumo19
+.PHONY: install demo test test-fast test-sumo19 bench sumo19 screenshots
 BENCH_VENV := .venv-bench
 SUMO19_VENV := .venv-sumo19
 
@@ -52,3 +52,12 @@ $(SUMO19_VENV)/.installed:
 	touch $@
 
 sumo19: $(SUMO19_VENV)/.installed
+
+# The tests that run SUMO 1.9.2 (tests/test_sumo19.py and the sumo19 specs of tests/test_sweep.py); make test runs
+# them too once .venv-sumo19 exists, and skips them, saying so, before. .ci/run installs it first.
+test-sumo19: $(STAMP) $(SUMO19_VENV)/.installed
+	$(PY) -m pytest -q $(XDIST) -k sumo19 tests/test_sumo19.py tests/test_sweep.py
+
+# docs/figures' pictures of the frame, the human window and sumo-gui (python -m envs.screenshots: needs Xvfb)
+screenshots: $(STAMP)
+	$(PY) -m envs.screenshots --out docs/figures
