@@ -22,9 +22,10 @@ from typing import Any, Callable
 import numpy as np
 from gymnasium import spaces
 
-from envs.config import EnvConfig, Estimator
+from envs.config import EnvConfig
 from envs.counts import Counts
 from envs.demand import Demand
+from envs.estimator import Estimator
 from envs.facts import JunctionFacts
 from envs.feed import ProbeFeed
 from envs.layout import DISCHARGING, Approach, IntersectionLayout, LaneGroup
@@ -137,7 +138,7 @@ class Junction(JunctionFacts):
             estimators = [factory(begin, unit) for unit in self.units]
         if not all(isinstance(e, Estimator) for e in estimators):
             raise TypeError(f"estimator factory {factory!r} must return objects with probe_entered, probe_exited, "
-                            "loop_passed, advance and estimate (envs.config.Estimator)")
+                            "loop_passed, advance and estimate (envs.estimator.Estimator)")
         self.feed = ProbeFeed(estimators, self.counts.unit_of_group, record=record)
         self.every_second = self.feed.wants_positions or self.feed.wants_signal
         self._signal_state = ""

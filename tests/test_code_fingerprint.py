@@ -52,8 +52,8 @@ def test_the_source_hash_follows_the_modules_a_cell_runs_and_only_those(copy):
     (copy / "train" / "compare.py").write_text((copy / "train" / "compare.py").read_text() + "\n# a comment\n")
     (copy / "envs" / "render.py").write_text((copy / "envs" / "render.py").read_text() + "\n# pictures only\n")
     assert source_hash(copy) == before  # the report and the pictures change no cell's numbers
-    junction = copy / "envs" / "junction.py"
-    junction.write_text(junction.read_text().replace("SATURATION_FLOW_VEH_H_PER_LANE = 1800.0",
+    facts = copy / "envs" / "facts.py"
+    facts.write_text(facts.read_text().replace("SATURATION_FLOW_VEH_H_PER_LANE = 1800.0",
                                                      "SATURATION_FLOW_VEH_H_PER_LANE = 1900.0"))
     changed = source_hash(copy)
     assert changed != before
