@@ -147,14 +147,18 @@ class Core:
         return args + list(c.sumo_options)
 
     # -- an episode ------------------------------------------------------------------------
-    def reset(self, rng: np.random.Generator) -> None:
+    def reset(self, rng: np.random.Generator, lmp: float | None = None) -> None:
         """Start (or reload) SUMO and begin an episode: SUMO's seed and the probe draws come from ``rng``.
 
         :param rng: the environment's ``np_random``.
+        :param lmp: this episode's LMP (the probe draws' and the estimators' rho); ``None``: the configuration's.
         :raises RuntimeError: the simulation was closed.
         """
         if self.sim is None:
             raise RuntimeError("the environment is closed")
+        for j in self._list:
+            j.set_lmp(lmp)
+        self.draws.lmp = float(self.config.lmp if lmp is None else lmp)
         self.sumo_seed = int(rng.integers(0, 2**31 - 1))
         previous_tripinfo = self._new_tripinfo()
         self.sumo_args = self.sumo_options(self.sumo_seed)

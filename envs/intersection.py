@@ -22,6 +22,7 @@ from envs.layout_reader import read_layout
 from envs.results import EpisodeSummary
 from envs.scenario import TLS_ID, ScenarioConfig, build_scenario
 from envs.sumo import SumoError, read_sumocfg  # noqa: F401  (SumoError: raised from step/reset)
+from estimation.checks import number
 
 
 class JunctionFact:
@@ -318,12 +319,16 @@ class ProbeCountIntersectionEnv(gym.Env):
         """Start (or reload) SUMO and begin an episode.
 
         :param seed: seeds ``np_random``, from which SUMO's ``--seed`` and the probe draws come.
-        :param options: unused.
+        :param options: ``{"lmp": x}``: this episode's LMP, in (0, 1] (the probe draws' probability and the
+            estimators' rho; the next reset without it returns to the configuration's); other keys are ignored.
         """
         super().reset(seed=seed)
         if self._closed:
             raise RuntimeError("the environment is closed")
-        self.core.reset(self.np_random)
+        lmp = (options or {}).get("lmp")
+        if lmp is not None:
+            number("options lmp", lmp, 0.0, 1.0, low_open=True)
+        self.core.reset(self.np_random, lmp)
         j = self.junction
         obs, info = j.observe(j.measures.step)
         return obs, info.as_dict()

@@ -35,6 +35,7 @@ from envs.results import JunctionSummary, StepInfo
 from envs.signal import OBS_COUNT_HIGH, TrafficSignal, scaled
 from envs.stopbar import StopBar
 from envs.sumo import fast_getter
+from estimation.checks import InputError
 from estimation.models import check_config
 
 SHORT_MOVEMENTS = {"through": "T", "left": "L", "right": "R", "uturn": "U"}
@@ -73,6 +74,7 @@ class Junction(JunctionFacts):
             filter_config = replace(filter_config, cycle_s=cycle if cycle > 0 else None)
             check_config(filter_config)  # the improved model's green bound depends on the cycle
         self.filter_config = filter_config
+        self._filter_config = filter_config  # the configured one (set_lmp changes rho for an episode)
         self.fusion = None if filter_config.rho_source == "fixed" else filter_config.rho_source
         self.signal = TrafficSignal(layout, config.signal_control, config.min_green, config.max_green,
                                     config.yellow_time, config.all_red_time, program=config.sumo_program,
@@ -120,6 +122,16 @@ class Junction(JunctionFacts):
         self._loops = Take(loops, len(reads.loop_ids))
         self._edges = Take(edges, len(reads.edge_ids))
         self._upstream = list(upstream)
+
+    def set_lmp(self, lmp: float | None) -> None:
+        """The estimators' rho for the coming episode: ``lmp`` (the episode's LMP), or ``None``: the configured one.
+
+        :param lmp: the episode's LMP, or ``None``.
+        :raises InputError: ``lmp`` with an estimator factory of the user's (its rho is its own).
+        """
+        if lmp is not None and self.config.factory is not None:
+            raise InputError("lmp: an episode's LMP sets the estimators' rho; an estimator factory keeps its own")
+        self.filter_config = self._filter_config if lmp is None else replace(self._filter_config, rho=float(lmp))
 
     def start(self, api: Any, begin: float, record: bool = False) -> None:
         """A new episode: fresh estimators, its readers, the signal's first green.
