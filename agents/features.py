@@ -22,6 +22,9 @@ mode as the counts do (``info["departures"]``, ``info["arrivals"]``: the truth o
 probes / rho on the estimates). :class:`PolicyFeatures` builds the features a name stands for from
 an environment; the wrapper and the SB3 controller both use it.
 
+Action masks (MaskablePPO): :class:`ActionMask`, only the current green while it is younger than its minimum or the
+signal is in a transition; :class:`ActionMaskWrapper` exposes it in training as ``action_masks()``.
+
 Actions (``actions=``): ``"phase"`` is the environment's own (the green to show next);
 ``"cycle"`` is a binary keep/advance choice, the greens following the plan's order
 (:class:`CycleActionWrapper`), as a signal engineer's phase sequence: every green is
@@ -204,15 +207,110 @@ class CycleActionWrapper(gym.Wrapper):
         return obs, reward, terminated, truncated, info
 
 
-def wrap(env: gym.Env, features: str, actions: str = "phase") -> gym.Env:
+MASK_TOLERANCE_S = 1e-3  # the green's age is read from the float32 observation
+
+
+class ActionMask:
+    """Which actions a policy may take at a decision (MaskablePPO's ``action_masks()``): only the current green while
+    it is younger than ``min_green`` or the signal is in a transition (the signal ignores a request then), every
+    green otherwise; with keep/advance actions, keep only, or both.
+
+    It reads the environment's own observation (its last entry: the green's age over ``max_green``) and the signal
+    fields of ``info``, so training (:class:`ActionMaskWrapper`) and the SB3 controller compute the same mask.
+
+    :param n_greens: the signal's greens.
+    :param min_green: the shortest green (s).
+    :param max_green: the longest green (s; the observation's normaliser of the green's age).
+    :param actions: ``"phase"`` or ``"cycle"``.
+    :param width: the mask's length (a policy shared over a network's signals has more actions than a signal: the
+        others are masked); ``None``: the actions'.
+    """
+
+    def __init__(self, n_greens: int, min_green: float, max_green: float, actions: str = "phase",
+                 width: int | None = None) -> None:
+        choice("actions", actions, ACTIONS)
+        self.n = int(number("n_greens", n_greens, 1, integer=True))
+        self.min_green = float(min_green)
+        self.max_green = float(max_green)
+        self.actions = actions
+        own = 2 if actions == "cycle" else self.n
+        self.width = own if width is None else int(width)
+        if self.width < own:
+            raise InputError(f"mask: {self.width} actions cannot hold the signal's {own}")
+
+    @classmethod
+    def of(cls, env: Any, actions: str = "phase", width: int | None = None) -> ActionMask:
+        """The mask of an environment's (or a junction's) signal.
+
+        :param env: the environment (possibly wrapped) or a junction.
+        :param actions: ``"phase"`` or ``"cycle"``.
+        :param width: the policy's number of actions (``None``: the signal's).
+        """
+        timing = env.unwrapped.timing
+        return cls(int(env.unwrapped.action_space.n), float(timing["min_green"]), float(timing["max_green"]),
+                   actions, width)
+
+    def __call__(self, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
+        """The mask at this decision (``True``: allowed).
+
+        :param obs: the environment's observation (before any policy feature is appended).
+        :param info: its info (``phase``, ``in_transition``).
+        """
+        young = bool(info["in_transition"]) or float(obs[-1]) * self.max_green < self.min_green - MASK_TOLERANCE_S
+        mask = np.zeros(self.width, dtype=bool)
+        if self.actions == "cycle":
+            mask[0] = True
+            mask[1] = not young
+        elif young:
+            mask[int(info["phase"])] = True
+        else:
+            mask[: self.n] = True
+        return mask
+
+
+class ActionMaskWrapper(gym.Wrapper):
+    """Exposes :class:`ActionMask`'s mask of the latest observation as ``action_masks()`` (what sb3-contrib's
+    MaskablePPO asks every environment for). It wraps the environment itself, before any feature is appended.
+
+    :param env: a ProbeCountIntersection-v0 environment.
+    :param actions: the policy's actions, ``"phase"`` or ``"cycle"`` (the mask is over them).
+    """
+
+    def __init__(self, env: gym.Env, actions: str = "phase") -> None:
+        super().__init__(env)
+        if not isinstance(env.action_space, gym.spaces.Discrete):
+            raise InputError(f"mask: an action mask needs discrete actions, not {env.action_space}")
+        self.mask = ActionMask.of(env, actions)
+        self._mask = np.ones(self.mask.width, dtype=bool)
+
+    def action_masks(self) -> np.ndarray:
+        """The actions allowed at the coming decision."""
+        return self._mask.copy()
+
+    def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict]:
+        obs, info = self.env.reset(**kwargs)
+        self._mask = self.mask(obs, info)
+        return obs, info
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self._mask = self.mask(obs, info)
+        return obs, reward, terminated, truncated, info
+
+
+def wrap(env: gym.Env, features: str, actions: str = "phase", mask: bool = False) -> gym.Env:
     """``env`` with the observation features and actions a policy was trained with.
 
     :param env: the environment.
     :param features: one of :data:`FEATURES`.
     :param actions: one of :data:`ACTIONS`.
+    :param mask: expose the action mask (:class:`ActionMaskWrapper`, innermost: it reads the environment's own
+        observation).
     """
     choice("features", features, FEATURES)
     choice("actions", actions, ACTIONS)
+    if mask:
+        env = ActionMaskWrapper(env, actions)
     if features != "none":
         env = GreenMemoryWrapper(env, features=features)
     return CycleActionWrapper(env) if actions == "cycle" else env
