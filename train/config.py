@@ -26,8 +26,24 @@ ALGORITHM_FIELDS = {
     "ppo": ("n_steps", "n_epochs", "gae_lambda", "clip_range", "ent_coef"),
     "dqn": ("buffer_size", "learning_starts", "exploration_fraction", "exploration_final_eps", "target_update_interval",
             "train_freq", "gradient_steps"),
+    "recurrent-ppo": ("lstm_hidden_size",),
 }
-ALGORITHMS = ("ppo", "dqn")  # stable-baselines3's PPO and DQN
+# stable-baselines3's PPO and DQN, sb3-contrib's MaskablePPO (actions masked while a green is younger than its
+# minimum) and RecurrentPPO (an LSTM policy)
+ALGORITHMS = ("ppo", "dqn", "maskable-ppo", "recurrent-ppo")
+# the ALGORITHM_FIELDS groups each algorithm reads (the PPO variants read PPO's)
+READS = {"ppo": ("ppo",), "dqn": ("dqn",), "maskable-ppo": ("ppo",), "recurrent-ppo": ("ppo", "recurrent-ppo")}
+LMP_RANGE = (0.1, 0.9)  # the issue's range of a policy trained over random LMPs
+
+
+def unread_fields(algorithm: str) -> set[str]:
+    """The algorithm-specific fields of :class:`PPOConfig` that ``algorithm`` does not read (its runs train the same
+    whatever they hold).
+
+    :param algorithm: one of :data:`ALGORITHMS`.
+    """
+    read = READS[algorithm]
+    return {f for group, names in ALGORITHM_FIELDS.items() if group not in read for f in names}
 
 
 def training_seed(seed: int, steps_done: int) -> int:
@@ -65,7 +81,9 @@ class PPOConfig:
     :param timesteps: total environment steps (decisions) to train for.
     :param seed: seeds the algorithm, and (through :func:`training_seed`) the training environments.
     :param n_envs: training environments, one SUMO process each (SubprocVecEnv; 1: in process).
-    :param algorithm: ``"ppo"`` or ``"dqn"`` (stable-baselines3's); a ``config.json`` without it is PPO.
+    :param algorithm: ``"ppo"`` or ``"dqn"`` (stable-baselines3's), ``"maskable-ppo"`` (sb3-contrib's MaskablePPO: the
+        actions are masked to the current green while it is younger than ``min_green`` or in a transition) or
+        ``"recurrent-ppo"`` (sb3-contrib's RecurrentPPO, an LSTM policy); a ``config.json`` without it is PPO.
     :param n_steps: PPO: steps per environment per update.
     :param batch_size: minibatch size (PPO: of each epoch's pass over the rollout; DQN: replayed transitions
         per gradient step).
@@ -97,6 +115,14 @@ class PPOConfig:
         ``checkpoint_every`` count them), its observation padded to the longest and its actions to the most
         (docs/network.md), ``n_envs`` copies of the network.
     :param tls_ids: with ``network``: the signals (``None``: every one).
+    :param decision_s: seconds between the policy's decisions (the training environment's ``delta_time``; the SB3
+        controller runs the policy at it); ``None``: the environment's.
+    :param observe: what the policy observes per unit (the environment's ``observe``: ``counts``, ``queue``,
+        ``arriving``; the SB3 controller asks for it); ``None``: the environment's.
+    :param lmp_range: ``(low, high)``: each training episode draws its LMP uniformly from it (the probe draws and the
+        estimators' rho follow; :class:`train.vec.RandomLMP`), one policy for every LMP; ``None``: the environment's
+        LMP. Estimated or probe observations only.
+    :param lstm_hidden_size: RecurrentPPO: the LSTM's width (the actor and the critic each have one).
     """
 
     env: EnvConfig = field(default_factory=EnvConfig)
@@ -128,6 +154,10 @@ class PPOConfig:
     eval_seed: int = EVAL_SEED
     network: bool = False
     tls_ids: tuple[str, ...] | None = None
+    decision_s: float | None = None
+    observe: tuple[str, ...] | None = None
+    lmp_range: tuple[float, float] | None = None
+    lstm_hidden_size: int = 64
 
     def __post_init__(self) -> None:
         from agents.features import ACTIONS, FEATURES
@@ -150,7 +180,7 @@ class PPOConfig:
         number("learning_starts", self.learning_starts, 0, integer=True)
         number("exploration_fraction", self.exploration_fraction, 0.0, 1.0, low_open=True)
         number("exploration_final_eps", self.exploration_final_eps, 0.0, 1.0)
-        if self.algorithm == "ppo" and (self.n_steps * self.n_envs) % self.batch_size != 0:
+        if self.algorithm != "dqn" and (self.n_steps * self.n_envs) % self.batch_size != 0:
             raise InputError(f"batch_size ({self.batch_size}) must divide n_steps * n_envs ({self.n_steps * self.n_envs})")
         if self.algorithm == "dqn" and self.buffer_size < max(self.batch_size, self.n_envs):
             raise InputError(f"buffer_size ({self.buffer_size}) must hold at least batch_size ({self.batch_size}) "
@@ -168,6 +198,51 @@ class PPOConfig:
             object.__setattr__(self, "tls_ids", tuple(str(t).strip() for t in ids if str(t).strip()))
             if not self.network:
                 raise InputError("tls_ids: only for a network run (network = true)")
+        number("lstm_hidden_size", self.lstm_hidden_size, 1, integer=True)
+        self._check_interface()
+
+    def _check_interface(self) -> None:
+        """``decision_s``, ``observe`` and ``lmp_range``: normalised, and the training environment they make checked."""
+        if self.decision_s is not None:
+            object.__setattr__(self, "decision_s", float(number("decision_s", self.decision_s, 0.0, low_open=True)))
+        if self.observe is not None:
+            object.__setattr__(self, "observe", (self.observe,) if isinstance(self.observe, str) else tuple(self.observe))
+        if self.lmp_range is not None:
+            lmps = self.lmp_range
+            if isinstance(lmps, str):
+                lmps = lmps.split(",")
+            try:
+                low, high = (float(x) for x in lmps)
+            except (TypeError, ValueError):
+                raise InputError(f"lmp_range must be two LMPs, low and high; got {self.lmp_range!r}") from None
+            number("lmp_range", low, 0.0, 1.0, low_open=True)
+            number("lmp_range", high, low, 1.0)
+            object.__setattr__(self, "lmp_range", (low, high))
+            if self.env.observation == "true":
+                raise InputError("lmp_range: the policy observes true counts, which no LMP changes "
+                                 "(train on estimated or probe counts)")
+            if self.env.factory is not None:
+                raise InputError("lmp_range: an episode's LMP sets the estimators' rho; an estimator factory keeps its own")
+        if self.network and (self.algorithm in ("maskable-ppo", "recurrent-ppo") or self.lmp_range is not None):
+            what = f"algorithm {self.algorithm}" if self.lmp_range is None else "lmp_range"
+            raise InputError(f"{what}: one intersection only (not a policy shared over a network's signals)")
+        for name, field_name, value in (("decision_s", "delta_time", self.decision_s), ("observe", "observe", self.observe)):
+            if value is not None:
+                try:
+                    dataclasses.replace(self.env, **{field_name: value})
+                except InputError as exc:
+                    raise InputError(f"{name}: {exc}") from None
+
+    @property
+    def train_env(self) -> EnvConfig:
+        """The training environments' configuration: :attr:`env` with ``decision_s`` as its ``delta_time`` and
+        ``observe`` as its own (where given)."""
+        changes: dict[str, Any] = {}
+        if self.decision_s is not None:
+            changes["delta_time"] = self.decision_s
+        if self.observe is not None:
+            changes["observe"] = self.observe
+        return dataclasses.replace(self.env, **changes) if changes else self.env
 
     def to_json(self) -> dict[str, Any]:
         """Plain data for ``config.json``."""
@@ -175,6 +250,8 @@ class PPOConfig:
         data["env"] = self.env.to_dict()
         data["net_arch"] = list(self.net_arch)
         data["tls_ids"] = list(self.tls_ids) if self.tls_ids is not None else None
+        for name in ("observe", "lmp_range"):
+            data[name] = list(getattr(self, name)) if getattr(self, name) is not None else None
         return data
 
     @classmethod

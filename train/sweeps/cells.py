@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from envs.config import EnvConfig
-from train.config import ALGORITHM_FIELDS, TRAINING_VERSION, PPOConfig
+from train.config import TRAINING_VERSION, PPOConfig, unread_fields
 from train.sweeps.spec import LEARNED, SweepSpec, reads_counts
 
 KINDS = ("evaluate", "train", "transfer")
@@ -30,8 +30,8 @@ class Cell:
     """One task of a sweep.
 
     :param kind: ``"evaluate"`` (a rule-based controller), ``"train"`` (train a policy, then evaluate it on its
-        own environment) or ``"transfer"`` (evaluate the policy of ``source``, trained on true counts, on the
-        estimated counts of ``env``).
+        own environment) or ``"transfer"`` (evaluate the policy of ``source`` on the estimated counts of ``env``:
+        one trained on true counts, or one trained over random LMPs at another LMP).
     :param controller: ``ppo``, ``dqn`` or a rule-based controller's name.
     :param observation: ``"-"`` (the controller reads no counts), ``"true"``, ``"estimated"`` or
         ``"true-on-estimated"``.
@@ -146,8 +146,7 @@ def _lean_training(data: dict[str, Any]) -> dict[str, Any]:
     """A training configuration's JSON (:meth:`PPOConfig.to_json`) without its fields at their defaults, those of its
     environment included, and the fields only the other algorithm reads (a PPO run trained before a DQN default
     changed keeps its key)."""
-    algorithm = data.get("algorithm", "ppo")
-    other = {f for name, fields in ALGORITHM_FIELDS.items() if name != algorithm for f in fields}
+    other = unread_fields(data.get("algorithm", "ppo"))
     lean = {k: v for k, v in _lean(data, _training_defaults()).items() if k not in other}
     return {**lean, "env": _lean(data["env"], _env_defaults())}
 
@@ -195,7 +194,18 @@ def expand(spec: SweepSpec) -> list[Cell]:
                 if "true-on-estimated" in spec.observations:
                     transfers += [Cell("transfer", c, "true-on-estimated", lmp, m, seed,
                                        spec.env("estimated", lmp, m), k, s, source=trained) for lmp, m in estimated]
-        if "estimated" in spec.observations:
+        if "estimated" in spec.observations and spec.ppo.lmp_range is not None:
+            # one policy over random LMPs per training seed and model: trained once (at the first LMP's
+            # environment; its episodes draw their own), evaluated at every LMP
+            for m in spec.models:
+                first = spec.env("estimated", spec.lmps[0], m)
+                for seed in spec.train_seeds:
+                    trained = Cell("train", c, "estimated", spec.lmps[0], m, seed, first, k, s,
+                                   spec.ppo_config(first, seed, c))
+                    out.append(trained)
+                    transfers += [Cell("transfer", c, "estimated", lmp, m, seed, spec.env("estimated", lmp, m), k, s,
+                                       source=trained) for lmp in spec.lmps[1:]]
+        elif "estimated" in spec.observations:
             for lmp, m in estimated:
                 env = spec.env("estimated", lmp, m)
                 out += [Cell("train", c, "estimated", lmp, m, seed, env, k, s, spec.ppo_config(env, seed, c))
