@@ -24,6 +24,7 @@ from estimation.checks import InputError
 from estimation.files import atomic_path, write_json
 from train.checkpoints import Checkpoints, StopRequest, checkpoint_callback
 from train.config import TRAINING_VERSION, PPOConfig, saved_config, training_seed
+from agents.sb3 import algorithm_class
 from train.vec import make_vec_env
 
 CONFIG_FILE = "config.json"
@@ -121,13 +122,6 @@ def _start(cfg: PPOConfig, out: Path, resume: bool, log: Any, stop: StopRequest)
     return model, venv, first
 
 
-def algorithm_class(algorithm: str) -> Any:
-    """stable-baselines3's class of ``algorithm`` (``"ppo"`` or ``"dqn"``)."""
-    from stable_baselines3 import DQN, PPO
-
-    return {"ppo": PPO, "dqn": DQN}[algorithm]
-
-
 def new_model(cfg: PPOConfig, venv: Any, tensorboard_log: str | None) -> Any:
     """A new, untrained model of ``cfg.algorithm`` with ``cfg``'s hyperparameters on ``venv``.
 
@@ -145,10 +139,12 @@ def new_model(cfg: PPOConfig, venv: Any, tensorboard_log: str | None) -> Any:
                    exploration_fraction=cfg.exploration_fraction, exploration_final_eps=cfg.exploration_final_eps,
                    target_update_interval=cfg.target_update_interval, train_freq=cfg.train_freq,
                    gradient_steps=cfg.gradient_steps, **common)
-    from stable_baselines3 import PPO
-
-    return PPO("MlpPolicy", venv, n_steps=cfg.n_steps, n_epochs=cfg.n_epochs, gae_lambda=cfg.gae_lambda,
-               clip_range=cfg.clip_range, ent_coef=cfg.ent_coef, **common)
+    ppo = {"n_steps": cfg.n_steps, "n_epochs": cfg.n_epochs, "gae_lambda": cfg.gae_lambda, "clip_range": cfg.clip_range,
+           "ent_coef": cfg.ent_coef}
+    if cfg.algorithm == "recurrent-ppo":  # the LSTM before the actor's and the critic's layers (one each)
+        common["policy_kwargs"]["lstm_hidden_size"] = cfg.lstm_hidden_size
+        return algorithm_class(cfg.algorithm)("MlpLstmPolicy", venv, **ppo, **common)
+    return algorithm_class(cfg.algorithm)("MlpPolicy", venv, **ppo, **common)
 
 
 def _train(cfg: PPOConfig, out: Path, resume: bool, progress_bar: bool, log: Any, stop: StopRequest) -> dict[str, Any]:

@@ -2,7 +2,8 @@
 (libsumo runs one simulation per process).
 
 One intersection: ``n_envs`` ProbeCountIntersection-v0 environments with the policy's features and actions
-(:func:`agents.features.wrap`), an SB3 ``SubprocVecEnv`` (``DummyVecEnv`` for one). A network (independent
+(:func:`agents.features.wrap`; MaskablePPO's action mask; each episode's LMP drawn from ``lmp_range``,
+:class:`RandomLMP`), an SB3 ``SubprocVecEnv`` (``DummyVecEnv`` for one). A network (independent
 learners with parameter sharing): each signal's observation gets the policy's features and actions
 (:class:`SharedPolicyEnv`), SuperSuit pads the observations to the longest (``pad_observations_v0``) and the
 actions to the most (``pad_action_space_v0``; an action past a signal's own counts as its action 0), turns the
@@ -19,6 +20,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
@@ -34,24 +36,52 @@ def worker_setup() -> None:
     set_single_thread()
 
 
-def env_factory(config: EnvConfig, features: str, actions: str, in_worker: bool):
+LMP_STREAM = 0x4C4D50  # the random LMPs' stream of a reset seed ("LMP"), apart from the env's own draws
+
+
+class RandomLMP(gym.Wrapper):
+    """Each episode at an LMP drawn uniformly from ``[low, high]`` (``env.reset(options={"lmp": ...})``: the probe
+    draws and the estimators' rho follow it). The draws come from a generator seeded with the reset seed (its own
+    stream, :data:`LMP_STREAM`), so a run's seed fixes them, and continue over the resets without one.
+
+    :param env: a ProbeCountIntersection-v0 environment (possibly wrapped).
+    :param low: the lowest LMP.
+    :param high: the highest LMP.
+    """
+
+    def __init__(self, env: gym.Env, low: float, high: float) -> None:
+        super().__init__(env)
+        self.low, self.high = float(low), float(high)
+        self._rng = np.random.default_rng(np.random.SeedSequence([0, LMP_STREAM]))
+        self.lmp: float | None = None  # the current episode's
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None) -> tuple[np.ndarray, dict]:
+        if seed is not None:
+            self._rng = np.random.default_rng(np.random.SeedSequence([int(seed), LMP_STREAM]))
+        self.lmp = float(self._rng.uniform(self.low, self.high))
+        return self.env.reset(seed=seed, options={**(options or {}), "lmp": self.lmp})
+
+
+def env_factory(config: EnvConfig, features: str, actions: str, in_worker: bool, mask: bool = False,
+                lmp_range: tuple[float, float] | None = None):
     """A function that builds one training environment of one intersection, wrapped as the policy sees it.
 
     :param config: the environment's configuration.
     :param features: the policy's extra observation features (:mod:`agents.features`).
     :param actions: the policy's actions (:mod:`agents.features`).
     :param in_worker: the function runs in a worker process (Ctrl-C is left to the main process).
+    :param mask: expose the action mask (``action_masks()``, :class:`agents.features.ActionMaskWrapper`).
+    :param lmp_range: each episode's LMP drawn from it (:class:`RandomLMP`); ``None``: the configuration's.
     """
 
     def make():
         if in_worker:
             worker_setup()
-        import gymnasium as gym
-
         import envs
         from agents.features import wrap
 
-        return wrap(gym.make(envs.ENV_ID, config=config), features, actions)
+        env = wrap(gym.make(envs.ENV_ID, config=config), features, actions, mask=mask)
+        return RandomLMP(env, *lmp_range) if lmp_range is not None else env
 
     return make
 
@@ -191,7 +221,7 @@ def make_vec_env(cfg: Any) -> Any:
         if cfg.network:
             from supersuit.vector import MakeCPUAsyncConstructor
 
-            make = network_factory(cfg.env, cfg.tls_ids, cfg.features, cfg.actions, os.getpid())
+            make = network_factory(cfg.train_env, cfg.tls_ids, cfg.features, cfg.actions, os.getpid())
             first = make()  # in this process: the spaces, and the one network's entries when n_envs is 1
             if cfg.n_envs == 1:
                 fns = [lambda: first]
@@ -201,9 +231,11 @@ def make_vec_env(cfg: Any) -> Any:
             venv = MakeCPUAsyncConstructor(cfg.n_envs if cfg.n_envs > 1 else 0)(
                 fns, first.observation_space, first.action_space)
             return VecMonitor(seeded_sb3_vec_env(venv))
+        interface = {"mask": cfg.algorithm == "maskable-ppo", "lmp_range": cfg.lmp_range}
         if cfg.n_envs == 1:
-            return VecMonitor(DummyVecEnv([env_factory(cfg.env, cfg.features, cfg.actions, in_worker=False)]))
-        venv = SubprocVecEnv([env_factory(cfg.env, cfg.features, cfg.actions, in_worker=True)
+            return VecMonitor(DummyVecEnv([env_factory(cfg.train_env, cfg.features, cfg.actions, in_worker=False,
+                                                       **interface)]))
+        venv = SubprocVecEnv([env_factory(cfg.train_env, cfg.features, cfg.actions, in_worker=True, **interface)
                               for _ in range(cfg.n_envs)], start_method="forkserver")
         return VecMonitor(venv)
 
