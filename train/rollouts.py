@@ -152,6 +152,10 @@ def evaluation(controller: Any, config: EnvConfig, episodes: int, seed: int, net
             raise InputError(f"{len(agents)} signals: give the controller's name, one controller is made per signal")
         controllers = {a: first if i == 0 else make_controller(controller, **controller_kwargs)
                        for i, a in enumerate(agents)}
+        for a, c in controllers.items():  # a controller that checks its fit to the signal: now, before SUMO starts
+            check = getattr(c, "check", None)
+            if callable(check):
+                check(env.junction(a))
         results = tuple(run_episode(env, controllers, seed + i) for i in range(episodes))
     finally:
         env.close()
