@@ -1,8 +1,9 @@
-"""PPO or DQN (stable-baselines3) on ProbeCountIntersection-v0, or one policy shared by every signal of a network
-(``--network``), one SUMO per worker process.
+"""PPO or DQN (stable-baselines3), MaskablePPO or RecurrentPPO (sb3-contrib) on ProbeCountIntersection-v0, or one
+policy shared by every signal of a network (``--network``, PPO and DQN), one SUMO per worker process.
 
 ```
-python -m train.ppo [--algorithm ppo|dqn] [--observation estimated|true|probe] [--lmp 0.3] [--timesteps N]
+python -m train.ppo [--algorithm ppo|dqn|maskable-ppo|recurrent-ppo] [--observation estimated|true|probe] [--lmp 0.3]
+       [--timesteps N] [--decision-s 1] [--observe counts,queue,arriving] [--lmp-range 0.1,0.9]
        [--seed K] [--n-envs E] [--out DIR] [--checkpoint-every STEPS] [--eval-episodes K] [--eval-seed S]
        [--net-arch 64,64] [--network [--tls-ids ID,ID,...]] [PPO options] [DQN options] [scenario options]
 python -m train.ppo --resume DIR [--timesteps N]
@@ -47,12 +48,13 @@ from train.config import ALGORITHM_FIELDS, ALGORITHMS, EVAL_SEED, SEED_SPACE, PP
 from train.options import OBSERVATION_CHOICES, add_scenario_options, env_config, given_options, runs_network
 
 DQN_FIELDS = ALGORITHM_FIELDS["dqn"]
+INTERFACE_FIELDS = ("decision_s", "observe", "lmp_range", "lstm_hidden_size")  # the policy's tempo, state, LMPs, LSTM
 RUN_OPTIONS = ("algorithm", "observation", "lmp", "seed", "n_envs", "out", "checkpoint_every", "eval_episodes",
                "eval_seed", "n_steps", "batch_size", "n_epochs", "learning_rate", "gamma", "ent_coef", "features",
-               "actions", "net_arch", *DQN_FIELDS)
+               "actions", "net_arch", *DQN_FIELDS, *INTERFACE_FIELDS)
 PPO_FIELDS = ("timesteps", "seed", "n_envs", "checkpoint_every", "eval_episodes", "eval_seed", "n_steps",
               "batch_size", "n_epochs", "learning_rate", "gamma", "ent_coef", "features", "actions", "net_arch",
-              *DQN_FIELDS)
+              *DQN_FIELDS, *INTERFACE_FIELDS)
 PPO_ONLY = ("n_steps", "n_epochs", "ent_coef")
 DQN_DEFAULTS = PPOConfig(algorithm="dqn")
 
@@ -68,6 +70,28 @@ def net_arch_arg(text: str) -> tuple[int, ...]:
     return widths
 
 
+def observe_arg(text: str) -> tuple[str, ...]:
+    """``--observe counts,queue,arriving``: the per-unit quantities, comma-separated."""
+    from envs.config import UNIT_QUANTITIES
+
+    names = tuple(x.strip() for x in text.split(",") if x.strip())
+    bad = [n for n in names if n not in UNIT_QUANTITIES]
+    if not names or bad:
+        raise argparse.ArgumentTypeError(f"must be some of {', '.join(UNIT_QUANTITIES)} separated by commas, got {text!r}")
+    return names
+
+
+def lmp_range_arg(text: str) -> tuple[float, float]:
+    """``--lmp-range 0.1,0.9``: the lowest and highest LMP."""
+    try:
+        low, high = (float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be two LMPs LOW,HIGH with 0 < LOW <= HIGH <= 1, got {text!r}") from None
+    if not 0.0 < low <= high <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be two LMPs LOW,HIGH with 0 < LOW <= HIGH <= 1, got {text!r}")
+    return low, high
+
+
 def build_parser(prog: str = "python -m train.ppo", algorithm: str = "ppo") -> argparse.ArgumentParser:
     """The command's parser.
 
@@ -77,7 +101,8 @@ def build_parser(prog: str = "python -m train.ppo", algorithm: str = "ppo") -> a
     d = PPOConfig()
     dqn = DQN_DEFAULTS
     p = Parser(prog=prog, description=__doc__.split("\n\n")[0])
-    p.add_argument("--algorithm", choices=ALGORITHMS, help=f"stable-baselines3's PPO or DQN (default {algorithm})")
+    p.add_argument("--algorithm", choices=ALGORITHMS, help="stable-baselines3's PPO or DQN, sb3-contrib's MaskablePPO (the minimum green as an action mask) "
+                   f"or RecurrentPPO (an LSTM policy) (default {algorithm})")
     p.add_argument("--observation", choices=OBSERVATION_CHOICES, help="counts the policy sees (default estimated)")
     p.add_argument("--lmp", type=lmp_arg(), help="probe share (default 0.3)")
     p.add_argument("--timesteps", type=positive_int("--timesteps"), help=f"total steps (default {d.timesteps})")
@@ -109,6 +134,17 @@ def build_parser(prog: str = "python -m train.ppo", algorithm: str = "ppo") -> a
                    help=f"extra observation features (default {d.features}; see agents/features.py)")
     g.add_argument("--actions", choices=ACTIONS,
                    help=f"keep/advance in plan order, or the env's next-green choice (default {d.actions})")
+    g.add_argument("--decision-s", type=positive_float("--decision-s"),
+                   help="seconds between the policy's decisions (default: --delta-time's, 5); with --algorithm "
+                        "maskable-ppo the minimum green is an action mask")
+    g.add_argument("--observe", type=observe_arg,
+                   help="what the policy observes per lane group, comma-separated: counts, queue (halting vehicles), "
+                        "arriving (moving within 50 m of the stop bar) (default counts)")
+    g.add_argument("--lmp-range", type=lmp_range_arg, metavar="LOW,HIGH",
+                   help="each training episode at an LMP drawn from [LOW, HIGH] (one policy for every LMP; "
+                        "estimated or probe counts; --lmp is then the evaluation's)")
+    g.add_argument("--lstm-hidden-size", type=positive_int("--lstm-hidden-size"),
+                   help=f"--algorithm recurrent-ppo: the LSTM's width (default {d.lstm_hidden_size})")
     q = p.add_argument_group("DQN (with --algorithm dqn; --batch-size, --learning-rate, --gamma are shared)")
     q.add_argument("--buffer-size", type=positive_int("--buffer-size"),
                    help=f"replay buffer, transitions (default {dqn.buffer_size})")
@@ -137,7 +173,7 @@ def config_from_args(args: argparse.Namespace) -> tuple[PPOConfig, Path]:
     """
     algorithm = args.algorithm or args.default_algorithm
     given = {name: getattr(args, name) for name in PPO_FIELDS if getattr(args, name) is not None}
-    other = PPO_ONLY if algorithm == "dqn" else DQN_FIELDS
+    other = (*(PPO_ONLY if algorithm == "dqn" else DQN_FIELDS), *(("lstm_hidden_size",) if algorithm != "recurrent-ppo" else ()))
     wrong = [f"--{n.replace('_', '-')}" for n in other if n in given]
     if wrong:
         raise InputError(f"{wrong[0]} is not a {algorithm.upper()} option (--algorithm {algorithm})")
@@ -211,7 +247,10 @@ def _main(argv: Sequence[str] | None, prog: str = "python -m train.ppo", algorit
 def heading(cfg: PPOConfig, out: Path) -> str:
     """The line a run starts with: what trains where, for how long, on how many SUMO workers."""
     env = cfg.env
-    counts = f"{env.observation} counts, LMP {env.lmp:g}"
+    lmp = f"LMP {cfg.lmp_range[0]:g}-{cfg.lmp_range[1]:g} drawn per episode" if cfg.lmp_range else f"LMP {env.lmp:g}"
+    counts = f"{env.observation} counts, {lmp}"
+    if cfg.decision_s is not None or cfg.observe is not None:
+        counts += f", {'+'.join(cfg.train_env.observe)} every {cfg.train_env.delta_time:g} s"
     if cfg.network:
         where = env.scenario or env.net_file or env.sumocfg or "the default arterial"
         return (f"shared {cfg.algorithm.upper()} on every signal of {where} ({counts}), {cfg.timesteps} signal "

@@ -31,9 +31,9 @@ from typing import Any
 
 from envs.config import EnvConfig
 from estimation.checks import InputError, number
-from train.config import EVAL_SEED, SEED_SPACE, PPOConfig, check_eval_seeds
+from train.config import ALGORITHMS, EVAL_SEED, SEED_SPACE, PPOConfig, check_eval_seeds
 
-LEARNED = ("ppo", "dqn")  # trained, then evaluated
+LEARNED = ALGORITHMS  # trained, then evaluated: ppo, dqn, maskable-ppo, recurrent-ppo
 # read no counts (nor probes): one cell, not one per observation; fixed-oracle and fixed-detector are the control
 # branch's Webster plans from the demand and from loop detectors
 COUNTLESS = ("fixed", "actuated", "fixed-oracle", "fixed-detector")
@@ -101,8 +101,8 @@ def _seeds(where: str, value: Any) -> tuple[int, ...]:
 class SweepSpec:
     """What a sweep runs: the grid and the settings every cell shares.
 
-    :param controllers: ``ppo``/``dqn`` (trained, then evaluated) and rule-based controllers by their
-        :func:`agents.make_controller` names.
+    :param controllers: ``ppo``, ``dqn``, ``maskable-ppo``, ``recurrent-ppo`` (trained, then evaluated) and
+        rule-based controllers by their :func:`agents.make_controller` names.
     :param observations: ``true``, ``estimated`` and ``true-on-estimated`` (a policy trained on true counts,
         evaluated on the estimates).
     :param lmps: LMPs of the estimated counts.
@@ -114,7 +114,8 @@ class SweepSpec:
     :param scenario: the environment every cell starts from (``[scenario]``); the cells set its observation,
         LMP and estimator model.
     :param ppo: the training run every learned cell starts from (``[ppo]``); the cells set its environment,
-        seed and budget.
+        seed and budget. With ``lmp_range`` (one policy over random LMPs), a training seed's policy is trained once
+        and evaluated at every LMP of ``lmps``.
     :param lmp_train_seeds: training seeds at some LMPs instead of ``train_seeds`` (``{0.3: (0, 1, 2, 3, 4)}``).
     """
 
@@ -182,6 +183,14 @@ class SweepSpec:
                              "give a table of FilterConfig fields, not a factory")
         if not isinstance(self.ppo, PPOConfig):
             raise InputError(f"ppo must be a PPOConfig, got {type(self.ppo).__name__}")
+        if self.ppo.lmp_range is not None:
+            learned = [c for c in self.controllers if c in LEARNED]
+            if learned and set(self.observations) != {"estimated"}:
+                raise InputError("[ppo] lmp_range: a policy over random LMPs trains on the estimates: "
+                                 "[sweep] observations = [\"estimated\"]")
+            if self.lmp_train_seeds:
+                raise InputError("[sweep] lmp_train_seeds: with [ppo] lmp_range one policy serves every LMP "
+                                 "(train_seeds)")
         self.ppo_config(self.scenario, self.train_seeds[0])  # the budget with [ppo]'s batch sizes
 
     def seeds_at(self, lmp: float | None) -> tuple[int, ...]:
