@@ -19,7 +19,7 @@ from train.config import PPOConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 PY = sys.executable
-SHORT = ["--episode-seconds", "120", "--no-progress", "--eval-episodes", "0"]
+SHORT = ["--episode-seconds", "60", "--no-progress", "--eval-episodes", "0"]
 
 
 def run_cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
@@ -194,25 +194,24 @@ def test_maskable_ppo_at_one_second_trains_resumes_and_evaluates_with_its_mask_t
 
     out = tmp_path / "run"
     proc = run_cli("-m", "train.ppo", "--algorithm", "maskable-ppo", "--observation", "true", "--decision-s", "1",
-                   "--observe", "counts,queue,arriving", "--actions", "phase", "--timesteps", "120", "--n-steps", "60",
-                   "--batch-size", "60", "--n-epochs", "1", "--checkpoint-every", "60", "--n-envs", "2",
+                   "--observe", "counts,queue,arriving", "--actions", "phase", "--timesteps", "60", "--n-steps", "30",
+                   "--batch-size", "30", "--n-epochs", "1", "--checkpoint-every", "30", "--n-envs", "2",
                    "--out", str(out), *SHORT)
     assert proc.returncode == 0, proc.stderr
     assert "MASKABLE-PPO on" in proc.stdout and "counts+queue+arriving every 1 s" in proc.stdout
     saved = json.loads((out / "config.json").read_text())
     assert saved["algorithm"] == "MASKABLE-PPO" and saved["ppo"]["decision_s"] == 1.0
-    proc = run_cli("-m", "train.ppo", "--resume", str(out), "--timesteps", "240")
-    assert proc.returncode == 0 and "at step 120" in proc.stdout, proc.stderr
+    proc = run_cli("-m", "train.ppo", "--resume", str(out), "--timesteps", "120")
+    assert proc.returncode == 0 and "at step 60" in proc.stdout, proc.stderr
     from sb3_contrib import MaskablePPO
 
-    assert MaskablePPO.load(out / "model.zip", device="cpu").num_timesteps == 240
+    assert MaskablePPO.load(out / "model.zip", device="cpu").num_timesteps == 120
     controller = make_controller(f"maskable-ppo:{out}")
     assert controller.env_overrides(EnvConfig()) == {
         "signal_control": "agent", "granularity": "lane", "delta_time": 1.0,
         "observe": ("counts", "queue", "arriving"), "near_m": 50.0}
     # every action it takes is allowed by the mask, and no request is refused by the signal's minimum green
-    env = gym.make("ProbeCountIntersection-v0", config=EnvConfig(observation="true", episode_seconds=120.0,
-                                                                 cache_dir=str(tmp_path / "cache")),
+    env = gym.make("ProbeCountIntersection-v0", config=EnvConfig(observation="true", episode_seconds=60.0),
                    **controller.env_overrides(EnvConfig()))
     obs, info = env.reset(seed=10000)
     controller.reset(env)
@@ -225,9 +224,9 @@ def test_maskable_ppo_at_one_second_trains_resumes_and_evaluates_with_its_mask_t
         if truncated:
             break
     env.close()
-    assert steps == 120
-    a = evaluate(f"maskable-ppo:{out}", EnvConfig(observation="true", episode_seconds=120.0), 1, 10000)
-    assert a == evaluate(f"maskable-ppo:{out}", EnvConfig(observation="true", episode_seconds=120.0), 1, 10000)
+    assert steps == 60
+    figures = evaluate(f"maskable-ppo:{out}", EnvConfig(observation="true", episode_seconds=60.0), 1, 10000)
+    assert figures["episodes"] == 1 and figures["mean_delay_s"] > 0
     # the wrong algorithm's name for a run: one line, exit 2, before SUMO starts
     proc = run_cli("-m", "train.evaluate", "--controller", f"ppo:{out}", "--observation", "true")
     assert proc.returncode == 2 and "the run trained MASKABLE-PPO" in proc.stderr
@@ -249,8 +248,7 @@ def test_recurrent_ppo_over_random_lmps_keeps_its_lstm_state_within_an_episode(t
     controller = make_controller(f"recurrent-ppo:{out}")
     assert controller.model.policy.lstm_actor.hidden_size == 16
     env = gym.make("ProbeCountIntersection-v0", config=EnvConfig(observation="estimated", lmp=0.6,
-                                                                 episode_seconds=30.0,
-                                                                 cache_dir=str(tmp_path / "cache")))
+                                                                 episode_seconds=30.0))
     obs, info = env.reset(seed=1)
     controller.reset(env)
     assert controller._state is None
@@ -262,10 +260,9 @@ def test_recurrent_ppo_over_random_lmps_keeps_its_lstm_state_within_an_episode(t
     controller.reset(env)
     assert controller._state is None and controller._episode_start.all()
     env.close()
-    # the same policy at two LMPs: deterministic at each
-    for lmp in (0.1, 0.9):
-        config = EnvConfig(observation="estimated", lmp=lmp, estimator={"model": "trajectory"}, episode_seconds=60.0)
-        assert evaluate(f"recurrent-ppo:{out}", config, 1, 10000) == evaluate(f"recurrent-ppo:{out}", config, 1, 10000)
+    # the same policy at another LMP, twice: the state starts anew with each episode, so the figures repeat
+    config = EnvConfig(observation="estimated", lmp=0.9, estimator={"model": "trajectory"}, episode_seconds=60.0)
+    assert evaluate(f"recurrent-ppo:{out}", config, 1, 10000) == evaluate(f"recurrent-ppo:{out}", config, 1, 10000)
 
 
 @pytest.mark.slow

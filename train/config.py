@@ -206,7 +206,8 @@ class PPOConfig:
         if self.decision_s is not None:
             object.__setattr__(self, "decision_s", float(number("decision_s", self.decision_s, 0.0, low_open=True)))
         if self.observe is not None:
-            object.__setattr__(self, "observe", (self.observe,) if isinstance(self.observe, str) else tuple(self.observe))
+            observe = (self.observe,) if isinstance(self.observe, str) else tuple(self.observe)
+            object.__setattr__(self, "observe", observe)
         if self.lmp_range is not None:
             lmps = self.lmp_range
             if isinstance(lmps, str):
@@ -222,11 +223,13 @@ class PPOConfig:
                 raise InputError("lmp_range: the policy observes true counts, which no LMP changes "
                                  "(train on estimated or probe counts)")
             if self.env.factory is not None:
-                raise InputError("lmp_range: an episode's LMP sets the estimators' rho; an estimator factory keeps its own")
+                raise InputError("lmp_range: an episode's LMP sets the estimators' rho; an estimator factory keeps "
+                                 "its own")
         if self.network and (self.algorithm in ("maskable-ppo", "recurrent-ppo") or self.lmp_range is not None):
             what = f"algorithm {self.algorithm}" if self.lmp_range is None else "lmp_range"
             raise InputError(f"{what}: one intersection only (not a policy shared over a network's signals)")
-        for name, field_name, value in (("decision_s", "delta_time", self.decision_s), ("observe", "observe", self.observe)):
+        for name, field_name, value in (("decision_s", "delta_time", self.decision_s),
+                                        ("observe", "observe", self.observe)):
             if value is not None:
                 try:
                     dataclasses.replace(self.env, **{field_name: value})

@@ -50,12 +50,12 @@ from train.options import OBSERVATION_CHOICES, add_scenario_options, env_config,
 DQN_FIELDS = ALGORITHM_FIELDS["dqn"]
 INTERFACE_FIELDS = ("decision_s", "observe", "lmp_range", "lstm_hidden_size")  # the policy's tempo, state, LMPs, LSTM
 RUN_OPTIONS = ("algorithm", "observation", "lmp", "seed", "n_envs", "out", "checkpoint_every", "eval_episodes",
-               "eval_seed", "n_steps", "batch_size", "n_epochs", "learning_rate", "gamma", "ent_coef", "features",
-               "actions", "net_arch", *DQN_FIELDS, *INTERFACE_FIELDS)
+               "eval_seed", "n_steps", "batch_size", "n_epochs", "learning_rate", "gamma", "gae_lambda", "ent_coef",
+               "features", "actions", "net_arch", *DQN_FIELDS, *INTERFACE_FIELDS)
 PPO_FIELDS = ("timesteps", "seed", "n_envs", "checkpoint_every", "eval_episodes", "eval_seed", "n_steps",
-              "batch_size", "n_epochs", "learning_rate", "gamma", "ent_coef", "features", "actions", "net_arch",
-              *DQN_FIELDS, *INTERFACE_FIELDS)
-PPO_ONLY = ("n_steps", "n_epochs", "ent_coef")
+              "batch_size", "n_epochs", "learning_rate", "gamma", "gae_lambda", "ent_coef", "features", "actions",
+              "net_arch", *DQN_FIELDS, *INTERFACE_FIELDS)
+PPO_ONLY = ("n_steps", "n_epochs", "gae_lambda", "ent_coef")
 DQN_DEFAULTS = PPOConfig(algorithm="dqn")
 
 
@@ -77,7 +77,8 @@ def observe_arg(text: str) -> tuple[str, ...]:
     names = tuple(x.strip() for x in text.split(",") if x.strip())
     bad = [n for n in names if n not in UNIT_QUANTITIES]
     if not names or bad:
-        raise argparse.ArgumentTypeError(f"must be some of {', '.join(UNIT_QUANTITIES)} separated by commas, got {text!r}")
+        raise argparse.ArgumentTypeError(f"must be some of {', '.join(UNIT_QUANTITIES)} separated by commas, "
+                                         f"got {text!r}")
     return names
 
 
@@ -101,8 +102,9 @@ def build_parser(prog: str = "python -m train.ppo", algorithm: str = "ppo") -> a
     d = PPOConfig()
     dqn = DQN_DEFAULTS
     p = Parser(prog=prog, description=__doc__.split("\n\n")[0])
-    p.add_argument("--algorithm", choices=ALGORITHMS, help="stable-baselines3's PPO or DQN, sb3-contrib's MaskablePPO (the minimum green as an action mask) "
-                   f"or RecurrentPPO (an LSTM policy) (default {algorithm})")
+    p.add_argument("--algorithm", choices=ALGORITHMS,
+                   help="stable-baselines3's PPO or DQN, sb3-contrib's MaskablePPO (the minimum green as an action "
+                        f"mask) or RecurrentPPO (an LSTM policy) (default {algorithm})")
     p.add_argument("--observation", choices=OBSERVATION_CHOICES, help="counts the policy sees (default estimated)")
     p.add_argument("--lmp", type=lmp_arg(), help="probe share (default 0.3)")
     p.add_argument("--timesteps", type=positive_int("--timesteps"), help=f"total steps (default {d.timesteps})")
@@ -129,6 +131,8 @@ def build_parser(prog: str = "python -m train.ppo", algorithm: str = "ppo") -> a
     g.add_argument("--n-epochs", type=positive_int("--n-epochs"), help=f"epochs per update (default {d.n_epochs})")
     g.add_argument("--learning-rate", type=positive_float("--learning-rate"), help=f"(default {d.learning_rate:g})")
     g.add_argument("--gamma", type=positive_float("--gamma"), help=f"discount per decision (default {d.gamma:g})")
+    g.add_argument("--gae-lambda", type=number_arg("--gae-lambda", 0.0, 1.0, low_open=True),
+                   help=f"GAE lambda (default {d.gae_lambda:g})")
     g.add_argument("--ent-coef", type=number_arg("--ent-coef", 0.0), help=f"entropy bonus (default {d.ent_coef:g})")
     g.add_argument("--features", choices=FEATURES,
                    help=f"extra observation features (default {d.features}; see agents/features.py)")
@@ -173,7 +177,8 @@ def config_from_args(args: argparse.Namespace) -> tuple[PPOConfig, Path]:
     """
     algorithm = args.algorithm or args.default_algorithm
     given = {name: getattr(args, name) for name in PPO_FIELDS if getattr(args, name) is not None}
-    other = (*(PPO_ONLY if algorithm == "dqn" else DQN_FIELDS), *(("lstm_hidden_size",) if algorithm != "recurrent-ppo" else ()))
+    other = (*(PPO_ONLY if algorithm == "dqn" else DQN_FIELDS),
+             *(("lstm_hidden_size",) if algorithm != "recurrent-ppo" else ()))
     wrong = [f"--{n.replace('_', '-')}" for n in other if n in given]
     if wrong:
         raise InputError(f"{wrong[0]} is not a {algorithm.upper()} option (--algorithm {algorithm})")

@@ -20,11 +20,11 @@ import time
 from pathlib import Path
 from typing import Any
 
+from agents.sb3 import algorithm_class
 from estimation.checks import InputError
 from estimation.files import atomic_path, write_json
 from train.checkpoints import Checkpoints, StopRequest, checkpoint_callback
 from train.config import TRAINING_VERSION, PPOConfig, saved_config, training_seed
-from agents.sb3 import algorithm_class
 from train.vec import make_vec_env
 
 CONFIG_FILE = "config.json"
@@ -41,7 +41,7 @@ def write_config(out: Path, cfg: PPOConfig, extra: dict[str, Any] | None = None)
     from importlib.metadata import version
 
     versions = {}
-    for pkg in ("stable_baselines3", "torch", "gymnasium", "eclipse-sumo", "numpy"):
+    for pkg in ("stable_baselines3", "sb3_contrib", "torch", "gymnasium", "eclipse-sumo", "numpy"):
         try:
             versions[pkg] = version(pkg)
         except Exception:  # noqa: BLE001
