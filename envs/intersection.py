@@ -323,16 +323,16 @@ class ProbeCountIntersectionEnv(gym.Env):
         """Start (or reload) SUMO and begin an episode.
 
         :param seed: seeds ``np_random``, from which SUMO's ``--seed`` and the probe draws come.
-        :param options: unused.
+        :param options: ``{"lmp": x}``: this episode's LMP, in (0, 1] (the probe draws' probability and the
+            estimators' rho; the next reset without it returns to the configuration's); other keys are ignored.
         """
         super().reset(seed=seed)
         if self._closed:
             raise RuntimeError("the environment is closed")
         if self.window is not None:  # no display: said before SUMO starts
             self.window.check()
-        self.core.reset(self.np_random)
-        j = self.junction
-        obs, info = j.observe(j.measures.step)
+        self.core.reset(self.np_random, (options or {}).get("lmp"))
+        obs, info = self.junction.observe(self.junction.measures.step)
         if self.window is not None:
             self.window.show(self._frame())
         return obs, info.as_dict()
