@@ -20,6 +20,7 @@ from agents.fixed import (
     ProbeFixedTimeController,
     critical_ratios,
     measured_ratios,
+    practical_plan,
     webster_plan,
 )
 from agents.pressure import LongestQueueController, MaxPressureController, downstream_weights, phase_weights
@@ -72,5 +73,5 @@ __all__ = [
     "CONTROLLERS", "CONTROLLER_CLASSES", "ActuatedController", "Controller", "DetectorFixedTimeController",
     "FixedTimeController", "LongestQueueController", "MaxPressureController", "MeasuredFixedTimeController",
     "ProbeFixedTimeController", "counts_from_obs", "critical_ratios", "downstream_weights", "green_elapsed_s",
-    "make_controller", "measured_ratios", "phase_weights", "webster_plan",
+    "make_controller", "measured_ratios", "phase_weights", "practical_plan", "webster_plan",
 ]

@@ -10,10 +10,17 @@ effective green ``C - L`` is split in proportion to ``y_p``. Greens are then hel
 ``[min_green, max_green]`` (the excess or shortfall is shared by the other phases) and
 rounded to the decision interval, since the controller can only switch at decisions.
 
-The oracle, on the default scenario, is a time-of-day plan by default: one Webster plan per
-demand period (``env.period_demand_veh_h``: the scenario's own demand, which no controller in the
-field knows), timed with the nominal 1,800 veh/h per lane. ``plan="average"`` times one plan on the
-episode-average demand instead.
+Webster's optimum alone is not a plan an engineer would install where minimum greens bind: raising a
+light phase to its minimum takes the green from the others, and the heaviest movement can end up at a
+degree of saturation ``x_p = y_p C / g_p`` near 1. :func:`practical_plan` therefore lengthens the cycle a
+decision interval at a time, up to ``max_cycle``, until every green's ``x_p`` is at most the target (0.9,
+the textbook value; HCM's practical cycle): both the oracle and the measured plans are timed this way.
+
+The oracle, on the default scenario, is a time-of-day plan by default: one plan per demand period
+(``env.period_demand_veh_h``: the scenario's own demand, which no controller in the field knows), timed with
+the saturation flow the scenario's drivers have (``env.saturation_flow_veh_h_per_lane``: 1,720 veh/h per lane
+on the default intersection, measured by ``python -m train.headways``; HCM's nominal 1,800 where the scenario
+does not know it). ``plan="average"`` times one plan on the episode-average demand instead.
 """
 
 from __future__ import annotations
@@ -79,7 +86,42 @@ def webster_plan(critical_ratios: Sequence[float], lost_time_s: float, min_green
     return float(lost_time_s + sum(rounded)), rounded
 
 
-def critical_ratios(env: Any, demand: dict[str, dict[str, float]]) -> list[float]:
+def degree_of_saturation_ok(ratios: Sequence[float], cycle: float, greens: Sequence[float], target: float) -> bool:
+    """Whether every green's degree of saturation ``y_p C / g_p`` is at most ``target``.
+
+    :param ratios: ``y_p`` of each green.
+    :param cycle: the cycle (s).
+    :param greens: the greens (s).
+    :param target: the highest degree of saturation allowed.
+    """
+    return all(yp * cycle <= target * g + 1e-9 for yp, g in zip(ratios, greens))
+
+
+def practical_plan(ratios: Sequence[float], lost_time_s: float, min_green: float, max_green: float, step: float,
+                   max_cycle: float = MAX_CYCLE_S, target: float = 0.9) -> tuple[float, tuple[float, ...]]:
+    """Webster's cycle and greens (:func:`webster_plan`), the cycle lengthened ``step`` seconds at a time (up to
+    ``max_cycle``) until no green is planned above the degree of saturation ``target``.
+
+    :param ratios: ``y_p`` of each green, in phase order.
+    :param lost_time_s: total lost time per cycle (s).
+    :param min_green: shortest green (s).
+    :param max_green: longest green (s).
+    :param step: the decision interval (s): greens are multiples of it, the cycle grows by it.
+    :param max_cycle: the longest cycle (s).
+    :param target: the highest degree of saturation a green may be planned at, in (0, 1].
+    :return: the cycle and the greens (s).
+    """
+    cycle, greens = webster_plan(ratios, lost_time_s, min_green, max_green, step=step, max_cycle=max_cycle)
+    trial = cycle
+    while not degree_of_saturation_ok(ratios, cycle, greens, target) and trial < max_cycle:
+        trial = min(trial + step, max_cycle)
+        cycle, greens = webster_plan(ratios, lost_time_s, min_green, max_green, step=step, max_cycle=max_cycle,
+                                     cycle=trial)
+    return cycle, greens
+
+
+def critical_ratios(env: Any, demand: dict[str, dict[str, float]], saturation_flow_veh_h: float | None = None
+                    ) -> list[float]:
     """``y_p`` of each green phase: the highest flow per lane it serves / saturation flow per lane.
 
     A movement's flow is shared equally by the lanes it can use; a lane's flow is the sum
@@ -87,6 +129,8 @@ def critical_ratios(env: Any, demand: dict[str, dict[str, float]]) -> list[float
 
     :param env: the environment (``env.unwrapped`` is read).
     :param demand: ``{approach edge: {movement: veh/h}}`` (as ``env.demand_veh_h``).
+    :param saturation_flow_veh_h: saturation flow per lane (veh/h); ``None``: the env's
+        ``saturation_flow_veh_h_per_lane``.
     """
     u = env.unwrapped
     ids = u.approach_ids
@@ -99,7 +143,7 @@ def critical_ratios(env: Any, demand: dict[str, dict[str, float]]) -> list[float
         flow = float(demand.get(ids[a], {}).get(move, 0.0))
         for lane in lanes:
             lane_flow[lane] = lane_flow.get(lane, 0.0) + flow / len(lanes)
-    sat = float(u.saturation_flow_veh_h_per_lane)
+    sat = float(u.saturation_flow_veh_h_per_lane if saturation_flow_veh_h is None else saturation_flow_veh_h)
     return [max((lane_flow[ln] for _a, _m, ln, _o in phase), default=0.0) / sat for phase in u.phase_movements]
 
 
@@ -111,14 +155,24 @@ class FixedTimeController:
         program (a user's network, which has no demand the controller knows of).
     :param plan: with Webster: ``"periods"`` (one plan per demand period, default) or
         ``"average"`` (one plan for the episode-average demand).
-    :param max_cycle: upper bound of Webster's cycle (s).
+    :param max_cycle: upper bound of the cycle (s).
+    :param target_saturation: the highest degree of saturation a green may be planned at (:func:`practical_plan`).
+    :param saturation_flow_veh_h: saturation flow per lane (veh/h); ``None``: the scenario's
+        (``env.saturation_flow_veh_h_per_lane``).
     """
 
     name = "fixed"
 
     def __init__(self, greens: Sequence[float] | None = None, plan: str = "periods",
-                 max_cycle: float = MAX_CYCLE_S) -> None:
+                 max_cycle: float = MAX_CYCLE_S, target_saturation: float = 0.9,
+                 saturation_flow_veh_h: float | None = None) -> None:
         choice("plan", plan, ("periods", "average"))
+        number("max_cycle", max_cycle, 0.0, low_open=True)
+        number("target_saturation", target_saturation, 0.0, 1.0, low_open=True)
+        if saturation_flow_veh_h is not None:
+            number("saturation_flow_veh_h", saturation_flow_veh_h, 0.0, low_open=True)
+        self.target_saturation = float(target_saturation)
+        self.saturation_flow = saturation_flow_veh_h
         if greens is not None:
             greens = tuple(number("greens", g, 0.0, low_open=True) for g in greens)
             if not greens:
@@ -167,8 +221,9 @@ class FixedTimeController:
             periods = [(-math.inf, math.inf, u.demand_veh_h)]
         self.schedule, self.cycles = [], []
         for begin, end, demand in periods:
-            cycle, greens = webster_plan(critical_ratios(u, demand), lost, timing["min_green"], timing["max_green"],
-                                         step=timing["delta_time"], max_cycle=self.max_cycle)
+            cycle, greens = practical_plan(critical_ratios(u, demand, self.saturation_flow), lost, timing["min_green"],
+                                           timing["max_green"], step=timing["delta_time"], max_cycle=self.max_cycle,
+                                           target=self.target_saturation)
             self.schedule.append((begin, end, greens))
             self.cycles.append(cycle)
         self.schedule[0] = (-math.inf,) + self.schedule[0][1:]
@@ -244,22 +299,22 @@ class MeasuredFixedTimeController:
         `python benchmarks/rule_controllers.py --seed 20000 --episodes 4 --observation estimated --variant
         'fixed-detector:{"period_s": 180}' ...`.
     :param start_greens: the first period's greens (s), one per green phase; ``None``: 20 s each.
-    :param saturation_flow_veh_h: saturation flow per lane assumed (veh/h): HCM's nominal 1,800 by default
-        (the default scenario's drivers discharge about 1,720, `python -m train.headways`).
-    :param max_cycle: upper bound of Webster's cycle (s).
-    :param target_saturation: the highest degree of saturation ``y_p C / g_p`` a green may be planned at: where
-        Webster's optimum cycle, its greens held to ``min_green`` and rounded to the decision interval, plans
-        a green above it, the cycle is lengthened a decision interval at a time (up to ``max_cycle``) until
-        none is (a practical cycle; 0.9 is the textbook value, not tuned here).
+    :param saturation_flow_veh_h: saturation flow per lane assumed (veh/h); ``None``: the scenario's
+        (``env.saturation_flow_veh_h_per_lane``: the drivers' 1,720 on the default intersection, measured by
+        ``python -m train.headways``; HCM's nominal 1,800 elsewhere).
+    :param max_cycle: upper bound of the cycle (s).
+    :param target_saturation: the highest degree of saturation ``y_p C / g_p`` a green may be planned at
+        (:func:`practical_plan`; 0.9 is the textbook value, not tuned here).
     """
 
     def __init__(self, source: str = "detector", measure: str = "arrivals", period_s: float = 180.0,
-                 start_greens: Sequence[float] | None = None, saturation_flow_veh_h: float = 1800.0,
+                 start_greens: Sequence[float] | None = None, saturation_flow_veh_h: float | None = None,
                  max_cycle: float = MAX_CYCLE_S, target_saturation: float = 0.9) -> None:
         choice("source", source, SOURCES)
         choice("measure", measure, MEASURES)
         number("period_s", period_s, 0.0, low_open=True)
-        number("saturation_flow_veh_h", saturation_flow_veh_h, 0.0, low_open=True)
+        if saturation_flow_veh_h is not None:
+            number("saturation_flow_veh_h", saturation_flow_veh_h, 0.0, low_open=True)
         number("max_cycle", max_cycle, 0.0, low_open=True)
         number("target_saturation", target_saturation, 0.0, 1.0, low_open=True)
         self.target_saturation = float(target_saturation)
@@ -270,9 +325,10 @@ class MeasuredFixedTimeController:
         self.name = f"fixed-{source}"
         self.period_s = float(period_s)
         self.start_greens = start_greens
-        self.saturation_flow = float(saturation_flow_veh_h)
+        self.saturation_flow = None if saturation_flow_veh_h is None else float(saturation_flow_veh_h)
         self.max_cycle = float(max_cycle)
         self.plans: list[tuple[float, tuple[float, ...], tuple[float, ...]]] = []  # (begin, greens, flows veh/h)
+        self._saturation = 1800.0
         self._greens: tuple[float, ...] = ()
         self._counted = np.zeros(0)
         self._next = math.inf
@@ -306,6 +362,8 @@ class MeasuredFixedTimeController:
         self._served = phase_weights(u)
         self._scale = 1.0 if self.source == "detector" else 1.0 / float(u.filter_config.rho)
         self._counted = np.zeros(len(self._lanes))
+        self._saturation = float(u.saturation_flow_veh_h_per_lane if self.saturation_flow is None
+                                 else self.saturation_flow)
         t0 = float(u.sim_time)
         self._greens = tuple(float(g) for g in greens)
         self._next = t0 + self.period_s
@@ -317,22 +375,11 @@ class MeasuredFixedTimeController:
         :param departures: vehicles (or probes / rho) that crossed each unit's stop bar in a period.
         """
         flows = np.asarray(departures, dtype=np.float64) * 3600.0 / self.period_s
-        y = measured_ratios(flows, self._lanes, self._served, self.saturation_flow)
+        y = measured_ratios(flows, self._lanes, self._served, self._saturation)
         timing = self._timing
         lost = self._n * (timing["yellow_time"] + timing["all_red_time"])
-        step = float(timing["delta_time"])
-        cycle, greens = webster_plan(y, lost, timing["min_green"], timing["max_green"], step=step,
-                                     max_cycle=self.max_cycle)
-        trial = cycle
-        while not self._within_saturation(y, cycle, greens) and trial < self.max_cycle:
-            trial = min(trial + step, self.max_cycle)
-            cycle, greens = webster_plan(y, lost, timing["min_green"], timing["max_green"], step=step,
-                                         max_cycle=self.max_cycle, cycle=trial)
-        return cycle, greens
-
-    def _within_saturation(self, y: Sequence[float], cycle: float, greens: Sequence[float]) -> bool:
-        """Whether every green's degree of saturation ``y_p C / g_p`` is at most :attr:`target_saturation`."""
-        return all(yp * cycle <= self.target_saturation * g + 1e-9 for yp, g in zip(y, greens))
+        return practical_plan(y, lost, timing["min_green"], timing["max_green"], float(timing["delta_time"]),
+                              max_cycle=self.max_cycle, target=self.target_saturation)
 
     def act(self, obs: np.ndarray, info: dict[str, Any]) -> int:
         """Count the departures; at a period's end re-time; keep the green until its planned duration.
@@ -362,8 +409,9 @@ class DetectorFixedTimeController(MeasuredFixedTimeController):
     """``fixed-detector``: :class:`MeasuredFixedTimeController` on loop-detector counts (every vehicle)."""
 
     def __init__(self, measure: str = "arrivals", period_s: float = 180.0, start_greens: Sequence[float] | None = None,
-                 saturation_flow_veh_h: float = 1800.0, max_cycle: float = MAX_CYCLE_S) -> None:
-        super().__init__("detector", measure, period_s, start_greens, saturation_flow_veh_h, max_cycle)
+                 saturation_flow_veh_h: float | None = None, max_cycle: float = MAX_CYCLE_S,
+                 target_saturation: float = 0.9) -> None:
+        super().__init__("detector", measure, period_s, start_greens, saturation_flow_veh_h, max_cycle, target_saturation)
 
 
 class ProbeFixedTimeController(MeasuredFixedTimeController):
@@ -373,5 +421,6 @@ class ProbeFixedTimeController(MeasuredFixedTimeController):
     probes_only = True  # reads probe data in every observation mode: no true-count cell
 
     def __init__(self, measure: str = "arrivals", period_s: float = 180.0, start_greens: Sequence[float] | None = None,
-                 saturation_flow_veh_h: float = 1800.0, max_cycle: float = MAX_CYCLE_S) -> None:
-        super().__init__("probe", measure, period_s, start_greens, saturation_flow_veh_h, max_cycle)
+                 saturation_flow_veh_h: float | None = None, max_cycle: float = MAX_CYCLE_S,
+                 target_saturation: float = 0.9) -> None:
+        super().__init__("probe", measure, period_s, start_greens, saturation_flow_veh_h, max_cycle, target_saturation)

@@ -1,4 +1,5 @@
-"""The demand a scenario built from code knows at each junction: what ``fixed-oracle`` times its plan by.
+"""What a scenario built from code knows at each junction: its demand, what ``fixed-oracle`` times its plan by,
+and where it was measured, its drivers' saturation flow.
 
 The default intersection (:mod:`envs.scenario`) and the default arterial (:mod:`envs.arterial`) know their flows;
 a network brought by the user does not (its junctions' ``demand_veh_h`` is ``None``).
@@ -10,7 +11,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from envs.arterial import ArterialConfig, signal_demand
-from envs.scenario import ScenarioConfig, approach_edge
+from envs.scenario import ENV_DRIVERS, ENV_SATURATION_FLOW_VEH_H, ScenarioConfig, approach_edge
 
 
 @dataclass(frozen=True)
@@ -19,10 +20,12 @@ class Demand:
 
     :param average: the episode-average demand ``{approach edge: {movement: veh/h}}``.
     :param periods: each demand period's ``begin``, ``end`` and ``demand`` (as ``average``).
+    :param saturation_flow_veh_h: the saturation flow per lane its drivers have (veh/h), where it was measured.
     """
 
     average: dict[str, dict[str, float]]
     periods: list[dict[str, Any]]
+    saturation_flow_veh_h: float | None = None
 
     @classmethod
     def of_periods(cls, periods: list[dict[str, Any]]) -> Demand:
@@ -43,7 +46,8 @@ def scenario_demand(scenario: ScenarioConfig) -> Demand:
     periods = [{"begin": b, "end": e, "demand": {approach_edge(a): f for a, f in d.items()}}
                for (b, e), d in zip(scenario.period_bounds(), scenario.period_demand_veh_h())]
     average = {approach_edge(a): flows for a, flows in scenario.demand_veh_h().items()}
-    return Demand(average, periods)
+    measured = ENV_SATURATION_FLOW_VEH_H if scenario.drivers == ENV_DRIVERS else None
+    return Demand(average, periods, measured)
 
 
 def arterial_demand(arterial: ArterialConfig | None) -> dict[str, Demand] | None:

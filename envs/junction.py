@@ -369,8 +369,10 @@ class Junction:
 
     @property
     def saturation_flow_veh_h_per_lane(self) -> float:
-        """Nominal saturation flow per lane (veh/h) for Webster's method."""
-        return SATURATION_FLOW_VEH_H_PER_LANE
+        """Saturation flow per lane (veh/h) for Webster's method: the scenario's drivers' where it was measured
+        (1,720 on the default intersection, ``python -m train.headways``), else HCM's nominal 1,800."""
+        measured = None if self._demand is None else self._demand.saturation_flow_veh_h
+        return SATURATION_FLOW_VEH_H_PER_LANE if measured is None else float(measured)
 
     @property
     def timing(self) -> dict[str, float]:

@@ -75,6 +75,9 @@ BASE_VTYPE = VehicleType(length=5.0, minGap=2.5, accel=2.6, decel=4.5, sigma=0.1
 # --seed K`, K = 0..5: mean 2.01-2.10 s, SD 0.42-0.54 s (one vType, seed 0: 1.97 and 0.18).
 ENV_DRIVERS = DriverMix(tau_cv=0.9, accel_cv=0.3, decel_cv=0.1, min_gap_sd=0.5, startup_delay_s=0.3,
                         startup_delay_sd=0.3, speed_dev=0.1, tau_floor=1.0)
+# the saturation flow the default intersection's drivers (ENV_DRIVERS) have on its through-and-right lanes:
+# `python -m train.headways` gives 1,724 veh/h/lane (SUMO seed 0) and 1,757 (seed 1)
+ENV_SATURATION_FLOW_VEH_H = 1720.0
 
 
 @dataclass(frozen=True)

@@ -18,6 +18,7 @@ from agents import (
     critical_ratios,
     make_controller,
     phase_weights,
+    practical_plan,
     webster_plan,
 )
 from agents.features import GreenMemory, GreenMemoryWrapper
@@ -88,13 +89,30 @@ def test_webster_holds_min_green_and_gives_the_rest_to_the_others_and_rounds_to_
 @pytest.mark.slow
 def test_critical_ratios_of_the_default_scenario_are_its_lane_flows_over_saturation(make_env):
     env = make_env(episode_seconds=SHORT)
+    sat = env.saturation_flow_veh_h_per_lane
+    assert sat == 1720.0  # the scenario's drivers' (python -m train.headways), not HCM's nominal 1,800
     period = env.period_demand_veh_h[0]["demand"]
     y = critical_ratios(env, period)
     n = period["N2C"]  # lane 0 carries through + right, lane 1 the left turn
-    assert y[0] == pytest.approx((n["through"] + n["right"]) / 1800)
-    assert y[1] == pytest.approx(n["left"] / 1800)
+    assert y[0] == pytest.approx((n["through"] + n["right"]) / sat)
+    assert y[1] == pytest.approx(n["left"] / sat)
     e = period["E2C"]
-    assert y[2] == pytest.approx((e["through"] + e["right"]) / 1800)
+    assert y[2] == pytest.approx((e["through"] + e["right"]) / sat)
+    assert critical_ratios(env, period, saturation_flow_veh_h=1800.0)[0] == pytest.approx(y[0] * sat / 1800)
+
+
+def test_the_practical_plan_lengthens_the_cycle_until_no_green_is_above_the_target():
+    # Webster's optimum with the light phases raised to their minimum: the heavy ones above 0.9
+    y, lost = [0.32, 0.03, 0.30, 0.03], 20.0
+    cycle, greens = webster_plan(y, lost, 10, 60, step=5)
+    assert max(yp * cycle / g for yp, g in zip(y, greens)) > 0.9
+    practical, planned = practical_plan(y, lost, 10, 60, step=5, target=0.9)
+    assert practical > cycle and practical == lost + sum(planned)
+    assert all(yp * practical <= 0.9 * g + 1e-9 for yp, g in zip(y, planned))
+    assert all(g % 5 == 0 and 10 <= g <= 60 for g in planned)
+    # where no cycle up to the longest reaches the target, the longest is planned
+    longest, _ = practical_plan([0.5, 0.45], 10.0, 10, 200, step=5, max_cycle=120, target=0.9)
+    assert longest == 120
 
 
 # -- each controller runs an episode and keeps to its rules ---------------------------------------
@@ -118,6 +136,13 @@ def test_fixed_time_shows_its_webster_greens_for_each_period(make_env):
         checked += 1
     assert checked >= len(shown) - 2
     assert infos[-1]["episode_summary"]["completed_trips"] > 50
+    # each period's plan keeps every green at or below the degree of saturation 0.9 (the oracle's demand)
+    timing = env.timing
+    lost = 4 * (timing["yellow_time"] + timing["all_red_time"])
+    for (_b, _e, greens), cycle, period in zip(controller.schedule, controller.cycles, env.period_demand_veh_h):
+        assert cycle == lost + sum(greens)
+        y = critical_ratios(env, period["demand"])
+        assert all(yp * cycle <= 0.9 * g + 1e-9 for yp, g in zip(y, greens)), (y, greens, cycle)
 
 
 @pytest.mark.slow
