@@ -20,6 +20,7 @@ from agents.fixed import (
     ProbeFixedTimeController,
     critical_ratios,
     measured_ratios,
+    practical_plan,
     webster_plan,
 )
 from agents.pressure import LongestQueueController, MaxPressureController, downstream_weights, phase_weights
@@ -95,5 +96,5 @@ __all__ = [
     "FixedTimeController", "LongestQueueController", "MaxPressureController", "MeasuredFixedTimeController",
     "EfficientPressure", "ProbeFixedTimeController", "QueuePressure", "StopBarActuated", "StopBarGreedy",
     "controller_arguments", "counts_from_obs", "critical_ratios", "downstream_weights", "green_elapsed_s",
-    "make_controller", "measured_ratios", "phase_weights", "webster_plan",
+    "make_controller", "measured_ratios", "phase_weights", "practical_plan", "webster_plan",
 ]
