@@ -56,14 +56,16 @@ def test_gymnasium_and_sb3_checkers_pass_without_warnings(make_env):
     assert env.action_space.n == 4
 
 
-def test_the_full_gymnasium_checker_passes_on_a_gym_make_env(tmp_path):
+def test_the_full_gymnasium_checker_passes_on_a_gym_make_env(tmp_path, monkeypatch):
     """check_env builds a second env from the spec and resets it while the first runs (its render and
-    close checks): construction reserves nothing, and the second running env uses TraCI."""
+    close checks, once per render mode, "human" included: headless, SDL's dummy video driver): construction
+    reserves nothing, and the second running env uses TraCI."""
     import gymnasium as gym
     from gymnasium.utils.env_checker import check_env
 
     import envs
 
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
     env = gym.make(envs.ENV_ID, episode_seconds=60, cache_dir=str(tmp_path))
     try:
         with warnings.catch_warnings(record=True) as caught:

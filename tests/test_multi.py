@@ -355,7 +355,8 @@ def test_rgb_array_draws_every_signal_with_the_single_envs_graphics(make_net):
     for _ in range(40):
         env.step({a: 0 for a in env.agents})
     frame = env.render()
-    assert frame.shape == (600, 4 * 600, 3) and frame.dtype == np.uint8  # one 600 px tile per signal, in a row
+    # one 600 px tile per signal, in a row, each with the single env's panel (clock, green, legend) below its map
+    assert frame.shape[0] > 600 and frame.shape[1:] == (4 * 600, 3) and frame.dtype == np.uint8
     for k in range(4):  # the single env's frame of each intersection, vehicles in both colours across the network
         tile = frame[:, 600 * k:600 * (k + 1)]
         assert np.any(tile != tile[0, 0])
