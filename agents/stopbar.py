@@ -1,20 +1,30 @@
 """Controllers on what actuated control sees: the queue at each stop bar and the vehicles about to reach it.
 
 They read ``info["queue"]`` and ``info["arriving"]`` (per unit, in the observation mode: the truth with
-``observation="true"``, the probes' estimates otherwise; :mod:`envs.stopbar`), ``info["outgoing_counts"]`` (the
-pressure controllers' downstream term), the signal fields of ``info`` and the junction's static facts; their
-``env_overrides`` ask the environment to observe the stop bar (``observe``) and to let them decide every
-``decision_s`` seconds (``delta_time``). Each respects ``min_green``; the environment ends a green at ``max_green``.
+``observation="true"``, the probes' estimates otherwise; :mod:`envs.stopbar`), ``info["outgoing_queue"]`` (the
+pressure controllers' downstream term: vehicles halting on the lanes the links feed), the signal fields of
+``info`` and the junction's static facts; their ``env_overrides`` ask the environment to observe the stop bar
+(``observe``, ``near_m``) and to let them decide every ``decision_s`` seconds (``delta_time``). Each respects
+``min_green``; the environment ends a green at ``max_green``.
 
 - ``stop-bar-greedy`` (:class:`StopBarGreedy`): a green's score is the vehicles its links serve, queued or
   arriving; the current green is kept while it has some and no other green scores more than ``ratio`` times it
-  plus ``margin``, else the best green is asked for.
-- ``max-pressure-queue`` (:class:`QueuePressure`): Varaiya's (2013) max pressure on queues: a green's pressure is
-  its links' queues upstream less the vehicles on the lanes they feed; the green of largest pressure.
-- ``efficient-pressure`` (:class:`EfficientPressure`): Advanced-MP (Zhang et al. 2022, "Expression is Enough"):
-  the current green is kept while the vehicles arriving on its links (the effective running vehicles) are at
-  least the largest efficient pressure (queue upstream less vehicles downstream) of the others, else the green
-  of largest efficient pressure.
+  plus ``margin``, else the best green is asked for. Decides every second.
+- ``max-pressure-queue`` (:class:`QueuePressure`): Varaiya's (2013) max pressure, once per slot (10 s): a green's
+  pressure is what its links can serve in the slot (vehicles queued, and moving within the effective range
+  ``near_m`` = 140 m) less the queues on the lanes they feed; the green of largest pressure.
+- ``efficient-pressure`` (:class:`EfficientPressure`): Advanced-MP (Zhang et al. 2022, "Expression is Enough"),
+  once per slot (10 s): the current green is kept while its effective running vehicles (moving within
+  ``near_m``) are at least the largest efficient pressure (queue upstream less queue downstream) of all the
+  greens, else the green of largest efficient pressure (the current one if it has it).
+
+Why a slot and not a decision every second (measured on the tuning seeds 20000-20004, true state, with
+``python -m train.evaluate --controller NAME:{json} --observation true --episodes 5 --seed 20000``): on halting
+vehicles alone a green's pressure collapses once its queue starts moving while the red greens' queues grow, so at
+a decision per second both ended nearly every green at its minimum (69-118 s of delay); the downstream term on
+the outgoing lanes' moving vehicles also took pressure from the green that just discharged into them (a queue
+downstream is what blocks a movement, not vehicles driving off). With the slot, its effective range and the
+downstream queues: 36.8 s (max-pressure-queue) and 35.5 s (efficient-pressure), against 36.3 s for actuated.
 - ``probe-actuated`` (:class:`StopBarActuated`): actuated control without detectors: the greens in plan order,
   each shown ``min_green``, then extended while vehicles are arriving near its stop bars (the estimated
   arrivals at least ``extend_at``), up to ``max_green``; a green with nothing queued or arriving is skipped.
@@ -113,38 +123,57 @@ class StopBarGreedy(_StopBarController):
         return best
 
 
-class QueuePressure(_StopBarController):
-    """Max pressure on queues (Varaiya 2013): each green's queues upstream less the vehicles downstream.
+class _SlotPressure(_StopBarController):
+    """What the two pressure controllers share: a decision per slot of ``decision_s`` seconds (10 s, RESCO's and
+    Varaiya's fixed slot; Advanced-MP's is 15 s), the arrival zone its effective range (``near_m``, 140 m: what
+    a vehicle covers at 50 km/h in one slot), and the downstream term on the outgoing lanes' queues
+    (``info["outgoing_queue"]``: vehicles halting on the lanes the links feed).
 
-    :param decision_s: seconds between decisions.
-    :param near_m: the arrival zone (m).
+    :param decision_s: seconds between decisions (the slot).
+    :param near_m: the effective range (m): moving vehicles within it can cross the stop bar in one slot.
+    """
+
+    def __init__(self, decision_s: float = 10.0, near_m: float = 140.0) -> None:
+        super().__init__(decision_s, near_m)
+
+    def downstream_queue(self, info: dict[str, Any]) -> np.ndarray:
+        """Each green's downstream term: the queues on the outgoing lanes its links feed (lane shares)."""
+        return self.downstream @ np.asarray(info["outgoing_queue"], dtype=np.float64)
+
+
+class QueuePressure(_SlotPressure):
+    """Max pressure (Varaiya 2013) on what a green can serve in one slot: each green's links' vehicles queued or
+    arriving within the effective range upstream, less the queues on the lanes they feed; the green of largest
+    pressure, decided once per slot (the current one kept on a tie).
+
+    :param decision_s: seconds between decisions (the slot).
+    :param near_m: the effective range (m).
     """
 
     name = "max-pressure-queue"
 
     def choose(self, g: int, obs: np.ndarray, info: dict[str, Any]) -> int:
-        pressure = self.served(info, "queue") - self.downstream @ np.asarray(info["outgoing_counts"], dtype=np.float64)
+        pressure = self.served(info, "queue") + self.served(info, "arriving") - self.downstream_queue(info)
         best = int(np.argmax(pressure))
         return g if pressure[best] <= pressure[g] else best
 
 
-class EfficientPressure(_StopBarController):
-    """Advanced-MP (Zhang et al. 2022): keep the green while its arriving vehicles are at least the others' best
-    efficient pressure, else the green of largest efficient pressure.
+class EfficientPressure(_SlotPressure):
+    """Advanced-MP (Zhang et al. 2022): a green's efficient pressure is its links' queues upstream less the queues
+    downstream; the current green is kept while its effective running vehicles (moving within the effective
+    range) are at least the largest efficient pressure, else the green of largest efficient pressure (which may
+    be the current one).
 
-    :param decision_s: seconds between decisions.
-    :param near_m: the arrival zone (m): the effective running vehicles are those arriving in it.
+    :param decision_s: seconds between decisions (the slot).
+    :param near_m: the effective range (m).
     """
 
     name = "efficient-pressure"
 
     def choose(self, g: int, obs: np.ndarray, info: dict[str, Any]) -> int:
-        pressure = self.served(info, "queue") - self.downstream @ np.asarray(info["outgoing_counts"], dtype=np.float64)
+        pressure = self.served(info, "queue") - self.downstream_queue(info)
         running = self.served(info, "arriving")[g]
-        others = [p for p in range(self._n) if p != g]
-        if not others:
-            return g
-        best = max(others, key=lambda p: pressure[p])
+        best = int(np.argmax(pressure))
         return g if running >= pressure[best] else best
 
 

@@ -24,6 +24,7 @@ import numpy as np
 from envs.layout import IntersectionLayout
 from envs.sumo import fast_getter
 
+HALTING_MPS = 0.1  # SUMO's halting threshold (as envs.stopbar's)
 FUSION_KIND = {"entrance": "ent", "middle": "mid", "exit": "out"}
 
 
@@ -139,6 +140,7 @@ class Counts:
         self._loop_prev: list = [()] * len(self.loop_ids)  # the last step's vehicle ids, per loop
         self._lane_truth: np.ndarray | None = None
         self._outgoing: tuple[np.ndarray, np.ndarray] | None = None
+        self._outgoing_halting: tuple[np.ndarray, np.ndarray] | None = None
 
     def start(self, api: Any) -> None:
         """Prepare the readers (after every start or reload of SUMO) and start an episode.
@@ -149,6 +151,7 @@ class Counts:
         self._lane_number = fast_getter(api, "lane", "getLastStepVehicleNumber")
         self._lane_ids = fast_getter(api, "lane", "getLastStepVehicleIDs")
         self._lane_pos = fast_getter(api, "vehicle", "getLanePosition")
+        self._speed = fast_getter(api, "vehicle", "getSpeed")
 
     def passes(self, now: list) -> list[tuple[int, int, int, str]]:
         """The new passes of a step from the loops' vehicle ids (in the order of :attr:`loop_ids`): counted, and
@@ -158,6 +161,7 @@ class Counts:
         """
         self._lane_truth = None
         self._outgoing = None
+        self._outgoing_halting = None
         prev = self._loop_prev
         if now == prev:  # every loop empty, or showing the vehicles it showed the step before
             return []
@@ -241,6 +245,27 @@ class Counts:
                 probe[k] = len(probes.intersection(ids))
             self._outgoing = (true, probe)
         return self._outgoing[0].copy(), self._outgoing[1].copy()
+
+    def outgoing_halting(self, probes: set[str]) -> tuple[np.ndarray, np.ndarray]:
+        """Vehicles halting (below SUMO's 0.1 m/s), and probes among them, on each outgoing lane after the last
+        step, over the part :meth:`outgoing` reads (fresh arrays): the queue downstream of the links, max
+        pressure's downstream term. Read only when asked (the speeds of the vehicles on the outgoing lanes).
+
+        :param probes: the probes.
+        """
+        if self._outgoing_halting is None:
+            n = len(self.out_lanes)
+            true, probe = np.zeros(n), np.zeros(n)
+            ids_of, pos, speed = self._lane_ids, self._lane_pos, self._speed
+            for k, (lane, cut) in enumerate(self.out_lanes):
+                ids = ids_of(lane)
+                if cut is not None:
+                    ids = ids[:bisect_right(ids, cut, key=pos)]
+                halted = [vid for vid in ids if speed(vid) < HALTING_MPS]
+                true[k] = len(halted)
+                probe[k] = len(probes.intersection(halted))
+            self._outgoing_halting = (true, probe)
+        return self._outgoing_halting[0].copy(), self._outgoing_halting[1].copy()
 
     def take_crossings(self) -> tuple[list[int], list[int]]:
         """Per lane group, since the last call: vehicles that crossed its stop bar, vehicles that passed its

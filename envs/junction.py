@@ -274,8 +274,11 @@ class Junction(JunctionFacts):
         probe_q, probe_a = sb.from_probes(self.tracker.snapshot(self.reads.time, len(self.units)), rho)
         est_q, est_a = sb.estimated(self.feed.estimators, probe_q, probe_a)
         q, a = {"true": (true_q, true_a), "probe": (probe_q, probe_a)}.get(mode, (est_q, est_a))
+        out_true, out_probe = self.counts.outgoing_halting(self.draws.probes)
         return {"queue": q.copy(), "true_queue": true_q, "estimated_queue": est_q, "probe_queue": probe_q,
-                "arriving": a.copy(), "true_arriving": true_a, "estimated_arriving": est_a, "probe_arriving": probe_a}
+                "arriving": a.copy(), "true_arriving": true_a, "estimated_arriving": est_a, "probe_arriving": probe_a,
+                "outgoing_queue": out_true.copy() if mode == "true" else out_probe / rho,
+                "true_outgoing_queue": out_true, "probe_outgoing_queue": out_probe}
 
     def reward(self, measures: StepMeasures, info: StepInfo) -> float:
         """The reward of the decision interval that just ended (docs/env.md, "Rewards").

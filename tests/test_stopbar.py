@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from agents import make_controller
-from agents.stopbar import StopBarActuated, StopBarGreedy
+from agents.stopbar import EfficientPressure, QueuePressure, StopBarActuated, StopBarGreedy
 from envs.config import EnvConfig
 from estimation.checks import InputError
 from estimation.trajectory.lane import LaneCurves
@@ -40,6 +40,18 @@ def sumo_stop_bar(env, probes_only: bool = False) -> tuple[np.ndarray, np.ndarra
     return queue, arriving
 
 
+def sumo_outgoing_queue(env) -> np.ndarray:
+    """The vehicles halting on each outgoing lane, over the part the env reads, from SUMO's vehicles one by one."""
+    j = env.unwrapped.junction
+    api = env.unwrapped.sumo_api
+    out = np.zeros(len(j.counts.out_lanes))
+    for k, (lane, cut) in enumerate(j.counts.out_lanes):
+        for vid in api.lane.getLastStepVehicleIDs(lane):
+            if (cut is None or api.vehicle.getLanePosition(vid) <= cut) and api.vehicle.getSpeed(vid) < 0.1:
+                out[k] += 1
+    return out
+
+
 def test_observe_names_what_the_observation_carries_and_is_checked():
     assert EnvConfig().observe == ("counts",) and not EnvConfig().stop_bar
     assert EnvConfig(observe=["queue", "arriving"]).stop_bar
@@ -65,6 +77,9 @@ def test_the_true_stop_bar_is_sumos_halting_and_near_vehicles_and_the_observatio
         queue, arriving = sumo_stop_bar(env)
         assert np.array_equal(info["true_queue"], queue) and np.array_equal(info["true_arriving"], arriving)
         assert np.array_equal(info["queue"], queue) and np.array_equal(info["arriving"], arriving)  # the mode's
+        halted = sumo_outgoing_queue(env)  # the pressure controllers' downstream term
+        assert np.array_equal(info["true_outgoing_queue"], halted) and np.array_equal(info["outgoing_queue"], halted)
+        assert np.all(halted <= info["true_outgoing_counts"])
         norms = j.stop_bar.zone_capacities(j.units, env.unwrapped.config.jam_spacing_m)
         assert np.allclose(obs[n:2 * n], np.clip(queue / j.jam_capacities, 0, 3))
         assert np.allclose(obs[2 * n:3 * n], np.clip(arriving / norms, 0, 3))
@@ -83,6 +98,9 @@ def test_the_probe_stop_bar_is_the_probes_halting_or_near_over_rho_and_no_info_w
         # the paper's filter keeps no queue: the estimate is the probes'
         assert np.array_equal(info["estimated_queue"], info["probe_queue"])
         assert np.array_equal(info["queue"], info["estimated_queue"])
+        assert np.all(info["probe_outgoing_queue"] <= info["probe_outgoing_counts"])
+        assert np.all(info["probe_outgoing_queue"] <= info["true_outgoing_queue"])
+        assert np.allclose(info["outgoing_queue"], info["probe_outgoing_queue"] / 0.5)
     plain = make_env(episode_seconds=SHORT)
     _obs, info = plain.reset(seed=21004)
     assert not any("queue" in k and k != "queue_veh" for k in info) and "arriving" not in info
@@ -120,7 +138,8 @@ def test_the_stop_bar_controllers_keep_the_minimum_green_ask_for_their_env_and_r
     assert overrides["delta_time"] == 1.0 and set(overrides["observe"]) == set(STOP_BAR)
     env = make_env(**{**{k: getattr(base, k) for k in ("episode_seconds", "observation", "lmp", "estimator")},
                       **overrides})
-    truth = [k for k in ("true_counts", "true_lane_counts", "true_outgoing_counts", "true_queue", "true_arriving",
+    truth = [k for k in ("true_counts", "true_lane_counts", "true_outgoing_counts", "true_outgoing_queue",
+                         "true_queue", "true_arriving",
                          "queue_veh", "delay_s", "waiting_time_s", "detector_departures", "detector_arrivals")]
 
     def run(controller, scramble: bool) -> list[int]:
@@ -162,3 +181,33 @@ def test_probe_actuated_extends_while_vehicles_arrive_and_skips_a_green_with_no_
     assert c.act(obs, info) == 2  # gap out: green 1 has no call, green 2 has a queue
     obs[-1] = 5.0 / 60.0
     assert c.act(obs, info) == 0  # before the minimum green
+
+
+def test_the_pressure_controllers_decide_per_slot_on_what_a_green_can_serve_and_the_queues_downstream():
+    base = EnvConfig(episode_seconds=SHORT)
+    for cls in (QueuePressure, EfficientPressure):
+        overrides = cls().env_overrides(base)
+        assert overrides["delta_time"] == 10.0 and overrides["near_m"] == 140.0  # the slot and its effective range
+    info = {"phase": 0, "in_transition": False, "queue": np.array([2.0, 5.0]), "arriving": np.array([4.0, 0.0]),
+            "outgoing_queue": np.array([0.0, 0.0])}
+    obs = np.zeros(4, dtype=np.float32)
+    obs[-1] = 20.0 / 60.0  # 20 s shown
+
+    def ready(c):
+        c.weights, c.downstream = np.eye(2), np.eye(2)  # green p serves unit p and feeds outgoing lane p
+        c._n, c._min_green, c._max_green = 2, 10.0, 60.0
+        return c
+
+    qp, ep = ready(QueuePressure()), ready(EfficientPressure())
+    assert qp.act(obs, info) == 0  # 2 queued + 4 arriving on green 0 against 5 queued: the arrivals count
+    info["outgoing_queue"] = np.array([2.0, 0.0])
+    assert qp.act(obs, info) == 1  # a queue on the lane green 0 feeds takes its pressure below green 1's
+    assert ep.act(obs, info) == 1  # 4 running < 5, green 1's efficient pressure
+    info["queue"] = np.array([9.0, 5.0])
+    assert ep.act(obs, info) == 0  # fewer running than the best pressure, but the best is the current green's
+    info["outgoing_queue"] = np.array([0.0, 0.0])
+    info["queue"], info["arriving"] = np.array([0.0, 3.0]), np.array([3.0, 0.0])
+    assert ep.act(obs, info) == 0  # its running vehicles hold the green
+    obs[-1] = 5.0 / 60.0
+    info["arriving"] = np.zeros(2)
+    assert ep.act(obs, info) == qp.act(obs, info) == 0  # before the minimum green
