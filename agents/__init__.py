@@ -5,6 +5,11 @@ scenario's demand; ``fixed`` is the same class, also for given greens or a user'
 ``fixed-detector`` and ``fixed-probe`` (Webster re-timed from measured flows), ``max-pressure``,
 ``longest-queue``, ``actuated``, ``ppo:PATH`` or ``dqn:PATH``. Importing this package starts
 nothing and does not import torch (the SB3 controller imports it when it loads a model).
+
+``make_controller(spec, scenario=...)`` takes the scenario's defaults first (:func:`scenario_defaults`, the one
+registry of them): on RESCO's maps (``"resco:NAME"``) the rule-based controllers run in RESCO's guard-free form,
+the arguments given (``NAME:{json}``, keyword arguments) over them; the default intersection keeps the classes'
+own defaults.
 """
 
 from __future__ import annotations
@@ -35,6 +40,65 @@ CONTROLLER_CLASSES: dict[str, type] = {"fixed": FixedTimeController, "fixed-orac
                                        "longest-queue": LongestQueueController, "actuated": ActuatedController,
                                        "stop-bar-greedy": StopBarGreedy, "max-pressure-queue": QueuePressure,
                                        "efficient-pressure": EfficientPressure, "probe-actuated": StopBarActuated}
+# RESCO's rule-based controllers (Ault and Sharon 2021) have no guard: the best green at every decision, a decision
+# every step_length seconds (the env's delta_time, which the resco scenario sets), no minimum green beyond the env's
+# (0 there). On those maps each controller's guards are off and the stop-bar controllers decide at the env's tempo.
+# Measured on cologne1, max pressure: 41.9 s with the default intersection's guards, 19.05 s guard-free
+# (docs/resco.md, docs/comparison.md).
+_GUARD_FREE_COUNTS = {"switch_threshold": 0.0, "max_red_s": None, "hold_departures": None}
+_AT_ENV_TEMPO = "env delta_time"  # replaced by the scenario's decision interval
+RESCO_DEFAULTS: dict[str, dict[str, Any]] = {
+    "max-pressure": _GUARD_FREE_COUNTS, "longest-queue": _GUARD_FREE_COUNTS,
+    "stop-bar-greedy": {"decision_s": _AT_ENV_TEMPO, "ratio": 1.0, "margin": 0.0},
+    "max-pressure-queue": {"decision_s": _AT_ENV_TEMPO}, "efficient-pressure": {"decision_s": _AT_ENV_TEMPO},
+    "probe-actuated": {"decision_s": _AT_ENV_TEMPO},
+}
+
+
+def scenario_defaults(name: str, scenario: str | None) -> dict[str, Any]:
+    """The arguments controller ``name`` takes by default on ``scenario`` (over its class's own defaults).
+
+    :param name: a name of :data:`CONTROLLER_CLASSES` (a ``NAME:{json}`` spec's name part is read).
+    :param scenario: ``EnvConfig.scenario``: ``"resco:NAME"`` gives RESCO's guard-free form
+        (:data:`RESCO_DEFAULTS`, the decision every ``step_length`` of the map); ``None`` (the default
+        intersection, a user's network) gives none.
+    :raises InputError: an unknown RESCO map.
+    """
+    name = name.partition(":")[0]
+    if not scenario or name not in RESCO_DEFAULTS:
+        return {}
+    from envs.resco import PREFIX, resco_map
+
+    if not scenario.startswith(PREFIX):
+        return {}
+    step = resco_map(scenario).delta_time  # the map's settings only: no file is read
+    return {k: step if v == _AT_ENV_TEMPO else v for k, v in RESCO_DEFAULTS[name].items()}
+
+
+def controller_config(spec: str, scenario: str | None = None, **kwargs: Any) -> dict[str, Any]:
+    """The arguments a rule-based controller of ``spec`` is built with: its class's defaults, the scenario's over
+    them, then the given ones (``NAME:{json}``, ``kwargs``); empty for a learned one.
+
+    :param spec: as :func:`make_controller` takes it.
+    :param scenario: ``EnvConfig.scenario``.
+    :param kwargs: the controller class's arguments.
+    """
+    import inspect
+    import json
+
+    name, _sep, given = spec.partition(":")
+    cls = CONTROLLER_CLASSES.get(name)
+    if cls is None:
+        return {}
+    out = {p.name: p.default for p in list(inspect.signature(cls.__init__).parameters.values())[1:]
+           if p.default is not inspect.Parameter.empty} if cls.__init__ is not object.__init__ else {}
+    out.update(scenario_defaults(name, scenario))
+    if given:
+        out.update(json.loads(given))
+    out.update(kwargs)
+    return out
+
+
 LEARNED = ALGORITHMS  # "ppo:PATH", "dqn:PATH": a saved stable-baselines3 policy
 CONTROLLERS = (*CONTROLLER_CLASSES, "NAME:{JSON arguments}", *(f"{algo}:PATH" for algo in LEARNED))
 
@@ -52,15 +116,18 @@ def controller_arguments(cls: type) -> tuple[str, ...]:
     return tuple(p.name for p in params if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY))
 
 
-def make_controller(spec: str, **kwargs: Any) -> Controller:
+def make_controller(spec: str, scenario: str | None = None, **kwargs: Any) -> Controller:
     """A controller from its command-line name.
 
-    :param spec: a name of :data:`CONTROLLER_CLASSES`, ``ppo:PATH`` or ``dqn:PATH``.
+    :param spec: a name of :data:`CONTROLLER_CLASSES` (``NAME:{json}`` with arguments), ``ppo:PATH`` or
+        ``dqn:PATH``.
+    :param scenario: ``EnvConfig.scenario`` of the run: its defaults (:func:`scenario_defaults`) come first, the
+        given arguments over them.
     :param kwargs: the controller class's arguments.
     :raises ValueError: an unknown name, or a model that cannot be loaded.
     """
     if spec in CONTROLLER_CLASSES:
-        return CONTROLLER_CLASSES[spec](**kwargs)
+        return CONTROLLER_CLASSES[spec](**{**scenario_defaults(spec, scenario), **kwargs})
     algo, sep, path = spec.partition(":")
     if sep and algo in CONTROLLER_CLASSES:  # "NAME:{json}": a rule-based controller with its arguments
         import json
@@ -79,7 +146,7 @@ def make_controller(spec: str, **kwargs: Any) -> Controller:
             raise InputError(f"controller {spec!r}: {algo} takes no argument {unknown[0]!r} (its arguments: "
                              f"{', '.join(takes) or 'none'})")
         try:
-            return cls(**{**given, **kwargs})
+            return cls(**{**scenario_defaults(algo, scenario), **given, **kwargs})
         except TypeError as exc:
             raise InputError(f"controller {spec!r}: {algo}: {exc}") from None
     if sep and algo in LEARNED:
@@ -92,9 +159,9 @@ def make_controller(spec: str, **kwargs: Any) -> Controller:
 
 
 __all__ = [
-    "CONTROLLERS", "CONTROLLER_CLASSES", "ActuatedController", "Controller", "DetectorFixedTimeController",
+    "CONTROLLERS", "CONTROLLER_CLASSES", "RESCO_DEFAULTS", "ActuatedController", "Controller", "DetectorFixedTimeController",
     "FixedTimeController", "LongestQueueController", "MaxPressureController", "MeasuredFixedTimeController",
     "EfficientPressure", "ProbeFixedTimeController", "QueuePressure", "StopBarActuated", "StopBarGreedy",
-    "controller_arguments", "counts_from_obs", "critical_ratios", "downstream_weights", "green_elapsed_s",
-    "make_controller", "measured_ratios", "phase_weights", "practical_plan", "webster_plan",
+    "controller_arguments", "controller_config", "counts_from_obs", "critical_ratios", "downstream_weights", "green_elapsed_s",
+    "make_controller", "measured_ratios", "phase_weights", "practical_plan", "scenario_defaults", "webster_plan",
 ]

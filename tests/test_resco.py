@@ -137,3 +137,54 @@ def test_short_cologne1_episode_reports_rescos_delay_from_tripinfo():
     finally:
         env.close()
     assert not os.path.exists(u.tripinfo_path)
+
+
+def test_rule_based_controllers_default_to_rescos_guard_free_form_on_its_maps_only():
+    from agents import RESCO_DEFAULTS, controller_config, make_controller, scenario_defaults
+
+    # no map file is read: these run without the extra
+    mp = make_controller("max-pressure", scenario="resco:cologne1")
+    assert (mp.switch_threshold, mp.max_red_s, mp.hold_departures) == (0.0, None, None)
+    own = make_controller("max-pressure")  # the default intersection keeps its guards
+    assert (own.switch_threshold, own.max_red_s, own.hold_departures) == (5.0, 120.0, 3.0)
+    assert scenario_defaults("max-pressure", None) == {} and scenario_defaults("actuated", "resco:cologne1") == {}
+    # the given arguments win over the scenario's
+    given = make_controller('max-pressure:{"switch_threshold": 5, "hold_departures": 3}', scenario="resco:cologne1")
+    assert (given.switch_threshold, given.max_red_s, given.hold_departures) == (5.0, None, 3.0)
+    assert make_controller("longest-queue", "resco:ingolstadt1", max_red_s=60.0).max_red_s == 60.0
+    # the stop-bar controllers decide at the map's step, greedy without hysteresis
+    base = EnvConfig(episode_seconds=300.0)
+    for name in ("stop-bar-greedy", "max-pressure-queue", "efficient-pressure", "probe-actuated"):
+        assert name in RESCO_DEFAULTS
+        for scenario, step in (("resco:cologne1", 10.0), ("resco:arterial4x4", 5.0)):
+            c = make_controller(name, scenario=scenario)
+            assert c.decision_s == step and c.env_overrides(base)["delta_time"] == step
+    greedy = make_controller("stop-bar-greedy", scenario="resco:cologne1")
+    assert (greedy.ratio, greedy.margin) == (1.0, 0.0)
+    assert make_controller("stop-bar-greedy").decision_s == 1.0 and make_controller("efficient-pressure").decision_s == 10
+    config = controller_config("max-pressure", "resco:cologne1")
+    assert config == {"switch_threshold": 0.0, "max_red_s": None, "min_waiting": 0.5, "hold_departures": None}
+    with pytest.raises(InputError, match="scenario must be one of"):
+        make_controller("max-pressure", scenario="resco:nowhere")
+
+
+@needs_maps
+@pytest.mark.slow
+def test_evaluate_prints_and_records_the_defaults_it_used(capsys):
+    import json
+
+    from train.evaluate import main
+
+    args = ["--controller", "max-pressure", "--scenario", "resco:cologne1", "--observation", "true", "--episodes",
+            "1", "--episode-seconds", "60"]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert ("controller arguments: switch_threshold=0.0, max_red_s=None, min_waiting=0.5, hold_departures=None "
+            "(resco:cologne1's defaults: switch_threshold, max_red_s, hold_departures)") in out
+    assert main([*args, "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["controller_arguments"]["hold_departures"] is None
+    assert result["scenario_defaults"] == {"switch_threshold": 0.0, "max_red_s": None, "hold_departures": None}
+    assert main([*args[:2], "--observation", "true", "--episodes", "1", "--episode-seconds", "60", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["scenario_defaults"] == {} and result["controller_arguments"]["hold_departures"] == 3.0

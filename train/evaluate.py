@@ -90,18 +90,18 @@ def controller_and_env(args: argparse.Namespace, **controller_kwargs: Any) -> tu
     """
     env = env_config(args, observation=args.observation, lmp=args.lmp)
     check_layout(env)
-    return checked_controller(args.controller, **controller_kwargs), env
+    return checked_controller(args.controller, env.scenario, **controller_kwargs), env
 
 
-def checked_controller(name: str, **controller_kwargs: Any) -> Any:
-    """The controller of ``--controller NAME`` (:func:`agents.make_controller`).
+def checked_controller(name: str, scenario: str | None = None, **controller_kwargs: Any) -> Any:
+    """The controller of ``--controller NAME`` (:func:`agents.make_controller`) on ``scenario``'s defaults.
 
     :raises InputError: ``--controller: ...``, an unknown name or a model that cannot be loaded.
     """
     from agents import make_controller
 
     try:
-        return make_controller(name, **controller_kwargs)
+        return make_controller(name, scenario, **controller_kwargs)
     except InputError as exc:
         raise InputError(f"--controller: {exc}") from None
 
@@ -150,7 +150,8 @@ def _main(argv: Sequence[str] | None) -> int:
     env = env_config(args, observation=args.observation, lmp=args.lmp)
     network = runs_network(args, env)
     kwargs = {"greens": greens} if greens else {}
-    checked_controller(args.controller, **kwargs)
+    checked_controller(args.controller, env.scenario, **kwargs)
+    from agents import controller_config, scenario_defaults
     from train.figures import STANDSTILL_S
     from train.options import set_single_thread
     from train.rollouts import evaluate
@@ -159,12 +160,19 @@ def _main(argv: Sequence[str] | None) -> int:
     t0 = time.perf_counter()
     # one controller per signal; a model that does not fit a signal: InputError
     result = evaluate(args.controller, env, args.episodes, args.seed, network=network, tls_ids=args.tls_ids, **kwargs)
-    result.update(controller=args.controller, observation=args.observation, lmp=args.lmp,
+    arguments = controller_config(args.controller, env.scenario, **kwargs)  # what the controller was built with
+    defaults = scenario_defaults(args.controller, env.scenario)
+    result.update(controller=args.controller, controller_arguments=arguments, scenario_defaults=defaults,
+                  observation=args.observation, lmp=args.lmp,
                   **({"network": True} if network else {}), env=env.to_dict(), wall_s=time.perf_counter() - t0)
     if args.json:
         print(json.dumps(json_safe(result)))
         return 0
     last = args.seed + args.episodes - 1
+    if arguments:
+        given = ", ".join(f"{k}={v!r}" for k, v in arguments.items() if k != "greens")
+        source = f" ({env.scenario}'s defaults: {', '.join(defaults)})" if defaults else ""
+        print(f"controller arguments: {given}{source}")
     seeds = f"{result['episodes']} episodes, seeds {args.seed}..{last} ({result['wall_s']:.1f} s)"
     if network:
         print(f"{args.controller} on {len(result['signals'])} signals, observation {args.observation}, "

@@ -144,13 +144,14 @@ def evaluation(controller: Any, config: EnvConfig, episodes: int, seed: int, net
     """
     from agents import make_controller
 
-    first = make_controller(controller, **controller_kwargs) if isinstance(controller, str) else controller
+    scenario = config.scenario  # its defaults (agents.scenario_defaults): RESCO's guard-free form on its maps
+    first = make_controller(controller, scenario, **controller_kwargs) if isinstance(controller, str) else controller
     env = make_signals(first, config, network, tls_ids)
     try:
         agents = list(env.possible_agents)
         if len(agents) > 1 and not isinstance(controller, str):
             raise InputError(f"{len(agents)} signals: give the controller's name, one controller is made per signal")
-        controllers = {a: first if i == 0 else make_controller(controller, **controller_kwargs)
+        controllers = {a: first if i == 0 else make_controller(controller, scenario, **controller_kwargs)
                        for i, a in enumerate(agents)}
         for a, c in controllers.items():  # a controller that checks its fit to the signal: now, before SUMO starts
             check = getattr(c, "check", None)
