@@ -180,7 +180,8 @@ def test_make_controller_names_what_a_class_takes():
                                                            "hold_departures")
     with pytest.raises(InputError, match=r"actuated takes no argument 'a' \(its arguments: none\)"):
         make_controller('actuated:{"a": 1}')
-    with pytest.raises(InputError, match=r"fixed takes no argument 'zz' \(its arguments: greens, plan, max_cycle\)"):
+    with pytest.raises(InputError, match=r"fixed takes no argument 'zz' \(its arguments: greens, plan, max_cycle, target_saturation, "
+                       r"saturation_flow_veh_h\)"):
         make_controller('fixed:{"zz": 2}')
     assert make_controller('max-pressure:{"switch_threshold": 0}').switch_threshold == 0.0
 
