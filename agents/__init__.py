@@ -46,12 +46,12 @@ CONTROLLER_CLASSES: dict[str, type] = {"fixed": FixedTimeController, "fixed-orac
 # Measured on cologne1, max pressure: 41.9 s with the default intersection's guards, 19.05 s guard-free
 # (docs/resco.md, docs/comparison.md).
 _GUARD_FREE_COUNTS = {"switch_threshold": 0.0, "max_red_s": None, "hold_departures": None}
-_AT_ENV_TEMPO = "env delta_time"  # replaced by the scenario's decision interval
+_AT_ENV_TEMPO = {"decision_s": None}  # the env's delta_time: the map's step_length, as the resco scenario sets it
+RESCO_PREFIX = "resco:"  # envs.resco.PREFIX (a controller imports nothing of envs)
 RESCO_DEFAULTS: dict[str, dict[str, Any]] = {
     "max-pressure": _GUARD_FREE_COUNTS, "longest-queue": _GUARD_FREE_COUNTS,
-    "stop-bar-greedy": {"decision_s": _AT_ENV_TEMPO, "ratio": 1.0, "margin": 0.0},
-    "max-pressure-queue": {"decision_s": _AT_ENV_TEMPO}, "efficient-pressure": {"decision_s": _AT_ENV_TEMPO},
-    "probe-actuated": {"decision_s": _AT_ENV_TEMPO},
+    "stop-bar-greedy": {**_AT_ENV_TEMPO, "ratio": 1.0, "margin": 0.0},
+    "max-pressure-queue": _AT_ENV_TEMPO, "efficient-pressure": _AT_ENV_TEMPO, "probe-actuated": _AT_ENV_TEMPO,
 }
 
 
@@ -60,19 +60,13 @@ def scenario_defaults(name: str, scenario: str | None) -> dict[str, Any]:
 
     :param name: a name of :data:`CONTROLLER_CLASSES` (a ``NAME:{json}`` spec's name part is read).
     :param scenario: ``EnvConfig.scenario``: ``"resco:NAME"`` gives RESCO's guard-free form
-        (:data:`RESCO_DEFAULTS`, the decision every ``step_length`` of the map); ``None`` (the default
-        intersection, a user's network) gives none.
-    :raises InputError: an unknown RESCO map.
+        (:data:`RESCO_DEFAULTS`: the guards off, a decision at the env's ``delta_time``, which the scenario sets
+        to the map's ``step_length``); ``None`` (the default intersection, a user's network) gives none.
     """
     name = name.partition(":")[0]
-    if not scenario or name not in RESCO_DEFAULTS:
+    if not scenario or not scenario.startswith(RESCO_PREFIX) or name not in RESCO_DEFAULTS:
         return {}
-    from envs.resco import PREFIX, resco_map
-
-    if not scenario.startswith(PREFIX):
-        return {}
-    step = resco_map(scenario).delta_time  # the map's settings only: no file is read
-    return {k: step if v == _AT_ENV_TEMPO else v for k, v in RESCO_DEFAULTS[name].items()}
+    return dict(RESCO_DEFAULTS[name])
 
 
 def controller_config(spec: str, scenario: str | None = None, **kwargs: Any) -> dict[str, Any]:
@@ -159,7 +153,7 @@ def make_controller(spec: str, scenario: str | None = None, **kwargs: Any) -> Co
 
 
 __all__ = [
-    "CONTROLLERS", "CONTROLLER_CLASSES", "RESCO_DEFAULTS", "ActuatedController", "Controller", "DetectorFixedTimeController",
+    "CONTROLLERS", "CONTROLLER_CLASSES", "RESCO_DEFAULTS", "RESCO_PREFIX", "ActuatedController", "Controller", "DetectorFixedTimeController",
     "FixedTimeController", "LongestQueueController", "MaxPressureController", "MeasuredFixedTimeController",
     "EfficientPressure", "ProbeFixedTimeController", "QueuePressure", "StopBarActuated", "StopBarGreedy",
     "controller_arguments", "controller_config", "counts_from_obs", "critical_ratios", "downstream_weights", "green_elapsed_s",

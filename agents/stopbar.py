@@ -44,14 +44,15 @@ from estimation.checks import number
 class _StopBarController:
     """What the stop-bar controllers share: their env arguments, the greens' weights, the timing.
 
-    :param decision_s: seconds between decisions (the environment's ``delta_time``).
+    :param decision_s: seconds between decisions (the environment's ``delta_time``); ``None``: the environment's
+        own (on RESCO's maps their default: the map's step).
     :param near_m: the zone upstream of the stop bar where a moving vehicle counts as arriving (m).
     """
 
     name = "stop-bar"
 
-    def __init__(self, decision_s: float = 1.0, near_m: float = 50.0) -> None:
-        self.decision_s = number("decision_s", decision_s, 0.0, low_open=True)
+    def __init__(self, decision_s: float | None = 1.0, near_m: float = 50.0) -> None:
+        self.decision_s = None if decision_s is None else number("decision_s", decision_s, 0.0, low_open=True)
         self.near_m = number("near_m", near_m, 0.0, low_open=True)
         self.weights = np.zeros((0, 0))
         self.downstream = np.zeros((0, 0))
@@ -65,7 +66,8 @@ class _StopBarController:
         :param config: the :class:`envs.config.EnvConfig` the environment would get.
         """
         observe = tuple(config.observe) + tuple(q for q in ("queue", "arriving") if q not in config.observe)
-        return {"signal_control": "agent", "delta_time": self.decision_s, "observe": observe, "near_m": self.near_m}
+        out = {"signal_control": "agent", "observe": observe, "near_m": self.near_m}
+        return out if self.decision_s is None else {**out, "delta_time": self.decision_s}
 
     def reset(self, env: Any) -> None:
         """Read the greens' weights and the timing.
@@ -110,7 +112,8 @@ class StopBarGreedy(_StopBarController):
 
     name = "stop-bar-greedy"
 
-    def __init__(self, decision_s: float = 1.0, near_m: float = 50.0, ratio: float = 2.0, margin: float = 4.0) -> None:
+    def __init__(self, decision_s: float | None = 1.0, near_m: float = 50.0, ratio: float = 2.0,
+                 margin: float = 4.0) -> None:
         super().__init__(decision_s, near_m)
         self.ratio = number("ratio", ratio, 1.0)
         self.margin = number("margin", margin, 0.0)
@@ -133,7 +136,7 @@ class _SlotPressure(_StopBarController):
     :param near_m: the effective range (m): moving vehicles within it can cross the stop bar in one slot.
     """
 
-    def __init__(self, decision_s: float = 10.0, near_m: float = 140.0) -> None:
+    def __init__(self, decision_s: float | None = 10.0, near_m: float = 140.0) -> None:
         super().__init__(decision_s, near_m)
 
     def downstream_queue(self, info: dict[str, Any]) -> np.ndarray:
@@ -188,7 +191,7 @@ class StopBarActuated(_StopBarController):
 
     name = "probe-actuated"
 
-    def __init__(self, decision_s: float = 1.0, near_m: float = 50.0, extend_at: float = 0.5,
+    def __init__(self, decision_s: float | None = 1.0, near_m: float = 50.0, extend_at: float = 0.5,
                  skip_below: float = 0.5) -> None:
         super().__init__(decision_s, near_m)
         self.extend_at = number("extend_at", extend_at, 0.0)

@@ -152,20 +152,18 @@ def test_rule_based_controllers_default_to_rescos_guard_free_form_on_its_maps_on
     given = make_controller('max-pressure:{"switch_threshold": 5, "hold_departures": 3}', scenario="resco:cologne1")
     assert (given.switch_threshold, given.max_red_s, given.hold_departures) == (5.0, None, 3.0)
     assert make_controller("longest-queue", "resco:ingolstadt1", max_red_s=60.0).max_red_s == 60.0
-    # the stop-bar controllers decide at the map's step, greedy without hysteresis
-    base = EnvConfig(episode_seconds=300.0)
+    # the stop-bar controllers decide at the env's tempo (the map's step, which the scenario sets), greedy without
+    # hysteresis; on the default intersection at their own
     for name in ("stop-bar-greedy", "max-pressure-queue", "efficient-pressure", "probe-actuated"):
         assert name in RESCO_DEFAULTS
-        for scenario, step in (("resco:cologne1", 10.0), ("resco:arterial4x4", 5.0)):
-            c = make_controller(name, scenario=scenario)
-            assert c.decision_s == step and c.env_overrides(base)["delta_time"] == step
+        c = make_controller(name, scenario="resco:arterial4x4")
+        assert c.decision_s is None and "delta_time" not in c.env_overrides(EnvConfig(delta_time=5.0))
+        assert make_controller(name).env_overrides(EnvConfig())["delta_time"] == (10.0 if "pressure" in name else 1.0)
     greedy = make_controller("stop-bar-greedy", scenario="resco:cologne1")
     assert (greedy.ratio, greedy.margin) == (1.0, 0.0)
     assert make_controller("stop-bar-greedy").decision_s == 1.0 and make_controller("efficient-pressure").decision_s == 10
     config = controller_config("max-pressure", "resco:cologne1")
     assert config == {"switch_threshold": 0.0, "max_red_s": None, "min_waiting": 0.5, "hold_departures": None}
-    with pytest.raises(InputError, match="scenario must be one of"):
-        make_controller("max-pressure", scenario="resco:nowhere")
 
 
 @needs_maps
@@ -188,3 +186,7 @@ def test_evaluate_prints_and_records_the_defaults_it_used(capsys):
     assert main([*args[:2], "--observation", "true", "--episodes", "1", "--episode-seconds", "60", "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["scenario_defaults"] == {} and result["controller_arguments"]["hold_departures"] == 3.0
+    assert main(["--controller", "stop-bar-greedy", "--scenario", "resco:cologne1", "--observation", "true",
+                 "--episodes", "1", "--episode-seconds", "60"]) == 0
+    assert ("controller arguments: decision_s=None (the env's delta_time, 10 s), near_m=50.0, ratio=1.0, margin=0.0 "
+            "(resco:cologne1's defaults: decision_s, ratio, margin)") in capsys.readouterr().out

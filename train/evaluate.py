@@ -170,7 +170,9 @@ def _main(argv: Sequence[str] | None) -> int:
         return 0
     last = args.seed + args.episodes - 1
     if arguments:
-        given = ", ".join(f"{k}={v!r}" for k, v in arguments.items() if k != "greens")
+        given = ", ".join(f"{k}={v!r}" + (f" (the env's delta_time, {env.delta_time:g} s)"
+                                          if k == "decision_s" and v is None else "")
+                          for k, v in arguments.items() if k != "greens")
         source = f" ({env.scenario}'s defaults: {', '.join(defaults)})" if defaults else ""
         print(f"controller arguments: {given}{source}")
     seeds = f"{result['episodes']} episodes, seeds {args.seed}..{last} ({result['wall_s']:.1f} s)"
