@@ -177,6 +177,16 @@ class StreamingEstimator:
         return float(self.model.predict(self.config, self.n_post, self._arrivals, self._departures, now=now,
                                         since=self._last_boundary, last=self._last_interval))
 
+    def variance(self, now: float | None = None) -> float:
+        """The variance of :meth:`estimate` (veh^2): the filter's own P+ of the last instant, plus the sampling
+        variance of the probe events carried forward since (each of the ``A + Dp`` probes stands for
+        ``1 / r`` vehicles, ``r = max(rho, rho_min)``: a binomial count's ``(1 - r) / r^2`` each).
+
+        :param now: the time of the read (not used: the carried-forward part depends on the events alone).
+        """
+        r = self.config.state_rho
+        return float(self.p_post + max(self._arrivals + self._departures, 0) * (1.0 - r) / (r * r))
+
     # -- internals ------------------------------------------------------------------------
     def _next_fixed(self) -> float:
         return self.start_time + (self._k + 1) * float(self.config.interval)

@@ -504,3 +504,19 @@ def test_the_improved_grid_follows_the_signal_and_falls_back_without_it(approach
     paper = StreamingEstimator(FilterConfig(rho=0.3, cycle_s=120.0, green_s=60.0), start_time=0.0)
     paper.probe_entered(1.0)
     assert paper.estimate(1.0) == paper.estimate(500.0) == pytest.approx(5.0 + 1 / 0.5)
+
+
+def test_the_streaming_variance_is_p_plus_the_probe_events_carried_forward_since_the_last_instant():
+    cfg = FilterConfig(rho=0.25, p0=3.0, rho_min=0.5, sample_size=2)  # the state's rho is max(0.25, 0.5)
+    est = StreamingEstimator(cfg, 0.0)
+    assert est.variance() == 3.0
+    est.probe_entered(1.0)
+    est.probe_entered(2.0)
+    assert est.variance() == pytest.approx(3.0 + 2 * 0.5 / 0.25)  # two probes of 1 / 0.5 vehicles each, binomial
+    est.probe_exited(10.0, 1.0)
+    est.probe_exited(12.0, 2.0)
+    (record,) = est.advance(12.0)
+    assert record.updated and est.variance() == pytest.approx(record.variance)  # the filter's own P+ at t_k
+    assert record.variance < 3.0 + 4 * 0.5 / 0.25  # the travel-time measurement took variance off
+    for name in ("paper", "improved"):
+        assert make_estimator(replace(cfg, model=name, cycle_s=90.0), 0.0).variance() == 3.0

@@ -260,3 +260,27 @@ def test_in_the_environment_it_beats_the_paper_model_every_second(capsys):
     rows = json.loads(capsys.readouterr().out)
     rmse = {r["model"]: r["rmse_veh"] for r in rows if r["level"] == "approach"}
     assert rmse["trajectory"] < 0.8 * rmse["paper"], rmse
+
+
+def test_the_variance_is_the_poisson_count_of_the_vehicles_no_probe_pins_down():
+    """Red all along: with the standing queue's probes the cars ahead of the last probe are known (their gaps
+    measured), so the variance is that of the cars behind it; with the true rate it is k U + f exactly."""
+    from estimation.trajectory.streaming import VAR_FLOOR, VAR_SCALE
+
+    est = estimator(0.25, arrival_rate=1.0 / 3.0)
+    assert est.variance() == pytest.approx(VAR_FLOOR)  # an empty lane: only the floor
+    lane = Lane(est, [3.0 * i for i in range(20)], lambda k: k % 4 == 3 or k == 19, green=lambda t: False)
+    lane.run(0, 160)
+    curves = est.lanes[0]
+    behind = curves.a - curves.probes[-1].n
+    assert curves.unseen() == pytest.approx(behind) and behind > 1.0
+    assert est.variance() == pytest.approx(VAR_SCALE * behind + VAR_FLOOR)
+    # a learned rate adds its own uncertainty (U^2 / C), so the band is wider
+    learned = estimator(0.25)
+    Lane(learned, [3.0 * i for i in range(20)], lambda k: k % 4 == 3 or k == 19, green=lambda t: False).run(0, 160)
+    u = learned.lanes[0].unseen()
+    assert learned.variance() > VAR_SCALE * u + VAR_FLOOR
+    # a moving lane of non-probes (no probe at all): every vehicle is unseen
+    blind = estimator(0.25, arrival_rate=0.2)
+    Lane(blind, [5.0 * i for i in range(100)], lambda k: False, green=lambda t: True).run(0, 300)
+    assert blind.variance() == pytest.approx(VAR_SCALE * blind.estimate() + VAR_FLOOR, rel=1e-6)

@@ -273,6 +273,24 @@ class LaneCurves:
         """``N = a - d``, at least the probes on the lane and at most its jam capacity (veh)."""
         return min(max(self.a - self.d, float(len(self.probes))), self.capacity)
 
+    def unseen(self) -> float:
+        """The vehicles of :meth:`count` that no probe report pins down (veh): those behind the last probe (arrived
+        since it, at the learned rate), those between two probes whose gap has not been measured, and those ahead of
+        the first probe unless it stands in the queue (its distance counts them). Each span is an expected count of
+        non-probes, a Poisson count given the rate: its variance is its mean (the basis of
+        :meth:`estimation.trajectory.streaming.TrajectoryEstimator.variance`)."""
+        probes = self.probes
+        if not probes:
+            return min(max(self.a - self.d, 0.0), self.capacity)
+        total = max(self.a - probes[-1].n, 0.0)  # behind the last probe
+        for prev, p in zip(probes, probes[1:]):
+            if not p.gap_known:
+                total += max(p.n - prev.n - 1.0, 0.0)  # an unmeasured gap
+        first = probes[0]
+        if first.speed >= STOPPED_MPS:
+            total += max(first.n - 1.0 - self.d, 0.0)  # ahead of a moving first probe
+        return min(total, self.capacity)
+
     def stop_bar(self, t: float, t_free: float, near_m: float, green_since: float | None = None) -> tuple[float, float]:
         """The vehicles standing in the lane's queue, and those moving within ``near_m`` of the stop bar, at ``t``.
 

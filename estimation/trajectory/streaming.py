@@ -22,6 +22,8 @@ PRIOR_S = 120.0
 LOST_TIME_S = 2.0  # prior start-up lost time: onset to the first queued vehicle's crossing (s)
 HEADWAY_PRIOR_PAIRS = 3.0  # the configured saturation headway counts as this many measured headways
 FREE_PRIOR_PROBES = 3.0  # the free travel time length / speed limit counts as this many probes
+VAR_SCALE = 1.0  # the variance's scale k over the Poisson figure (set on the tuning scenarios)
+VAR_FLOOR = 0.25  # a lane's variance floor f (veh^2): the rounding of positions to vehicles
 LEFT_NEAR_M = 15.0  # without an exit event, a probe that vanished this close to the stop bar crossed it
 
 
@@ -169,6 +171,7 @@ class TrajectoryEstimator:
         self._lefts = 0
         self._tracks: dict[int, tuple[int, ProbeTrack]] = {}  # probe -> (lane, track)
         self._estimate = 0.0
+        self._variance = VAR_FLOOR * stretch.lanes
 
     @staticmethod
     def _rate_function(rate: ArrivalRate | None, lanes: int) -> Callable[[float, int], float] | None:
@@ -304,7 +307,7 @@ class TrajectoryEstimator:
         h, t_free = self.headway, self.free_time
         discharging = self.green is not False and now >= self._onset + self.lost_time - h
         green_from = self._onset + self.lost_time - h if self.green is not False else None
-        total = 0.0
+        total = variance = 0.0
         for lane, curves in enumerate(self.lanes):
             curves.discharge(now, dt, green_from, h, t_free)  # predict
             curves.constrain(now, discharging)  # update from the reports
@@ -313,7 +316,9 @@ class TrajectoryEstimator:
             curves.gaps.clear()
             curves.record(now, t_free + 2.0 * max(dt, 1.0))
             total += curves.count()
+            variance += self._lane_variance(lane, curves.unseen())
         self._estimate = total
+        self._variance = variance
         self._t, self._advanced = now, True
         self._reports = {}
         self._exit_entries, self._lefts = [], 0
@@ -325,6 +330,26 @@ class TrajectoryEstimator:
             the count is the one at the last ``advance``, which the environment calls every simulated second.
         """
         return self._estimate
+
+    def variance(self, now: float | None = None) -> float:
+        """The variance of :meth:`estimate` after the last :meth:`advance` (veh^2), summed over the lanes.
+
+        A lane's vehicles that no probe report pins down (:meth:`LaneCurves.unseen`, ``U``) are non-probes expected
+        at the learned rate: a Poisson count, variance ``U``, whose rate is itself learned from ``C`` counted
+        vehicles (the rate's relative variance ``1 / C``), which adds ``U^2 / C``; with the true rate, nothing. So
+        ``var = k (U + U^2 / C) + f`` per lane, ``k`` (:data:`VAR_SCALE`) and the floor ``f`` (:data:`VAR_FLOOR`)
+        set on the suite's tuning scenarios so that the 95 % band holds the truth 95 % of the time there.
+
+        :param now: the time of the read (the variance is the one at the last ``advance``).
+        """
+        return self._variance
+
+    def _lane_variance(self, lane: int, unseen: float) -> float:
+        rate_var = 0.0
+        if self._true_rate is None:
+            counted = self.rates[lane].p + self.rates[lane].g
+            rate_var = unseen * unseen / max(counted, 1.0)
+        return VAR_SCALE * (unseen + rate_var) + VAR_FLOOR
 
     def lane_counts(self) -> list[float]:
         """The count of each lane (veh)."""
