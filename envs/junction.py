@@ -210,6 +210,22 @@ class Junction(JunctionFacts):
         """
         return np.array([max(e.estimate(), 0.0) for e in self.feed.estimators], dtype=np.float64)
 
+    def unit_variances(self) -> np.ndarray:
+        """The estimators' variances of their counts now (veh^2), per observed unit; NaN for an estimator that
+        reports none (one of your own without ``variance()``)."""
+        return np.array([float(e.variance()) if callable(getattr(e, "variance", None)) else np.nan
+                         for e in self.feed.estimators], dtype=np.float64)
+
+    def estimated_variances(self) -> np.ndarray:
+        """The variance of each approach's estimated count now: the sum of its units' (estimated independently)."""
+        var = self.unit_variances()
+        return var if not self._lane_units else self.counts.approach_sums(var)
+
+    def stop_bar_now(self) -> dict[str, np.ndarray] | None:
+        """The queue and arrivals near the stop bar of each unit now, true, estimated and the probes' (the info's
+        keys), or ``None`` when the configuration does not observe them."""
+        return self._stop_bar(self.config.observation, float(self.filter_config.rho)) if self.stop_bar is not None else None
+
     def estimated_counts(self) -> np.ndarray:
         """The estimated count of each approach now, clamped at 0 (with lane groups: the sum of its groups')."""
         est = self.unit_estimates()
@@ -226,6 +242,7 @@ class Junction(JunctionFacts):
         true = counts.approach_sums(true_lane)
         unit_est = self.unit_estimates()
         est = counts.approach_sums(unit_est) if lane else unit_est
+        unit_var = self.unit_variances()
         probe = tracker.probe_count.astype(np.float64)
         probe_lane = tracker.probe_group_count.astype(np.float64)
         mode = self.config.observation
@@ -263,7 +280,9 @@ class Junction(JunctionFacts):
             detector_departures=crossed, probe_departures=probe_crossed,
             departures=crossed.copy() if truth else probe_crossed / rho,
             detector_arrivals=arrived, probe_arrivals=probe_arrived,
-            arrivals=arrived.copy() if truth else probe_arrived / rho, stop_bar=stop)
+            arrivals=arrived.copy() if truth else probe_arrived / rho, stop_bar=stop,
+            estimated_count_var=counts.approach_sums(unit_var) if lane else unit_var,
+            estimated_lane_count_var=unit_var if lane else None)
         return obs, info
 
     def _stop_bar(self, mode: str, rho: float) -> dict[str, np.ndarray]:

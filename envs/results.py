@@ -45,13 +45,16 @@ class StepInfo:
     probe_arrivals: np.ndarray
     arrivals: np.ndarray
     stop_bar: dict[str, np.ndarray] | None = None
+    estimated_count_var: np.ndarray | None = None
+    estimated_lane_count_var: np.ndarray | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """The env's ``info`` dict (``estimated_lane_counts`` only with lane groups; the stop bar's ``queue``,
         ``arriving`` and their ``true_``, ``estimated_``, ``probe_`` versions only when observed)."""
         out = {f: getattr(self, f) for f in _STEP_FIELDS}
-        if out["estimated_lane_counts"] is None:
-            del out["estimated_lane_counts"]
+        for name in ("estimated_lane_counts", "estimated_count_var", "estimated_lane_count_var"):
+            if out[name] is None:
+                del out[name]
         if self.stop_bar is not None:
             out.update(self.stop_bar)
         return out
