@@ -41,6 +41,8 @@ from train.stats import mean_ci
 
 LEVELS = ("approach", "lane")
 BOUND = "trajectory+true-rate"  # the trajectory model given the demand's true arrival rate (``--bound``)
+QUANTITIES = ("counts", "queue", "arriving")  # what is scored: the counts, or the stop bar's (envs.stopbar)
+Z95 = 1.959964  # the 95 % band: estimate +- Z95 sd
 
 
 class TrueRateFactory:
@@ -97,13 +99,23 @@ class Errors:
     truth: float = 0.0
     n: int = 0
     episodes: list[float] = field(default_factory=list)  # RRMSE % of each episode
+    covered: int = 0  # unit-seconds whose truth lies in the estimate's 95 % band
+    n_var: int = 0  # unit-seconds with a variance
+    var: float = 0.0  # summed variances
 
-    def add(self, est: np.ndarray, true: np.ndarray) -> None:
+    def add(self, est: np.ndarray, true: np.ndarray, var: np.ndarray | None = None) -> None:
         e = est - true
         self.sq += float(e @ e)
         self.err += float(e.sum())
         self.truth += float(true.sum())
         self.n += len(e)
+        if var is not None:
+            known = np.isfinite(var)
+            if known.any():
+                sd = np.sqrt(np.maximum(var[known], 0.0))
+                self.covered += int((np.abs(e[known]) <= Z95 * sd + 1e-9).sum())
+                self.n_var += int(known.sum())
+                self.var += float(var[known].sum())
 
     def merge(self, episode: Errors) -> None:
         """Add one episode's errors (and its RRMSE to the per-episode list)."""
@@ -111,6 +123,9 @@ class Errors:
         self.err += episode.err
         self.truth += episode.truth
         self.n += episode.n
+        self.covered += episode.covered
+        self.n_var += episode.n_var
+        self.var += episode.var
         self.episodes.append(episode.figures()["rrmse_pct"])
 
     def figures(self) -> dict[str, float]:
@@ -120,11 +135,24 @@ class Errors:
         return {"rmse_veh": rmse, "rrmse_pct": 100.0 * rmse / mean_true if mean_true > 0 else math.nan,
                 "bias_veh": self.err / self.n if self.n else math.nan, "mean_true_veh": mean_true,
                 "seconds": self.n, "episode_rrmse_pct": list(self.episodes), "episode_rrmse_pct_mean": m,
-                "episode_rrmse_pct_ci_low": lo, "episode_rrmse_pct_ci_high": hi}
+                "episode_rrmse_pct_ci_low": lo, "episode_rrmse_pct_ci_high": hi,
+                "calibration_pct": 100.0 * self.covered / self.n_var if self.n_var else math.nan,
+                "mean_sd_veh": math.sqrt(self.var / self.n_var) if self.n_var else math.nan}
+
+
+def unit_values(junction: Any, quantity: str) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """``(estimate, truth, variance)`` of each observed unit now: the counts (estimates clamped at 0, the
+    estimators' variances), or the stop bar's ``queue`` or ``arriving`` (no variance)."""
+    if quantity == "counts":
+        lane = junction.config.granularity == "lane"
+        truth = junction.counts.lane_counts if lane else junction.counts.counts
+        return junction.unit_estimates(), np.asarray(truth, dtype=float), junction.unit_variances()
+    stop = junction.stop_bar_now()
+    return np.asarray(stop[f"estimated_{quantity}"], dtype=float), np.asarray(stop[f"true_{quantity}"], dtype=float), None
 
 
 def measure(controller: Any, config: Any, episodes: int, seed: int, warmup_s: float,
-            trace_approach: int | None = None) -> dict[str, Any]:
+            trace_approach: int | None = None, quantity: str = "counts") -> dict[str, Any]:
     """The errors of one environment configuration (one model, one LMP) over ``episodes`` episodes, per approach
     (``"approach"``) and, when the env's counts are per lane group, per lane group (``"lane"``).
 
@@ -134,6 +162,8 @@ def measure(controller: Any, config: Any, episodes: int, seed: int, warmup_s: fl
     :param seed: S.
     :param warmup_s: seconds after ``begin_time`` that are not scored.
     :param trace_approach: also return the first episode's per-second estimate and truth of this approach.
+    :param quantity: what is scored: ``"counts"``, or the stop bar's ``"queue"`` or ``"arriving"`` (``config`` must
+        observe it, :attr:`envs.config.EnvConfig.observe`).
     """
     from agents import make_controller
     from train.rollouts import make_signals, run_episode
@@ -153,10 +183,16 @@ def measure(controller: Any, config: Any, episodes: int, seed: int, warmup_s: fl
             def record(u: Any, t: float) -> None:
                 if t <= start:
                     return
-                est, true = u.estimated_counts(), u.junction.counts.counts
-                episode.add(est, true)
+                junction = u.junction
+                unit_est, unit_true, unit_var = unit_values(junction, quantity)
                 if lane:
-                    episode_lane.add(u.unit_estimates(), u.junction.counts.lane_counts)
+                    sums = junction.counts.approach_sums
+                    est, true = sums(unit_est), sums(unit_true)
+                    var = sums(unit_var) if unit_var is not None else None  # the groups' estimates are independent
+                    episode_lane.add(unit_est, unit_true, unit_var)
+                else:
+                    est, true, var = unit_est, unit_true, unit_var
+                episode.add(est, true, var)
                 if trace_approach is not None and i == 0:
                     trace["time"].append(t)
                     trace["estimate"].append(float(est[trace_approach]))
@@ -181,12 +217,15 @@ def measure(controller: Any, config: Any, episodes: int, seed: int, warmup_s: fl
 
 
 def accuracy(controller: Any, base: Any, lmps: Sequence[float], models: Sequence[str], episodes: int, seed: int,
-             warmup_s: float, trace: bool = False, log: Any = None) -> list[dict[str, Any]]:
+             warmup_s: float, trace: bool = False, log: Any = None, quantity: str = "counts") -> list[dict[str, Any]]:
     """Every model x LMP; rows of ``{"model", "lmp", "level", <figures>}`` (and a trace per row with ``trace``).
 
     :param controller: a controller (reset at every episode), or its command-line name.
     :param models: estimator models, and :data:`BOUND` for the trajectory model given the true arrival rate.
+    :param quantity: what is scored (:func:`measure`); the stop bar's quantities are then observed.
     """
+    if quantity != "counts" and quantity not in base.observe:
+        base = replace(base, observe=(*base.observe, quantity))
     if isinstance(controller, str):
         from agents import make_controller
 
@@ -199,17 +238,20 @@ def accuracy(controller: Any, base: Any, lmps: Sequence[float], models: Sequence
                 config = replace(at, estimator=TrueRateFactory(at))
             else:
                 config = replace(at, estimator=replace(at.filter_config, model=model))
-            result = measure(controller, config, episodes, seed, warmup_s, trace_approach=0 if trace else None)
+            result = measure(controller, config, episodes, seed, warmup_s, trace_approach=0 if trace else None,
+                             quantity=quantity)
             for level in (lv for lv in LEVELS if lv in result):
-                row = {"model": model, "lmp": lmp, "level": level, **result[level]}
+                row = {"model": model, "lmp": lmp, "level": level, "quantity": quantity, **result[level]}
                 if trace:
                     row["trace"] = result["trace"]
                     row["approach_id"] = result["approaches"][0]
                 rows.append(row)
             if log:
                 for r in (r for r in rows if r["model"] == model and r["lmp"] == lmp):
+                    cal = "" if math.isnan(r["calibration_pct"]) else f", in the 95 % band {r['calibration_pct']:.1f} %"
                     log(f"  {model:10s} LMP {lmp:g} {r['level']:8s}: RRMSE {r['rrmse_pct']:.1f} %, RMSE "
-                        f"{r['rmse_veh']:.2f} veh, bias {r['bias_veh']:+.2f} veh, mean true {r['mean_true_veh']:.1f} veh")
+                        f"{r['rmse_veh']:.2f} veh, bias {r['bias_veh']:+.2f} veh, mean true {r['mean_true_veh']:.1f} veh"
+                        + cal)
     return rows
 
 
@@ -246,6 +288,128 @@ def plot(path: str, rows: list[dict[str, Any]], lmps: Sequence[float], warmup_s:
     plt.close(fig)
 
 
+QUICK_SECONDS = 1200.0  # --quick: the episode length (s), one episode per scenario
+
+
+def run_suite(models: Sequence[str], lmps: Sequence[float], episodes: int, warmup_s: float, *, role: str | None = None,
+              names: Sequence[str] | None = None, quantity: str = "counts", quick: bool = False,
+              cache_dir: str | None = None, log: Any = None) -> list[dict[str, Any]]:
+    """Every scenario of the suite (:mod:`train.suite`) x model x LMP, on the scenario's own seeds (a tuning
+    scenario's from :data:`train.suite.TUNE_SEED`, a report scenario's from :data:`train.suite.REPORT_SEED`).
+
+    :param role: ``"tune"``, ``"report"`` or ``None`` (both).
+    :param names: only these scenarios.
+    :param quick: :data:`QUICK_SECONDS`-second episodes.
+    :return: :func:`accuracy`'s rows, each with ``scenario``, ``role`` and ``seeds``.
+    :raises InputError: a name that is no scenario of ``role``.
+    """
+    from train.suite import scenarios
+
+    chosen = scenarios(role)
+    if names:
+        known = {sc.name for sc in chosen}
+        unknown = [n for n in names if n not in known]
+        if unknown:
+            raise InputError(f"--only: {unknown[0]!r} is not a scenario of the suite"
+                             f"{'' if role is None else f' ({role})'}: {', '.join(sorted(known))}")
+        chosen = [sc for sc in chosen if sc.name in names]
+    rows = []
+    for sc in chosen:
+        overrides: dict[str, Any] = {"lmp": lmps[0], "observation": "estimated"}
+        if quick:
+            overrides["episode_seconds"] = QUICK_SECONDS
+            if sc.resco is not None:
+                overrides["scenario_overrides"] = ("episode_seconds",)
+        base = sc.env_config(cache_dir, **overrides)
+        if log:
+            log(f"{sc.name} ({sc.role}, {sc.controller}, seeds {sc.seed} to {sc.seed + episodes - 1}): {sc.what}")
+        for row in accuracy(sc.make_controller(), base, lmps, models, episodes, sc.seed, warmup_s, log=log,
+                            quantity=quantity):
+            rows.append({"scenario": sc.name, "role": sc.role, "seeds": [sc.seed, sc.seed + episodes - 1], **row})
+    return rows
+
+
+def suite_table(rows: list[dict[str, Any]], level: str = "approach") -> str:
+    """The suite's rows as a markdown table: a line per scenario and LMP, per model RRMSE %, RMSE, bias and the
+    share of seconds in the 95 % band."""
+    models = list(dict.fromkeys(r["model"] for r in rows))
+    head = "| scenario | role | LMP | mean true | " + " | ".join(models) + " |"
+    lines = [head, "|" + "---|" * (4 + len(models))]
+    keys = list(dict.fromkeys((r["scenario"], r["role"], r["lmp"]) for r in rows if r["level"] == level))
+    by = {(r["scenario"], r["role"], r["lmp"], r["model"]): r for r in rows if r["level"] == level}
+    for name, role, lmp in keys:
+        cells = []
+        for m in models:
+            r = by.get((name, role, lmp, m))
+            if r is None:
+                cells.append("-")
+                continue
+            cal = "" if math.isnan(r["calibration_pct"]) else f", {r['calibration_pct']:.0f} % in band"
+            cells.append(f"{r['rrmse_pct']:.1f} %, {r['rmse_veh']:.2f}, {r['bias_veh']:+.2f}{cal}")
+        mean_true = next(by[(name, role, lmp, m)]["mean_true_veh"] for m in models if (name, role, lmp, m) in by)
+        lines.append(f"| {name} | {role} | {lmp:g} | {mean_true:.1f} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def suite_goals(rows: list[dict[str, Any]], candidate: str, reference: str = "paper", role: str = "report",
+                level: str = "approach") -> dict[str, Any]:
+    """The issue's goals for ``candidate`` against ``reference`` on the scenarios of ``role``: on every scenario and
+    LMP RRMSE at most the reference's + 1 point; the RMSE averaged over the scenarios at most 0.75x the
+    reference's at LMP 0.1 and 0.3 and 0.5x at 0.9; every scenario's calibration in 90 to 97 %."""
+    by = {(r["scenario"], r["lmp"], r["model"]): r for r in rows if r["level"] == level and r["role"] == role}
+    pairs = [(k[0], k[1]) for k in by if k[2] == candidate and (k[0], k[1], reference) in by]
+    losses = [{"scenario": n, "lmp": lmp, "rrmse_pct": by[(n, lmp, candidate)]["rrmse_pct"],
+               "reference_rrmse_pct": by[(n, lmp, reference)]["rrmse_pct"]}
+              for n, lmp in pairs if by[(n, lmp, candidate)]["rrmse_pct"] > by[(n, lmp, reference)]["rrmse_pct"] + 1.0]
+    ratios = {}
+    for lmp in sorted({lmp for _, lmp in pairs}):
+        names = [n for n, x in pairs if x == lmp]
+        ratios[f"{lmp:g}"] = float(np.mean([by[(n, lmp, candidate)]["rmse_veh"] for n in names])
+                                   / np.mean([by[(n, lmp, reference)]["rmse_veh"] for n in names]))
+    limits = {"0.1": 0.75, "0.3": 0.75, "0.9": 0.5}
+    cal = [(n, lmp, by[(n, lmp, candidate)]["calibration_pct"]) for n, lmp in pairs]
+    off = [{"scenario": n, "lmp": lmp, "calibration_pct": c} for n, lmp, c in cal if not 90.0 <= c <= 97.0]
+    return {"candidate": candidate, "reference": reference, "role": role, "level": level,
+            "never_loses": not losses, "losses": losses, "mean_rmse_ratio": ratios,
+            "rmse_ratio_met": {k: ratios[k] <= v for k, v in limits.items() if k in ratios},
+            "calibration_met": not off, "calibration_off": off}
+
+
+def plot_suite(path: str, rows: list[dict[str, Any]], level: str = "approach") -> None:
+    """RRMSE per scenario and model, one panel per LMP (bars; the report scenarios' names in bold)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from estimation.files import atomic_path
+
+    rows = [r for r in rows if r["level"] == level]
+    lmps = sorted({r["lmp"] for r in rows})
+    models = list(dict.fromkeys(r["model"] for r in rows))
+    keys = list(dict.fromkeys((r["scenario"], r["role"]) for r in rows))
+    by = {(r["scenario"], r["role"], r["lmp"], r["model"]): r["rrmse_pct"] for r in rows}
+    colours = {"paper": "tab:red", "improved": "tab:cyan", "trajectory": "tab:green", BOUND: "tab:gray"}
+    fig, axes = plt.subplots(len(lmps), 1, figsize=(max(8.0, 0.6 * len(keys) * len(models) / 2), 2.4 * len(lmps)),
+                             sharex=True, squeeze=False)
+    width = 0.8 / len(models)
+    x = np.arange(len(keys))
+    for ax, lmp in zip(axes[:, 0], lmps):
+        for i, m in enumerate(models):
+            ax.bar(x + (i - (len(models) - 1) / 2) * width, [by.get((n, ro, lmp, m), np.nan) for n, ro in keys],
+                   width, label=m, color=colours.get(m))
+        ax.set_ylabel(f"LMP {lmp:g}\nRRMSE %")
+        ax.grid(axis="y", alpha=0.3)
+    axes[0, 0].legend(fontsize=7, ncol=len(models), loc="upper right")
+    axes[0, 0].set_title(f"estimated counts every second, {level} level (tune: tuning seeds; report: held out)",
+                         fontsize=9)
+    axes[-1, 0].set_xticks(x, [f"{n}\n({ro})" for n, ro in keys], rotation=60, ha="right", fontsize=7)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = Parser(prog="python -m train.accuracy", description=__doc__.split("\n\n")[0])
     p.add_argument("--controller", default="actuated", help="the controller the traffic runs under (default actuated)")
@@ -259,8 +423,24 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bound", action="store_true",
                    help="also the trajectory model given the true arrival rate (the default scenario's demand): "
                         f"rows {BOUND!r}")
-    p.add_argument("--figure", help="also draw the first episode's estimates on approach 0 (a .png path)")
+    p.add_argument("--figure", help="also draw the first episode's estimates on approach 0 (with --suite: the "
+                                    "RRMSE of every scenario and model; a .png path)")
     p.add_argument("--json", action="store_true", help="print the rows as JSON")
+    p.add_argument("--quantity", choices=QUANTITIES, default="counts",
+                   help="what is scored every second: the counts (default), or the stop bar's queue or arriving "
+                        "vehicles (envs/stopbar.py; info's true_/estimated_ keys)")
+    suite = p.add_argument_group("the scenario suite (train/suite.py)", "--suite runs every scenario of the suite "
+                                 "(intersections built from code, the default one, RESCO's single-signal maps) on "
+                                 "its own seeds instead of the scenario options")
+    suite.add_argument("--suite", action="store_true", help="run the suite")
+    suite.add_argument("--role", choices=("tune", "report", "all"), default="report",
+                       help="the suite's tuning or report scenarios, or all (default report)")
+    suite.add_argument("--only", nargs="+", metavar="NAME", help="only these scenarios of the suite")
+    suite.add_argument("--quick", action="store_true",
+                       help=f"one {QUICK_SECONDS:g} s episode per scenario (unless --episodes), for a smoke run")
+    suite.add_argument("--out", help="write the rows, the goals and the command as JSON to this path")
+    suite.add_argument("--candidate", default="trajectory",
+                       help="the model the goals are checked for against the paper's (default trajectory)")
     add_scenario_options(p, without=("model",))  # --model above is a list
     return p
 
@@ -270,7 +450,10 @@ def _main(argv: Sequence[str] | None) -> int:
 
     from estimation.files import json_safe
 
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.suite:
+        return _suite(args, argv)
     check_eval_seeds("--seed", args.seed, args.episodes)
     models = list(dict.fromkeys(args.model)) + ([BOUND] if args.bound else [])
     lmps = list(dict.fromkeys(args.lmp))
@@ -290,11 +473,58 @@ def _main(argv: Sequence[str] | None) -> int:
         log(f"{args.controller}: {args.episodes} episode(s) from seed {args.seed}, estimates scored every second "
             f"after {args.warmup:g} s, per approach" + (" and per lane group" if base.granularity == "lane" else ""))
     rows = accuracy(controller, base, lmps, models, args.episodes, args.seed, args.warmup,
-                    trace=bool(args.figure), log=log)
+                    trace=bool(args.figure), log=log, quantity=args.quantity)
     if args.figure:
         plot(args.figure, rows, lmps, args.warmup)
     if args.json:
         print(json.dumps(json_safe([{k: v for k, v in r.items() if k != "trace"} for r in rows])))
+    return 0
+
+
+def _suite(args: argparse.Namespace, argv: Sequence[str] | None) -> int:
+    import json
+    import shlex
+
+    from estimation.files import json_safe, write_text
+
+    models = list(dict.fromkeys(args.model))
+    if args.bound:
+        raise InputError("--bound: the true arrival rate is known on the default scenario only; not with --suite")
+    lmps = list(dict.fromkeys(args.lmp))
+    for name, path in (("--figure", args.figure), ("--out", args.out)):
+        suffix = ".png" if name == "--figure" else ".json"
+        if path and not path.lower().endswith(suffix):
+            raise InputError(f"{name}: expected a {suffix} path, got {path!r}")
+    given = set(argv if argv is not None else sys.argv[1:])
+    episodes = 1 if args.quick and "--episodes" not in given else args.episodes
+    from train.options import set_single_thread
+
+    set_single_thread()
+    log = None if args.json else (lambda line: print(line, flush=True))
+    rows = run_suite(models, lmps, episodes, args.warmup, role=None if args.role == "all" else args.role,
+                     names=args.only, quantity=args.quantity, quick=args.quick, log=log)
+    roles = sorted({r["role"] for r in rows})
+    goals = {role: suite_goals(rows, args.candidate, role=role) for role in roles
+             if args.candidate in models and "paper" in models and args.quantity == "counts"}
+    if log:
+        for level in ("approach", "lane"):
+            if any(r["level"] == level for r in rows):
+                log(f"\n{level} level: RRMSE, RMSE (veh), bias (veh)[, share of seconds in the 95 % band]\n")
+                log(suite_table(rows, level))
+        for role, g in goals.items():
+            log(f"\ngoals for {g['candidate']} on the {role} scenarios: never loses by more than 1 point: "
+                f"{g['never_loses']} ({len(g['losses'])} losses); mean RMSE / paper's: "
+                + ", ".join(f"LMP {k} {v:.2f}" for k, v in g["mean_rmse_ratio"].items())
+                + f"; calibration in 90-97 % everywhere: {g['calibration_met']}")
+    if args.figure:
+        plot_suite(args.figure, rows)
+    command = "python -m train.accuracy " + shlex.join(list(argv if argv is not None else sys.argv[1:]))
+    if args.out:
+        write_text(args.out, json.dumps(json_safe({"command": command, "quick": bool(args.quick), "episodes": episodes,
+                                                   "warmup_s": args.warmup, "goals": goals, "rows": rows}),
+                                        indent=1) + "\n")
+    if args.json:
+        print(json.dumps(json_safe(rows)))
     return 0
 
 
