@@ -20,7 +20,9 @@ second from the first entry to the last exit: ``grid_rrmse``, ``grid_rmse``, ``g
 their exit; rows elsewhere are off the stretch). Only the probes' rows are kept; every row is checked
 (:mod:`estimation.probe_tracks`). The stretch is ``--length`` (default: the approach edge's length from
 ``--net``; required for a CSV), ``--lanes`` (default: the edge's lanes from ``--net``, else 1) and
-``--jam-spacing``. ``--out`` then writes ``time,estimate,truth`` every grid second of the one probe sample.
+``--jam-spacing``. ``--out`` then writes ``time,estimate,truth,variance`` every grid second of the one probe sample
+(``variance``: the model's own, of the estimate; ``--json`` adds the share of seconds whose truth lies in its 95 %
+band, ``grid_calibration_pct``).
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ from estimation.models import MODELS, check_config, get_model
 from estimation.probe_tracks import SignalPlan, StreamingRun, read_trajectories, run_streaming
 from estimation.trips import read_trips_csv
 
-STREAM_OUT_COLUMNS = ["time", "estimate", "truth"]
+STREAM_OUT_COLUMNS = ["time", "estimate", "truth", "variance"]
 TRAJECTORY_OPTIONS = ("net", "approach", "length", "lanes", "jam_spacing")
 JAM_SPACING_M = 7.5
 OUT_COLUMNS = ["time", "interval", "probe_arrivals", "probe_departures", "travel_time", "prior", "posterior",
@@ -83,7 +85,7 @@ def build_parser() -> argparse.ArgumentParser:
     est.add_argument("--seed", type=number_arg("--seed", 0, integer=True), default=0,
                      help="seed of the probe draws (default 0)")
     est.add_argument("--out", help="write one row per estimation instant (single probe set only); with "
-                                    "--trajectories, time,estimate,truth every second")
+                                    "--trajectories, time,estimate,truth,variance every second")
     est.add_argument("--json", action="store_true", help="print a JSON summary")
     traj = est.add_argument_group(
         "probe trajectories (streaming run)",
@@ -198,10 +200,10 @@ def _run_streaming(args: argparse.Namespace, trips, probes: np.ndarray, config: 
 
 
 def stream_rows(result: StreamingRun) -> list[list]:
-    """One row per grid second of the first probe set: time, estimate, truth (floats as ``repr``)."""
+    """One row per grid second of the first probe set: time, estimate, truth, variance (floats as ``repr``)."""
     grid = result.grid
-    return [[repr(float(t)), repr(float(e)), repr(float(y))]
-            for t, e, y in zip(grid.time, grid.estimate[0], grid.truth)]
+    return [[repr(float(t)), repr(float(e)), repr(float(y)), repr(float(v))]
+            for t, e, y, v in zip(grid.time, grid.estimate[0], grid.truth, grid.variance[0])]
 
 
 def estimate_rows(result: BatchResult) -> list[list]:
@@ -239,7 +241,8 @@ def _main(argv: Sequence[str] | None) -> int:
         print(f"trajectories {summary['trajectories']}: {summary['position_reports']:.1f} probe position reports"
               f"{where} (stretch {summary['stretch']['length_m']:g} m, {summary['stretch']['lanes']} lane(s))")
         print(f"every second (what a controller reads): RRMSE {_num(summary, 'grid_rrmse', '.1f')} %, "
-              f"RMSE {_num(summary, 'grid_rmse', '.2f')} veh, bias {_num(summary, 'grid_bias', '+.2f')} veh")
+              f"RMSE {_num(summary, 'grid_rmse', '.2f')} veh, bias {_num(summary, 'grid_bias', '+.2f')} veh, "
+              f"truth in the estimate's 95 % band {_num(summary, 'grid_calibration_pct', '.1f')} % of the seconds")
     else:
         print(f"{summary['vehicles']} vehicles, model {summary['model']}, rho {summary['rho']:g}, n {summary['sample_size']}, "
               f"interval {summary['interval']}, {summary['samples']} probe sample(s)")

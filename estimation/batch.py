@@ -46,6 +46,15 @@ class GridScore:
     sq_err: np.ndarray
     err: np.ndarray
     estimate: np.ndarray | None = None
+    variance: np.ndarray | None = None  # the estimates' variances (S, G), where the runner reads them (streaming)
+
+    def calibration(self) -> np.ndarray | None:
+        """Per sample, the share (%) of grid times whose truth lies in the estimate's 95 % band (estimate +- 1.96 sd);
+        ``None`` without variances."""
+        if self.variance is None or self.estimate is None or not len(self.time):
+            return None
+        inside = np.abs(self.estimate - self.truth[None, :]) <= 1.959964 * np.sqrt(np.maximum(self.variance, 0.0)) + 1e-9
+        return 100.0 * inside.mean(axis=1)
 
     def rmse(self) -> np.ndarray:
         """RMSE on the grid, per sample (veh); NaN on an empty grid."""
@@ -149,8 +158,17 @@ class BatchResult:
             "mean_interval_s": float(intervals.mean()) if intervals.size else None,
             "max_interval_s": float(intervals.max()) if intervals.size else None,
             "updates_without_measurement": int((self.scored & ~self.updated).sum()),
+            "variance_mean": float(self.variance[self.scored].mean()) if self.scored.any() else None,
+            "calibration_pct": self.calibration(),
             **self.grid_summary(),
         }
+
+    def calibration(self) -> float | None:
+        """The share (%) of scored instants whose truth lies in the posterior's 95 % band (N+ +- 1.96 sqrt(P+))."""
+        if not self.scored.any():
+            return None
+        err = np.abs(self.posterior - self.truth)[self.scored]
+        return float(100.0 * np.mean(err <= 1.959964 * np.sqrt(np.maximum(self.variance[self.scored], 0.0)) + 1e-9))
 
     def grid_summary(self) -> dict:
         """Means over every sample of the grid scores (``grid_rrmse``, ``grid_rmse``, ``grid_bias``)."""

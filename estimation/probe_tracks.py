@@ -411,7 +411,9 @@ class StreamingRun:
                 "grid_bias": None if empty else float(np.mean(self.grid.bias())),
                 "grid_step_s": float(self.grid.time[1] - self.grid.time[0]) if len(self.grid.time) > 1 else None,
                 "grid_points": int(len(self.grid.time)),
-                "position_reports": float(np.mean(self.positions))}
+                "position_reports": float(np.mean(self.positions)),
+                "grid_variance_mean": None if empty else float(np.mean(self.grid.variance)),
+                "grid_calibration_pct": None if empty else float(np.mean(self.grid.calibration()))}
 
 
 def run_streaming(trips: Trips, probes: np.ndarray, config: FilterConfig, trajectories: Trajectories | None,
@@ -430,6 +432,7 @@ def run_streaming(trips: Trips, probes: np.ndarray, config: FilterConfig, trajec
             raise InputError(f"{trips.source}: rho source 'middle' needs the column 'middle_time'")
     t0 = float(trips.entry.min())
     estimates = np.zeros((probes.shape[0], len(grid)))
+    variances = np.zeros((probes.shape[0], len(grid)))
     positions = np.zeros(probes.shape[0], dtype=int)
     for s, probe in enumerate(probes):
         est = make_estimator(config, t0, stretch)
@@ -438,10 +441,12 @@ def run_streaming(trips: Trips, probes: np.ndarray, config: FilterConfig, trajec
             getattr(est, name)(*args)
             if name == "advance":
                 estimates[s, g] = est.estimate()
+                variances[s, g] = est.variance()
                 g += 1
             elif name == "probe_position":
                 positions[s] += 1
     truth = trips.truth(grid)
     e = estimates - truth[None, :]
-    score = GridScore(time=grid, truth=truth, sq_err=(e * e).sum(axis=1), err=e.sum(axis=1), estimate=estimates)
+    score = GridScore(time=grid, truth=truth, sq_err=(e * e).sum(axis=1), err=e.sum(axis=1), estimate=estimates,
+                      variance=variances)
     return StreamingRun(grid=score, positions=positions)

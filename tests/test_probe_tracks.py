@@ -368,3 +368,20 @@ def test_a_real_sumo_fcd_file(net, tmp_path, capsys):
     assert stream["approach"] == "approach" and stream["stretch"]["length_m"] == pytest.approx(100.0)
     assert stream["position_reports"] > 30 * 10  # 30 probes, several reports each on 100 m
     assert stream["grid_rmse"] == pytest.approx(batch["grid_rmse"], rel=1e-12)
+
+
+@pytest.mark.parametrize("model", ["paper", "trajectory"])
+def test_the_streaming_run_writes_and_scores_each_second_s_variance(files, tmp_path, capsys, model):
+    trips_csv, traj_csv, _ = files
+    out = tmp_path / "stream.csv"
+    summary = run_json(["estimate", str(trips_csv), "--rho", "0.3", "--json", "--model", model, "--trajectories",
+                        str(traj_csv), "--length", "200", "--out", str(out)], capsys)
+    rows = list(csv.DictReader(out.open()))
+    var = np.array([float(r["variance"]) for r in rows])
+    err = np.array([float(r["estimate"]) - float(r["truth"]) for r in rows])
+    assert np.all(var > 0.0) and len(set(var.tolist())) > 10  # it moves with the probes
+    inside = 100.0 * np.mean(np.abs(err) <= 1.959964 * np.sqrt(var) + 1e-9)
+    assert summary["grid_calibration_pct"] == pytest.approx(inside)
+    assert summary["grid_variance_mean"] == pytest.approx(var.mean())
+    batch = run_json(["estimate", str(trips_csv), "--rho", "0.3", "--json"], capsys)
+    assert batch["variance_mean"] > 0.0 and 0.0 <= batch["calibration_pct"] <= 100.0
