@@ -225,9 +225,9 @@ class EnvConfig:
         if self.initial_count is not None:  # the filter's n0
             object.__setattr__(self, "initial_count", float(number("initial_count", self.initial_count, 0.0, 1e6)))
             est, n0 = self.estimator, next(f.default for f in fields(FilterConfig) if f.name == "n0")
-            if self.factory is not None or (isinstance(est, FilterConfig) and est.model == "trajectory"):
+            if self.factory is not None or (isinstance(est, FilterConfig) and est.model in ("trajectory", "platoon")):
                 raise InputError("initial_count: sets the filter's n0; an estimator factory of your own, or the "
-                                 "trajectory model, starts from its own count")
+                                 "trajectory and platoon models, start from their own count")
             if isinstance(est, FilterConfig) and est.n0 not in (n0, self.initial_count):
                 raise InputError(f"initial_count ({self.initial_count:g}) and the estimator's n0 ({est.n0:g}) "
                                  "disagree; give one of them")

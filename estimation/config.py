@@ -27,7 +27,8 @@ class FilterConfig:
 
     :param rho: the historic market penetration rate (LMP) the filter assumes, in (0, 1].
     :param model: a model of :data:`estimation.models.MODELS`: ``"paper"`` (Aljamal et al. 2020 exactly),
-        ``"improved"`` or ``"trajectory"``.
+        ``"improved"``, ``"trajectory"`` or ``"platoon"`` (the trajectory model with the arrivals' shape over the
+        cycle learned, for platoons from an upstream signal).
     :param sample_size: n, probes crossing the stop bar per variable interval.
     :param interval: ``"variable"`` (the paper's) or a fixed interval length in seconds.
     :param n0: initial posterior count N+(0) (veh).

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Protocol
 from estimation.checks import choice
 from estimation.improved import ImprovedModel
 from estimation.kalman import Interval, Number, Plan, paper_plan, propagate
-from estimation.trajectory import TrajectoryModel
+from estimation.trajectory import PlatoonModel, TrajectoryModel
 
 if TYPE_CHECKING:
     from estimation.config import FilterConfig
@@ -122,7 +122,8 @@ class PaperModel:
         return base
 
 
-MODELS: dict[str, Model] = {"paper": PaperModel(), "improved": ImprovedModel(), "trajectory": TrajectoryModel()}
+MODELS: dict[str, Model] = {"paper": PaperModel(), "improved": ImprovedModel(), "trajectory": TrajectoryModel(),
+                            "platoon": PlatoonModel()}
 
 
 def get_model(name: str) -> Model:
@@ -140,7 +141,7 @@ def check_config(config: FilterConfig) -> Model:
     :param config: the filter configuration.
     :return: the model ``config.model`` names.
     :raises InputError: one line naming the field, e.g. ``"model must be one of 'paper', 'improved',
-        'trajectory'; got 'kalman'"`` or ``"green_s must be a number in (0, 120], got 200.0"``.
+        'trajectory', 'platoon'; got 'kalman'"`` or ``"green_s must be a number in (0, 120], got 200.0"``.
     """
     model = MODELS[choice("model", config.model, tuple(MODELS))]
     model.check(config)

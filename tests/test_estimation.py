@@ -356,7 +356,7 @@ COMMON_BAD = [
 ]
 # a bad model name or a bad parameter of the model named, and its one line, given where the config meets the model
 MODEL_BAD = [
-    ({"model": "kalman"}, "model must be one of 'paper', 'improved', 'trajectory'; got 'kalman'"),
+    ({"model": "kalman"}, "model must be one of 'paper', 'improved', 'trajectory', 'platoon'; got 'kalman'"),
     ({"model": "improved", "cycle_s": 0.0}, "cycle_s must be a number > 0, got 0.0"),
     ({"model": "improved", "green_s": 200.0}, "green_s must be a number in (0, 120], got 200.0"),
     ({"model": "improved", "cycle_s": 90.0, "green_s": 100.0}, "green_s must be a number in (0, 90], got 100.0"),

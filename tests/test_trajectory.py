@@ -284,3 +284,24 @@ def test_the_variance_is_the_poisson_count_of_the_vehicles_no_probe_pins_down():
     blind = estimator(0.25, arrival_rate=0.2)
     Lane(blind, [5.0 * i for i in range(100)], lambda k: False, green=lambda t: True).run(0, 300)
     assert blind.variance() == pytest.approx(VAR_SCALE * blind.estimate() + VAR_FLOOR, rel=1e-6)
+
+
+def test_the_cycle_profile_follows_platoons_and_stays_even_under_random_arrivals():
+    import random
+
+    from estimation.trajectory.profile import CycleProfile
+
+    platoons, even = CycleProfile(120.0), CycleProfile(120.0)
+    assert platoons.bins == 12 and platoons.factor(5.0) == 1.0  # nothing counted: an even spread
+    rng = random.Random(3)
+    for t in range(0, 3600):
+        phase = t % 120
+        platoons.step(float(t), int(rng.random() < (0.5 if 30 <= phase < 90 else 0.0)))
+        even.step(float(t), int(rng.random() < 0.25))
+    inside = [platoons.factor(float(t)) for t in range(30, 90, 10)]
+    outside = [platoons.factor(float(t)) for t in (0, 10, 20, 90, 100, 110)]
+    assert min(inside) > 1.6 and max(outside) < 0.2  # the platoon's half of the cycle holds the arrivals
+    assert sum(platoons.shape) == pytest.approx(12.0)  # the mean rate is kept
+    assert max(abs(f - 1.0) for f in even.shape) < 0.3  # random arrivals: shrunk to an even spread
+    with pytest.raises(ValueError):
+        CycleProfile(0.0)

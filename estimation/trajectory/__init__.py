@@ -51,4 +51,18 @@ class TrajectoryModel:
     plan = predict = reads_time = stream = batch_interval = _refuse
 
 
-__all__ = ["STREAMING_ONLY", "LaneCurves", "ProbeTrack", "RateEstimate", "TrajectoryEstimator", "TrajectoryModel"]
+class PlatoonModel(TrajectoryModel):
+    """The trajectory model with the arrivals' shape over the signal cycle learned from the probes' entries
+    (:class:`~estimation.trajectory.profile.CycleProfile`): platoons from an upstream signal on the same cycle
+    are expected when they come, not spread evenly. Without a known cycle (``cycle_s``) it is the trajectory
+    model."""
+
+    name = "platoon"
+
+    def streaming(self, config: FilterConfig, start_time: float, stretch: Stretch | None) -> TrajectoryEstimator:
+        """The trajectory model's streaming estimator with the cycle's profile on."""
+        return TrajectoryEstimator(config, start_time, stretch, cycle_profile=True)
+
+
+__all__ = ["STREAMING_ONLY", "LaneCurves", "PlatoonModel", "ProbeTrack", "RateEstimate", "TrajectoryEstimator",
+           "TrajectoryModel"]

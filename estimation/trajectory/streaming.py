@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Union
 
 from estimation.checks import InputError, number
 from estimation.trajectory.lane import STOPPED_MPS, LaneCurves, ProbeTrack
+from estimation.trajectory.profile import CycleProfile
 
 if TYPE_CHECKING:
     from estimation.config import FilterConfig, Stretch
@@ -22,8 +23,8 @@ PRIOR_S = 120.0
 LOST_TIME_S = 2.0  # prior start-up lost time: onset to the first queued vehicle's crossing (s)
 HEADWAY_PRIOR_PAIRS = 3.0  # the configured saturation headway counts as this many measured headways
 FREE_PRIOR_PROBES = 3.0  # the free travel time length / speed limit counts as this many probes
-VAR_SCALE = 1.0  # the variance's scale k over the Poisson figure (set on the tuning scenarios)
-VAR_FLOOR = 0.25  # a lane's variance floor f (veh^2): the rounding of positions to vehicles
+VAR_SCALE = 1.25  # the variance's scale k over the Poisson figure (set on the tuning scenarios)
+VAR_FLOOR = 0.5  # a lane's variance floor f (veh^2): the rounding of positions to vehicles
 LEFT_NEAR_M = 15.0  # without an exit event, a probe that vanished this close to the stop bar crossed it
 
 
@@ -127,12 +128,15 @@ class TrajectoryEstimator:
     :param memory_counts: the learned arrival rate's memory in counted vehicles (None: ``memory_s``).
     :param memory_s: the learned arrival rate's time constant without ``memory_counts`` (s).
     :param prior_rate: prior arrival rate of a lane (veh/s).
+    :param cycle_profile: spread the expected arrivals over the cycle by their learned shape
+        (:class:`~estimation.trajectory.profile.CycleProfile`: platoons from an upstream signal), when
+        ``config.cycle_s`` is known (the ``platoon`` model).
     :raises InputError: no stretch, or bad parameters.
     """
 
     def __init__(self, config: FilterConfig, start_time: float = 0.0, stretch: Stretch | None = None,
                  arrival_rate: ArrivalRate | None = None, *, memory_counts: float | None = COUNTS,
-                 memory_s: float = MEMORY_S, prior_rate: float = PRIOR_RATE) -> None:
+                 memory_s: float = MEMORY_S, prior_rate: float = PRIOR_RATE, cycle_profile: bool = False) -> None:
         check_parameters(config)
         if stretch is None:
             raise InputError("model 'trajectory' needs the stretch it covers (stretch=Stretch(length_m, lanes, ...))")
@@ -148,6 +152,9 @@ class TrajectoryEstimator:
                       for _ in range(stretch.lanes)]
         self.rates = [RateEstimate(self.rho, memory_s, prior_rate, counts=memory_counts) for _ in range(stretch.lanes)]
         self._true_rate = self._rate_function(arrival_rate, stretch.lanes)
+        # the arrivals' shape over the cycle (platoons), when asked for and the cycle is known
+        self.profile = CycleProfile(float(config.cycle_s)) if cycle_profile and config.cycle_s and \
+            self._true_rate is None else None
         # the signal: unknown until told, then green (discharging) or red; the onset of the green
         self.green: bool | None = None
         self._onset = self.start_time
@@ -298,10 +305,13 @@ class TrajectoryEstimator:
         if now == self._t and self._advanced and not self._reports:
             return
         dt = now - self._t
+        shape = self.profile.factor(now) if self.profile is not None else 1.0  # the cycle's shape of the arrivals
         for lane, curves in enumerate(self.lanes):
-            curves.arrive(self.mu(lane, now) * dt)  # expected non-probe arrivals of the step
+            curves.arrive(self.mu(lane, now) * shape * dt)  # expected non-probe arrivals of the step
         self._gone(now)
         entered = self._appeared(now)
+        if self.profile is not None:
+            self.profile.step(now, sum(entered))
         for lane, curves in enumerate(self.lanes):
             self.rates[lane].step(dt, entered[lane])
         h, t_free = self.headway, self.free_time
