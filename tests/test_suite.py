@@ -76,7 +76,7 @@ def test_a_tiny_testbed_runs_under_its_own_program_and_every_model_reports_a_var
     sc = SuiteScenario("tiny", "tune", "1 lane + left lane, 120 m, platoons", controller="fixed",
                        testbed=bed.Testbed(lanes=1, left_lane=True, vc=0.8, cycle_s=90.0, approach_m=120.0,
                                        upstream_signal=True, offset_s=10.0, turns=(0.2, 0.6, 0.2)))
-    for model in ("paper", "improved", "trajectory"):
+    for model in ("paper", "improved", "trajectory", "platoon"):
         config = sc.env_config(str(tmp_path), lmp=0.5, estimator={"rho": 0.5, "model": model}, episode_seconds=420.0)
         out = measure(sc.make_controller(), config, 1, TUNE_SEED, 120.0)
         fig = out["approach"]
@@ -144,3 +144,22 @@ def test_the_env_info_carries_each_estimate_s_variance(tmp_path):
             assert lane_var.tolist() == env.unwrapped.junction.unit_variances().tolist()
         finally:
             env.close()
+
+
+@pytest.mark.slow
+def test_every_model_in_one_simulation_scores_as_each_alone(tmp_path):
+    from train.accuracy import accuracy
+
+    sc = SuiteScenario("tiny", "tune", "1 lane + left lane, 120 m, platoons", controller="fixed",
+                       testbed=bed.Testbed(lanes=1, left_lane=True, vc=0.8, cycle_s=90.0, approach_m=120.0,
+                                           upstream_signal=True, offset_s=10.0, turns=(0.2, 0.6, 0.2)))
+    base = sc.env_config(str(tmp_path), lmp=0.3, episode_seconds=360.0)
+    models = ["paper", "improved", "trajectory", "platoon"]
+    together = accuracy(sc.make_controller(), base, [0.3], models, 1, TUNE_SEED, 60.0, together_ok=True)
+    alone = accuracy(sc.make_controller(), base, [0.3], models, 1, TUNE_SEED, 60.0)
+    assert len(together) == len(alone) == 2 * len(models)  # approach and lane group, per model
+    for a, b in zip(together, alone):
+        assert (a["model"], a["level"]) == (b["model"], b["level"])
+        for key in ("rmse_veh", "bias_veh", "mean_true_veh", "calibration_pct", "mean_sd_veh"):
+            assert a[key] == pytest.approx(b[key], rel=1e-12, abs=1e-12), (a["model"], key)
+    assert len({round(r["rmse_veh"], 9) for r in together}) > 2  # the models differ

@@ -2,7 +2,9 @@
 
 ```
 python -m train.accuracy [--controller actuated] [--lmp 0.1 0.3 0.6 0.9] [--model paper improved trajectory] [--bound]
-       [--episodes K] [--seed S] [--warmup 300] [--figure PATH] [--json] [scenario options]
+       [--episodes K] [--seed S] [--warmup 300] [--quantity counts|queue|arriving] [--figure PATH] [--json]
+       [scenario options]
+python -m train.accuracy --suite [--role report|tune|all] [--only NAME ...] [--quick] [--out PATH.json] [...]
 ```
 
 (also the ``probecount-accuracy`` entry point). For each estimator model and LMP, K episodes
@@ -18,6 +20,19 @@ estimator per approach instead (the paper's level). ``--bound`` adds the ``traje
 given the true arrival rate (the default scenario's demand of each lane group in each period):
 a bound on what the vehicles behind the last probe cost. ``--figure`` draws one episode's
 estimates against the truth on one approach.
+
+Every row also gives ``calibration_pct``, the share of the scored seconds whose truth lies in the
+estimate's 95 % band (estimate +- 1.96 sd, from the estimator's ``variance()``; an approach's variance
+is the sum of its lane groups'), and ``mean_sd_veh``. ``--quantity queue`` or ``arriving`` scores the
+stop bar's quantities instead of the counts (the env's ``estimated_queue`` against ``true_queue``,
+:mod:`envs.stopbar`; they have no variance).
+
+``--suite`` runs the scenario suite of :mod:`train.suite` instead of one scenario: intersections built
+from code (:mod:`envs.testbed`), the default one and RESCO's single-signal maps, each under its own
+controller on its own seeds (tuning scenarios from seed 500, report scenarios from 10000), and prints a
+table per level and the issue's goals for ``--candidate`` against the paper's filter; ``--out`` keeps the
+rows, the goals and the command as JSON, ``--figure`` draws every scenario's RRMSE, ``--quick`` runs one
+short episode per scenario.
 """
 
 from __future__ import annotations
@@ -88,6 +103,92 @@ class TrueRateFactory:
         from estimation.trajectory import TrajectoryEstimator
 
         return TrajectoryEstimator(self.filter, start_time, self.stretch_of(unit), arrival_rate=self.rate(unit))
+
+
+class Tee:
+    """Several models' estimators of one unit fed the same probe data: the suite runs every model in one simulation
+    (the controllers it uses ignore the estimates, so each model meets the traffic it would meet alone). The env
+    reads the first; :func:`measure` reads each of :attr:`parts`."""
+
+    def __init__(self, parts: list[Any]) -> None:
+        self.parts = parts
+        self._positions = [p for p in parts if callable(getattr(p, "probe_position", None))
+                           and getattr(p, "uses_probe_position", True)]
+        self._signal = [p for p in parts if callable(getattr(p, "signal_changed", None))
+                        and getattr(p, "uses_signal_changed", True)]
+        self.uses_probe_position = bool(self._positions)
+        self.uses_signal_changed = bool(self._signal)
+
+    def probe_entered(self, t: float) -> None:
+        for p in self.parts:
+            p.probe_entered(t)
+
+    def probe_exited(self, t: float, entry_time: float, middle_time: float | None = None) -> None:
+        for p in self.parts:
+            p.probe_exited(t, entry_time, middle_time)
+
+    def probe_left(self, t: float) -> None:
+        for p in self.parts:
+            p.probe_left(t)
+
+    def loop_passed(self, t: float, vehicles: int, probes: int) -> None:
+        for p in self.parts:
+            p.loop_passed(t, vehicles, probes)
+
+    def probe_position(self, t: float, probe: int, distance_m: float, speed_mps: float, lane: int = 0) -> None:
+        for p in self._positions:
+            p.probe_position(t, probe, distance_m, speed_mps, lane)
+
+    def probe_positions(self, t: float, reports: list[tuple[int, float, float, int]]) -> None:
+        for p in self._positions:
+            many = getattr(p, "probe_positions", None)
+            if many is not None:
+                many(t, reports)
+            else:
+                for report in reports:
+                    p.probe_position(t, *report)
+
+    def signal_changed(self, t: float, green: bool) -> None:
+        for p in self._signal:
+            p.signal_changed(t, green)
+
+    def advance(self, now: float) -> None:
+        for p in self.parts:
+            p.advance(now)
+
+    def estimate(self, now: float | None = None) -> float:
+        return self.parts[0].estimate()
+
+    def variance(self, now: float | None = None) -> float:
+        return self.parts[0].variance()
+
+
+class TeeFactory:
+    """A :class:`Tee` of the models ``filters`` per unit, each built as the env builds its own estimator (the
+    unit's stretch; the cycle of the network's program when the configuration gives none).
+
+    :param config: the environment's configuration (read; starts no SUMO).
+    :param filters: the models' filter configurations, in order.
+    """
+
+    def __init__(self, config: Any, filters: Sequence[FilterConfig]) -> None:
+        from envs.intersection import ProbeCountIntersectionEnv
+        from estimation.models import check_config
+
+        env = ProbeCountIntersectionEnv(config)
+        try:
+            self.stretch_of = env.stretch_of
+            cycle = sum(p.duration for p in env.layout.program)
+        finally:
+            env.close()
+        self.filters = [replace(f, cycle_s=cycle) if f.cycle_s is None and cycle > 0 else f for f in filters]
+        for f in self.filters:
+            check_config(f)
+
+    def __call__(self, start_time: float, unit: Any) -> Tee:
+        from estimation.streaming import make_estimator
+
+        return Tee([make_estimator(f, start_time, self.stretch_of(unit)) for f in self.filters])
 
 
 @dataclass
@@ -168,61 +269,81 @@ def measure(controller: Any, config: Any, episodes: int, seed: int, warmup_s: fl
     from agents import make_controller
     from train.rollouts import make_signals, run_episode
 
+    tee = isinstance(config.estimator, TeeFactory)
+    n_models = len(config.estimator.filters) if tee else 1
     if isinstance(controller, str):
         controller = make_controller(controller)
     env = make_signals(controller, config)
     controllers = dict.fromkeys(env.possible_agents, controller)  # the intersection's one signal
     lane = config.granularity == "lane"
-    total, total_lane = Errors(), Errors()
+    totals = [(Errors(), Errors()) for _ in range(n_models)]
     trace: dict[str, list[float]] = {"time": [], "estimate": [], "truth": []}
     start = float(config.begin_time) + float(warmup_s)
     try:
         for i in range(episodes):
-            episode, episode_lane = Errors(), Errors()
+            episodes_k = [(Errors(), Errors()) for _ in range(n_models)]
 
             def record(u: Any, t: float) -> None:
                 if t <= start:
                     return
                 junction = u.junction
-                unit_est, unit_true, unit_var = unit_values(junction, quantity)
-                if lane:
-                    sums = junction.counts.approach_sums
-                    est, true = sums(unit_est), sums(unit_true)
-                    var = sums(unit_var) if unit_var is not None else None  # the groups' estimates are independent
-                    episode_lane.add(unit_est, unit_true, unit_var)
+                if tee:
+                    truth = junction.counts.lane_counts if lane else junction.counts.counts
+                    values = [(np.array([max(e.parts[k].estimate(), 0.0) for e in junction.feed.estimators]),
+                               np.asarray(truth, dtype=float),
+                               np.array([float(e.parts[k].variance()) for e in junction.feed.estimators]))
+                              for k in range(n_models)]
                 else:
-                    est, true, var = unit_est, unit_true, unit_var
-                episode.add(est, true, var)
+                    values = [unit_values(junction, quantity)]
+                for (episode, episode_lane), (unit_est, unit_true, unit_var) in zip(episodes_k, values):
+                    if lane:
+                        sums = junction.counts.approach_sums
+                        est, true = sums(unit_est), sums(unit_true)
+                        var = sums(unit_var) if unit_var is not None else None  # the groups' are independent
+                        episode_lane.add(unit_est, unit_true, unit_var)
+                    else:
+                        est, true, var = unit_est, unit_true, unit_var
+                    episode.add(est, true, var)
                 if trace_approach is not None and i == 0:
+                    est, true = values[0][0], values[0][1]
+                    if lane:
+                        est, true = junction.counts.approach_sums(est), junction.counts.approach_sums(true)
                     trace["time"].append(t)
                     trace["estimate"].append(float(est[trace_approach]))
                     trace["truth"].append(float(true[trace_approach]))
 
             env.unwrapped.every_step = record
             run_episode(env, controllers, seed + i)
-            if episode.n == 0:
+            if episodes_k[0][0].n == 0:
                 raise InputError(f"--warmup: {warmup_s:g} s leaves no second of the episode to score")
-            total.merge(episode)
-            if lane:
-                total_lane.merge(episode_lane)
+            for (total, total_lane), (episode, episode_lane) in zip(totals, episodes_k):
+                total.merge(episode)
+                if lane:
+                    total_lane.merge(episode_lane)
         approaches = list(env.unwrapped.approach_ids)
     finally:
         env.close()
-    out = {"approach": total.figures(), "approaches": approaches}
-    if lane:
-        out["lane"] = total_lane.figures()
-    if trace_approach is not None:
-        out["trace"] = trace
-    return out
+    outs = []
+    for total, total_lane in totals:
+        out = {"approach": total.figures(), "approaches": approaches}
+        if lane:
+            out["lane"] = total_lane.figures()
+        if trace_approach is not None:
+            out["trace"] = trace
+        outs.append(out)
+    return outs if tee else outs[0]
 
 
 def accuracy(controller: Any, base: Any, lmps: Sequence[float], models: Sequence[str], episodes: int, seed: int,
-             warmup_s: float, trace: bool = False, log: Any = None, quantity: str = "counts") -> list[dict[str, Any]]:
+             warmup_s: float, trace: bool = False, log: Any = None, quantity: str = "counts",
+             together_ok: bool = False) -> list[dict[str, Any]]:
     """Every model x LMP; rows of ``{"model", "lmp", "level", <figures>}`` (and a trace per row with ``trace``).
 
     :param controller: a controller (reset at every episode), or its command-line name.
     :param models: estimator models, and :data:`BOUND` for the trajectory model given the true arrival rate.
     :param quantity: what is scored (:func:`measure`); the stop bar's quantities are then observed.
+    :param together_ok: run the models (not the bound) in one simulation per LMP (:class:`Tee`): the same traffic
+        when the controller ignores the estimates (SUMO's programs), in a fraction of the time.
     """
     if quantity != "counts" and quantity not in base.observe:
         base = replace(base, observe=(*base.observe, quantity))
@@ -231,15 +352,25 @@ def accuracy(controller: Any, base: Any, lmps: Sequence[float], models: Sequence
 
         controller = make_controller(controller)
     rows = []
+    together = [m for m in models if m != BOUND] if quantity == "counts" and not trace and together_ok else []
+    results: dict[tuple[str, float], dict[str, Any]] = {}
+    for lmp in lmps if len(together) > 1 else ():  # every model in one simulation per LMP
+        at = base.at_lmp(lmp)
+        factory = TeeFactory(at, [replace(at.filter_config, model=m) for m in together])
+        for m, result in zip(together, measure(controller, replace(at, estimator=factory), episodes, seed, warmup_s)):
+            results[(m, lmp)] = result
     for model in models:
         for lmp in lmps:
             at = base.at_lmp(lmp)
-            if model == BOUND:
-                config = replace(at, estimator=TrueRateFactory(at))
+            if (model, lmp) in results:
+                result = results[(model, lmp)]
             else:
-                config = replace(at, estimator=replace(at.filter_config, model=model))
-            result = measure(controller, config, episodes, seed, warmup_s, trace_approach=0 if trace else None,
-                             quantity=quantity)
+                if model == BOUND:
+                    config = replace(at, estimator=TrueRateFactory(at))
+                else:
+                    config = replace(at, estimator=replace(at.filter_config, model=model))
+                result = measure(controller, config, episodes, seed, warmup_s, trace_approach=0 if trace else None,
+                                 quantity=quantity)
             for level in (lv for lv in LEVELS if lv in result):
                 row = {"model": model, "lmp": lmp, "level": level, "quantity": quantity, **result[level]}
                 if trace:
@@ -324,7 +455,7 @@ def run_suite(models: Sequence[str], lmps: Sequence[float], episodes: int, warmu
         if log:
             log(f"{sc.name} ({sc.role}, {sc.controller}, seeds {sc.seed} to {sc.seed + episodes - 1}): {sc.what}")
         for row in accuracy(sc.make_controller(), base, lmps, models, episodes, sc.seed, warmup_s, log=log,
-                            quantity=quantity):
+                            quantity=quantity, together_ok=True):
             rows.append({"scenario": sc.name, "role": sc.role, "seeds": [sc.seed, sc.seed + episodes - 1], **row})
     return rows
 
@@ -470,7 +601,7 @@ def _main(argv: Sequence[str] | None) -> int:
     set_single_thread()
     log = None if args.json else (lambda line: print(line, flush=True))
     if log:
-        log(f"{args.controller}: {args.episodes} episode(s) from seed {args.seed}, estimates scored every second "
+        log(f"{args.controller}: {args.episodes} episode(s) from seed {args.seed}, estimated {args.quantity} scored every second "
             f"after {args.warmup:g} s, per approach" + (" and per lane group" if base.granularity == "lane" else ""))
     rows = accuracy(controller, base, lmps, models, args.episodes, args.seed, args.warmup,
                     trace=bool(args.figure), log=log, quantity=args.quantity)
