@@ -37,7 +37,8 @@ lane group); ``probe_position(t, probe, distance_m, speed_mps, lane)``, every pr
 second (an anonymous probe number, its distance to the stop bar, its speed, its lane of the stretch, 0 the
 rightmost); ``signal_changed(t, green)``, the stretch's stop bar started or stopped discharging. An estimator with
 ``probe_positions(t, reports)`` gets a second's reports in one call instead, ``(probe, distance_m, speed_mps, lane)``
-each."""
+each. An estimator with ``variance()`` (every model of :mod:`estimation.models` has it) reports the variance of its
+estimate (veh^2) in ``info["estimated_count_var"]``; without it that is NaN."""
 
 
 def load_factory(name: str) -> Callable:
