@@ -98,7 +98,8 @@ def test_the_suite_runs_by_one_command_and_writes_its_rows_goals_and_command(tmp
     monkeypatch.setattr(acc, "QUICK_SECONDS", 480.0)
     out = tmp_path / "suite.json"
     assert accuracy_main(["--suite", "--quick", "--role", "tune", "--only", "platoon-1-0", "--lmp", "0.3",
-                          "--model", "paper", "trajectory", "--warmup", "200", "--out", str(out)]) == 0
+                          "--model", "paper", "trajectory", "--candidate", "trajectory", "--warmup", "200",
+                          "--out", str(out)]) == 0
     data = json.loads(out.read_text())
     assert data["command"].startswith("python -m train.accuracy --suite --quick")
     rows = [r for r in data["rows"] if r["level"] == "approach"]

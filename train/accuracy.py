@@ -570,8 +570,8 @@ def build_parser() -> argparse.ArgumentParser:
     suite.add_argument("--quick", action="store_true",
                        help=f"one {QUICK_SECONDS:g} s episode per scenario (unless --episodes), for a smoke run")
     suite.add_argument("--out", help="write the rows, the goals and the command as JSON to this path")
-    suite.add_argument("--candidate", default="trajectory",
-                       help="the model the goals are checked for against the paper's (default trajectory)")
+    suite.add_argument("--candidate", default="platoon", choices=MODELS,
+                       help="the model the goals are checked for against the paper's (default platoon)")
     add_scenario_options(p, without=("model",))  # --model above is a list
     return p
 
