@@ -25,6 +25,7 @@ SIGNAL_CONTROLS = ("agent", "sumo")
 SUMO_PROGRAMS = ("network", "static", "actuated")
 RENDER_MODES = ("rgb_array", "human")
 DISPLAY_FIELDS = ("render_mode", "render_fps", "sumo_gui")  # how a run is shown: they change no number
+CURVE_MODELS = ("trajectory", "platoon")  # the models that count from their curves: no initial count
 
 
 def _files(name: str, value: str | os.PathLike | tuple | list | None) -> tuple[str, ...]:
@@ -225,7 +226,7 @@ class EnvConfig:
         if self.initial_count is not None:  # the filter's n0
             object.__setattr__(self, "initial_count", float(number("initial_count", self.initial_count, 0.0, 1e6)))
             est, n0 = self.estimator, next(f.default for f in fields(FilterConfig) if f.name == "n0")
-            if self.factory is not None or (isinstance(est, FilterConfig) and est.model in ("trajectory", "platoon")):
+            if self.factory is not None or (isinstance(est, FilterConfig) and est.model in CURVE_MODELS):
                 raise InputError("initial_count: sets the filter's n0; an estimator factory of your own, or the "
                                  "trajectory and platoon models, start from their own count")
             if isinstance(est, FilterConfig) and est.n0 not in (n0, self.initial_count):

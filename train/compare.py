@@ -170,6 +170,7 @@ def trace_counts(scenario: Any, seed: int, models: tuple[str, ...]) -> dict[str,
     :return: ``{"seed", "approaches", "lmps": {lmp: {"time", "true_counts", "estimated": {model: counts}}}}``.
     """
     from agents import ActuatedController
+    from envs.config import CURVE_MODELS
     from train.rollouts import make_signals, run_episode
 
     out: dict[str, Any] = {"seed": seed, "lmps": {}}
@@ -178,7 +179,7 @@ def trace_counts(scenario: Any, seed: int, models: tuple[str, ...]) -> dict[str,
         for model in models:
             controller = ActuatedController()
             estimator = dataclasses.replace(scenario.filter_config, rho=lmp, model=model)
-            initial = None if model == "trajectory" else scenario.initial_count  # it has no initial count
+            initial = None if model in CURVE_MODELS else scenario.initial_count  # they have no initial count
             env = make_signals(controller, dataclasses.replace(scenario, observation="estimated", lmp=lmp,
                                                                estimator=estimator, initial_count=initial))
             try:
