@@ -7,7 +7,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test test-fast test-sumo19 bench sumo19 screenshots
+.PHONY: install demo test test-fast test-sumo19 bench sumo19 screenshots report
 BENCH_VENV := .venv-bench
 SUMO19_VENV := .venv-sumo19
 
@@ -22,6 +22,11 @@ install: $(STAMP)
 
 demo: $(STAMP)
 	$(PY) -m train.compare
+
+# Every committed study result made again by its registered command (results/index.toml; hours: the comparison
+# alone is 30 min), then the docs check (docs/numbers.toml). `python -m train.report --check` is the check alone.
+report: $(STAMP)
+	$(PY) -m train.report all --check
 
 # On every core (pytest-xdist); the tests of one xdist_group (Ray's, the study's) stay on one worker.
 XDIST := -n auto --dist loadgroup

@@ -3,16 +3,30 @@
 A row of the table is a :class:`train.sweeps.summary.Group`: a learned controller's figures are the mean over
 its training seeds with the 95% t-interval over seeds (each seed's value is its mean over the held-out
 episodes); a rule-based controller's are the mean over the episodes with their interval.
+
+It is also the command that makes every committed result again and checks the docs' numbers against them::
+
+    python -m train.report --list            # every registered result (results/index.toml) and its command
+    python -m train.report NAME ... | all    # run them again (all: every study result, hours; make report)
+    python -m train.report --check           # the docs check (docs/numbers.toml, train.numbers): fast, no SUMO
+    python -m train.report --readme          # results/README.md from the registry (train.results)
+
+``--check`` exits 1 when a documented number differs from its result; a bad name is one line and exit 2.
 """
 
 from __future__ import annotations
 
+import json
 import math
 import os
+import sys
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from estimation.checks import InputError
+from estimation.cli import Parser, run_command
 from estimation.files import atomic_path, write_csv, write_text
 from train.figures import METRICS
 
@@ -283,6 +297,58 @@ def _scenario_text(table: Table) -> str:
     return f"{where}, decisions every {s.delta_time:g} s, counts per {s.granularity} {'group' if s.granularity == 'lane' else ''}".rstrip()
 
 
+def markdown_table(groups: Any) -> list[str]:
+    """The report's table of the groups (:class:`train.sweeps.summary.Group`), a line a row, header first; a
+    RESCO delay column when a group has that figure."""
+    resco = any(not math.isnan(g.figures["resco_delay_s"].mean) for g in groups if "resco_delay_s" in g.figures)
+    head = ("| controller | observation | estimator | LMP | n | mean delay, all vehicles (s) | per training seed (s) | "
+            + ("RESCO delay (s) | " if resco else "")
+            + "delay, completed trips (s) | queue (veh) | throughput (veh) | still waiting at the end (veh) |")
+    lines = [head, "|" + "---|" * head.count(" | ") + "---|"]
+    for g in groups:
+        n = f"{len(g.seeds)} seeds" if g.seeds else f"{len(g.figures['mean_delay_s'].values)} ep."
+        per = ", ".join(f"{v:.1f}" for v in g.figures["mean_delay_s"].values) if g.seeds else "-"
+        lmp = "-" if g.lmp is None else f"{g.lmp:g}"
+        lines.append(f"| {NAMES.get(g.controller, g.controller)} | {g.observation} | {g.model} | {lmp} | {n} | "
+                     f"{_cell(g, 'mean_delay_s')} | {per} | " + (f"{_cell(g, 'resco_delay_s')} | " if resco else "")
+                     + f"{_cell(g, 'mean_delay_completed_s')} | {_cell(g, 'mean_queue_veh')} | "
+                     f"{_cell(g, 'throughput_veh', 0)} | {_cell(g, 'unfinished_veh', 0)} |")
+    return lines
+
+
+def goals_table(goals: list[tuple[str, str, bool | None]]) -> list[str]:
+    """The report's table of the goals measured, from ``(goal, measured, met)``."""
+    lines = ["| goal | measured | met |", "|---|---|---|"]
+    for goal, measured, met in goals:
+        lines.append(f"| {goal} | {measured} | {'-' if met is None else ('yes' if met else '**no**')} |")
+    return lines
+
+
+def groups_of(data: dict[str, Any]) -> list[Any]:
+    """The groups of a ``comparison.json`` (or a sweep's ``summary.json``) as :class:`train.sweeps.summary.Group`."""
+    from train.sweeps.summary import Figure, Group
+
+    def number(x: Any) -> float:
+        return math.nan if x is None else float(x)
+
+    out = []
+    for g in data["groups"]:
+        figures = {m: Figure(number(f["mean"]), number(f["ci_low"]), number(f["ci_high"]),
+                             tuple(number(v) for v in f["values"])) for m, f in g["figures"].items()}
+        standstill = g.get("standstill_episodes")
+        out.append(Group(g["controller"], g["observation"], g["lmp"], g["model"], tuple(g["seeds"]),
+                         g["interval_over"], figures, tuple(g["cells"]), None if standstill is None else tuple(standstill)))
+    return out
+
+
+def comparison_blocks(path: Path) -> list[str]:
+    """The texts ``comparison.md`` holds that come from a ``comparison.json`` alone: its table and its goals
+    (the docs check's ``comparison`` renderer, :mod:`train.numbers`)."""
+    data = json.loads(Path(path).read_text())
+    goals = [(g["goal"], g["measured"], g["met"]) for g in data["goals"]]
+    return ["\n".join(markdown_table(groups_of(data))), "\n".join(goals_table(goals))]
+
+
 def write_report(path: Path, table: Table, trace: dict[str, Any] | None, timings: dict[str, float], command: str,
                  measured: list) -> None:
     """``comparison.md``.
@@ -313,23 +379,8 @@ def write_report(path: Path, table: Table, trace: dict[str, Any] | None, timings
     if table.missing:
         lines += [f"**Not every cell of the specs has run**: this report leaves out {len(table.missing)} cells "
                   f"({', '.join(table.missing)}); a group's seeds are the ones that ran.", ""]
-    resco = table.has_resco_delay
-    head = ("| controller | observation | estimator | LMP | n | mean delay, all vehicles (s) | per training seed (s) | "
-            + ("RESCO delay (s) | " if resco else "")
-            + "delay, completed trips (s) | queue (veh) | throughput (veh) | still waiting at the end (veh) |")
-    lines += [head, "|" + "---|" * head.count(" | ") + "---|"]
-    for g in table.groups:
-        n = f"{len(g.seeds)} seeds" if g.seeds else f"{len(g.figures['mean_delay_s'].values)} ep."
-        per = ", ".join(f"{v:.1f}" for v in g.figures["mean_delay_s"].values) if g.seeds else "-"
-        lmp = "-" if g.lmp is None else f"{g.lmp:g}"
-        lines.append(f"| {NAMES.get(g.controller, g.controller)} | {g.observation} | {g.model} | {lmp} | {n} | "
-                     f"{_cell(g, 'mean_delay_s')} | {per} | " + (f"{_cell(g, 'resco_delay_s')} | " if resco else "")
-                     + f"{_cell(g, 'mean_delay_completed_s')} | {_cell(g, 'mean_queue_veh')} | "
-                     f"{_cell(g, 'throughput_veh', 0)} | {_cell(g, 'unfinished_veh', 0)} |")
-    lines += ["", "## Goals, measured", "", "| goal | measured | met |", "|---|---|---|"]
-    for goal in measured:
-        met = "-" if goal.met is None else ("yes" if goal.met else "**no**")
-        lines.append(f"| {goal.goal} | {goal.measured} | {met} |")
+    lines += markdown_table(table.groups)
+    lines += ["", "## Goals, measured", ""] + goals_table([(g.goal, g.measured, g.met) for g in measured])
     lines += ["", "## Figures", "",
               "![delay against LMP](figures/comparison_delay_vs_lmp.png)", "",
               "Mean delay per vehicle against the LMP for the estimated-count controllers; dotted: the same "
@@ -349,3 +400,69 @@ def write_report(path: Path, table: Table, trace: dict[str, Any] | None, timings
                   + ", ".join(f"LMP {lmp:g}: " + " / ".join(f"{rmse[m][lmp]:.2f}" for m in models) + " veh"
                               for lmp in rmse[models[0]]) + ".", ""]
     write_text(path, "\n".join(lines))
+
+
+RENDERERS = {"comparison": comparison_blocks}  # the docs check's renderers (docs/numbers.toml's [[block]] render)
+
+
+def build_parser() -> Parser:
+    p = Parser(prog="python -m train.report",
+               description="Make the committed results again (results/index.toml) and check the docs' numbers "
+                           "against them (docs/numbers.toml).")
+    p.add_argument("names", nargs="*", metavar="NAME",
+                   help="results to make again: registered names, or all (every study result; long)")
+    p.add_argument("--list", action="store_true", help="print every registered result and its command, and stop")
+    p.add_argument("--check", action="store_true",
+                   help="check the docs' numbers and results/ against the registry (fast, runs nothing); after "
+                        "NAMEs, once they are made")
+    p.add_argument("--readme", action="store_true", help="write results/README.md from the registry")
+    return p
+
+
+def check_docs(root: Path, log: Any = print) -> int:
+    """``--check``: the registry against ``results/`` and the docs' numbers against the results; 0 when all hold,
+    else 1 (every problem a line)."""
+    from train import numbers, results
+
+    registry = results.load(root)
+    problems = results.problems(registry, root)
+    found, notes, checked = numbers.check(root, RENDERERS, registered={f for r in registry for f in r.files})
+    for line in notes:
+        log(f"note: {line}")
+    for line in problems + found:
+        log(f"FAIL {line}")
+    if problems or found:
+        log(f"docs check: {len(problems) + len(found)} problems")
+        return 1
+    log(f"docs check: {checked} numbers and texts of {numbers.MANIFEST} match their results; {len(registry)} "
+        f"results registered in {results.INDEX}")
+    return 0
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    from train import results
+
+    args = build_parser().parse_args(argv)
+    root = results.ROOT
+    registry = results.load(root)
+    if not (args.names or args.list or args.check or args.readme):
+        raise InputError("name a result (or all), or give --list, --check or --readme")
+    chosen = results.select(registry, args.names)
+    if args.list:
+        print("\n".join(results.listing(registry)))
+        return 0
+    for r in chosen:
+        results.run(r, root)
+    if args.readme:
+        path = write_text(root / results.README, results.readme_text(registry))
+        print(f"wrote {path.relative_to(root)}")
+    return check_docs(root) if args.check else 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m train.report``; returns the exit status."""
+    return run_command(_main, argv if argv is not None else sys.argv[1:])
+
+
+if __name__ == "__main__":
+    sys.exit(main())
