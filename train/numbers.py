@@ -11,8 +11,8 @@ Two kinds of entry. A ``[[number]]`` ties numbers in a snippet of a doc's text t
     values = [["42.75", "mean", ".2f"], ["41.6", "ci_low", ".1f"], ["43.9", "ci_high", ".1f"]]
 
 Each value is ``[number as the snippet writes it, key, format]`` or a table ``{value, key, format, base}``
-(with ``base``, the number is the change of ``key``'s value over ``base``'s in %). A key is a dotted string or a
-list of steps: a name (a JSON object's key), an integer (a list's index) or a table (the one element of a list whose
+(with ``base``, the number is the change of ``key``'s value over ``base``'s in %). A key is a dotted string (a part of digits
+is an index) or a list of steps: a name (a JSON object's key), an integer (a list's index) or a table (the one element of a list whose
 fields equal the table's). The format is a Python format spec (``.1f``, ``+.1f``, ``,.0f``). The check fails when the
 snippet is not in the doc, the number is not in the snippet, or the value formatted is not the number (white space compared as one space, so a snippet may span a line
 break of the doc). An entry with
@@ -76,7 +76,7 @@ class Block:
 
 def _steps(key: Any, where: str) -> tuple:
     if isinstance(key, str):
-        return tuple(key.split(".")) if key else ()
+        return tuple(int(s) if s.isdigit() else s for s in key.split(".")) if key else ()
     if isinstance(key, list) and all(isinstance(s, (str, int, dict)) for s in key):
         return tuple(key)
     raise InputError(f"{where}: a key is a dotted string or a list of names, indices and tables, got {key!r}")
@@ -194,7 +194,8 @@ def check(root: Path, renderers: dict[str, Renderer] | None = None, manifest: Pa
             problems.append(f"{e.doc}: {exc}")
             continue
         if e.pending:
-            notes.append(f"{e.doc}: pending ({e.pending}): {short!r}")
+            now = " (its text is in the doc now: drop pending)" if flat(e.text) in flat(doc) else ""
+            notes.append(f"{e.doc}: pending{now}: {short!r}: {e.pending}")
         elif flat(e.text) not in flat(doc):
             problems.append(f"{e.doc}: the text {short!r} is not in the doc (a number in it changed?)")
         for n in e.numbers:

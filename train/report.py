@@ -402,7 +402,24 @@ def write_report(path: Path, table: Table, trace: dict[str, Any] | None, timings
     write_text(path, "\n".join(lines))
 
 
-RENDERERS = {"comparison": comparison_blocks}  # the docs check's renderers (docs/numbers.toml's [[block]] render)
+def reproduction_blocks(path: Path) -> list[str]:
+    """The tables of ``reproduction.md`` (:mod:`estimation.reproduce`) from the JSON of ``python -m
+    estimation.reproduce all --json`` (a list of its tables), the paper's rows beside them as the report puts them
+    (the docs check's ``reproduction`` renderer)."""
+    from estimation.reproduce import markdown_table
+    from estimation.tables import paper_tables
+
+    data = json.loads(Path(path).read_text())
+    paper = paper_tables()
+    out = []
+    for table in data if isinstance(data, list) else [data]:
+        known = table["table"] in paper
+        out.append(markdown_table({**table, "paper_rows": paper[table["table"]]["rows"] if known else None,
+                                   "paper_columns": paper[table["table"]]["columns"] if known else None}))
+    return out
+
+
+RENDERERS = {"comparison": comparison_blocks, "reproduction": reproduction_blocks}  # the docs check's renderers (docs/numbers.toml's [[block]] render)
 
 
 def build_parser() -> Parser:

@@ -15,7 +15,7 @@ An entry of ``results/index.toml``::
 
 ``command`` may be a list of commands, run in turn, their outputs gathered (each one's JSON lines, in order).
 A command's leading ``python`` is this interpreter. ``stdout`` that ends in ``.json`` is stored indented: one JSON
-object as it is, several lines of JSON (one object per line) as a list. A ``timing`` result measures this
+object as it is, several lines of JSON (one object per line) as a list; lines that start no JSON value are left out. A ``timing`` result measures this
 machine's speed: the docs quote one measurement, so ``all`` does not run it again (name it to).
 """
 
@@ -64,10 +64,6 @@ class Result:
     kind: str = "study"
     note: str = ""
 
-    @property
-    def command(self) -> str:
-        """The commands as one line of text."""
-        return " && ".join(self.commands)
 
 
 def argv(command: str) -> list[str]:
@@ -125,7 +121,10 @@ def stored(text: str, path: str) -> str:
     """A command's standard output as the file stores it (JSON indented, JSON lines as one list)."""
     if not path.endswith(".json"):
         return text
-    objects = [json.loads(line) for line in text.splitlines() if line.strip()]
+    try:  # a line that does not start a JSON value is a message (SUMO's), not output
+        objects = [json.loads(line) for line in text.splitlines() if line.lstrip()[:1] in ("{", "[")]
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{path}: the command printed a line that is not JSON ({exc})") from None
     if not objects:
         raise InputError(f"{path}: the command printed no JSON")
     return json.dumps(objects[0] if len(objects) == 1 else objects, indent=1) + "\n"
@@ -171,10 +170,12 @@ def problems(results: list[Result], root: Path = ROOT) -> list[str]:
 
 
 def listing(results: list[Result]) -> list[str]:
-    """``--list``: one line per result, its name, kind, cost and command."""
-    width = max((len(r.name) for r in results), default=0)
-    return [f"{r.name:{width}}  {r.kind:6}  {r.command}" + (f" > {r.stdout}" if r.stdout else "")
-            + (f"  ({r.cost})" if r.cost else "") for r in results]
+    """``--list``: each result's name, kind and cost, then its commands (and where their output goes)."""
+    out = []
+    for r in results:
+        out.append(f"{r.name}  [{r.kind}]" + (f"  {r.cost}" if r.cost else ""))
+        out += [f"    {c}" + (f"  >> {r.stdout}" if r.stdout else "") for c in r.commands]
+    return out
 
 
 def readme_text(results: list[Result]) -> str:
