@@ -102,6 +102,7 @@ def test_a_number_is_found_whole_and_formatted_as_the_doc_writes_it():
     assert not numbers.contains_number("gives 42.75 s", "2.75") and not numbers.contains_number("42.75", "42.7")
     n = numbers.Number("+22.1", ("a",), "+.1f", base=("b",))
     assert numbers.formatted({"a": 44.81, "b": 36.7}, n) == "+22.1"
+    assert numbers.formatted({"a": 3.93, "b": 5.26}, numbers.Number("0.747", ("a",), ".3f", ("b",), ratio=True)) == "0.747"
     with pytest.raises(KeyError, match="not a number"):
         numbers.formatted({"a": None, "b": 1.0}, numbers.Number("1", ("a",), ".1f"))
 
@@ -157,3 +158,14 @@ def test_the_command_line(capsys):
     assert "comparison" in capsys.readouterr().out
     assert report.main(["--check"]) == 0
     assert "docs check:" in capsys.readouterr().out
+
+
+def test_the_counts_caption_renders_the_same_from_the_trace_and_from_its_json():
+    trace = {"seed": 1, "lmps": {0.1: {"true_counts": [[4, 2]], "estimated": {"paper": [[1, 2]], "trajectory": [[4, 1]]}},
+                                 0.3: {"true_counts": [[4, 2]], "estimated": {"paper": [[4, 2]], "trajectory": [[3, 2]]}}}}
+    rmses = report.trace_rmses(trace)
+    stored = json.loads(json.dumps({m: {f"{lmp:g}": v for lmp, v in r.items()} for m, r in rmses.items()}))
+    text = report.rmse_text(rmses)
+    assert text == report.rmse_text(stored)
+    assert text == "RMSE over every approach and decision, paper / trajectory model: LMP 0.1: 2.12 / 0.71 veh, " \
+                   "LMP 0.3: 0.00 / 0.71 veh."

@@ -240,7 +240,7 @@ def run(args: argparse.Namespace, command: str, log: Any = print) -> dict[str, A
     """
     from estimation.models import MODELS
     from train.goals import goals
-    from train.report import Table, plot, write_comparison_csv, write_report
+    from train.report import Table, plot, trace_rmses, write_comparison_csv, write_report
 
     paths = spec_paths(args)
     t0 = time.perf_counter()
@@ -264,6 +264,8 @@ def run(args: argparse.Namespace, command: str, log: Any = print) -> dict[str, A
     data = {"command": command, "specs": [str(s.path) for s in sweeps], "timings": timings,
             "groups": [g.to_json() for g in table.groups],
             "goals": [dataclasses.asdict(g) for g in measured]}
+    if trace is not None:  # the counts figure's RMSEs, which its caption quotes (the docs check reads them here)
+        data["trace_rmse"] = {m: {f"{lmp:g}": v for lmp, v in r.items()} for m, r in trace_rmses(trace).items()}
     write_json(out / "comparison.json", json_safe(data))
     return data
 

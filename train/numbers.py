@@ -11,7 +11,8 @@ Two kinds of entry. A ``[[number]]`` ties numbers in a snippet of a doc's text t
     values = [["42.75", "mean", ".2f"], ["41.6", "ci_low", ".1f"], ["43.9", "ci_high", ".1f"]]
 
 Each value is ``[number as the snippet writes it, key, format]`` or a table ``{value, key, format, base}``
-(with ``base``, the number is the change of ``key``'s value over ``base``'s in %). A key is a dotted string (a part of digits
+(with ``base``, the number is the change of ``key``'s value over ``base``'s in %; with ``over`` instead, their
+ratio). A key is a dotted string (a part of digits
 is an index) or a list of steps: a name (a JSON object's key), an integer (a list's index) or a table (the one element of a list whose
 fields equal the table's). The format is a Python format spec (``.1f``, ``+.1f``, ``,.0f``). The check fails when the
 snippet is not in the doc, the number is not in the snippet, or the value formatted is not the number (white space compared as one space, so a snippet may span a line
@@ -46,12 +47,13 @@ Renderer = Callable[[Path], list[str]]
 @dataclass(frozen=True)
 class Number:
     """One number of a snippet: as the doc writes it, the key of its value, the format, and the key of the value
-    it is a change over (in %), if any."""
+    it is a change over (in %) or a ratio to (``ratio``), if any."""
 
     value: str
     key: tuple
     format: str
     base: tuple | None = None
+    ratio: bool = False
 
 
 @dataclass(frozen=True)
@@ -85,11 +87,13 @@ def _steps(key: Any, where: str) -> tuple:
 def _number(raw: Any, at: tuple, where: str) -> Number:
     if isinstance(raw, list) and len(raw) == 3:
         raw = dict(zip(("value", "key", "format"), raw))
-    if not isinstance(raw, dict) or not {"value", "key", "format"} <= set(raw) or set(raw) - {"value", "key",
-                                                                                              "format", "base"}:
-        raise InputError(f"{where}: a value is [number, key, format] or {{value, key, format, base}}, got {raw!r}")
-    base = None if "base" not in raw else at + _steps(raw["base"], where)
-    return Number(str(raw["value"]), at + _steps(raw["key"], where), raw["format"], base)
+    if not isinstance(raw, dict) or not {"value", "key", "format"} <= set(raw) \
+            or set(raw) - {"value", "key", "format", "base", "over"} or {"base", "over"} <= set(raw):
+        raise InputError(f"{where}: a value is [number, key, format] or {{value, key, format, base or over}}, "
+                         f"got {raw!r}")
+    other = raw.get("base", raw.get("over"))
+    base = None if other is None else at + _steps(other, where)
+    return Number(str(raw["value"]), at + _steps(raw["key"], where), raw["format"], base, "over" in raw)
 
 
 def load(root: Path, manifest: Path = MANIFEST) -> tuple[list[Entry], list[Block]]:
@@ -143,7 +147,7 @@ def formatted(data: Any, number: Number) -> str:
     """A number's value in the results, formatted as the doc should write it."""
     value = lookup(data, number.key)
     if number.base is not None:
-        value = 100.0 * (value / lookup(data, number.base) - 1.0)
+        value = value / lookup(data, number.base) if number.ratio else 100.0 * (value / lookup(data, number.base) - 1.0)
     if not isinstance(value, (int, float)) or isinstance(value, bool):
         raise KeyError(f"{'.'.join(map(str, number.key))}: {value!r} is not a number")
     return format(value, number.format)

@@ -285,6 +285,20 @@ def trace_rmse(trace: dict[str, Any], model: str = "paper") -> dict[float, float
     return out
 
 
+def trace_rmses(trace: dict[str, Any]) -> dict[str, dict[float, float]]:
+    """:func:`trace_rmse` of every model of the trace, by model then LMP (``comparison.json``'s ``trace_rmse``)."""
+    models = list(next(iter(trace["lmps"].values()))["estimated"])
+    return {m: trace_rmse(trace, m) for m in models}
+
+
+def rmse_text(rmse: dict[str, dict[float, float]]) -> str:
+    """The counts figure's caption sentence of the RMSEs (:func:`trace_rmses`; LMPs as numbers or as JSON's text)."""
+    models = list(rmse)
+    return (f"RMSE over every approach and decision, {' / '.join(models)} model: "
+            + ", ".join(f"LMP {float(lmp):g}: " + " / ".join(f"{rmse[m][lmp]:.2f}" for m in models) + " veh"
+                        for lmp in rmse[models[0]]) + ".")
+
+
 def _scenario_text(table: Table) -> str:
     s = table.scenario
     if getattr(s, "scenario", None):
@@ -342,11 +356,14 @@ def groups_of(data: dict[str, Any]) -> list[Any]:
 
 
 def comparison_blocks(path: Path) -> list[str]:
-    """The texts ``comparison.md`` holds that come from a ``comparison.json`` alone: its table and its goals
-    (the docs check's ``comparison`` renderer, :mod:`train.numbers`)."""
+    """The texts ``comparison.md`` holds that come from a ``comparison.json`` alone: its table, its goals and, when
+    the JSON has them, the counts figure's RMSEs (the docs check's ``comparison`` renderer, :mod:`train.numbers`)."""
     data = json.loads(Path(path).read_text())
     goals = [(g["goal"], g["measured"], g["met"]) for g in data["goals"]]
-    return ["\n".join(markdown_table(groups_of(data))), "\n".join(goals_table(goals))]
+    out = ["\n".join(markdown_table(groups_of(data))), "\n".join(goals_table(goals))]
+    if data.get("trace_rmse"):  # from train.compare since the docs check; the committed report may predate it
+        out.append(rmse_text(data["trace_rmse"]))
+    return out
 
 
 def write_report(path: Path, table: Table, trace: dict[str, Any] | None, timings: dict[str, float], command: str,
@@ -391,14 +408,9 @@ def write_report(path: Path, table: Table, trace: dict[str, Any] | None, timings
               "report for a DQN on connected-vehicle detections only (20-40 % at 10-40 % penetration, 50-80 % "
               "below 10 %).", ""]
     if trace is not None:
-        models = list(next(iter(trace["lmps"].values()))["estimated"])
-        rmse = {m: trace_rmse(trace, m) for m in models}
         lines += ["![estimated vs true counts](figures/comparison_counts.png)", "",
                   f"Estimated and true counts on one approach over one episode (seed {trace['seed']}, SUMO actuated "
-                  f"control, the same traffic at every LMP). RMSE over every approach and decision, "
-                  f"{' / '.join(models)} model: "
-                  + ", ".join(f"LMP {lmp:g}: " + " / ".join(f"{rmse[m][lmp]:.2f}" for m in models) + " veh"
-                              for lmp in rmse[models[0]]) + ".", ""]
+                  f"control, the same traffic at every LMP). " + rmse_text(trace_rmses(trace)), ""]
     write_text(path, "\n".join(lines))
 
 
