@@ -8,7 +8,7 @@ It is also the command that makes every committed result again and checks the do
 
     python -m train.report --list            # every registered result (results/index.toml) and its command
     python -m train.report NAME ... | all    # run them again (all: every study result, hours; make report)
-    python -m train.report --check           # the docs check (docs/numbers.toml, train.numbers): fast, no SUMO
+    python -m train.report --check           # the docs check (docs/numbers.toml, train.docs_check): fast, no SUMO
     python -m train.report --readme          # results/README.md from the registry (train.results)
 
 ``--check`` exits 1 when a documented number differs from its result; a bad name is one line and exit 2.
@@ -357,7 +357,7 @@ def groups_of(data: dict[str, Any]) -> list[Any]:
 
 def comparison_blocks(path: Path) -> list[str]:
     """The texts ``comparison.md`` holds that come from a ``comparison.json`` alone: its table, its goals and, when
-    the JSON has them, the counts figure's RMSEs (the docs check's ``comparison`` renderer, :mod:`train.numbers`)."""
+    the JSON has them, the counts figure's RMSEs (the docs check's ``comparison`` renderer, :mod:`train.docs_check`)."""
     data = json.loads(Path(path).read_text())
     goals = [(g["goal"], g["measured"], g["met"]) for g in data["goals"]]
     out = ["\n".join(markdown_table(groups_of(data))), "\n".join(goals_table(goals))]
@@ -451,11 +451,11 @@ def build_parser() -> Parser:
 def check_docs(root: Path, log: Any = print) -> int:
     """``--check``: the registry against ``results/`` and the docs' numbers against the results; 0 when all hold,
     else 1 (every problem a line)."""
-    from train import numbers, results
+    from train import docs_check, results
 
     registry = results.load(root)
     problems = results.problems(registry, root)
-    found, notes, checked = numbers.check(root, RENDERERS, registered={f for r in registry for f in r.files})
+    found, notes, checked = docs_check.check(root, RENDERERS, registered={f for r in registry for f in r.files})
     for line in notes:
         log(f"note: {line}")
     for line in problems + found:
@@ -463,7 +463,7 @@ def check_docs(root: Path, log: Any = print) -> int:
     if problems or found:
         log(f"docs check: {len(problems) + len(found)} problems")
         return 1
-    log(f"docs check: {checked} numbers and texts of {numbers.MANIFEST} match their results; {len(registry)} "
+    log(f"docs check: {checked} numbers and texts of {docs_check.MANIFEST} match their results; {len(registry)} "
         f"results registered in {results.INDEX}")
     return 0
 

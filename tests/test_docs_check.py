@@ -1,4 +1,4 @@
-"""The docs check (train/numbers.py, docs/numbers.toml) and the results registry (train/results.py,
+"""The docs check (train/docs_check.py, docs/docs_check.toml) and the results registry (train/results.py,
 results/index.toml): the committed docs agree with the committed results, and the check fails when a documented
 number, a result or a generated table changes. No SUMO: it reads files only."""
 
@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from estimation.checks import InputError
-from train import numbers, report, results
+from train import docs_check, report, results
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -27,7 +27,7 @@ def copy_checkout(tmp_path: Path) -> Path:
 
 def check(root: Path) -> list[str]:
     registry = results.load(root)
-    found, _, _ = numbers.check(root, report.RENDERERS, registered={f for r in registry for f in r.files})
+    found, _, _ = docs_check.check(root, report.RENDERERS, registered={f for r in registry for f in r.files})
     return results.problems(registry, root) + found
 
 
@@ -36,7 +36,7 @@ def test_every_documented_number_matches_its_committed_result():
 
 
 def test_the_check_reads_every_kind_of_entry():
-    entries, blocks = numbers.load(ROOT)
+    entries, blocks = docs_check.load(ROOT)
     assert {b.render for b in blocks} >= {"file", "comparison"}
     assert {e.doc for e in entries} >= {"docs/comparison.md", "docs/resco.md", "docs/benchmarks.md", "docs/network.md",
                                         "docs/estimation-in-env.md", "docs/reproduction.md"}
@@ -90,42 +90,42 @@ def test_the_readme_of_results_is_the_registrys(tmp_path):
 
 def test_a_key_that_leads_nowhere_says_where():
     data = {"groups": [{"controller": "a", "x": 1}, {"controller": "a", "x": 2}, {"controller": "b", "x": 3}]}
-    assert numbers.lookup(data, ("groups", {"controller": "b"}, "x")) == 3
-    assert numbers.lookup(data, ("groups", -1, "x")) == 3
+    assert docs_check.lookup(data, ("groups", {"controller": "b"}, "x")) == 3
+    assert docs_check.lookup(data, ("groups", -1, "x")) == 3
     with pytest.raises(KeyError, match="2 elements match"):
-        numbers.lookup(data, ("groups", {"controller": "a"}, "x"))
+        docs_check.lookup(data, ("groups", {"controller": "a"}, "x"))
     with pytest.raises(KeyError, match=r"groups.0.y: not there"):
-        numbers.lookup(data, ("groups", 0, "y"))
+        docs_check.lookup(data, ("groups", 0, "y"))
 
 
 def test_a_number_is_found_whole_and_formatted_as_the_doc_writes_it():
-    assert numbers.contains_number("gives 42.75 s", "42.75") and numbers.contains_number("(+7.8 %)", "+7.8")
-    assert not numbers.contains_number("gives 42.75 s", "2.75") and not numbers.contains_number("42.75", "42.7")
-    n = numbers.Number("+22.1", ("a",), "+.1f", base=("b",))
-    assert numbers.formatted({"a": 44.81, "b": 36.7}, n) == "+22.1"
-    assert numbers.formatted({"a": 3.93, "b": 5.26}, numbers.Number("0.747", ("a",), ".3f", ("b",), ratio=True)) == "0.747"
+    assert docs_check.contains_number("gives 42.75 s", "42.75") and docs_check.contains_number("(+7.8 %)", "+7.8")
+    assert not docs_check.contains_number("gives 42.75 s", "2.75") and not docs_check.contains_number("42.75", "42.7")
+    n = docs_check.Number("+22.1", ("a",), "+.1f", base=("b",))
+    assert docs_check.formatted({"a": 44.81, "b": 36.7}, n) == "+22.1"
+    assert docs_check.formatted({"a": 3.93, "b": 5.26}, docs_check.Number("0.747", ("a",), ".3f", ("b",), ratio=True)) == "0.747"
     with pytest.raises(KeyError, match="not a number"):
-        numbers.formatted({"a": None, "b": 1.0}, numbers.Number("1", ("a",), ".1f"))
+        docs_check.formatted({"a": None, "b": 1.0}, docs_check.Number("1", ("a",), ".1f"))
 
 
 def test_a_number_missing_from_its_own_snippet_is_a_manifest_problem(tmp_path):
     (tmp_path / "docs").mkdir()
     (tmp_path / "r.json").write_text('{"v": 1.25}')
     (tmp_path / "docs/d.md").write_text("It gives 1.2 s\nand more.\n")
-    (tmp_path / "docs/numbers.toml").write_text(
+    (tmp_path / "docs/docs_check.toml").write_text(
         '[[number]]\ndoc = "docs/d.md"\ntext = "It gives 1.2 s and"\njson = "r.json"\n'
         'values = [["1.2", "v", ".1f"], ["1.3", "v", ".1f"]]\n')
-    found, notes, checked = numbers.check(tmp_path)
+    found, notes, checked = docs_check.check(tmp_path)
     assert checked == 2 and notes == []
-    assert found == ["docs/numbers.toml: 1.3 is not in the text 'It gives 1.2 s and'",
+    assert found == ["docs/docs_check.toml: 1.3 is not in the text 'It gives 1.2 s and'",
                      "docs/d.md: writes 1.3 in 'It gives 1.2 s and'; r.json gives 1.2"]
 
 
 def test_a_malformed_manifest_is_one_error(tmp_path):
     (tmp_path / "docs").mkdir()
-    (tmp_path / "docs/numbers.toml").write_text('[[number]]\ndoc = "x"\n')
+    (tmp_path / "docs/docs_check.toml").write_text('[[number]]\ndoc = "x"\n')
     with pytest.raises(InputError, match="needs doc, text, json and values"):
-        numbers.load(tmp_path)
+        docs_check.load(tmp_path)
 
 
 def test_the_registry_names_each_result_once_with_its_command():
