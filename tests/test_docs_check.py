@@ -37,7 +37,7 @@ def test_every_documented_number_matches_its_committed_result():
 
 def test_the_check_reads_every_kind_of_entry():
     entries, blocks = docs_check.load(ROOT)
-    assert {b.render for b in blocks} >= {"file", "comparison"}
+    assert {b.render for b in blocks} >= {"file", "comparison", "reproduction"}
     assert {e.doc for e in entries} >= {"docs/comparison.md", "docs/resco.md", "docs/benchmarks.md", "docs/network.md",
                                         "docs/estimation-in-env.md", "docs/reproduction.md"}
     assert any(n.base is not None for e in entries for n in e.numbers)  # a change in %
