@@ -1,4 +1,4 @@
-"""The docs check (train/docs_check.py, docs/docs_check.toml) and the results registry (train/results.py,
+"""The docs check (train/docs_check.py, docs/numbers.toml) and the results registry (train/results.py,
 results/index.toml): the committed docs agree with the committed results, and the check fails when a documented
 number, a result or a generated table changes. No SUMO: it reads files only."""
 
@@ -112,18 +112,18 @@ def test_a_number_missing_from_its_own_snippet_is_a_manifest_problem(tmp_path):
     (tmp_path / "docs").mkdir()
     (tmp_path / "r.json").write_text('{"v": 1.25}')
     (tmp_path / "docs/d.md").write_text("It gives 1.2 s\nand more.\n")
-    (tmp_path / "docs/docs_check.toml").write_text(
+    (tmp_path / "docs/numbers.toml").write_text(
         '[[number]]\ndoc = "docs/d.md"\ntext = "It gives 1.2 s and"\njson = "r.json"\n'
         'values = [["1.2", "v", ".1f"], ["1.3", "v", ".1f"]]\n')
     found, notes, checked = docs_check.check(tmp_path)
     assert checked == 2 and notes == []
-    assert found == ["docs/docs_check.toml: 1.3 is not in the text 'It gives 1.2 s and'",
+    assert found == ["docs/numbers.toml: 1.3 is not in the text 'It gives 1.2 s and'",
                      "docs/d.md: writes 1.3 in 'It gives 1.2 s and'; r.json gives 1.2"]
 
 
 def test_a_malformed_manifest_is_one_error(tmp_path):
     (tmp_path / "docs").mkdir()
-    (tmp_path / "docs/docs_check.toml").write_text('[[number]]\ndoc = "x"\n')
+    (tmp_path / "docs/numbers.toml").write_text('[[number]]\ndoc = "x"\n')
     with pytest.raises(InputError, match="needs doc, text, json and values"):
         docs_check.load(tmp_path)
 
