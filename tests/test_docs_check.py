@@ -40,7 +40,8 @@ def test_the_check_reads_every_kind_of_entry():
     assert {b.render for b in blocks} >= {"file", "comparison", "reproduction"}
     assert {e.doc for e in entries} >= {"docs/comparison.md", "docs/resco.md", "docs/benchmarks.md", "docs/network.md",
                                         "docs/estimation-in-env.md", "docs/reproduction.md"}
-    assert any(n.base is not None for e in entries for n in e.numbers)  # a change in %
+    assert any(n.base is not None and not n.ratio for e in entries for n in e.numbers)  # a change in %
+    assert any(n.ratio for e in entries for n in e.numbers) and any(n.scale != 1 for e in entries for n in e.numbers)
 
 
 def replace_once(path: Path, old: str, new: str) -> None:

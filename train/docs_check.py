@@ -12,7 +12,7 @@ Two kinds of entry. A ``[[number]]`` ties numbers in a snippet of a doc's text t
 
 Each value is ``[number as the snippet writes it, key, format]`` or a table ``{value, key, format, base}``
 (with ``base``, the number is the change of ``key``'s value over ``base``'s in %; with ``over`` instead, their
-ratio). A key is a dotted string (a part of digits
+ratio; ``scale`` multiplies the value first, e.g. ``1e-6`` for millions). A key is a dotted string (a part of digits
 is an index) or a list of steps: a name (a JSON object's key), an integer (a list's index) or a table (the one element of a list whose
 fields equal the table's). The format is a Python format spec (``.1f``, ``+.1f``, ``,.0f``). The check fails when the
 snippet is not in the doc, the number is not in the snippet, or the value formatted is not the number (white space compared as one space, so a snippet may span a line
@@ -54,6 +54,7 @@ class Number:
     format: str
     base: tuple | None = None
     ratio: bool = False
+    scale: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -88,12 +89,13 @@ def _number(raw: Any, at: tuple, where: str) -> Number:
     if isinstance(raw, list) and len(raw) == 3:
         raw = dict(zip(("value", "key", "format"), raw))
     if not isinstance(raw, dict) or not {"value", "key", "format"} <= set(raw) \
-            or set(raw) - {"value", "key", "format", "base", "over"} or {"base", "over"} <= set(raw):
+            or set(raw) - {"value", "key", "format", "base", "over", "scale"} or {"base", "over"} <= set(raw):
         raise InputError(f"{where}: a value is [number, key, format] or {{value, key, format, base or over}}, "
                          f"got {raw!r}")
     other = raw.get("base", raw.get("over"))
     base = None if other is None else at + _steps(other, where)
-    return Number(str(raw["value"]), at + _steps(raw["key"], where), raw["format"], base, "over" in raw)
+    return Number(str(raw["value"]), at + _steps(raw["key"], where), raw["format"], base, "over" in raw,
+                  float(raw.get("scale", 1.0)))
 
 
 def load(root: Path, manifest: Path = MANIFEST) -> tuple[list[Entry], list[Block]]:
@@ -150,7 +152,7 @@ def formatted(data: Any, number: Number) -> str:
         value = value / lookup(data, number.base) if number.ratio else 100.0 * (value / lookup(data, number.base) - 1.0)
     if not isinstance(value, (int, float)) or isinstance(value, bool):
         raise KeyError(f"{'.'.join(map(str, number.key))}: {value!r} is not a number")
-    return format(value, number.format)
+    return format(value * number.scale, number.format)
 
 
 def flat(text: str) -> str:
