@@ -150,15 +150,12 @@ class ProbeCountIntersectionEnv(gym.Env):
 
     ## Version History
 
-    * v0 (unreleased): `render_mode="human"`, `sumo_gui`, `initial_count`; frames with a panel (clock, green,
-      legend), labels that never overlap, larger signal heads, a mark where a queue leaves it; RESCO's maps (`scenario`), `sumo_binary`, `tripinfo` and `resco_delay_s`; `info` has the
-      outgoing lanes' occupancy and each unit's departures and arrivals; counts per lane group by default
-      (`granularity`), lane-level `info`; approaches
-      across short edges up to `approach_length_m`; the probe feed (lane-group moves, positions, speeds,
-      the signal) for estimators that use it; `estimator` also takes a factory of your own; frames label
-      each lane group with its estimated and true count; `every_step`, `estimated_counts()` and
-      `unit_estimates()`; `episode_summary` has `longest_standstill_s`; the env is one junction of the
-      simulation core the network env shares (`env.unwrapped.junction`), and `summary()` types its summary.
+    * v0 (0.3.0): the stop bar (`observe`, `near_m`: queue and arriving per unit, info's `queue`, `arriving`,
+      `outgoing_queue` and their `true_`/`probe_`/`estimated_` forms), `estimated_count_var`, `reset(options=
+      {"lmp": x})`; `render_mode="human"`, `sumo_gui`, `initial_count`; frames with a panel and a legend; RESCO's
+      maps (`scenario`), `sumo_binary`, `tripinfo`; counts per lane group by default (`granularity`); the probe
+      feed for estimators that use it; `estimator` takes a factory of your own; `episode_summary` has
+      `longest_standstill_s`; the env is one junction of the core the network env shares (`env.unwrapped.junction`).
     * v0 (0.2.0): the estimator's arguments in one `estimator` (a `FilterConfig`); the
       waiting and queue rewards count every vehicle due at the intersection, not only those
       on the approaches; `backend="auto"`; `sumo_program`; `episode_summary` reports the delay
