@@ -167,8 +167,10 @@ def main(argv: list[str] | None = None) -> int:
         p.error("--steps and --runs must be >= 1, --algorithms ppo and/or dqn, --n-envs >= 1")
     load0 = os.getloadavg()
     print(f"training throughput: {a.steps} steps per run, {a.runs} round(s), {os.cpu_count()} cores, "
-          f"load average {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}", flush=True)
-    rows = table(measure(algorithms, n_envs, a.steps, a.runs, a.config))
+          f"load average {load0[0]:.2f} {load0[1]:.2f} {load0[2]:.2f}", flush=True,
+          file=sys.stderr if a.json else sys.stdout)  # --json: stdout is the JSON alone
+    progress = (lambda *x, **k: print(*x, **k, file=sys.stderr)) if a.json else print
+    rows = table(measure(algorithms, n_envs, a.steps, a.runs, a.config, log=progress))
     load1 = os.getloadavg()
     if a.json:
         print(json.dumps({"rows": rows, "load_before": load0, "load_after": load1, "steps": a.steps,
