@@ -295,6 +295,21 @@ def report(network: str, rates: dict[str, dict[str, list[float]]]) -> dict:
     return out
 
 
+def extract_commit(commit: str, tmp: Path) -> Path | None:
+    """The tree of ``commit`` of this repository extracted into a folder of ``tmp`` (``git archive``), or ``None``
+    when git does not know it."""
+    import io
+    import tarfile
+
+    proc = subprocess.run(["git", "archive", "--format=tar", commit], cwd=str(ROOT), capture_output=True)
+    if proc.returncode != 0:
+        return None
+    out = tmp / "code"
+    with tarfile.open(fileobj=io.BytesIO(proc.stdout)) as tar:
+        tar.extractall(out, filter="data")
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--runs", type=int, default=5, help="runs per figure (median reported)")
@@ -307,6 +322,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--instructions", metavar="S1,S2",
                    help="count instructions with callgrind (valgrind) instead of timing: per simulated second "
                         "between seconds S1 and S2 of one episode per kind (e.g. 600,1800; about 10 min a network)")
+    p.add_argument("--code", metavar="COMMIT",
+                   help="measure the environment of another commit of this repository (e.g. a release's): its "
+                        "tree is extracted to a temporary folder whose packages the workers import first")
     p.add_argument("--env-args", help='environment arguments as JSON, e.g. \'{"granularity": "approach"}\' or '
                                       '\'{"estimator": {"model": "trajectory"}}\' (default: its defaults)')
     # worker mode
@@ -350,6 +368,12 @@ def main(argv: list[str] | None = None) -> int:
     results = {}
     with tempfile.TemporaryDirectory(prefix="env-throughput-") as tmpdir:
         tmp = Path(tmpdir)
+        if a.code is not None:  # the workers inherit PYTHONPATH: they import that commit's envs
+            code = extract_commit(a.code, tmp)
+            if code is None:
+                p.error(f"--code: {a.code!r} is not a commit of {ROOT}")
+            os.environ["PYTHONPATH"] = os.pathsep.join(filter(None, [str(code), os.environ.get("PYTHONPATH")]))
+            print(f"the environment of commit {a.code} ({code})")
         if a.network in ("default", "both"):
             results["default"] = run("default", "default scenario")
         if a.network in ("sumo-rl", "both"):
