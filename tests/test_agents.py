@@ -460,6 +460,7 @@ def test_a_rule_based_controller_takes_its_arguments_as_json_after_its_name():
             make_controller(bad)
 
 
+@pytest.mark.slow  # builds and saves a policy
 def test_a_shared_policy_is_padded_onto_a_smaller_signal_and_any_other_policy_must_fit_exactly(tmp_path):
     """A run that shared one policy over a network's signals (config.json "network": true) saw padded observations;
     a policy trained on one intersection runs only where the spaces are its own."""

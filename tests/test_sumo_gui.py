@@ -49,6 +49,8 @@ def test_sumo_gui_refuses_libsumo_and_a_binary_without_its_gui(tmp_path):
     assert EnvConfig(sumo_gui=True, sumo_binary=str(sumo)).sumo_gui
 
 
+@pytest.mark.slow  # starts Xvfb and sumo-gui
+@needs_xvfb
 def test_sumo_gui_runs_over_traci_with_probes_coloured_and_changes_no_number():
     steps = 40
     seen = {}
@@ -71,6 +73,8 @@ def test_sumo_gui_runs_over_traci_with_probes_coloured_and_changes_no_number():
     assert seen["views"] == ("View #0",) and 0 < seen["probes"] < seen["vehicles"]
 
 
+@pytest.mark.slow  # starts Xvfb and sumo-gui
+@needs_xvfb
 def test_the_screenshots_command_pictures_the_window_and_sumo_gui(tmp_path):
     import pygame
 
