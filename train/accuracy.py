@@ -272,7 +272,7 @@ def measure(controller: Any, config: Any, episodes: int, seed: int, warmup_s: fl
     tee = isinstance(config.estimator, TeeFactory)
     n_models = len(config.estimator.filters) if tee else 1
     if isinstance(controller, str):
-        controller = make_controller(controller)
+        controller = make_controller(controller, config.scenario)  # the scenario's defaults (RESCO's guard-free)
     env = make_signals(controller, config)
     controllers = dict.fromkeys(env.possible_agents, controller)  # the intersection's one signal
     lane = config.granularity == "lane"
@@ -350,7 +350,7 @@ def accuracy(controller: Any, base: Any, lmps: Sequence[float], models: Sequence
     if isinstance(controller, str):
         from agents import make_controller
 
-        controller = make_controller(controller)
+        controller = make_controller(controller, base.scenario)
     rows = []
     together = [m for m in models if m != BOUND] if quantity == "counts" and not trace and together_ok else []
     results: dict[tuple[str, float], dict[str, Any]] = {}

@@ -53,7 +53,7 @@ def trace(controller: Any, config: Any, seed: int, approach: int) -> dict[str, A
     from train.rollouts import make_signals, run_episode
 
     if isinstance(controller, str):
-        controller = make_controller(controller)
+        controller = make_controller(controller, config.scenario)
     env = make_signals(controller, config)
     try:
         n = env.unwrapped.n_approaches
