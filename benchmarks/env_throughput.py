@@ -295,6 +295,18 @@ def report(network: str, rates: dict[str, dict[str, list[float]]]) -> dict:
     return out
 
 
+def instruction_spans(text: str, parser: argparse.ArgumentParser) -> tuple[int, int]:
+    """``--instructions S1,S2``: the two simulated seconds between which instructions are counted; a bad value
+    is the parser's one-line error (exit 2)."""
+    try:
+        spans = tuple(int(x) for x in text.split(","))
+    except ValueError:
+        spans = ()
+    if len(spans) != 2 or not 0 < spans[0] < spans[1] <= 3600:
+        parser.error(f"--instructions: expected two seconds 0 < S1 < S2 <= 3600, got {text!r}")
+    return spans
+
+
 def extract_commit(commit: str, tmp: Path) -> Path | None:
     """The tree of ``commit`` of this repository extracted into a folder of ``tmp`` (``git archive``), or ``None``
     when git does not know it."""
@@ -348,14 +360,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if a.runs < 1 or a.seconds < 10:
         p.error("--runs must be >= 1 and --seconds >= 10")
-    spans = None
-    if a.instructions is not None:
-        try:
-            spans = tuple(int(x) for x in a.instructions.split(","))
-        except ValueError:
-            spans = ()
-        if len(spans) != 2 or not 0 < spans[0] < spans[1] <= 3600:
-            p.error(f"--instructions: expected two seconds 0 < S1 < S2 <= 3600, got {a.instructions!r}")
+    spans = None if a.instructions is None else instruction_spans(a.instructions, p)
 
     def run(network: str, label: str, **where: str) -> dict:
         if spans is not None:

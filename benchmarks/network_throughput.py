@@ -141,12 +141,9 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(worker_env(a.network, a.seed, a.seconds, a.record, a.cache_dir, a.profile, a.stop)))
         return 0
     if a.instructions is not None:
-        try:
-            spans = tuple(int(x) for x in a.instructions.split(","))
-        except ValueError:
-            spans = ()
-        if len(spans) != 2 or not 0 < spans[0] < spans[1] <= 3600:
-            p.error(f"--instructions: expected two seconds 0 < S1 < S2 <= 3600, got {a.instructions!r}")
+        from env_throughput import instruction_spans  # the sibling script (this folder is first on sys.path)
+
+        spans = instruction_spans(a.instructions, p)
         with tempfile.TemporaryDirectory() as tmp:
             print(f"{a.network}: instructions (callgrind), seconds {spans[0]} to {spans[1]} of one episode, seed {a.seed}")
             result = count_instructions(a.network, spans, a.seed, tmp)
