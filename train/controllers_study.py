@@ -134,6 +134,53 @@ def table(rows: list[dict[str, Any]]) -> list[str]:
     return lines
 
 
+LABELS = {"actuated": "actuated (SUMO, loops on every lane)",
+          "fixed-oracle": "fixed-oracle (practical plan, the scenario's demand)",
+          "fixed-detector": "fixed-detector (re-timed from loop flows)", "max-pressure": "max-pressure (counts)"}
+COLUMNS = (("true", None, "-"), ("estimated", 0.3, "trajectory"), ("estimated", 0.3, "paper"),
+           ("estimated", 0.1, "trajectory"), ("estimated", 0.1, "paper"))  # the pivot's columns, in order
+
+
+def pivot(rows: list[dict[str, Any]]) -> list[str]:
+    """The study as docs/comparison.md shows it: a row per controller, a column per state (the true one, then each
+    LMP and estimator model); each cell the mean delay [95% interval over the episodes] (against actuated; the
+    loss against the same controller's true state), the best of each column in bold.
+
+    :param rows: a study's rows (:func:`rows_of`).
+    """
+    def key(r: dict[str, Any]) -> tuple:
+        return ("true", None, "-") if r["observation"] in ("-", "true") else (r["observation"], r["lmp"], r["model"])
+
+    cells = {(r["controller"], key(r)): r for r in rows}
+    best = {c: min((r["mean_delay_s"] for (_, k), r in cells.items() if k == c), default=None) for c in COLUMNS}
+
+    def cell(r: dict[str, Any] | None, column: tuple) -> str:
+        if r is None:
+            return ""
+        mean = f"{r['mean_delay_s']:.1f}"
+        text = f"**{mean}**" if r["mean_delay_s"] == best[column] else mean
+        if r["ci_low"] is not None and math.isfinite(r["ci_low"]):
+            text += f" [{r['ci_low']:.1f}, {r['ci_high']:.1f}]"
+        vs = None if r["controller"] == REFERENCE else r["vs_actuated_pct"]
+        pcts = [f"{x:+.1f} %" for x in (vs, r["loss_vs_true_pct"]) if x is not None]
+        return f"{text} ({'; loss '.join(pcts)})" if pcts else text
+
+    head = ["true state", *(f"LMP {lmp:g}, {model}" for _, lmp, model in COLUMNS[1:])]
+    lines = ["| controller | " + " | ".join(head) + " |", "|---" * (len(head) + 1) + "|"]
+    order = sorted(dict.fromkeys(r["controller"] for r in rows), key=lambda c: c != REFERENCE)  # actuated first
+    for controller in order:
+        lines.append(f"| {LABELS.get(controller, controller)} | "
+                     + " | ".join(cell(cells.get((controller, c)), c) for c in COLUMNS) + " |")
+    return lines
+
+
+def doc_blocks(path: Path) -> list[str]:
+    """What docs/comparison.md holds of the study's JSON at ``path`` (the docs check's ``controllers`` renderer):
+    each study's :func:`pivot`."""
+    data = json.loads(Path(path).read_text())
+    return ["\n".join(pivot(study["rows"])) for study in data["studies"]]
+
+
 def _main(argv: Sequence[str] | None) -> int:
     args = build_parser().parse_args(argv)
     studies = []

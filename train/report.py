@@ -431,7 +431,8 @@ def reproduction_blocks(path: Path) -> list[str]:
     return out
 
 
-RENDERERS = {"comparison": comparison_blocks, "reproduction": reproduction_blocks}  # the docs check's renderers (docs/numbers.toml's [[block]] render)
+RENDERERS = {"comparison": comparison_blocks, "reproduction": reproduction_blocks,
+             "controllers": lambda path: _controllers_blocks(path)}  # the docs check's renderers (docs/numbers.toml's [[block]] render)
 
 
 def build_parser() -> Parser:
@@ -446,6 +447,12 @@ def build_parser() -> Parser:
                         "NAMEs, once they are made")
     p.add_argument("--readme", action="store_true", help="write results/README.md from the registry")
     return p
+
+
+def _controllers_blocks(path: Path) -> list[str]:
+    from train.controllers_study import doc_blocks
+
+    return doc_blocks(path)
 
 
 def check_docs(root: Path, log: Any = print) -> int:
