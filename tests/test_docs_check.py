@@ -57,6 +57,34 @@ def test_a_changed_number_in_a_doc_fails_the_check(tmp_path):
     assert len(found) == 1 and "docs/comparison.md" in found[0] and "not in the doc" in found[0]
 
 
+def test_a_result_with_its_interval_that_nothing_ties_fails_the_check(tmp_path):
+    root = copy_checkout(tmp_path)
+    doc = root / "docs/training.md"
+    doc.write_text(doc.read_text() + "\nA new run gives 12.3 s [11.0, 13.6].\n\n| a | b |\n|---|---|\n| x | **7.5** | [7.1, 7.9] |\n")
+    found = check(root)
+    assert found == [f"docs/training.md: {x!r} is a result no snippet of docs/numbers.toml ties to its committed file"
+                     for x in ("12.3 s [11.0, 13.6]", "7.5** | [7.1, 7.9]")]
+
+
+def test_an_interval_in_a_code_fence_or_inside_a_snippet_is_not_a_result_of_its_own():
+    snippet = "max pressure gives 41.7 s [40.5, 42.9],\nits best"
+    doc = "```sh\necho 3.0 [1.0, 2.0]\n```\nHere max pressure gives 41.7 s\n[40.5, 42.9], its best. Then 5 [4, 6]."
+    assert docs_check.unbacked(doc, [snippet]) == ["5 [4, 6]"]
+    assert docs_check.unbacked(doc, []) == ["41.7 s [40.5, 42.9]", "5 [4, 6]"]
+
+
+def test_the_controllers_table_is_rendered_from_its_study(tmp_path):
+    root = copy_checkout(tmp_path)
+    path = root / "results/controllers/heldout.json"
+    data = json.loads(path.read_text())
+    row = next(r for r in data["studies"][0]["rows"] if r["controller"] == "stop-bar-greedy" and r["observation"] == "true")
+    row["mean_delay_s"] += 0.1
+    path.write_text(json.dumps(data))
+    found = check(root)
+    assert found and all("docs/comparison.md" in line for line in found)
+    assert any("results/controllers/heldout.json rendered by 'controllers'" in line for line in found)
+
+
 def test_a_changed_number_in_the_generated_part_of_a_doc_fails_the_check(tmp_path):
     root = copy_checkout(tmp_path)
     replace_once(root / "docs/comparison.md", "| 36.7 [35.5, 37.9] |", "| 36.7 [35.4, 37.9] |")

@@ -19,6 +19,11 @@ snippet is not in the doc, the number is not in the snippet, or the value format
 break of the doc). An entry with
 ``pending = "why"`` is checked against its JSON only (a doc being rewritten; the check says so).
 
+Beside its entries, the check reads every doc (README.md and docs/*.md, outside code fences) for a measured result
+written with its interval, ``41.7 s [40.5, 42.9]`` or ``44.8 [41.7, 47.9]`` (or the two in adjacent table cells):
+each must lie inside a snippet or a block of the manifest (:func:`unbacked`), so that no new result reaches the
+docs without its committed file.
+
 A ``[[block]]`` is a text the doc holds verbatim: ``source`` rendered by ``render`` (a renderer the caller
 passes, e.g. the comparison's table from its JSON; ``file``: the source's text as it is)::
 
@@ -41,6 +46,12 @@ from typing import Any
 from estimation.checks import InputError
 
 MANIFEST = Path("docs") / "numbers.toml"
+DOCS = ("README.md", "docs/*.md")  # the docs whose intervals must be tied to results
+# a measured value with its 95 % interval: "41.7 s [40.5, 42.9]", "**44.8** [41.7, 47.9]", "2.3 % [-3.0, 7.6]", or
+# in a table's adjacent cells, "| 56.6 | [55.9, 57.3] |"
+_NUM = r"-?\d[\d,]*(?:\.\d+)?"
+INTERVAL = re.compile(rf"(?<![\w.]){_NUM}(?:\*\*)?(?: ?(?:s|%))?(?: \|)? ?\[{_NUM}, ?{_NUM}\]")
+FENCE = re.compile(r"^```.*?^```", re.S | re.M)
 Renderer = Callable[[Path], list[str]]
 
 
@@ -166,6 +177,24 @@ def contains_number(text: str, value: str) -> bool:
     return re.search(r"(?<![\d.])" + re.escape(value) + r"(?!\.?\d)", text) is not None
 
 
+def unbacked(doc: str, covered: list[str]) -> list[str]:
+    """The intervals of ``doc`` (:data:`INTERVAL`, outside code fences) that lie in none of the ``covered`` texts
+    (the manifest's snippets and rendered blocks for that doc), in the doc's order.
+
+    :param doc: a doc's text.
+    :param covered: the texts tied to results that the doc holds.
+    """
+    text = flat(FENCE.sub("", doc))
+    spans = []
+    for piece in covered:
+        piece, start = flat(piece), 0
+        while piece and (start := text.find(piece, start)) >= 0:
+            spans.append((start, start + len(piece)))
+            start += 1
+    return [m.group() for m in INTERVAL.finditer(text)
+            if not any(a <= m.start() and m.end() <= b for a, b in spans)]
+
+
 def _read(root: Path, name: str, cache: dict[str, Any], as_json: bool) -> Any:
     if (name, as_json) not in cache:
         text = (root / name).read_text()
@@ -215,6 +244,9 @@ def check(root: Path, renderers: dict[str, Renderer] | None = None, manifest: Pa
                 continue
             if got != n.value:
                 problems.append(f"{e.doc}: writes {n.value} in {short!r}; {e.json} gives {got}")
+    covered: dict[str, list[str]] = {}
+    for e in entries:
+        covered.setdefault(e.doc, []).append(e.text)
     for b in blocks:
         if registered is not None and b.source not in registered:
             problems.append(f"{b.doc}: {b.source} is not a registered result (results/index.toml)")
@@ -227,6 +259,7 @@ def check(root: Path, renderers: dict[str, Renderer] | None = None, manifest: Pa
         except (OSError, ValueError, KeyError) as exc:
             problems.append(f"{b.doc}: {exc}")
             continue
+        covered.setdefault(b.doc, []).extend(texts)
         for text in texts:
             checked += 1
             if text not in doc:
@@ -234,4 +267,11 @@ def check(root: Path, renderers: dict[str, Renderer] | None = None, manifest: Pa
                 missing = next((line for line in text.splitlines() if line not in doc), first)
                 problems.append(f"{b.doc}: does not hold {b.source} rendered by {b.render!r} (first line "
                                 f"not there: {missing[:300]!r})")
+    failing = {line.split(":", 1)[0] for line in problems}  # a doc whose snippets or blocks fail says so already
+    for path in sorted({p for pattern in DOCS for p in root.glob(pattern)}):
+        name = path.relative_to(root).as_posix()
+        if name in failing:
+            continue
+        for interval in unbacked(path.read_text(), covered.get(name, [])):
+            problems.append(f"{name}: {interval!r} is a result no snippet of {MANIFEST} ties to its committed file")
     return problems, notes, checked
