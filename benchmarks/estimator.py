@@ -42,7 +42,9 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUME
 
 import argparse  # noqa: E402
 import cProfile  # noqa: E402
+import functools  # noqa: E402
 import io  # noqa: E402
+import json  # noqa: E402
 import pstats  # noqa: E402
 import statistics  # noqa: E402
 import sys  # noqa: E402
@@ -184,7 +186,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--filterpy-repeats", type=int, default=1, help="timed repeats of the filterpy loop (default 1)")
     parser.add_argument("--seed", type=int, default=2021, help="seed of the approach and of the probe draws")
     parser.add_argument("--profile", action="store_true", help="cProfile one batch call and print the top entries")
+    parser.add_argument("--json", action="store_true",
+                        help="print one JSON object of the figures on stdout (the report goes to stderr)")
     args = parser.parse_args(argv)
+    say = functools.partial(print, file=sys.stderr) if args.json else print
+    load_before = os.getloadavg()[0]
     samples = args.samples if args.samples is not None else (10 if args.quick else 100)
     repeats = args.repeats if args.repeats is not None else (3 if args.quick else 7)
     if samples < 1 or repeats < 1 or args.filterpy_repeats < 1:
@@ -199,11 +205,11 @@ def main(argv: list[str] | None = None) -> int:
 
     tt = trips.travel_time
     span_h = (trips.exit.max() - trips.entry.min()) / 3600.0
-    print(f"approach: {len(trips)} vehicles, entries over {trips.entry.max() / 3600:.2f} h "
+    say(f"approach: {len(trips)} vehicles, entries over {trips.entry.max() / 3600:.2f} h "
           f"({len(trips) / (trips.entry.max() / 3600):.0f} veh/h), travel time mean {tt.mean():.1f} s "
           f"(min {tt.min():.1f}, max {tt.max():.1f}), last exit after {span_h:.2f} h, "
           f"max on approach {trips.truth(np.sort(trips.entry)).max():.0f} veh")
-    print(f"batch: {probes.shape[0]} probe rows ({samples} samples x {len(LMPS)} LMPs {LMPS[0]}..{LMPS[-1]}), "
+    say(f"batch: {probes.shape[0]} probe rows ({samples} samples x {len(LMPS)} LMPs {LMPS[0]}..{LMPS[-1]}), "
           f"n={config.sample_size}, variable intervals; {core_note}")
 
     def batch():
@@ -213,19 +219,19 @@ def main(argv: list[str] | None = None) -> int:
     walls, cpus, result = timed(batch, repeats)
     t_batch = min(walls)
     instants = int(result.valid.sum())
-    print(f"(a) run_batch, one call on all rows: best {t_batch * 1e3:.1f} ms, median {statistics.median(walls) * 1e3:.1f} ms "
+    say(f"(a) run_batch, one call on all rows: best {t_batch * 1e3:.1f} ms, median {statistics.median(walls) * 1e3:.1f} ms "
           f"of {repeats} (CPU best {min(cpus) * 1e3:.1f} ms); {result.posterior.shape[1]} loop steps, "
           f"{instants} estimation instants, {int(result.updated.sum())} updates")
     score_grid(result)  # warm-up
     g_walls, g_cpus, grid = timed(lambda: score_grid(result), repeats)
     t_grid = min(g_walls)
-    print(f"(g) score_grid on that result: best {t_grid * 1e3:.1f} ms, median {statistics.median(g_walls) * 1e3:.1f} ms "
+    say(f"(g) score_grid on that result: best {t_grid * 1e3:.1f} ms, median {statistics.median(g_walls) * 1e3:.1f} ms "
           f"of {repeats} (CPU best {min(g_cpus) * 1e3:.1f} ms); {len(grid.time) * probes.shape[0]} estimates "
           f"({len(grid.time)} grid seconds x {probes.shape[0]} rows)")
 
     fp_walls, fp_cpus, (fp_prior, fp_post, fp_var) = timed(lambda: run_filterpy(result, config, rho_row), args.filterpy_repeats)
     t_fp = min(fp_walls)
-    print(f"(b) filterpy KalmanFilter, one sample at a time: {t_fp:.2f} s"
+    say(f"(b) filterpy KalmanFilter, one sample at a time: {t_fp:.2f} s"
           + (f" (best of {args.filterpy_repeats})" if args.filterpy_repeats > 1 else "")
           + f" (CPU {min(fp_cpus):.2f} s), {t_fp / instants * 1e6:.1f} us per instant")
 
@@ -234,7 +240,7 @@ def main(argv: list[str] | None = None) -> int:
     diff_prior = float(np.max(np.abs(fp_prior - result.prior)[valid])) if instants else 0.0
     diff_var = float(np.max(np.abs(fp_var - result.variance)[valid])) if instants else 0.0
     check_ok = bool(instants > 0 and diff_post < TOLERANCE and np.all(np.isfinite(result.posterior[valid])))
-    print(f"cross-check filterpy vs batch over {instants} instants: max |posterior diff| = {diff_post:.3e} "
+    say(f"cross-check filterpy vs batch over {instants} instants: max |posterior diff| = {diff_post:.3e} "
           f"(prior {diff_prior:.3e}, variance {diff_var:.3e}) -> {'PASS' if check_ok else 'FAIL'} (tolerance {TOLERANCE:g})")
 
     ratio = t_fp / t_batch
@@ -242,10 +248,10 @@ def main(argv: list[str] | None = None) -> int:
     ratio_ok = ratio >= RATIO_GOAL
     grid_ok = t_grid <= t_batch
     scale = "" if samples == 100 else f" [scaled run: {samples} samples per LMP, the goals refer to 100]"
-    print(f"ratio filterpy / batch: {ratio:.1f}x; grid scoring / batch: {t_grid / t_batch:.2f}")
-    print(f"goal batch < {BATCH_GOAL_S:g} s on one core: {'MET' if batch_ok else 'NOT MET'} ({t_batch:.3f} s){scale}")
-    print(f"goal ratio >= {RATIO_GOAL:g}x: {'MET' if ratio_ok else 'NOT MET'} ({ratio:.1f}x){scale}")
-    print(f"goal grid scoring <= batch: {'MET' if grid_ok else 'NOT MET'} ({t_grid * 1e3:.1f} ms against "
+    say(f"ratio filterpy / batch: {ratio:.1f}x; grid scoring / batch: {t_grid / t_batch:.2f}")
+    say(f"goal batch < {BATCH_GOAL_S:g} s on one core: {'MET' if batch_ok else 'NOT MET'} ({t_batch:.3f} s){scale}")
+    say(f"goal ratio >= {RATIO_GOAL:g}x: {'MET' if ratio_ok else 'NOT MET'} ({ratio:.1f}x){scale}")
+    say(f"goal grid scoring <= batch: {'MET' if grid_ok else 'NOT MET'} ({t_grid * 1e3:.1f} ms against "
           f"{t_batch * 1e3:.1f} ms){scale}")
 
     if args.profile or not batch_ok:
@@ -256,9 +262,19 @@ def main(argv: list[str] | None = None) -> int:
             prof.disable()
             buf = io.StringIO()
             pstats.Stats(prof, stream=buf).sort_stats("tottime").print_stats(15)
-            print(f"cProfile of one {name} call (sorted by own time):")
-            print(buf.getvalue())
+            say(f"cProfile of one {name} call (sorted by own time):")
+            say(buf.getvalue())
 
+    if args.json:
+        print(json.dumps({
+            "command": "python benchmarks/estimator.py" + "".join(f" {a}" for a in (argv if argv is not None else sys.argv[1:])),
+            "samples": samples, "repeats": repeats, "load_before": load_before, "load_after": os.getloadavg()[0],
+            "batch_best_ms": t_batch * 1e3, "batch_median_ms": statistics.median(walls) * 1e3,
+            "grid_best_ms": t_grid * 1e3, "grid_median_ms": statistics.median(g_walls) * 1e3,
+            "estimates": len(grid.time) * probes.shape[0], "instants": instants, "filterpy_s": t_fp,
+            "ratio_filterpy_batch": ratio, "ratio_grid_batch": t_grid / t_batch, "max_posterior_diff": diff_post,
+            "cross_check": check_ok, "goals": {"batch_under_1s": batch_ok, "ratio_50x": ratio_ok, "grid_le_batch": grid_ok},
+        }))
     return 0 if check_ok else 1
 
 

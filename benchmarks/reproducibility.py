@@ -1,7 +1,7 @@
 """Whether a scenario's episodes come out the same in every process: the same seeds, the same actions.
 
 ```
-python benchmarks/reproducibility.py [--scenario resco:cologne1] [--backend libsumo] [--processes 4] [--episodes 3]
+python benchmarks/reproducibility.py [--scenario resco:cologne1] [--backend libsumo] [--processes 4] [--episodes 3] [--json]
 ```
 
 Each of ``--processes`` fresh processes runs ``--episodes`` episodes (reset seeds 10000, 10001, ...) one after
@@ -59,6 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--backend", default="libsumo", choices=("libsumo", "traci"))
     p.add_argument("--processes", type=positive_int("--processes"), default=4)
     p.add_argument("--episodes", type=positive_int("--episodes"), default=3)
+    p.add_argument("--json", action="store_true", help="print one JSON object: each episode's outcomes and counts")
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.worker:
@@ -76,11 +77,19 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: a worker failed (exit {proc.returncode})", file=sys.stderr)
             return 1
         runs.append(json.loads(out.strip().splitlines()[-1]))
-    print(f"{args.scenario or 'default scenario'}, {args.backend}, {args.processes} processes, same seeds and actions:")
+    episodes = []
     for k in range(args.episodes):
         outcomes = Counter((r[k]["hash"], round(r[k]["delay_s"], 3)) for r in runs)
-        shown = ", ".join(f"{delay} s x{n}" for (_, delay), n in outcomes.most_common())
-        print(f"  episode {k + 1} (seed {10000 + k}): {len(outcomes)} outcome(s): {shown}")
+        episodes.append({"seed": 10000 + k, "outcomes": [{"delay_s": delay, "processes": n}
+                                                         for (_, delay), n in outcomes.most_common()]})
+    if args.json:
+        print(json.dumps({"scenario": args.scenario or "default", "backend": args.backend,
+                          "processes": args.processes, "episodes": episodes}))
+        return 0
+    print(f"{args.scenario or 'default scenario'}, {args.backend}, {args.processes} processes, same seeds and actions:")
+    for k, e in enumerate(episodes):
+        shown = ", ".join(f"{o['delay_s']} s x{o['processes']}" for o in e["outcomes"])
+        print(f"  episode {k + 1} (seed {e['seed']}): {len(e['outcomes'])} outcome(s): {shown}")
     return 0
 
 
