@@ -123,6 +123,13 @@ class PPOConfig:
         estimators' rho follow; :class:`train.vec.RandomLMP`), one policy for every LMP; ``None``: the environment's
         LMP. Estimated or probe observations only.
     :param lstm_hidden_size: RecurrentPPO: the LSTM's width (the actor and the critic each have one).
+    :param pretrain: a rule-based controller (``"stop-bar-greedy"``) whose decisions a new PPO or MaskablePPO
+        policy is first cloned from (:mod:`train.pretrain`: its action distribution by cross-entropy, its value
+        network on the teacher's returns), then fine-tuned for ``timesteps`` (0: the cloned policy alone);
+        ``None``: a random start. The policy's actions must be ``"phase"``, the teacher's tempo and observation the
+        training environment's.
+    :param pretrain_episodes: the teacher's episodes (on training traffic seeds, :func:`train.pretrain.teacher_seeds`).
+    :param pretrain_epochs: passes of the fit over the teacher's decisions.
     """
 
     env: EnvConfig = field(default_factory=EnvConfig)
@@ -158,6 +165,9 @@ class PPOConfig:
     observe: tuple[str, ...] | None = None
     lmp_range: tuple[float, float] | None = None
     lstm_hidden_size: int = 64
+    pretrain: str | None = None
+    pretrain_episodes: int = 4
+    pretrain_epochs: int = 30
 
     def __post_init__(self) -> None:
         from agents.features import ACTIONS, FEATURES
@@ -167,7 +177,8 @@ class PPOConfig:
             raise InputError(f"env must be an EnvConfig, got {type(self.env).__name__}")
         object.__setattr__(self, "net_arch", tuple(self.net_arch))
         choice("algorithm", self.algorithm, ALGORITHMS)
-        for name in ("timesteps", "n_envs", "n_steps", "batch_size", "n_epochs", "checkpoint_every", "buffer_size",
+        number("timesteps", self.timesteps, 0 if self.pretrain is not None else 1, integer=True)
+        for name in ("n_envs", "n_steps", "batch_size", "n_epochs", "checkpoint_every", "buffer_size",
                      "target_update_interval", "train_freq", "gradient_steps"):
             number(name, getattr(self, name), 1, integer=True)
         number("seed", self.seed, 0, SEED_SPACE - 1, integer=True)  # SB3 seeds numpy, which takes 32 bits
@@ -200,6 +211,26 @@ class PPOConfig:
                 raise InputError("tls_ids: only for a network run (network = true)")
         number("lstm_hidden_size", self.lstm_hidden_size, 1, integer=True)
         self._check_interface()
+        self._check_pretrain()
+
+    def _check_pretrain(self) -> None:
+        """``pretrain``: a rule-based teacher, for a PPO or MaskablePPO policy choosing the next green on one
+        intersection."""
+        number("pretrain_episodes", self.pretrain_episodes, 1, integer=True)
+        number("pretrain_epochs", self.pretrain_epochs, 0, integer=True)
+        if self.pretrain is None:
+            return
+        from agents import CONTROLLER_CLASSES
+
+        if self.pretrain not in CONTROLLER_CLASSES:
+            raise InputError(f"pretrain: must be a rule-based controller ({', '.join(CONTROLLER_CLASSES)}), "
+                             f"got {self.pretrain!r}")
+        if self.algorithm not in ("ppo", "maskable-ppo") or self.network:
+            what = "a policy shared over a network's signals" if self.network else f"algorithm {self.algorithm}"
+            raise InputError(f"pretrain: PPO or MaskablePPO on one intersection, not {what}")
+        if self.actions != "phase":
+            raise InputError(f"pretrain: the teacher chooses the next green; actions must be 'phase', "
+                             f"not {self.actions!r}")
 
     def _check_interface(self) -> None:
         """``decision_s``, ``observe`` and ``lmp_range``: normalised, and the training environment they make checked."""

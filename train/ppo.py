@@ -49,12 +49,13 @@ from train.options import OBSERVATION_CHOICES, add_scenario_options, env_config,
 
 DQN_FIELDS = ALGORITHM_FIELDS["dqn"]
 INTERFACE_FIELDS = ("decision_s", "observe", "lmp_range", "lstm_hidden_size")  # the policy's tempo, state, LMPs, LSTM
+PRETRAIN_FIELDS = ("pretrain", "pretrain_episodes", "pretrain_epochs")  # cloned from a teacher first (train.pretrain)
 RUN_OPTIONS = ("algorithm", "observation", "lmp", "seed", "n_envs", "out", "checkpoint_every", "eval_episodes",
                "eval_seed", "n_steps", "batch_size", "n_epochs", "learning_rate", "gamma", "gae_lambda", "ent_coef",
-               "features", "actions", "net_arch", *DQN_FIELDS, *INTERFACE_FIELDS)
+               "features", "actions", "net_arch", *DQN_FIELDS, *INTERFACE_FIELDS, *PRETRAIN_FIELDS)
 PPO_FIELDS = ("timesteps", "seed", "n_envs", "checkpoint_every", "eval_episodes", "eval_seed", "n_steps",
               "batch_size", "n_epochs", "learning_rate", "gamma", "gae_lambda", "ent_coef", "features", "actions",
-              "net_arch", *DQN_FIELDS, *INTERFACE_FIELDS)
+              "net_arch", *DQN_FIELDS, *INTERFACE_FIELDS, *PRETRAIN_FIELDS)
 PPO_ONLY = ("n_steps", "n_epochs", "gae_lambda", "ent_coef")
 DQN_DEFAULTS = PPOConfig(algorithm="dqn")
 
@@ -107,7 +108,8 @@ def build_parser(prog: str = "python -m train.ppo", algorithm: str = "ppo") -> a
                         f"mask) or RecurrentPPO (an LSTM policy) (default {algorithm})")
     p.add_argument("--observation", choices=OBSERVATION_CHOICES, help="counts the policy sees (default estimated)")
     p.add_argument("--lmp", type=lmp_arg(), help="probe share (default 0.3)")
-    p.add_argument("--timesteps", type=positive_int("--timesteps"), help=f"total steps (default {d.timesteps})")
+    p.add_argument("--timesteps", type=number_arg("--timesteps", 0, integer=True),
+                   help=f"total steps (default {d.timesteps}; 0 with --pretrain: the cloned policy alone)")
     p.add_argument("--seed", type=number_arg("--seed", 0, SEED_SPACE - 1, integer=True), help=f"seed (default {d.seed})")
     p.add_argument("--n-envs", type=positive_int("--n-envs"), help=f"SUMO worker processes (default {d.n_envs})")
     p.add_argument("--out", help="run folder (default runs/ppo-<observation>-lmp<LMP>-seed<K>)")
@@ -149,6 +151,14 @@ def build_parser(prog: str = "python -m train.ppo", algorithm: str = "ppo") -> a
                         "estimated or probe counts; --lmp is then the evaluation's)")
     g.add_argument("--lstm-hidden-size", type=positive_int("--lstm-hidden-size"),
                    help=f"--algorithm recurrent-ppo: the LSTM's width (default {d.lstm_hidden_size})")
+    b = p.add_argument_group("behaviour cloning (PPO, MaskablePPO; --actions phase)")
+    b.add_argument("--pretrain", metavar="CONTROLLER",
+                   help="clone a rule-based controller's decisions (stop-bar-greedy) into the new policy before PPO "
+                        "fine-tunes it (default: none, a random start)")
+    b.add_argument("--pretrain-episodes", type=positive_int("--pretrain-episodes"),
+                   help=f"the teacher's episodes, on training traffic seeds (default {d.pretrain_episodes})")
+    b.add_argument("--pretrain-epochs", type=number_arg("--pretrain-epochs", 0, integer=True),
+                   help=f"passes of the fit over the teacher's decisions (default {d.pretrain_epochs})")
     q = p.add_argument_group("DQN (with --algorithm dqn; --batch-size, --learning-rate, --gamma are shared)")
     q.add_argument("--buffer-size", type=positive_int("--buffer-size"),
                    help=f"replay buffer, transitions (default {dqn.buffer_size})")

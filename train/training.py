@@ -4,7 +4,8 @@ network (the network env), and evaluating the saved policy.
 A run folder holds ``config.json`` (the run's exact configuration, its algorithm included), ``tb/``
 (TensorBoard logs), ``checkpoints/`` (:class:`train.checkpoints.Checkpoints`; a DQN run's also hold its
 replay buffer), and at the end ``model.zip`` (with ``vecnormalize.pkl``, the reward normaliser's statistics),
-``summary.json`` and ``eval.json``.
+``summary.json`` and ``eval.json`` (and, for a policy cloned from a teacher first, ``pretrain.json``:
+:mod:`train.pretrain`'s figures, also in the summary).
 
 Both algorithms, on one intersection or a network, train through :func:`train` on the environments of
 :func:`train.vec.make_vec_env` (one SUMO per worker; on a network, an entry per signal), with the same reward
@@ -28,6 +29,7 @@ from train.config import TRAINING_VERSION, PPOConfig, saved_config, training_see
 from train.vec import make_vec_env
 
 CONFIG_FILE = "config.json"
+PRETRAIN_FILE = "pretrain.json"  # a cloned policy's figures (train.pretrain), kept in the run's summary
 ENV_IDS = {False: "ProbeCountIntersection-v0", True: "probecount_network_v0"}  # config.json's env_id
 
 
@@ -116,6 +118,15 @@ def _start(cfg: PPOConfig, out: Path, resume: bool, log: Any, stop: StopRequest)
         log(f"resuming from {latest['model']} at step {model.num_timesteps}")
     else:
         model = new_model(cfg, venv, str(out / "tb"))
+        if cfg.pretrain is not None:  # cloned from the teacher before PPO's first step (train.pretrain)
+            from estimation.files import write_json
+            from train.pretrain import pretrain
+
+            try:
+                write_json(out / PRETRAIN_FILE, pretrain(cfg, model, venv, log))
+            except BaseException:
+                venv.close()
+                raise
     # after the model: SB3 seeds its environments with the model's seed; training seeds are never held-out ones
     first = training_seed(cfg.seed, int(model.num_timesteps))
     venv.seed(first)
@@ -181,6 +192,8 @@ def _train(cfg: PPOConfig, out: Path, resume: bool, progress_bar: bool, log: Any
     steps = int(model.num_timesteps)
     summary = {"timesteps": steps, "steps_this_run": steps - steps0, "train_wall_s": train_s,
                "steps_per_s": (steps - steps0) / train_s if train_s > 0 else math.nan, "reset_seeds": seeds}
+    if (out / PRETRAIN_FILE).is_file():
+        summary["pretrain"] = json.loads((out / PRETRAIN_FILE).read_text())
     if cfg.network:  # the keys of a network run's summary before it had checkpoints
         summary.update(reset_seed=first, network=True)
     return summary

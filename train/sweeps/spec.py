@@ -108,7 +108,7 @@ class SweepSpec:
     :param lmps: LMPs of the estimated counts.
     :param models: estimator models of the estimated counts (:data:`estimation.models.MODELS`).
     :param train_seeds: training seeds of every learned cell.
-    :param timesteps: training steps per learned cell.
+    :param timesteps: training steps per learned cell (0 with ``[ppo] pretrain``: the cloned policy alone).
     :param eval_episodes: K, held-out episodes per evaluation.
     :param eval_seed: S, the first held-out reset seed (episode i resets with S + i).
     :param scenario: the environment every cell starts from (``[scenario]``); the cells set its observation,
@@ -161,7 +161,8 @@ class SweepSpec:
             if m not in MODELS:
                 raise InputError(f"{w} models: unknown model {m!r} (one of {', '.join(MODELS)})")
         object.__setattr__(self, "train_seeds", _seeds(f"{w} train_seeds", self.train_seeds))
-        number(f"{w} timesteps", self.timesteps, 1, integer=True)
+        # 0: a policy cloned from its teacher and not fine-tuned ([ppo] pretrain, train.pretrain)
+        number(f"{w} timesteps", self.timesteps, 0 if getattr(self.ppo, "pretrain", None) else 1, integer=True)
         number(f"{w} eval_episodes", self.eval_episodes, 1, integer=True)
         check_eval_seeds(f"{w} eval_seed", self.eval_seed, self.eval_episodes)
         if not isinstance(self.lmp_train_seeds, dict):
