@@ -231,6 +231,9 @@ class PPOConfig:
         if self.actions != "phase":
             raise InputError(f"pretrain: the teacher chooses the next green; actions must be 'phase', "
                              f"not {self.actions!r}")
+        from train.pretrain import make_teacher
+
+        make_teacher(self.pretrain, self)  # its tempo and observation are the training environment's
 
     def _check_interface(self) -> None:
         """``decision_s``, ``observe`` and ``lmp_range``: normalised, and the training environment they make checked."""

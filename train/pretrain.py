@@ -100,7 +100,8 @@ def make_teacher(name: str, cfg: Any) -> Any:
         if not same:
             option = {"delta_time": "decision_s", "observe": "observe"}.get(key, key)
             raise InputError(f"pretrain {name}: the teacher needs {key} = {value!r}, the policy's training "
-                             f"environment has {have!r} (set [ppo] {option} to match)")
+                             f"environment has {have!r} (set {option} to match: --{option.replace('_', '-')}, or [ppo] "
+                             f"{option} in a sweep spec)")
     return teacher
 
 
@@ -191,7 +192,7 @@ def warm_normaliser(venv: Any, demos: Demonstrations, gamma: float) -> np.ndarra
         running[t] = ret
         if demos.dones[t]:
             ret = 0.0
-    venv.ret_rms.update(running.reshape(-1, 1)[:, 0])
+    venv.ret_rms.update(running)
     scale = np.sqrt(venv.ret_rms.var + venv.epsilon)
     return np.clip(demos.rewards / scale, -venv.clip_reward, venv.clip_reward)
 
