@@ -5,7 +5,8 @@ policy shared by every signal of a network (``--network``, PPO and DQN), one SUM
 python -m train.ppo [--algorithm ppo|dqn|maskable-ppo|recurrent-ppo] [--observation estimated|true|probe] [--lmp 0.3]
        [--timesteps N] [--decision-s 1] [--observe counts,queue,arriving] [--lmp-range 0.1,0.9]
        [--seed K] [--n-envs E] [--out DIR] [--checkpoint-every STEPS] [--eval-episodes K] [--eval-seed S]
-       [--net-arch 64,64] [--network [--tls-ids ID,ID,...]] [PPO options] [DQN options] [scenario options]
+       [--net-arch 64,64] [--network [--tls-ids ID,ID,...]] [--pretrain stop-bar-greedy [--pretrain-episodes 8]
+       [--pretrain-epochs 60]] [PPO options] [DQN options] [scenario options]
 python -m train.ppo --resume DIR [--timesteps N]
 ```
 
@@ -24,6 +25,12 @@ signal of the network (the default: the arterial of :mod:`envs.arterial`; indepe
 sharing, docs/network.md): the steps are signal decisions, ``--n-envs`` counts copies of the network, and
 ``eval.json`` holds the policy's and max pressure's network figures with the per-signal breakdown. Everything
 else is the same for one intersection and a network (:func:`train.training.train`).
+
+``--pretrain CONTROLLER`` (PPO and MaskablePPO, ``--actions phase``) first clones a rule-based controller's
+decisions into the new policy (:mod:`train.pretrain`: its action distribution by cross-entropy, its value network on
+the teacher's returns; ``pretrain.json`` in ``DIR``), then PPO fine-tunes it for ``--timesteps`` (0: the clone
+alone). The teacher must decide at the policy's tempo on what it observes (stop-bar-greedy: ``--decision-s 1
+--observe counts,queue,arriving``).
 
 ``--resume DIR`` continues the run in ``DIR`` from its last checkpoint with the saved
 configuration (only ``--timesteps`` may be given, to change the total), the step count
