@@ -5,7 +5,8 @@ policy shared by every signal of a network (``--network``, PPO and DQN), one SUM
 python -m train.ppo [--algorithm ppo|dqn|maskable-ppo|recurrent-ppo] [--observation estimated|true|probe] [--lmp 0.3]
        [--timesteps N] [--decision-s 1] [--observe counts,queue,arriving] [--lmp-range 0.1,0.9]
        [--seed K] [--n-envs E] [--out DIR] [--checkpoint-every STEPS] [--eval-episodes K] [--eval-seed S]
-       [--net-arch 64,64] [--network [--tls-ids ID,ID,...]] [PPO options] [DQN options] [scenario options]
+       [--net-arch 64,64] [--network [--tls-ids ID,ID,...]] [--pretrain stop-bar-greedy [--pretrain-episodes 8]
+       [--pretrain-epochs 60]] [PPO options] [DQN options] [scenario options]
 python -m train.ppo --resume DIR [--timesteps N]
 ```
 
@@ -24,6 +25,12 @@ signal of the network (the default: the arterial of :mod:`envs.arterial`; indepe
 sharing, docs/network.md): the steps are signal decisions, ``--n-envs`` counts copies of the network, and
 ``eval.json`` holds the policy's and max pressure's network figures with the per-signal breakdown. Everything
 else is the same for one intersection and a network (:func:`train.training.train`).
+
+``--pretrain CONTROLLER`` (PPO and MaskablePPO, ``--actions phase``) first clones a rule-based controller's
+decisions into the new policy (:mod:`train.pretrain`: its action distribution by cross-entropy, its value network on
+the teacher's returns; ``pretrain.json`` in ``DIR``), then PPO fine-tunes it for ``--timesteps`` (0: the clone
+alone). The teacher must decide at the policy's tempo on what it observes (stop-bar-greedy: ``--decision-s 1
+--observe counts,queue,arriving``).
 
 ``--resume DIR`` continues the run in ``DIR`` from its last checkpoint with the saved
 configuration (only ``--timesteps`` may be given, to change the total), the step count
@@ -49,12 +56,13 @@ from train.options import OBSERVATION_CHOICES, add_scenario_options, env_config,
 
 DQN_FIELDS = ALGORITHM_FIELDS["dqn"]
 INTERFACE_FIELDS = ("decision_s", "observe", "lmp_range", "lstm_hidden_size")  # the policy's tempo, state, LMPs, LSTM
+PRETRAIN_FIELDS = ("pretrain", "pretrain_episodes", "pretrain_epochs")  # cloned from a teacher first (train.pretrain)
 RUN_OPTIONS = ("algorithm", "observation", "lmp", "seed", "n_envs", "out", "checkpoint_every", "eval_episodes",
                "eval_seed", "n_steps", "batch_size", "n_epochs", "learning_rate", "gamma", "gae_lambda", "ent_coef",
-               "features", "actions", "net_arch", *DQN_FIELDS, *INTERFACE_FIELDS)
+               "features", "actions", "net_arch", *DQN_FIELDS, *INTERFACE_FIELDS, *PRETRAIN_FIELDS)
 PPO_FIELDS = ("timesteps", "seed", "n_envs", "checkpoint_every", "eval_episodes", "eval_seed", "n_steps",
               "batch_size", "n_epochs", "learning_rate", "gamma", "gae_lambda", "ent_coef", "features", "actions",
-              "net_arch", *DQN_FIELDS, *INTERFACE_FIELDS)
+              "net_arch", *DQN_FIELDS, *INTERFACE_FIELDS, *PRETRAIN_FIELDS)
 PPO_ONLY = ("n_steps", "n_epochs", "gae_lambda", "ent_coef")
 DQN_DEFAULTS = PPOConfig(algorithm="dqn")
 
@@ -107,7 +115,8 @@ def build_parser(prog: str = "python -m train.ppo", algorithm: str = "ppo") -> a
                         f"mask) or RecurrentPPO (an LSTM policy) (default {algorithm})")
     p.add_argument("--observation", choices=OBSERVATION_CHOICES, help="counts the policy sees (default estimated)")
     p.add_argument("--lmp", type=lmp_arg(), help="probe share (default 0.3)")
-    p.add_argument("--timesteps", type=positive_int("--timesteps"), help=f"total steps (default {d.timesteps})")
+    p.add_argument("--timesteps", type=number_arg("--timesteps", 0, integer=True),
+                   help=f"total steps (default {d.timesteps}; 0 with --pretrain: the cloned policy alone)")
     p.add_argument("--seed", type=number_arg("--seed", 0, SEED_SPACE - 1, integer=True), help=f"seed (default {d.seed})")
     p.add_argument("--n-envs", type=positive_int("--n-envs"), help=f"SUMO worker processes (default {d.n_envs})")
     p.add_argument("--out", help="run folder (default runs/ppo-<observation>-lmp<LMP>-seed<K>)")
@@ -149,6 +158,14 @@ def build_parser(prog: str = "python -m train.ppo", algorithm: str = "ppo") -> a
                         "estimated or probe counts; --lmp is then the evaluation's)")
     g.add_argument("--lstm-hidden-size", type=positive_int("--lstm-hidden-size"),
                    help=f"--algorithm recurrent-ppo: the LSTM's width (default {d.lstm_hidden_size})")
+    b = p.add_argument_group("behaviour cloning (PPO, MaskablePPO; --actions phase)")
+    b.add_argument("--pretrain", metavar="CONTROLLER",
+                   help="clone a rule-based controller's decisions (stop-bar-greedy) into the new policy before PPO "
+                        "fine-tunes it (default: none, a random start)")
+    b.add_argument("--pretrain-episodes", type=positive_int("--pretrain-episodes"),
+                   help=f"the teacher's episodes, on training traffic seeds (default {d.pretrain_episodes})")
+    b.add_argument("--pretrain-epochs", type=number_arg("--pretrain-epochs", 0, integer=True),
+                   help=f"passes of the fit over the teacher's decisions (default {d.pretrain_epochs})")
     q = p.add_argument_group("DQN (with --algorithm dqn; --batch-size, --learning-rate, --gamma are shared)")
     q.add_argument("--buffer-size", type=positive_int("--buffer-size"),
                    help=f"replay buffer, transitions (default {dqn.buffer_size})")
