@@ -264,7 +264,8 @@ def test_in_the_environment_it_beats_the_paper_model_every_second(capsys):
 
 def test_the_variance_is_the_poisson_count_of_the_vehicles_no_probe_pins_down():
     """Red all along: with the standing queue's probes the cars ahead of the last probe are known (their gaps
-    measured), so the variance is that of the cars behind it; with the true rate it is k U + f exactly."""
+    measured), so the variance is that of the cars behind it; with the true rate it is k s U + f exactly, s the
+    reports' innovation-consistency factor (tests/test_adaptive.py)."""
     from estimation.trajectory.streaming import VAR_FLOOR, VAR_SCALE
 
     est = estimator(0.25, arrival_rate=1.0 / 3.0)
@@ -274,15 +275,16 @@ def test_the_variance_is_the_poisson_count_of_the_vehicles_no_probe_pins_down():
     curves = est.lanes[0]
     behind = curves.a - curves.probes[-1].n
     assert curves.unseen() == pytest.approx(behind) and behind > 1.0
-    assert est.variance() == pytest.approx(VAR_SCALE * behind + VAR_FLOOR)
+    assert est.variance() == pytest.approx(VAR_SCALE * est.consistency * behind + VAR_FLOOR)
     # a learned rate adds its own uncertainty (U^2 / C), so the band is wider
     learned = estimator(0.25)
     Lane(learned, [3.0 * i for i in range(20)], lambda k: k % 4 == 3 or k == 19, green=lambda t: False).run(0, 160)
     u = learned.lanes[0].unseen()
-    assert learned.variance() > VAR_SCALE * u + VAR_FLOOR
-    # a moving lane of non-probes (no probe at all): every vehicle is unseen
+    assert learned.variance() > VAR_SCALE * learned.consistency * u + VAR_FLOOR
+    # a moving lane of non-probes (no probe at all, so no report to surprise it): every vehicle is unseen
     blind = estimator(0.25, arrival_rate=0.2)
     Lane(blind, [5.0 * i for i in range(100)], lambda k: False, green=lambda t: True).run(0, 300)
+    assert blind.consistency == 1.0
     assert blind.variance() == pytest.approx(VAR_SCALE * blind.estimate() + VAR_FLOOR, rel=1e-6)
 
 

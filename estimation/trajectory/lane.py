@@ -84,6 +84,9 @@ class LaneCurves:
         self.probes: list[ProbeTrack] = []  # the probes on the lane, downstream first (ascending n)
         self._history: deque[tuple[float, float]] = deque([(float(start_time), 0.0)])  # (t, a(t)) of late seconds
         self.gaps: list[tuple[float, float]] = []  # measured (vehicles between, seconds between entries), to take
+        # the reports' surprises, to take: (measured - expected vehicles, the expected unseen vehicles measured)
+        self.innovations: list[tuple[float, float]] = []
+        self._anchor: ProbeTrack | None = None  # the probe whose queue position pinned d last step
         self._window: float | None = None  # this red: entries after it are all still on the lane (None: unknown)
         self._red_start = -math.inf  # the start of the last red
         self._last_exit: tuple[float, float, float, float, bool] | None = None  # n, entry, exit, red before, queued
@@ -184,6 +187,7 @@ class LaneCurves:
             expected = probe.n - last[0] - 1.0
             if abs(between - expected) <= GAP_SIGMAS * math.sqrt(expected + 1.0):
                 self.gaps.append((float(between), probe.entry - last[1]))
+                self.innovations.append((between - expected, max(expected, 0.0)))
                 self.shift(last[0] + 1.0 + between - probe.n, probe.n, probe.entry)  # n_j = n_i + 1 + gap
         self.d = probe.n  # FIFO: every vehicle up to it has left
         for q in self.probes:  # a probe it overtook (a lane change) is behind it now
@@ -244,8 +248,10 @@ class LaneCurves:
         """
         probes = self.probes
         if not probes:
+            self._anchor = None
             return
         anchored = False
+        anchor = None
         for i, p in enumerate(probes):
             if p.speed >= STOPPED_MPS:
                 continue
@@ -257,14 +263,19 @@ class LaneCurves:
                 expected = p.n - prev.n - 1.0  # the gap as the arrival curve has it
                 if abs(between - expected) <= GAP_SIGMAS * math.sqrt(expected + 1.0):  # one queue, not two
                     self.gaps.append((float(between), p.entry - prev.entry))
+                    self.innovations.append((between - expected, max(expected, 0.0)))
                     self.shift(prev.n + 1.0 + between - p.n, p.n, p.entry)  # n_j = n_i + 1 + gap
                     p.gap_known = True
             if not anchored and not discharging:
+                if p is not self._anchor:  # a new anchor: the vehicles ahead of it, measured against the curves
+                    self.innovations.append((self.d - (p.n - 1.0 - ahead), max(p.n - 1.0 - self.d - i, 0.0)))
                 self.d = p.n - 1.0 - ahead  # d = n_i - 1 - vehicles ahead
                 anchored = True
+                anchor = p
                 if i == 0 and self._window is not None and p.entry > self._window:
                     self.gaps.append((float(ahead), p.entry - self._window))  # arrivals since the queue emptied
                     self._window = None
+        self._anchor = anchor
         low = max(p.n - 1.0 - max(p.distance - p.speed * FOLLOW_TAU_S, 0.0) / self.s_j for p in probes)
         self.d = max(self.d, low)  # a probe at speed v has at most (x - v tau) / s_j vehicles ahead
         self.d = min(self.d, probes[0].n - 1.0)  # the first probe has not crossed yet

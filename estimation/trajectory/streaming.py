@@ -6,6 +6,7 @@ import math
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING, Union
 
+from estimation.adaptive import InnovationConsistency
 from estimation.checks import InputError, number
 from estimation.trajectory.lane import STOPPED_MPS, LaneCurves, ProbeTrack
 from estimation.trajectory.profile import CycleProfile
@@ -23,8 +24,9 @@ PRIOR_S = 120.0
 LOST_TIME_S = 2.0  # prior start-up lost time: onset to the first queued vehicle's crossing (s)
 HEADWAY_PRIOR_PAIRS = 3.0  # the configured saturation headway counts as this many measured headways
 FREE_PRIOR_PROBES = 3.0  # the free travel time length / speed limit counts as this many probes
-VAR_SCALE = 1.25  # the variance's scale k over the Poisson figure (set on the tuning scenarios)
+VAR_SCALE = 1.0  # the variance's scale k over the Poisson figure times the innovation factor (tuning scenarios)
 VAR_FLOOR = 0.5  # a lane's variance floor f (veh^2): the rounding of positions to vehicles
+ADAPTIVE = True  # scale the variance by the reports' innovation-consistency factor (estimation.adaptive)
 LEFT_NEAR_M = 15.0  # without an exit event, a probe that vanished this close to the stop bar crossed it
 
 
@@ -179,6 +181,7 @@ class TrajectoryEstimator:
         self._tracks: dict[int, tuple[int, ProbeTrack]] = {}  # probe -> (lane, track)
         self._estimate = 0.0
         self._variance = VAR_FLOOR * stretch.lanes
+        self.surprise = InnovationConsistency()  # how the reports' innovations compare with the variance
 
     @staticmethod
     def _rate_function(rate: ArrivalRate | None, lanes: int) -> Callable[[float, int], float] | None:
@@ -324,11 +327,14 @@ class TrajectoryEstimator:
             for vehicles, seconds in curves.gaps:
                 self.rates[lane].gap(vehicles, seconds)
             curves.gaps.clear()
+            for innovation, expected in curves.innovations:
+                self._innovation(lane, innovation, expected)
+            curves.innovations.clear()
             curves.record(now, t_free + 2.0 * max(dt, 1.0))
             total += curves.count()
             variance += self._lane_variance(lane, curves.unseen())
         self._estimate = total
-        self._variance = variance
+        self._variance = VAR_SCALE * variance * (self.consistency if ADAPTIVE else 1.0) + VAR_FLOOR * len(self.lanes)
         self._t, self._advanced = now, True
         self._reports = {}
         self._exit_entries, self._lefts = [], 0
@@ -346,20 +352,36 @@ class TrajectoryEstimator:
 
         A lane's vehicles that no probe report pins down (:meth:`LaneCurves.unseen`, ``U``) are non-probes expected
         at the learned rate: a Poisson count, variance ``U``, whose rate is itself learned from ``C`` counted
-        vehicles (the rate's relative variance ``1 / C``), which adds ``U^2 / C``; with the true rate, nothing. So
-        ``var = k (U + U^2 / C) + f`` per lane, ``k`` (:data:`VAR_SCALE`) and the floor ``f`` (:data:`VAR_FLOOR`)
-        set on the suite's tuning scenarios so that the 95 % band holds the truth 95 % of the time there.
+        vehicles (the rate's relative variance ``1 / C``), which adds ``U^2 / C``; with the true rate, nothing. Real
+        arrivals are not Poisson (platoons are more regular within and burstier between; an oversaturated queue's
+        point-queue discharge is off), so the Poisson part is scaled by ``s``, the reports' innovation-consistency
+        factor (:attr:`consistency`, :mod:`estimation.adaptive`): each measured gap between two queued probes, and
+        each new probe to pin the queue's front, is an innovation against the curves whose variance the same figure
+        gives. So ``var = k s (U + U^2 / C) + f`` per lane, ``k`` (:data:`VAR_SCALE`, 1: the factor alone) and the
+        floor ``f`` (:data:`VAR_FLOOR`, not scaled) chosen on the suite's tuning scenarios (replayed, seeds 500 and
+        501: ``python -m train.replay``) among 1 and 1.25, 0.25 and 0.5.
 
         :param now: the time of the read (the variance is the one at the last ``advance``).
         """
         return self._variance
+
+    @property
+    def consistency(self) -> float:
+        """The innovation-consistency factor ``s`` (:class:`estimation.adaptive.InnovationConsistency`): about 1 when
+        the reports surprise the curves as much as their variance says, above when more, below when less."""
+        return self.surprise.factor
+
+    def _innovation(self, lane: int, innovation: float, expected: float) -> None:
+        """A report measured ``expected`` unseen vehicles of the curves as ``expected + innovation``: its NIS is
+        ``innovation^2`` over the variance the model gives such a span (:meth:`_lane_variance`)."""
+        self.surprise.add(innovation, self._lane_variance(lane, expected) + VAR_FLOOR)
 
     def _lane_variance(self, lane: int, unseen: float) -> float:
         rate_var = 0.0
         if self._true_rate is None:
             counted = self.rates[lane].p + self.rates[lane].g
             rate_var = unseen * unseen / max(counted, 1.0)
-        return VAR_SCALE * (unseen + rate_var) + VAR_FLOOR
+        return unseen + rate_var
 
     def lane_counts(self) -> list[float]:
         """The count of each lane (veh)."""
