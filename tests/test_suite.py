@@ -13,7 +13,7 @@ import pytest
 from envs import testbed as bed
 from estimation.checks import InputError
 from train.accuracy import main as accuracy_main
-from train.accuracy import measure, run_suite, suite_goals
+from train.accuracy import measure, run_suite, suite_doc_table, suite_goal_lines, suite_goals
 from train.suite import REPORT_SEED, SUITE, TUNE_SEED, NetworkProgram, SuiteScenario, scenarios
 
 
@@ -123,6 +123,18 @@ def test_the_goals_compare_the_candidate_with_the_paper_scenario_by_scenario():
     assert g["mean_rmse_ratio"]["0.1"] == pytest.approx(4.2 / 6.0) and g["rmse_ratio_met"] == {"0.1": True}
     assert not g["calibration_met"] and g["calibration_off"][0]["scenario"] == "b"
     assert run_suite  # the runner is importable without starting SUMO
+    # the doc's tables from the same rows: the lowest RRMSE in bold, the band's share in parentheses, the goals
+    for r in rows:
+        r.update(mean_true_veh=10.0, seeds=[REPORT_SEED, REPORT_SEED + 4])
+    table = suite_doc_table(rows, "report").splitlines()
+    assert table[0] == "| scenario | LMP | mean true | paper | x |"
+    assert table[2] == "| a | 0.1 | 10.0 | 40.0 (50) | **30.0** (95) |"
+    assert table[3] == "| b | 0.1 | 10.0 | **20.0** (50) | 21.5 (88) |"
+    goals = suite_goal_lines({"goals": {"report": g}, "rows": rows}).splitlines()
+    assert goals[2] == "| RRMSE at most the paper's + 1 point on every scenario and LMP | 1 of 2; b at LMP 0.1: 21.5 % " \
+                       "against 20.0 % | no |"
+    assert goals[3] == "| mean RMSE at most 0.75x the paper's at LMP 0.1 | 0.70 | yes |"
+    assert goals[4].startswith("| 95 % band holds the truth 90 to 97 % of the seconds on every scenario | 1 of 2 ")
 
 
 @pytest.mark.slow

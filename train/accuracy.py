@@ -506,6 +506,83 @@ def suite_goals(rows: list[dict[str, Any]], candidate: str, reference: str = "pa
             "calibration_met": not off, "calibration_off": off}
 
 
+TRAJECTORY_TODAY = {0.1: 42.2, 0.3: 28.8, 0.6: 19.1, 0.9: 8.9}  # issue 22's floor on the default intersection (%)
+
+
+def suite_doc_table(rows: list[dict[str, Any]], role: str, level: str = "approach") -> str:
+    """The doc's table of one role's scenarios: per scenario and LMP the mean true count and each model's RRMSE in %
+    with the share of the seconds in its 95 % band in parentheses, the lowest RRMSE in bold."""
+    rows = [r for r in rows if r["level"] == level and r["role"] == role]
+    models = list(dict.fromkeys(r["model"] for r in rows))
+    by = {(r["scenario"], r["lmp"], r["model"]): r for r in rows}
+    lines = ["| scenario | LMP | mean true | " + " | ".join(models) + " |", "|" + "---|" * (3 + len(models))]
+    for name, lmp in dict.fromkeys((r["scenario"], r["lmp"]) for r in rows):
+        found = [by[(name, lmp, m)] for m in models if (name, lmp, m) in by]
+        best = min(round(r["rrmse_pct"], 1) for r in found)
+        best_model = next(r["model"] for r in found if round(r["rrmse_pct"], 1) == best)  # the first of a tie
+        cells = []
+        for m in models:
+            r = by.get((name, lmp, m))
+            if r is None:
+                cells.append("-")
+                continue
+            value = f"**{r['rrmse_pct']:.1f}**" if m == best_model else f"{r['rrmse_pct']:.1f}"
+            cells.append(value if math.isnan(r["calibration_pct"]) else f"{value} ({r['calibration_pct']:.0f})")
+        lines.append(f"| {name} | {lmp:g} | {found[0]['mean_true_veh']:.1f} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def suite_goal_lines(data: dict[str, Any], role: str = "report") -> str:
+    """The doc's table of the issue's goals for the suite JSON's candidate on ``role``, from its rows and goals."""
+    g = data["goals"][role]
+    cand = g["candidate"]
+    rows = [r for r in data["rows"] if r["level"] == g["level"] and r["role"] == role]
+    cells = sum(1 for r in rows if r["model"] == cand)
+    yes = lambda ok: "yes" if ok else "no"  # noqa: E731
+    losses = "; ".join(f"{x['scenario']} at LMP {x['lmp']:g}: {x['rrmse_pct']:.1f} % against "
+                       f"{x['reference_rrmse_pct']:.1f} %" for x in g["losses"])
+    ratio = g["mean_rmse_ratio"]
+    met = g["rmse_ratio_met"]
+    default = {r["lmp"]: r for r in rows if r["scenario"] == "default" and r["model"] == cand}
+    ok_default = [lmp for lmp, floor in TRAJECTORY_TODAY.items() if lmp in default
+                  and round(default[lmp]["rrmse_pct"], 1) <= floor]
+    seeds = default[min(default)]["seeds"] if default else None
+    cal = [r["calibration_pct"] for r in rows if r["model"] == cand]
+    inside = sum(90.0 <= c <= 97.0 for c in cal)
+    lines = ["| goal | measured | met |", "|---|---|---|",
+             f"| RRMSE at most the paper's + 1 point on every scenario and LMP | {cells - len(g['losses'])} of {cells}"
+             + (f"; {losses}" if losses else "") + f" | {yes(g['never_loses'])} |"]
+    low = [k for k in ("0.1", "0.3") if k in ratio]
+    if low:
+        lines.append(f"| mean RMSE at most 0.75x the paper's at LMP {' and '.join(low)} | "
+                     f"{' and '.join(f'{ratio[k]:.2f}' for k in low)} | {yes(all(met[k] for k in low))} |")
+    if "0.9" in ratio:
+        lines.append(f"| mean RMSE at most 0.5x the paper's at LMP 0.9 | {ratio['0.9']:.2f} | {yes(met['0.9'])} |")
+    if default:
+        got = " / ".join(f"{default[lmp]['rrmse_pct']:.1f}" for lmp in TRAJECTORY_TODAY if lmp in default)
+        today = " / ".join(f"{v:.1f}" for v in TRAJECTORY_TODAY.values())
+        lines.append(f"| on the default intersection at least today's `trajectory` figures ({today} %) | {got} % "
+                     f"(seeds {seeds[0]} to {seeds[1]}) | {yes(len(ok_default) == len(default))} |")
+    lines.append(f"| 95 % band holds the truth 90 to 97 % of the seconds on every scenario | {inside} of {len(cal)} "
+                 f"scenario-LMPs (min {min(cal):.1f} %, median {float(np.median(cal)):.1f} %, max {max(cal):.1f} %; "
+                 f"{sum(c < 90.0 for c in cal)} below 90, {sum(c > 97.0 for c in cal)} above 97) | "
+                 f"{yes(g['calibration_met'])} |")
+    return "\n".join(lines)
+
+
+def suite_blocks(path: Any) -> list[str]:
+    """The texts docs/estimation-in-env.md holds of a suite JSON (``--out``): its table of the JSON's role and, with a
+    candidate, the goals' table (the docs check's ``suite`` renderer, :mod:`train.docs_check`)."""
+    import json
+    from pathlib import Path
+
+    data = json.loads(Path(path).read_text())
+    roles = list(dict.fromkeys(r["role"] for r in data["rows"]))
+    out = [suite_doc_table(data["rows"], role) for role in roles]
+    out += [suite_goal_lines(data, role) for role in roles if role in data.get("goals", {}) and role == "report"]
+    return out
+
+
 def plot_suite(path: str, rows: list[dict[str, Any]], level: str = "approach") -> None:
     """RRMSE per scenario and model, one panel per LMP (bars; the report scenarios' names in bold)."""
     import matplotlib

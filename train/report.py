@@ -431,7 +431,15 @@ def reproduction_blocks(path: Path) -> list[str]:
     return out
 
 
-RENDERERS = {"comparison": comparison_blocks, "reproduction": reproduction_blocks}  # the docs check's renderers (docs/numbers.toml's [[block]] render)
+def suite_blocks(path: Path) -> list[str]:
+    """The estimation suite's tables from its JSON (:func:`train.accuracy.suite_blocks`; the ``suite`` renderer)."""
+    from train.accuracy import suite_blocks as blocks
+
+    return blocks(path)
+
+
+RENDERERS = {"comparison": comparison_blocks, "reproduction": reproduction_blocks,
+             "suite": suite_blocks}  # the docs check's renderers (docs/numbers.toml's [[block]] render)
 
 
 def build_parser() -> Parser:
