@@ -105,6 +105,24 @@ def downstream_weights(env: Any) -> np.ndarray:
     return d
 
 
+def unit_downstream_weights(env: Any) -> np.ndarray:
+    """``D[p][u][k]``: :func:`downstream_weights` split by the unit whose links feed outgoing lane ``k``
+    (``D[p][k]`` is its sum over ``u``): what leaves green ``p``'s downstream term when unit ``u`` gets no flow.
+
+    :param env: the environment (``env.unwrapped`` is read).
+    """
+    u = env.unwrapped
+    greens = u.green_states
+    shares = _link_shares(u)
+    d = np.zeros((len(greens), len(shares), len(u.outgoing_lanes)))
+    for p, state in enumerate(greens):
+        for unit, links in enumerate(shares):
+            for i, k, share, n in links:
+                if state[i] in GREEN:
+                    d[p, unit, k] += share * n
+    return d
+
+
 class _CountController:
     """Shared logic of the count-based controllers (see the module docstring).
 

@@ -28,6 +28,19 @@ downstream queues: 36.8 s (max-pressure-queue) and 35.5 s (efficient-pressure), 
 - ``probe-actuated`` (:class:`StopBarActuated`): actuated control without detectors: the greens in plan order,
   each shown ``min_green``, then extended while vehicles are arriving near its stop bars (the estimated
   arrivals at least ``extend_at``), up to ``max_green``; a green with nothing queued or arriving is skipped.
+
+The stall rule, all four (``stall_s``): a green counts only the vehicles it can actually serve. In Varaiya's form
+a movement's weight is its queue difference times the flow the green gives it; a unit whose vehicles stand at a
+green stop bar (a queue of at least one) while none of them has crossed it for ``stall_s`` seconds of that green
+(``info["departures"]``, in the observation mode) is given no flow by the current green: its queue, its
+arrivals and its links' downstream term leave the current green's score until one of its vehicles crosses
+again (or the green ends: another green is scored with all its units). The green then wins only on what it does
+serve, so a green that served nobody while its queue stayed cannot keep winning. Found on RESCO's ingolstadt1
+(seed 10000): ``GGgGrGGG`` lists the right lane of ``164051413`` as green, but its 31 halted vehicles never
+left under it, and stop-bar-greedy with its hysteresis (``ratio`` 2, ``margin`` 4) held that green for 40
+minutes (507.9 s of delay). On estimates the departures are the probes' (divided by rho), so one crossing in
+``stall_s`` seconds of discharge is seen with probability rho: the window is ``stall_s / rho`` there (the same
+expected number of probe crossings as ``stall_s`` seconds of every vehicle).
 """
 
 from __future__ import annotations
@@ -37,8 +50,8 @@ from typing import Any
 import numpy as np
 
 from agents.base import green_elapsed_s
-from agents.pressure import downstream_weights, phase_weights
-from estimation.checks import number
+from agents.pressure import downstream_weights, phase_weights, unit_downstream_weights
+from estimation.checks import InputError, number
 
 
 class _StopBarController:
@@ -47,15 +60,24 @@ class _StopBarController:
     :param decision_s: seconds between decisions (the environment's ``delta_time``); ``None``: the environment's
         own (on RESCO's maps their default: the map's step).
     :param near_m: the zone upstream of the stop bar where a moving vehicle counts as arriving (m).
+    :param stall_s: the stall rule's window (s; the module docstring): a unit queued at the current green with
+        no crossing for this long of it is not served by it; ``None``: off.
     """
 
     name = "stop-bar"
 
-    def __init__(self, decision_s: float | None = 1.0, near_m: float = 50.0) -> None:
+    def __init__(self, decision_s: float | None = 1.0, near_m: float = 50.0, stall_s: float | None = 10.0) -> None:
         self.decision_s = None if decision_s is None else number("decision_s", decision_s, 0.0, low_open=True)
         self.near_m = number("near_m", near_m, 0.0, low_open=True)
+        self.stall_s = None if stall_s is None else number("stall_s", stall_s, 0.0, low_open=True)
         self.weights = np.zeros((0, 0))
         self.downstream = np.zeros((0, 0))
+        self.unit_downstream = np.zeros((0, 0, 0))  # [p][u][k]: downstream_weights, per unit
+        self._window = np.inf if stall_s is None else float(stall_s)
+        self._last_crossing = np.zeros(0)  # per unit: the sim time of its last observed crossing
+        self._eff_weights: np.ndarray | None = None  # the weights of this decision, the stalled units taken out
+        self._eff_downstream: np.ndarray | None = None
+        self.stalled = np.zeros(0, dtype=bool)  # this decision's stalled units of the current green
         self._min_green = 0.0
         self._max_green = 60.0
         self._n = 0
@@ -77,13 +99,38 @@ class _StopBarController:
         u = env.unwrapped
         self.weights = phase_weights(u)
         self.downstream = downstream_weights(u)
+        self.unit_downstream = unit_downstream_weights(u)
         self._min_green = float(u.timing["min_green"])
         self._max_green = float(u.timing["max_green"])
         self._n = len(self.weights)
+        self._last_crossing = np.full(self.weights.shape[1], float(u.sim_time))
+        config = getattr(u, "config", None)
+        truth = getattr(config, "observation", "true") == "true"
+        rho = 1.0 if truth else float(getattr(getattr(u, "filter_config", None), "rho", 1.0))
+        self._window = np.inf if self.stall_s is None else self.stall_s / rho
+
+    def stalled_units(self, g: int, obs: np.ndarray, info: dict[str, Any]) -> np.ndarray:
+        """The units the current green ``g`` does not serve (the stall rule): queued (at least one vehicle), served
+        by ``g``'s links, and no crossing of theirs seen for the rule's window of this green.
+
+        :param g: the current green.
+        :param obs: the observation (its time in green is read).
+        :param info: the info (``sim_time``, ``queue``).
+        """
+        n = self.weights.shape[1]
+        if self.stall_s is None or len(self._last_crossing) != n or "sim_time" not in info:
+            return np.zeros(n, dtype=bool)
+        t = float(info["sim_time"])
+        since = max(t - green_elapsed_s(obs, self._max_green), 0.0)  # the green's start
+        idle = t - np.maximum(self._last_crossing, since)
+        queued = np.asarray(info["queue"], dtype=np.float64) >= 1.0
+        return (self.weights[g] > 0) & queued & (idle >= self._window - 1e-6)
 
     def served(self, info: dict[str, Any], key: str) -> np.ndarray:
-        """The vehicles of ``info[key]`` (``queue`` or ``arriving``) that each green's links serve."""
-        return self.weights @ np.asarray(info[key], dtype=np.float64)
+        """The vehicles of ``info[key]`` (``queue`` or ``arriving``) that each green's links serve (this
+        decision's: the current green without its stalled units)."""
+        w = self.weights if self._eff_weights is None else self._eff_weights
+        return w @ np.asarray(info[key], dtype=np.float64)
 
     def choose(self, g: int, obs: np.ndarray, info: dict[str, Any]) -> int:
         """The green to ask for, once the current one ``g`` has shown its minimum."""
@@ -96,9 +143,21 @@ class _StopBarController:
         :param info: the info (``phase``, ``in_transition``, ``queue``, ``arriving``, ``outgoing_counts``).
         """
         g = int(info["phase"])
+        departures = info.get("departures")
+        if departures is not None and len(self._last_crossing) == len(departures) and "sim_time" in info:
+            self._last_crossing[np.asarray(departures, dtype=np.float64) > 0] = float(info["sim_time"])
         if info["in_transition"] or green_elapsed_s(obs, self._max_green) < self._min_green - 1e-6:
             return g
-        return self.choose(g, obs, info)
+        self.stalled = self.stalled_units(g, obs, info)
+        if self.stalled.any():
+            self._eff_weights = self.weights.copy()
+            self._eff_weights[g, self.stalled] = 0.0
+            self._eff_downstream = self.downstream.copy()
+            self._eff_downstream[g] -= self.unit_downstream[g, self.stalled].sum(axis=0)
+        try:
+            return self.choose(g, obs, info)
+        finally:
+            self._eff_weights = self._eff_downstream = None
 
 
 class StopBarGreedy(_StopBarController):
@@ -108,13 +167,14 @@ class StopBarGreedy(_StopBarController):
     :param near_m: the arrival zone (m).
     :param ratio: another green must score more than ``ratio`` times the current one plus ``margin``.
     :param margin: vehicles (see ``ratio``).
+    :param stall_s: the stall rule's window (s); ``None``: off.
     """
 
     name = "stop-bar-greedy"
 
     def __init__(self, decision_s: float | None = 1.0, near_m: float = 50.0, ratio: float = 2.0,
-                 margin: float = 4.0) -> None:
-        super().__init__(decision_s, near_m)
+                 margin: float = 4.0, stall_s: float | None = 10.0) -> None:
+        super().__init__(decision_s, near_m, stall_s)
         self.ratio = number("ratio", ratio, 1.0)
         self.margin = number("margin", margin, 0.0)
 
@@ -134,14 +194,17 @@ class _SlotPressure(_StopBarController):
 
     :param decision_s: seconds between decisions (the slot).
     :param near_m: the effective range (m): moving vehicles within it can cross the stop bar in one slot.
+    :param stall_s: the stall rule's window (s); ``None``: off.
     """
 
-    def __init__(self, decision_s: float | None = 10.0, near_m: float = 140.0) -> None:
-        super().__init__(decision_s, near_m)
+    def __init__(self, decision_s: float | None = 10.0, near_m: float = 140.0, stall_s: float | None = 10.0) -> None:
+        super().__init__(decision_s, near_m, stall_s)
 
     def downstream_queue(self, info: dict[str, Any]) -> np.ndarray:
-        """Each green's downstream term: the queues on the outgoing lanes its links feed (lane shares)."""
-        return self.downstream @ np.asarray(info["outgoing_queue"], dtype=np.float64)
+        """Each green's downstream term: the queues on the outgoing lanes its links feed (lane shares; the current
+        green's stalled units' links left out)."""
+        d = self.downstream if self._eff_downstream is None else self._eff_downstream
+        return d @ np.asarray(info["outgoing_queue"], dtype=np.float64)
 
 
 class QueuePressure(_SlotPressure):
@@ -151,6 +214,7 @@ class QueuePressure(_SlotPressure):
 
     :param decision_s: seconds between decisions (the slot).
     :param near_m: the effective range (m).
+    :param stall_s: the stall rule's window (s); ``None``: off.
     """
 
     name = "max-pressure-queue"
@@ -169,6 +233,7 @@ class EfficientPressure(_SlotPressure):
 
     :param decision_s: seconds between decisions (the slot).
     :param near_m: the effective range (m).
+    :param stall_s: the stall rule's window (s); ``None``: off.
     """
 
     name = "efficient-pressure"
@@ -187,19 +252,32 @@ class StopBarActuated(_StopBarController):
     :param near_m: the arrival zone (m), where actuated control's detectors would be.
     :param extend_at: the arrivals near the green's stop bars that extend it (vehicles).
     :param skip_below: a green whose links serve fewer vehicles queued or arriving is skipped.
+    :param stall_s: the stall rule's window (s); ``None``: off.
+    :param min_green_s: actuated's minimum green (s), held by the controller; ``None``: the env's ``min_green``.
+    :param max_green_s: actuated's maximum green (s): the green moves on to the next call once shown this long;
+        ``None``: the env's ``max_green`` (which the env enforces itself).
     """
 
     name = "probe-actuated"
 
     def __init__(self, decision_s: float | None = 1.0, near_m: float = 50.0, extend_at: float = 0.5,
-                 skip_below: float = 0.5) -> None:
-        super().__init__(decision_s, near_m)
+                 skip_below: float = 0.5, stall_s: float | None = 10.0, min_green_s: float | None = None,
+                 max_green_s: float | None = None) -> None:
+        super().__init__(decision_s, near_m, stall_s)
         self.extend_at = number("extend_at", extend_at, 0.0)
         self.skip_below = number("skip_below", skip_below, 0.0)
+        self.min_green_s = None if min_green_s is None else number("min_green_s", min_green_s, 0.0)
+        self.max_green_s = None if max_green_s is None else number("max_green_s", max_green_s, 0.0, low_open=True)
+        if self.min_green_s is not None and self.max_green_s is not None and self.max_green_s < self.min_green_s:
+            raise InputError(f"max_green_s ({max_green_s!r}) must be >= min_green_s ({min_green_s!r})")
 
     def choose(self, g: int, obs: np.ndarray, info: dict[str, Any]) -> int:
+        elapsed = green_elapsed_s(obs, self._max_green)
+        if self.min_green_s is not None and elapsed < self.min_green_s - 1e-6:
+            return g
+        maxed = self.max_green_s is not None and elapsed >= self.max_green_s - 1e-6
         arriving = self.served(info, "arriving")
-        if arriving[g] >= self.extend_at:  # vehicles still arrive: extend (the env ends it at max green)
+        if arriving[g] >= self.extend_at and not maxed:  # vehicles still arrive: extend, up to the max green
             return g
         demand = self.served(info, "queue") + arriving
         for step in range(1, self._n):  # the next green in plan order that has a call

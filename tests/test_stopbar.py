@@ -211,3 +211,93 @@ def test_the_pressure_controllers_decide_per_slot_on_what_a_green_can_serve_and_
     obs[-1] = 5.0 / 60.0
     info["arriving"] = np.zeros(2)
     assert ep.act(obs, info) == qp.act(obs, info) == 0  # before the minimum green
+
+
+class _Junction:
+    """Two greens on two single-lane units (green p serves unit p and feeds outgoing lane p): what a stop-bar
+    controller reads at reset, with no SUMO."""
+
+    def __init__(self, observation: str = "true", rho: float = 1.0, min_green: float = 0.0,
+                 max_green: float = 3600.0) -> None:
+        from types import SimpleNamespace
+
+        self.green_states = ("Gr", "rG")
+        self.unit_movements = (((0, "a_0", 0),), ((1, "b_0", 1),))
+        self.outgoing_lanes = ("c_0", "d_0")
+        self.timing = {"delta_time": 1.0, "min_green": min_green, "max_green": max_green, "yellow_time": 3.0,
+                       "all_red_time": 0.0}
+        self.sim_time = 0.0
+        self.config = SimpleNamespace(observation=observation)
+        self.filter_config = SimpleNamespace(rho=rho)
+
+    @property
+    def unwrapped(self) -> _Junction:
+        return self
+
+
+def _state(t: float, shown: float, queue, departures, arriving=(0.0, 0.0), max_green: float = 3600.0):
+    obs = np.zeros(5, dtype=np.float32)
+    obs[-1] = shown / max_green
+    info = {"phase": 0, "in_transition": False, "sim_time": t, "queue": np.array(queue, dtype=np.float64),
+            "arriving": np.array(arriving, dtype=np.float64), "departures": np.array(departures, dtype=np.float64),
+            "outgoing_queue": np.zeros(2)}
+    return obs, info
+
+
+def test_a_green_whose_queue_has_not_crossed_for_the_stall_window_does_not_keep_winning():
+    # the current green has the most vehicles (41 against 31): every form keeps it while its queue crosses the stop
+    # bar, and gives it up once none has crossed for the window (10 s of this green)
+    for make in (StopBarGreedy, lambda: QueuePressure(decision_s=1.0), lambda: EfficientPressure(decision_s=1.0),
+                 lambda: StopBarActuated(stall_s=10.0)):
+        c = make()
+        c.reset(_Junction())
+        queue, moving = [41, 31], (1.0, 0.0)  # probe-actuated extends on a vehicle arriving
+        assert c.act(*_state(5.0, 5.0, queue, [1, 0], moving)) == 0  # green 0's queue crossed a moment ago
+        assert not c.stalled.any()
+        assert c.act(*_state(14.0, 14.0, queue, [0, 0], moving)) == 0  # 9 s of green without a crossing: not yet
+        assert c.act(*_state(15.0, 15.0, queue, [0, 0], moving)) == 1, c.name  # 10 s: green 0 serves nobody
+        assert c.stalled.tolist() == [True, False]
+    # ingolstadt1's stall (seed 10000): 31 vehicles stood at a green that did not move them, 41 at the other;
+    # greedy's hysteresis (41 <= 2 * 31 + 4) held the green for 40 minutes without the rule
+    off = StopBarGreedy(stall_s=None)
+    off.reset(_Junction())
+    assert off.act(*_state(15.0, 15.0, [31, 41], [0, 0])) == 0
+    on = StopBarGreedy()
+    on.reset(_Junction())
+    assert on.act(*_state(15.0, 15.0, [31, 41], [0, 0])) == 1
+    # a queue that crossed recently is served, whatever the time in green; a unit with no vehicle standing never
+    # stalls
+    c = StopBarGreedy()
+    c.reset(_Junction())
+    c.act(*_state(20.0, 20.0, [31, 41], [2, 0]))
+    assert not c.stalled.any()
+    assert c.act(*_state(35.0, 35.0, [0.5, 0], [0, 0], arriving=(2.0, 0.0))) == 0 and not c.stalled.any()
+    # the window starts with the green: a queue that waited through red is not stalled by its red time
+    c.reset(_Junction())
+    assert c.act(*_state(100.0, 3.0, [31, 41], [0, 0])) == 0 and not c.stalled.any()
+
+
+def test_the_stall_window_on_estimates_is_stall_s_over_rho_and_the_current_green_alone_loses_the_unit():
+    c = QueuePressure(decision_s=1.0)
+    c.reset(_Junction(observation="estimated", rho=0.25))
+    assert c._window == pytest.approx(40.0)  # the same expected probe crossings as 10 s of every vehicle
+    assert c.act(*_state(39.0, 39.0, [30, 25], [0, 0])) == 0
+    assert c.act(*_state(40.0, 40.0, [30, 25], [0, 0])) == 1
+    c.reset(_Junction(observation="true", rho=0.25))
+    assert c._window == 10.0  # every vehicle's crossing is seen on the true state
+    # the other green keeps its own units: the stalled unit is taken out of the current green's pressure only
+    w = c.weights.copy()
+    assert np.array_equal(w, np.eye(2)) and c._eff_weights is None
+
+
+def test_probe_actuated_holds_its_own_minimum_and_ends_a_green_at_its_own_maximum():
+    c = StopBarActuated(min_green_s=10.0, max_green_s=60.0, stall_s=None)
+    c.reset(_Junction())
+    assert c.act(*_state(5.0, 5.0, [0, 4], [0, 0])) == 0  # nothing arrives, but the minimum holds
+    assert c.act(*_state(20.0, 20.0, [0, 4], [0, 0], arriving=(1.0, 0.0))) == 0  # extended
+    assert c.act(*_state(60.0, 60.0, [0, 4], [0, 0], arriving=(1.0, 0.0))) == 1  # max green: to the next call
+    env_max = StopBarActuated(stall_s=None)  # the env's maximum (RESCO's: the window)
+    env_max.reset(_Junction())
+    assert env_max.act(*_state(60.0, 60.0, [0, 4], [0, 0], arriving=(1.0, 0.0))) == 0
+    with pytest.raises(InputError, match="max_green_s"):
+        StopBarActuated(min_green_s=20.0, max_green_s=10.0)
