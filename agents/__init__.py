@@ -7,9 +7,9 @@ scenario's demand; ``fixed`` is the same class, also for given greens or a user'
 nothing and does not import torch (the SB3 controller imports it when it loads a model).
 
 ``make_controller(spec, scenario=...)`` takes the scenario's defaults first (:func:`scenario_defaults`, the one
-registry of them): on RESCO's maps (``"resco:NAME"``) the rule-based controllers run in RESCO's guard-free form,
-the arguments given (``NAME:{json}``, keyword arguments) over them; the default intersection keeps the classes'
-own defaults.
+registry of them): on RESCO's maps (``"resco:NAME"``) the rule-based controllers run in RESCO's guard-free form
+(but stop-bar-greedy, in its own, and probe-actuated, with actuated's minimum and maximum green), the arguments
+given (``NAME:{json}``, keyword arguments) over them; the default intersection keeps the classes' own defaults.
 """
 
 from __future__ import annotations
@@ -42,16 +42,23 @@ CONTROLLER_CLASSES: dict[str, type] = {"fixed": FixedTimeController, "fixed-orac
                                        "efficient-pressure": EfficientPressure, "probe-actuated": StopBarActuated}
 # RESCO's rule-based controllers (Ault and Sharon 2021) have no guard: the best green at every decision, a decision
 # every step_length seconds (the env's delta_time, which the resco scenario sets), no minimum green beyond the env's
-# (0 there). On those maps each controller's guards are off and the stop-bar controllers decide at the env's tempo.
-# Measured on cologne1, max pressure: 41.9 s with the default intersection's guards, 19.05 s guard-free
-# (docs/resco.md, docs/comparison.md).
+# (0 there). On those maps the count controllers' guards are off and the pressure controllers decide at the env's
+# tempo (10 s, their own slot). Measured on cologne1, max pressure: 41.9 s with the default intersection's guards,
+# 19.05 s guard-free (docs/resco.md, docs/comparison.md).
+# Two stop-bar controllers keep a form of their own there, measured on RESCO's cologne1 and ingolstadt1 on seeds
+# 20000-20002 (true state, one episode per process: `python -m train.evaluate --scenario resco:MAP --controller
+# NAME --observation true --episodes 1 --seed S`; docs/comparison.md): stop-bar-greedy its own (a decision every
+# second, ratio 2, margin 4; with the stall rule, agents/stopbar.py): 14.1 / 13.3 s against 17.2 / 13.9 s at the
+# env's tempo without hysteresis; probe-actuated, actuated control, gets actuated's minimum and maximum green (the
+# default intersection's 10 and 60 s), which RESCO's env has not (0 s and the window): 18.5 / 17.8 s, against
+# 31.1 / 27.5 s at the env's tempo and 85.9 / 22.9 s every second with the env's 0 s and 3600 s.
 _GUARD_FREE_COUNTS = {"switch_threshold": 0.0, "max_red_s": None, "hold_departures": None}
 _AT_ENV_TEMPO = {"decision_s": None}  # the env's delta_time: the map's step_length, as the resco scenario sets it
 RESCO_PREFIX = "resco:"  # envs.resco.PREFIX (a controller imports nothing of envs)
 RESCO_DEFAULTS: dict[str, dict[str, Any]] = {
     "max-pressure": _GUARD_FREE_COUNTS, "longest-queue": _GUARD_FREE_COUNTS,
-    "stop-bar-greedy": {**_AT_ENV_TEMPO, "ratio": 1.0, "margin": 0.0},
-    "max-pressure-queue": _AT_ENV_TEMPO, "efficient-pressure": _AT_ENV_TEMPO, "probe-actuated": _AT_ENV_TEMPO,
+    "max-pressure-queue": _AT_ENV_TEMPO, "efficient-pressure": _AT_ENV_TEMPO,
+    "probe-actuated": {"min_green_s": 10.0, "max_green_s": 60.0},
 }
 
 
@@ -60,8 +67,9 @@ def scenario_defaults(name: str, scenario: str | None) -> dict[str, Any]:
 
     :param name: a name of :data:`CONTROLLER_CLASSES` (a ``NAME:{json}`` spec's name part is read).
     :param scenario: ``EnvConfig.scenario``: ``"resco:NAME"`` gives RESCO's guard-free form
-        (:data:`RESCO_DEFAULTS`: the guards off, a decision at the env's ``delta_time``, which the scenario sets
-        to the map's ``step_length``); ``None`` (the default intersection, a user's network) gives none.
+        (:data:`RESCO_DEFAULTS`: the guards off, the pressure controllers' decision at the env's ``delta_time``,
+        which the scenario sets to the map's ``step_length``, probe-actuated's own minimum and maximum green;
+        stop-bar-greedy keeps its own); ``None`` (the default intersection, a user's network) gives none.
     """
     name = name.partition(":")[0]
     if not scenario or not scenario.startswith(RESCO_PREFIX) or name not in RESCO_DEFAULTS:

@@ -152,16 +152,25 @@ def test_rule_based_controllers_default_to_rescos_guard_free_form_on_its_maps_on
     given = make_controller('max-pressure:{"switch_threshold": 5, "hold_departures": 3}', scenario="resco:cologne1")
     assert (given.switch_threshold, given.max_red_s, given.hold_departures) == (5.0, None, 3.0)
     assert make_controller("longest-queue", "resco:ingolstadt1", max_red_s=60.0).max_red_s == 60.0
-    # the stop-bar controllers decide at the env's tempo (the map's step, which the scenario sets), greedy without
-    # hysteresis; on the default intersection at their own
-    for name in ("stop-bar-greedy", "max-pressure-queue", "efficient-pressure", "probe-actuated"):
-        assert name in RESCO_DEFAULTS
+    # the pressure controllers decide at the env's tempo (the map's step, which the scenario sets); on the default
+    # intersection at their own
+    for name in ("max-pressure-queue", "efficient-pressure"):
         c = make_controller(name, scenario="resco:arterial4x4")
         assert c.decision_s is None and "delta_time" not in c.env_overrides(EnvConfig(delta_time=5.0))
-        assert make_controller(name).env_overrides(EnvConfig())["delta_time"] == (10.0 if "pressure" in name else 1.0)
-    greedy = make_controller("stop-bar-greedy", scenario="resco:cologne1")
-    assert (greedy.ratio, greedy.margin) == (1.0, 0.0)
-    assert make_controller("stop-bar-greedy").decision_s == 1.0 and make_controller("efficient-pressure").decision_s == 10
+        assert make_controller(name).env_overrides(EnvConfig())["delta_time"] == 10.0
+    # stop-bar-greedy keeps its own form (every second, ratio 2, margin 4: with the stall rule the best measured on
+    # cologne1 and ingolstadt1), probe-actuated its tempo with actuated's minimum and maximum green, which RESCO's
+    # env lacks; the default intersection's env gives them, so nothing changes there
+    assert "stop-bar-greedy" not in RESCO_DEFAULTS and scenario_defaults("stop-bar-greedy", "resco:cologne1") == {}
+    for scenario in ("resco:cologne1", None):
+        greedy = make_controller("stop-bar-greedy", scenario=scenario)
+        assert (greedy.decision_s, greedy.ratio, greedy.margin, greedy.stall_s) == (1.0, 2.0, 4.0, 10.0)
+    pa = make_controller("probe-actuated", scenario="resco:ingolstadt1")
+    assert (pa.decision_s, pa.min_green_s, pa.max_green_s) == (1.0, 10.0, 60.0)
+    own = make_controller("probe-actuated")
+    assert (own.min_green_s, own.max_green_s) == (None, None)  # the env's: 10 and 60 s on the default intersection
+    assert EnvConfig().min_green == 10.0 and EnvConfig().max_green == 60.0
+    assert make_controller("efficient-pressure").decision_s == 10
     config = controller_config("max-pressure", "resco:cologne1")
     assert config == {"switch_threshold": 0.0, "max_red_s": None, "min_waiting": 0.5, "hold_departures": None}
 
@@ -186,7 +195,13 @@ def test_evaluate_prints_and_records_the_defaults_it_used(capsys):
     assert main([*args[:2], "--observation", "true", "--episodes", "1", "--episode-seconds", "60", "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["scenario_defaults"] == {} and result["controller_arguments"]["hold_departures"] == 3.0
-    assert main(["--controller", "stop-bar-greedy", "--scenario", "resco:cologne1", "--observation", "true",
+    assert main(["--controller", "probe-actuated", "--scenario", "resco:cologne1", "--observation", "true",
                  "--episodes", "1", "--episode-seconds", "60"]) == 0
-    assert ("controller arguments: decision_s=None (the env's delta_time, 10 s), near_m=50.0, ratio=1.0, margin=0.0 "
-            "(resco:cologne1's defaults: decision_s, ratio, margin)") in capsys.readouterr().out
+    assert ("controller arguments: decision_s=1.0, near_m=50.0, extend_at=0.5, skip_below=0.5, stall_s=10.0, "
+            "min_green_s=10.0, max_green_s=60.0 (resco:cologne1's defaults: min_green_s, max_green_s)"
+            ) in capsys.readouterr().out
+    assert main(["--controller", "max-pressure-queue", "--scenario", "resco:cologne1", "--observation", "true",
+                 "--episodes", "1", "--episode-seconds", "60", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["scenario_defaults"] == {"decision_s": None}
+    assert result["controller_arguments"] == {"decision_s": None, "near_m": 140.0, "stall_s": 10.0}
