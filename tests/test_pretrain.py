@@ -15,8 +15,8 @@ import pytest
 
 from envs.config import EnvConfig
 from estimation.checks import InputError
-from train.config import SEED_SPACE, PPOConfig, training_seed
-from train.pretrain import Demonstrations, agreement, discounted_returns, fit, make_teacher, teacher_seeds
+from train.config import SEED_SPACE, PPOConfig, teacher_seeds, training_seed
+from train.pretrain import Demonstrations, agreement, discounted_returns, fit, make_teacher
 
 ROOT = Path(__file__).resolve().parents[1]
 BC = {"algorithm": "maskable-ppo", "actions": "phase", "pretrain": "stop-bar-greedy", "decision_s": 1,

@@ -394,7 +394,7 @@ def test_every_committed_spec_loads_and_expands(path):
     cells = expand(specs.load(path))
     assert cells and len({c.key for c in cells}) == len(cells)
     # the RESCO PPO specs: 5 training seeds on true counts, each policy also run on the estimates
-    if path.stem.endswith("-ppo"):
+    if path.stem.startswith("resco-") and path.stem.endswith("-ppo"):
         true = [c for c in cells if c.label.startswith("ppo-true-seed")]
         transfer = [c for c in cells if "true-on-estimated" in c.label]
         assert len(true) == len(transfer) == 5

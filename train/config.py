@@ -59,6 +59,21 @@ def training_seed(seed: int, steps_done: int) -> int:
     return SEED_SPACE + (int(state[0]) << 32 | int(state[1])) // 2  # < 2^32 + 2^63: room for the workers
 
 
+PRETRAIN_STREAM = 0x4243  # the teacher's traffic seeds' stream ("BC"), apart from PPO's training seeds
+
+
+def teacher_seeds(seed: int, episodes: int) -> list[int]:
+    """The traffic seeds of the teacher's episodes: a hash of the run's ``seed``, at or above
+    :data:`SEED_SPACE` (where no held-out seed is) and apart from PPO's own training seeds.
+
+    :param seed: the run's seed.
+    :param episodes: how many.
+    """
+    state = np.random.SeedSequence([int(seed) % 2**63, PRETRAIN_STREAM]).generate_state(2, np.uint32)
+    first = SEED_SPACE + (int(state[0]) << 32 | int(state[1])) // 2
+    return [first + i for i in range(int(episodes))]
+
+
 def check_eval_seeds(name: str, seed: int, episodes: int) -> int:
     """Check that evaluation reset seeds ``seed .. seed + episodes - 1`` are held-out seeds.
 
@@ -128,7 +143,7 @@ class PPOConfig:
         network on the teacher's returns), then fine-tuned for ``timesteps`` (0: the cloned policy alone);
         ``None``: a random start. The policy's actions must be ``"phase"``, the teacher's tempo and observation the
         training environment's.
-    :param pretrain_episodes: the teacher's episodes (on training traffic seeds, :func:`train.pretrain.teacher_seeds`).
+    :param pretrain_episodes: the teacher's episodes (on training traffic seeds, :func:`teacher_seeds`).
     :param pretrain_epochs: passes of the fit over the teacher's decisions.
     """
 
@@ -280,6 +295,10 @@ class PPOConfig:
         if self.observe is not None:
             changes["observe"] = self.observe
         return dataclasses.replace(self.env, **changes) if changes else self.env
+
+    def teacher_seeds(self) -> list[int]:
+        """The traffic seeds of the ``pretrain`` teacher's episodes (:func:`teacher_seeds`)."""
+        return teacher_seeds(self.seed, self.pretrain_episodes)
 
     def to_json(self) -> dict[str, Any]:
         """Plain data for ``config.json``."""

@@ -8,7 +8,7 @@ improve on it (or is seen to destroy it: ``timesteps = 0`` keeps the cloned poli
 
 How (:func:`pretrain`, called by :func:`train.training.train` on a new run): the teacher drives
 ``pretrain_episodes`` episodes of the training environment (the policy's observation, features and action mask) on
-training traffic seeds (:func:`teacher_seeds`: at or above :data:`train.config.SEED_SPACE`, never a held-out one);
+training traffic seeds (:func:`train.config.teacher_seeds`: at or above :data:`train.config.SEED_SPACE`, never a held-out one);
 every (observation, mask, teacher action, reward) is kept (:class:`Demonstrations`). The policy's action
 distribution is then fitted to the teacher's actions by cross-entropy (with the mask, as MaskablePPO applies it)
 for ``pretrain_epochs`` passes, and its value network to the teacher's discounted returns of the normalised reward
@@ -26,7 +26,6 @@ import numpy as np
 
 from estimation.checks import InputError
 
-PRETRAIN_STREAM = 0x4243  # the teacher's traffic seeds' stream ("BC"), apart from PPO's training seeds
 BC_LEARNING_RATE = 1e-3  # Adam's step while cloning
 BC_BATCH_SIZE = 256
 VF_COEF = 0.5  # the value loss's weight beside the cross-entropy
@@ -63,20 +62,6 @@ class Demonstrations:
     def switches(self) -> np.ndarray:
         """The free decisions where the teacher asked for another green than the current one."""
         return self.free & (self.actions != self.kept)
-
-
-def teacher_seeds(seed: int, episodes: int) -> list[int]:
-    """The traffic seeds of the teacher's episodes: a hash of the run's ``seed``, at or above
-    :data:`train.config.SEED_SPACE` (where no held-out seed is) and apart from PPO's own training seeds.
-
-    :param seed: the run's seed.
-    :param episodes: how many.
-    """
-    from train.config import SEED_SPACE
-
-    state = np.random.SeedSequence([int(seed) % 2**63, PRETRAIN_STREAM]).generate_state(2, np.uint32)
-    first = SEED_SPACE + (int(state[0]) << 32 | int(state[1])) // 2
-    return [first + i for i in range(int(episodes))]
 
 
 def make_teacher(name: str, cfg: Any) -> Any:
@@ -280,7 +265,7 @@ def pretrain(cfg: Any, model: Any, venv: Any, log: Any = print) -> dict[str, Any
     :param log: where the result line goes.
     """
     t0 = time.perf_counter()
-    seeds = teacher_seeds(cfg.seed, cfg.pretrain_episodes)
+    seeds = cfg.teacher_seeds()
     demos = collect(cfg, cfg.pretrain, seeds)
     collect_s = time.perf_counter() - t0
     rewards = warm_normaliser(venv, demos, cfg.gamma)
