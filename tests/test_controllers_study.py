@@ -51,3 +51,20 @@ def test_a_folder_without_a_summary_is_one_line_and_exit_2(tmp_path, capsys):
     assert main([str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: ") and "no sweep summary there" in err[0]
+
+
+def test_the_by_map_table_has_a_row_per_form_and_a_column_per_map():
+    from train.controllers_study import by_map
+
+    def row(controller, delay, stood=0):
+        return {"controller": controller, "mean_delay_s": delay, "standstill_episodes": [stood, 1]}
+
+    studies = [{"sweep": "runs/sweeps/controllers-resco-cologne1",
+                "rows": [row("max-pressure", 20.24), row('max-pressure:{"max_red_s": 120}', 44.3),
+                         row("efficient-pressure", 570.9, stood=1)]},
+               {"sweep": "runs/sweeps/controllers-resco-ingolstadt1",
+                "rows": [row("max-pressure", 15.3), row("efficient-pressure", 13.3)]}]
+    assert by_map(studies) == ["| controller | cologne1 | ingolstadt1 |", "|---|---|---|",
+                               "| max-pressure (default) | **20.2** | 15.3 |",
+                               '| max-pressure `{"max_red_s": 120}` | 44.3 |  |',
+                               "| efficient-pressure (default) | 570.9 (standstill) | **13.3** |"]

@@ -174,6 +174,40 @@ def pivot(rows: list[dict[str, Any]]) -> list[str]:
     return lines
 
 
+def by_map(studies: list[dict[str, Any]]) -> list[str]:
+    """Studies of one episode per map (the RESCO study: a sweep per map, each controller in several forms) as
+    docs/comparison.md shows them: a row per controller form in the specs' order (``name`` alone is its default, a
+    JSON its other forms), a column per map (the sweep's folder less ``controllers-resco-``); each cell the mean
+    delay, the best of each column in bold, ``(standstill)`` where an episode stood still.
+
+    :param studies: the studies (:func:`rows_of` each), every one on the true state.
+    """
+    maps = [Path(s["sweep"]).name.removeprefix("controllers-resco-") for s in studies]
+    cells = [{r["controller"]: r for r in s["rows"]} for s in studies]
+    best = [min(r["mean_delay_s"] for r in c.values()) for c in cells]
+    lines = ["| controller | " + " | ".join(maps) + " |", "|---" * (len(maps) + 1) + "|"]
+    for controller in dict.fromkeys(c for s in studies for c in (r["controller"] for r in s["rows"])):
+        name, _, form = controller.partition(":")
+        row = []
+        for column, low in zip(cells, best):
+            r = column.get(controller)
+            if r is None:
+                row.append("")
+                continue
+            text = f"{r['mean_delay_s']:.1f}"
+            text = f"**{text}**" if r["mean_delay_s"] == low else text
+            stood = r.get("standstill_episodes") or [0]
+            row.append(text + (" (standstill)" if stood[0] else ""))
+        lines.append(f"| {name}{f' `{form}`' if form else ' (default)'} | " + " | ".join(row) + " |")
+    return lines
+
+
+def map_blocks(path: Path) -> list[str]:
+    """What docs/comparison.md holds of a study of one episode per map at ``path`` (the docs check's
+    ``controllers-by-map`` renderer): :func:`by_map` of its studies."""
+    return ["\n".join(by_map(json.loads(Path(path).read_text())["studies"]))]
+
+
 def doc_blocks(path: Path) -> list[str]:
     """What docs/comparison.md holds of the study's JSON at ``path`` (the docs check's ``controllers`` renderer):
     each study's :func:`pivot`."""

@@ -440,7 +440,8 @@ def suite_blocks(path: Path) -> list[str]:
 
 RENDERERS = {"comparison": comparison_blocks, "reproduction": reproduction_blocks,
              "suite": suite_blocks,
-             "controllers": lambda path: _controllers_blocks(path)}  # the docs check's renderers (docs/numbers.toml's [[block]] render)
+             "controllers": lambda path: _controllers_blocks(path),
+             "controllers-by-map": lambda path: _controllers_blocks(path, by_map=True)}  # the docs check's renderers (docs/numbers.toml's [[block]] render)
 
 
 def build_parser() -> Parser:
@@ -457,10 +458,10 @@ def build_parser() -> Parser:
     return p
 
 
-def _controllers_blocks(path: Path) -> list[str]:
-    from train.controllers_study import doc_blocks
+def _controllers_blocks(path: Path, by_map: bool = False) -> list[str]:
+    from train.controllers_study import doc_blocks, map_blocks
 
-    return doc_blocks(path)
+    return map_blocks(path) if by_map else doc_blocks(path)
 
 
 def check_docs(root: Path, log: Any = print) -> int:
