@@ -62,8 +62,9 @@ def test_a_result_with_its_interval_that_nothing_ties_fails_the_check(tmp_path):
     doc = root / "docs/training.md"
     doc.write_text(doc.read_text() + "\nA new run gives 12.3 s [11.0, 13.6].\n\n| a | b |\n|---|---|\n| x | **7.5** | [7.1, 7.9] |\n")
     found = check(root)
-    assert found == [f"docs/training.md: {x!r} is a result no snippet of docs/numbers.toml ties to its committed file"
-                     for x in ("12.3 s [11.0, 13.6]", "7.5** | [7.1, 7.9]")]
+    assert found[:2] == [f"docs/training.md: {x!r} is a result no snippet of docs/numbers.toml ties to its committed file"
+                         for x in ("12.3 s [11.0, 13.6]", "7.5** | [7.1, 7.9]")]
+    assert len(found) == 3 and "the table row '| x | **7.5** | [7.1, 7.9] |'" in found[2]  # the row check too
 
 
 def test_an_interval_in_a_code_fence_or_inside_a_snippet_is_not_a_result_of_its_own():
@@ -71,6 +72,31 @@ def test_an_interval_in_a_code_fence_or_inside_a_snippet_is_not_a_result_of_its_
     doc = "```sh\necho 3.0 [1.0, 2.0]\n```\nHere max pressure gives 41.7 s\n[40.5, 42.9], its best. Then 5 [4, 6]."
     assert docs_check.unbacked(doc, [snippet]) == ["5 [4, 6]"]
     assert docs_check.unbacked(doc, []) == ["41.7 s [40.5, 42.9]", "5 [4, 6]"]
+
+
+def test_a_table_row_of_figures_that_nothing_ties_fails_the_check(tmp_path):
+    root = copy_checkout(tmp_path)
+    doc = root / "docs/training.md"
+    doc.write_text(doc.read_text() + "\n| run | delay (s) |\n|---|---|\n| seed 0 | 44.2 |\n| `--lmp 0.3` | none |\n")
+    found = check(root)
+    assert len(found) == 1 and "docs/training.md: the table row '| seed 0 | 44.2 |'" in found[0]
+    manifest = root / "docs/numbers.toml"
+    manifest.write_text(manifest.read_text() + '\n[[exempt]]\ndoc = "docs/training.md"\ntext = "| seed 0 |"\nwhy = "a test"\n')
+    assert check(root) == []
+
+
+def test_a_header_a_separator_or_a_setting_in_code_is_not_a_row_of_figures():
+    doc = "| LMP 0.3 | 0.9 |\n|---|---|\n| `0.5` | a |\n| x | 1.5 |\n```\n| 2.5 | y |\n```\n"
+    assert docs_check.untied_rows(doc, []) == ["| x | 1.5 |"]
+    assert docs_check.untied_rows(doc, ["| x | 1.5 |"]) == []
+    assert docs_check.untied_rows(doc, ["1.5"]) == []  # a snippet inside the row ties it
+
+
+def test_an_exemption_needs_its_reason(tmp_path):
+    (tmp_path / "docs").mkdir()
+    (tmp_path / "docs/numbers.toml").write_text('[[exempt]]\ndoc = "docs/a.md"\ntext = "| x |"\n')
+    with pytest.raises(InputError, match="exempt 1: needs doc, text and why"):
+        docs_check.exemptions(tmp_path)
 
 
 def test_the_controllers_table_is_rendered_from_its_study(tmp_path):

@@ -52,6 +52,7 @@ DOCS = ("README.md", "docs/*.md")  # the docs whose intervals must be tied to re
 _NUM = r"-?\d[\d,]*(?:\.\d+)?"
 INTERVAL = re.compile(rf"(?<![\w.]){_NUM}(?:\*\*)?(?: ?(?:s|%))?(?: \|)? ?\[{_NUM}, ?{_NUM}\]")
 FENCE = re.compile(r"^```.*?^```", re.S | re.M)
+DECIMAL = re.compile(r"(?<![\w.])\d+\.\d+")  # a table row with one (outside `code`) holds a measured figure
 Renderer = Callable[[Path], list[str]]
 
 
@@ -77,6 +78,16 @@ class Entry:
     json: str
     numbers: tuple[Number, ...]
     pending: str = ""
+
+
+@dataclass(frozen=True)
+class Exempt:
+    """An ``[[exempt]]`` of the manifest: table rows of ``doc`` holding ``text`` write settings or definitions, not
+    results, for the reason ``why``."""
+
+    doc: str
+    text: str
+    why: str
 
 
 @dataclass(frozen=True)
@@ -134,6 +145,41 @@ def load(root: Path, manifest: Path = MANIFEST) -> tuple[list[Entry], list[Block
             raise InputError(f"{manifest}, block {i + 1}: needs doc and source (render is optional)")
         blocks.append(Block(raw["doc"], raw["source"], raw.get("render", "file")))
     return entries, blocks
+
+
+def exemptions(root: Path, manifest: Path = MANIFEST) -> list[Exempt]:
+    """The manifest's ``[[exempt]]`` entries; a malformed one raises :class:`InputError`."""
+    try:
+        data = tomllib.loads((root / manifest).read_text())
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise InputError(f"{manifest}: {exc}") from None
+    out = []
+    for i, raw in enumerate(data.get("exempt", [])):
+        if set(raw) != {"doc", "text", "why"} or not all(isinstance(v, str) and v.strip() for v in raw.values()):
+            raise InputError(f"{manifest}, exempt {i + 1}: needs doc, text and why, each a non-empty string")
+        out.append(Exempt(raw["doc"], raw["text"], raw["why"]))
+    return out
+
+
+def untied_rows(doc: str, covered: list[str]) -> list[str]:
+    """The table rows of ``doc`` (outside code fences, below a table's header) with a decimal number outside
+    ```code``` that no ``covered`` text holds or is held by (a snippet may be a cell or a whole row), in the doc's
+    order.
+
+    :param doc: a doc's text.
+    :param covered: the texts tied to results (snippets, rendered blocks) or exempt, for that doc.
+    """
+    pieces = [flat(c) for c in covered if c.strip()]
+    rows = []
+    lines = [flat(line) for line in FENCE.sub("", doc).splitlines()]
+    for row, after in zip(lines, lines[1:] + [""]):
+        if not row.startswith("|") or set(row) <= set("|:- ") or set(after) <= set("|:- ") and after.startswith("|"):
+            continue  # not a table row, a separator, or a header (the row above a separator)
+        if not DECIMAL.search(re.sub(r"`[^`]*`", "", row)):
+            continue
+        if not any(row in piece or piece in row for piece in pieces):
+            rows.append(row)
+    return rows
 
 
 def lookup(data: Any, key: tuple) -> Any:
@@ -267,11 +313,19 @@ def check(root: Path, renderers: dict[str, Renderer] | None = None, manifest: Pa
                 missing = next((line for line in text.splitlines() if line not in doc), first)
                 problems.append(f"{b.doc}: does not hold {b.source} rendered by {b.render!r} (first line "
                                 f"not there: {missing[:300]!r})")
+    exempt: dict[str, list[str]] = {}
+    for x in exemptions(root, manifest):
+        exempt.setdefault(x.doc, []).append(x.text)
     failing = {line.split(":", 1)[0] for line in problems}  # a doc whose snippets or blocks fail says so already
     for path in sorted({p for pattern in DOCS for p in root.glob(pattern)}):
         name = path.relative_to(root).as_posix()
         if name in failing:
             continue
-        for interval in unbacked(path.read_text(), covered.get(name, [])):
+        text = path.read_text()
+        for interval in unbacked(text, covered.get(name, [])):
             problems.append(f"{name}: {interval!r} is a result no snippet of {MANIFEST} ties to its committed file")
+        for row in untied_rows(text, covered.get(name, []) + exempt.get(name, [])):
+            short = row if len(row) <= 80 else row[:77] + "..."
+            problems.append(f"{name}: the table row {short!r} has numbers no snippet of {MANIFEST} ties to a committed "
+                            f"file (an [[exempt]] there says why a row needs none)")
     return problems, notes, checked
