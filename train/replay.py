@@ -1,8 +1,8 @@
 """Record the suite's probe feeds once, replay them into estimators many times: how a model is tuned.
 
 ```
-python -m train.replay record --role tune --episodes 2 --dir FEEDS       # SUMO: every scenario x LMP once
-python -m train.replay score --dir FEEDS --model paper platoon [--only NAME ...]   # no SUMO: seconds
+python -m train.replay record --role tune --episodes 2 --dir FEEDS [--quick]   # SUMO: every scenario x LMP once
+python -m train.replay score --dir FEEDS --model paper platoon [--only NAME ...] [--set MODULE.NAME=VALUE]
 ```
 
 ``record`` runs each scenario of :mod:`train.suite` (its own controller and seeds) at each LMP and keeps, per
@@ -11,12 +11,14 @@ clock) and the true count of every unit after every second, in one pickle per sc
 feeds the calls into fresh estimators of each model and scores them as :func:`train.accuracy.measure` does
 (every second after the warm-up, the approach level; RRMSE, bias, the share of seconds in the 95 % band).
 Replayed, a model sees exactly what it would see in the simulation: the suite's controllers ignore the
-estimates. Only the tuning scenarios are to be recorded for tuning (the report role is held out).
+estimates. Only the tuning scenarios are to be recorded for tuning: a report scenario is recorded only on a seed
+below the held-out ones (``--seed``), never on its own.
 """
 
 from __future__ import annotations
 
-import argparse
+import ast
+import importlib
 import pickle
 import sys
 from collections.abc import Sequence
@@ -26,7 +28,10 @@ from typing import Any
 
 import numpy as np
 
-from train.accuracy import Errors, TeeFactory
+from estimation.checks import InputError
+from estimation.cli import Parser, lmp_arg, number_arg, positive_int, run_command, subparsers
+from estimation.models import MODELS
+from train.accuracy import QUICK_SECONDS, Errors, TeeFactory
 
 LMPS = (0.1, 0.3, 0.6, 0.9)
 
@@ -87,23 +92,38 @@ class RecordingFactory(TeeFactory):
 
 
 def record(role: str, episodes: int, directory: Path, lmps: Sequence[float], names: Sequence[str] | None,
-           warmup_s: float, seed: int | None = None) -> None:
+           warmup_s: float, seed: int | None = None, quick: bool = False) -> None:
     """Record every scenario of ``role`` (or ``names``) x LMP, ``episodes`` episodes from the scenario's own first
-    seed, or from ``seed`` (a tuning seed, below 10000, to look at a report scenario's map without its held-out
-    seeds)."""
+    seed, or from ``seed`` (a tuning seed, below the held-out ones: a report scenario is recorded only so).
+
+    :param quick: :data:`train.accuracy.QUICK_SECONDS`-second episodes (a smoke run, a test).
+    :raises InputError: a held-out seed, a report scenario without ``seed``, a name that is no scenario of ``role``.
+    """
     from train.rollouts import make_signals, run_episode
-    from train.suite import scenarios
+    from train.suite import REPORT_SEED, scenarios
 
-    from train.suite import REPORT_SEED
-
-    if seed is not None and REPORT_SEED <= seed + episodes - 1 and seed < 2 * REPORT_SEED:
-        raise SystemExit(f"--seed {seed}: the held-out seeds ({REPORT_SEED} to {2 * REPORT_SEED - 1}) are not for tuning")
+    if seed is not None and seed + episodes - 1 >= REPORT_SEED and seed < 2 * REPORT_SEED:
+        raise InputError(f"--seed {seed}: the held-out seeds ({REPORT_SEED} to {2 * REPORT_SEED - 1}) are not for "
+                         f"tuning")
+    if role == "report" and seed is None:
+        raise InputError(f"--role report: its scenarios' own seeds are the held-out ones; give --seed below "
+                         f"{REPORT_SEED} to record their maps")
+    chosen = scenarios(role)
+    unknown = [n for n in names or () if n not in {sc.name for sc in chosen}]
+    if unknown:
+        raise InputError(f"--only: {unknown[0]!r} is not a {role} scenario of the suite: "
+                         f"{', '.join(sorted(sc.name for sc in chosen))}")
     directory.mkdir(parents=True, exist_ok=True)
-    for sc in scenarios(role):
+    for sc in chosen:
         if names and sc.name not in names:
             continue
         for lmp in lmps:
-            base = sc.env_config(None, lmp=lmp, observation="estimated")
+            quick_overrides: dict[str, Any] = {}
+            if quick:
+                quick_overrides["episode_seconds"] = QUICK_SECONDS
+                if sc.resco is not None:
+                    quick_overrides["scenario_overrides"] = ("episode_seconds",)
+            base = sc.env_config(None, lmp=lmp, observation="estimated", **quick_overrides)
             at = base.at_lmp(lmp)
             filters = [replace(at.filter_config, model=m) for m in ("paper", "platoon")]
             factory = RecordingFactory(at, filters)
@@ -189,8 +209,11 @@ def replay_episode(ep: dict[str, Any], make: Any, warmup_s: float) -> Errors:
 def score(directory: Path, models: Sequence[str], names: Sequence[str] | None, lmps: Sequence[float] | None) -> list:
     from estimation.streaming import make_estimator
 
+    paths = sorted(directory.glob("*.pkl"))
+    if not paths:
+        raise InputError(f"--dir {directory}: no recorded feeds there (python -m train.replay record --dir DIR)")
     rows = []
-    for path in sorted(directory.glob("*.pkl")):
+    for path in paths:
         with open(path, "rb") as f:
             rec = pickle.load(f)
         if names and rec["scenario"] not in names:
@@ -211,41 +234,70 @@ def score(directory: Path, models: Sequence[str], names: Sequence[str] | None, l
     return rows
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m train.replay")
-    sub = p.add_subparsers(dest="cmd", required=True)
-    r = sub.add_parser("record")
-    r.add_argument("--role", default="tune")
-    r.add_argument("--episodes", type=int, default=2)
-    r.add_argument("--dir", required=True)
-    r.add_argument("--lmp", type=float, nargs="+", default=list(LMPS))
-    r.add_argument("--only", nargs="+")
-    r.add_argument("--warmup", type=float, default=300.0)
-    r.add_argument("--seed", type=int, help="the first seed (default: the scenario's own)")
-    s = sub.add_parser("score")
-    s.add_argument("--dir", required=True)
-    s.add_argument("--model", nargs="+", default=["paper", "platoon"])
-    s.add_argument("--only", nargs="+")
-    s.add_argument("--lmp", type=float, nargs="+")
+def build_parser() -> Parser:
+    p = Parser(prog="python -m train.replay", description=__doc__.split("\n\n")[0])
+    sub = subparsers(p, dest="cmd", required=True)
+    r = sub.add_parser("record", help="run the suite's scenarios once and keep their probe feeds")
+    r.add_argument("--role", choices=("tune", "report"), default="tune", help="the suite's role (default tune)")
+    r.add_argument("--episodes", type=positive_int("--episodes"), default=2, help="episodes per scenario (default 2)")
+    r.add_argument("--dir", required=True, help="where the feeds go (one pickle per scenario and LMP)")
+    r.add_argument("--lmp", type=lmp_arg(), nargs="+", default=list(LMPS), help="LMPs (default 0.1 0.3 0.6 0.9)")
+    r.add_argument("--only", nargs="+", metavar="NAME", help="only these scenarios")
+    r.add_argument("--warmup", type=number_arg("--warmup", 0.0), default=300.0,
+                   help="seconds not scored at the start of each episode (default 300)")
+    r.add_argument("--seed", type=number_arg("--seed", 0, integer=True),
+                   help="the first seed (default: the scenario's own); never a held-out one")
+    r.add_argument("--quick", action="store_true", help=f"{QUICK_SECONDS:g} s episodes (a smoke run)")
+    s = sub.add_parser("score", help="feed the recorded feeds into models and score them (no SUMO)")
+    s.add_argument("--dir", required=True, help="the recorded feeds")
+    s.add_argument("--model", choices=MODELS, nargs="+", default=["paper", "platoon"],
+                   help="the models (default paper platoon)")
+    s.add_argument("--only", nargs="+", metavar="NAME", help="only these scenarios")
+    s.add_argument("--lmp", type=lmp_arg(), nargs="+", help="only these LMPs")
     s.add_argument("--set", nargs="+", default=[], metavar="MODULE.NAME=VALUE",
                    help="set a module constant before scoring (e.g. estimation.trajectory.streaming.VAR_SCALE=1.0)")
-    args = p.parse_args(argv)
-    if args.cmd == "record":
-        record(args.role, args.episodes, Path(args.dir), args.lmp, args.only, args.warmup, args.seed)
-    else:
-        import importlib
+    return p
 
-        for item in args.set:
-            name, value = item.split("=", 1)
-            module, attr = name.rsplit(".", 1)
-            setattr(importlib.import_module(module), attr, eval(value, {}))  # a number, a tuple, True/False
-        rows = score(Path(args.dir), args.model, args.only, args.lmp)
-        for m in args.model:
-            cal = [r["calibration_pct"] for r in rows if r["model"] == m]
+
+def set_constant(item: str) -> None:
+    """``--set MODULE.NAME=VALUE``: the module's existing constant ``NAME`` takes ``VALUE`` (a Python literal)."""
+    name, sep, text = item.partition("=")
+    module, dot, attr = name.rpartition(".")
+    if not sep or not dot:
+        raise InputError(f"--set {item!r}: must be MODULE.NAME=VALUE")
+    try:
+        target = importlib.import_module(module)
+    except ImportError:
+        raise InputError(f"--set {item!r}: no module {module!r}") from None
+    if not hasattr(target, attr):
+        raise InputError(f"--set {item!r}: {module} has no {attr!r}")
+    try:
+        value = ast.literal_eval(text)
+    except (ValueError, SyntaxError):
+        raise InputError(f"--set {item!r}: {text!r} is not a Python literal (a number, a tuple, True or False)") from None
+    setattr(target, attr, value)
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.cmd == "record":
+        record(args.role, args.episodes, Path(args.dir), args.lmp, args.only, args.warmup, args.seed, args.quick)
+        return 0
+    for item in args.set:
+        set_constant(item)
+    rows = score(Path(args.dir), args.model, args.only, args.lmp)
+    for m in args.model:
+        cal = [r["calibration_pct"] for r in rows if r["model"] == m]
+        if cal:
             inside = sum(90.0 <= c <= 97.0 for c in cal)
             print(f"{m}: band 90-97 % on {inside} of {len(cal)} (min {min(cal):.1f}, median "
                   f"{float(np.median(cal)):.1f}, max {max(cal):.1f})")
     return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m train.replay``; returns the exit status."""
+    return run_command(_main, argv)
 
 
 if __name__ == "__main__":
