@@ -24,8 +24,9 @@ demo: $(STAMP)
 	$(PY) -m train.compare
 
 # Every committed study result made again by its registered command (results/index.toml; hours: the comparison
-# alone is 30 min), then the docs check (docs/numbers.toml). `python -m train.report --check` is the check alone.
-report: $(STAMP)
+# alone is 30 min; SUMO 1.9.2 installed first for the results that run it; the timing and external ones are
+# left out, named they run), then the docs check (docs/numbers.toml). `python -m train.report --check` is the check alone.
+report: $(STAMP) $(SUMO19_VENV)/.installed
 	$(PY) -m train.report all --check
 
 # On every core (pytest-xdist); the tests of one xdist_group (Ray's, the study's) stay on one worker.

@@ -11,12 +11,15 @@ An entry of ``results/index.toml``::
     files = ["results/resco/cologne1.json"]      # what the command writes, under results/
     docs = ["docs/resco.md"]                      # the docs that quote it (docs/numbers.toml ties the numbers)
     cost = "10 min on 2 cores"
-    kind = "study"                                # or "timing": a speed measurement, which `all` leaves out
+    kind = "study"                                # or "timing" (a speed measurement) or "external" (needs a checkout
+                                                  # outside this repository): `all` leaves both out
 
 ``command`` may be a list of commands, run in turn, their outputs gathered (each one's JSON lines, in order).
 A command's leading ``python`` is this interpreter. ``stdout`` that ends in ``.json`` is stored indented: one JSON
 object as it is, several lines of JSON (one object per line) as a list; lines that start no JSON value are left out. A ``timing`` result measures this
-machine's speed: the docs quote one measurement, so ``all`` does not run it again (name it to).
+machine's speed: the docs quote one measurement, so ``all`` does not run it again (name it to). An ``external``
+result runs code outside this repository (RESCO's own agents, from a checkout of RESCO and a venv of its own, as its
+``cost`` says), so ``all`` leaves it out too; named, it runs once that code is in place.
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ from estimation.files import write_text
 ROOT = Path(__file__).resolve().parent.parent
 INDEX = Path("results") / "index.toml"
 README = Path("results") / "README.md"
-KINDS = ("study", "timing")
+KINDS = ("study", "timing", "external")
 # committed under results/ without a command of their own: the policies the comparison trains and reuses
 UNREGISTERED = ("results/models/",)
 
@@ -51,7 +54,7 @@ class Result:
     :param stdout: the file the command's standard output is written to, or ``""``.
     :param docs: the docs that quote it.
     :param cost: how long it takes, as measured.
-    :param kind: ``study`` or ``timing``.
+    :param kind: ``study``, ``timing`` or ``external`` (its cost says what it needs outside the repository).
     :param note: what else to know (what it needs installed, what it cannot reproduce).
     """
 
