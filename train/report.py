@@ -438,10 +438,22 @@ def suite_blocks(path: Path) -> list[str]:
     return blocks(path)
 
 
-RENDERERS = {"comparison": comparison_blocks, "reproduction": reproduction_blocks,
-             "suite": suite_blocks,
-             "controllers": lambda path: _controllers_blocks(path),
-             "controllers-by-map": lambda path: _controllers_blocks(path, by_map=True)}  # the docs check's renderers (docs/numbers.toml's [[block]] render)
+def controllers_blocks(path: Path) -> list[str]:
+    """The rule-based controllers' study tables (:func:`train.controllers_study.doc_blocks`; ``controllers``)."""
+    from train.controllers_study import doc_blocks
+
+    return doc_blocks(path)
+
+
+def controllers_map_blocks(path: Path) -> list[str]:
+    """The one-episode-per-map study table (:func:`train.controllers_study.map_blocks`; ``controllers-by-map``)."""
+    from train.controllers_study import map_blocks
+
+    return map_blocks(path)
+
+
+RENDERERS = {"comparison": comparison_blocks, "reproduction": reproduction_blocks, "suite": suite_blocks,
+             "controllers": controllers_blocks, "controllers-by-map": controllers_map_blocks}  # the docs check's renderers (docs/numbers.toml's [[block]] render)
 
 
 def build_parser() -> Parser:
@@ -456,12 +468,6 @@ def build_parser() -> Parser:
                         "NAMEs, once they are made")
     p.add_argument("--readme", action="store_true", help="write results/README.md from the registry")
     return p
-
-
-def _controllers_blocks(path: Path, by_map: bool = False) -> list[str]:
-    from train.controllers_study import doc_blocks, map_blocks
-
-    return map_blocks(path) if by_map else doc_blocks(path)
 
 
 def check_docs(root: Path, log: Any = print) -> int:
