@@ -96,4 +96,44 @@ def test_a_goal_whose_groups_did_not_run_is_left_out():
     assert goals(table(ACTUATED)) == []
     assert [g.goal.split(":")[0] for g in goals(table(group("ppo", 30.0, "true")))] == []
     mp_only = goals(table(group("max-pressure", 45.0, "true"), ACTUATED))
-    assert [g.goal for g in mp_only] == ["true counts: max pressure within 5% of SUMO actuated"]
+    assert [g.goal for g in mp_only] == ["true counts: max pressure within 5% of SUMO actuated",
+                                         "true state: the best rule-based controller within 5% of SUMO actuated"]
+
+
+@pytest.mark.parametrize("best,met", [(42.0, True), (42.1, False)])
+def test_the_best_rule_based_controller_on_the_true_state_is_judged_against_actuated(best, met):
+    learned = group("ppo", 30.0, "true", seeds=(0, 1))  # not rule-based: left out however good
+    estimated = group("stop-bar-greedy", 20.0, "estimated", 0.3, "trajectory")  # not the true state
+    found = goals(table(ACTUATED, learned, estimated, group("max-pressure", 45.0, "true"),
+                        group("stop-bar-greedy", best, "true")))
+    g = only(found, "true state: the best rule-based controller")
+    assert g.met is met and g.measured.startswith(f"{100 * (best / 40 - 1):+.1f}%: stop-bar-greedy (true) {best:.1f} s")
+
+
+def test_the_best_probe_only_controller_at_lmp_0_3_may_be_any_recipe_on_the_estimates():
+    rows = [group("stop-bar-greedy", 43.0, "estimated", 0.3, "trajectory"),
+            group("ppo", 41.0, "true-on-estimated", 0.3, "paper", seeds=(0, 1), ci=(40.0, 42.0)),
+            group("max-pressure", 30.0, "estimated", 0.1, "paper"),  # another LMP
+            group("max-pressure", 20.0, "true")]  # not the probes
+    g = only(goals(table(ACTUATED, *rows)), "LMP 0.3, probe data only")
+    assert g.met is True
+    assert g.measured == "+2.5%: ppo (true-on-estimated, paper) 41.0 s [40.0, 42.0], 2 seeds; actuated 40.0 s [38.0, 42.0]"
+    worse = [group("stop-bar-greedy", 42.5, "estimated", 0.3, "trajectory")]
+    assert only(goals(table(ACTUATED, *worse)), "LMP 0.3, probe data only").met is False
+
+
+def test_every_recipe_is_judged_against_itself_on_the_true_state():
+    rows = [group("max-pressure", 30.0, "true"), group("max-pressure", 33.0, "estimated", 0.3, "paper"),
+            group("ppo", 40.0, "true", seeds=(0,)), group("ppo", 43.0, "true-on-estimated", 0.3, "paper", seeds=(0,)),
+            group("fixed-probe", 90.0, "estimated", 0.3, "paper"),  # no true-state counterpart: not a recipe here
+            group("max-pressure", 37.5, "estimated", 0.1, "paper")]
+    found = goals(table(*rows))
+    at03 = only(found, "LMP 0.3: every recipe")
+    assert at03.met is True  # +10.0 % counts as within 10 %
+    assert at03.measured == ("2 of 2 recipes; least: ppo (true-on-estimated, paper) +7.5%, "
+                             "most: max-pressure (estimated, paper) +10.0%")
+    at01 = only(found, "LMP 0.1: every recipe")
+    assert at01.met is True and at01.measured.startswith("1 of 1 recipes")
+    rows.append(group("ppo", 60.0, "estimated", 0.1, "paper", seeds=(0,)))
+    at01 = only(goals(table(*rows)), "LMP 0.1: every recipe")
+    assert at01.met is False and at01.measured.endswith("most: ppo (estimated, paper) +50.0%")

@@ -1,4 +1,6 @@
-"""The comparison's goals (issue #10's, on the scenario the comparison ran), measured on its table."""
+"""The comparison's goals, measured on its table: issue #10's (PPO and max pressure on counts) and issue #21's (the
+best controller against actuated, on the true state and on the probes alone, and every recipe's loss against itself
+on the true state), on the scenario the comparison ran."""
 
 from __future__ import annotations
 
@@ -7,6 +9,10 @@ from dataclasses import dataclass
 from typing import Any
 
 from train.report import Table, delay, losses
+from train.sweeps.spec import LEARNED
+
+VS_ACTUATED = 0.05  # issue 21: the best controller within 5 % of actuated
+LOSS_LIMITS = {0.3: 0.10, 0.1: 0.25}  # issue 21: every recipe's loss against itself on the true state
 
 
 @dataclass(frozen=True)
@@ -69,6 +75,7 @@ def goals(table: Table) -> list[Goal]:
         gap = delay(mp03) / delay(mp_true) - 1.0
         out.append(Goal("LMP 0.3: max pressure on the estimates within 10% of max pressure on true counts",
                         f"{100 * gap:+.1f}% ({_ci(mp03)} vs {_ci(mp_true)})", _at_most(gap, 0.10)))
+    out += against_actuated(table)
     fixed, ppo_fixed = table.get("fixed-oracle"), ppo_true
     if fixed and ppo_fixed:
         gain = 1.0 - delay(ppo_fixed) / delay(fixed)
@@ -79,4 +86,46 @@ def goals(table: Table) -> list[Goal]:
         out.append(Goal(f"published anchor (Ducrocq and Farhi 2023, a DQN on connected-vehicle detections only: "
                         f"20-40% lost at 10-40% penetration, 50-80% below 10%): {name}", f"delay lost: {text}",
                         None))
+    return out
+
+
+def _label(g: Any) -> str:
+    model = f", {g.model}" if g.model != "-" else ""
+    return f"{g.controller} ({g.observation}{model})"
+
+
+def against_actuated(table: Table) -> list[Goal]:
+    """Issue 21's goals: the best rule-based controller on the true state and the best controller on the probes
+    alone at LMP 0.3 each within 5% of actuated; every recipe at LMP 0.3 and 0.1 losing at most 10% and 25% against
+    the same controller on the true state (a policy run on the estimates: against itself on true counts).
+
+    :param table: the comparison's groups.
+    """
+    out = []
+    actuated = table.get("actuated")
+    if actuated:
+        rule = [g for g in table.groups if g.observation == "true" and g.controller not in LEARNED]
+        probe = [g for g in table.groups if g.observation in ("estimated", "true-on-estimated") and g.lmp == 0.3]
+        for what, found in (("true state: the best rule-based controller", rule),
+                            ("LMP 0.3, probe data only: the best controller", probe)):
+            if found:
+                best = min(found, key=delay)
+                gap = delay(best) / delay(actuated) - 1.0
+                out.append(Goal(f"{what} within 5% of SUMO actuated",
+                                f"{100 * gap:+.1f}%: {_label(best)} {_ci(best)}{_n(best)}; actuated {_ci(actuated)}",
+                                _at_most(gap, VS_ACTUATED)))
+    for lmp, limit in LOSS_LIMITS.items():
+        losses_at = []
+        for g in table.groups:
+            true = table.get(g.controller, "true")
+            if g.lmp == lmp and g.observation in ("estimated", "true-on-estimated") and true is not None:
+                losses_at.append((delay(g) / delay(true) - 1.0, g))
+        if losses_at:
+            met = [g for loss, g in losses_at if _at_most(loss, limit)]
+            best_loss, best = min(losses_at, key=lambda r: r[0])
+            worst_loss, worst = max(losses_at, key=lambda r: r[0])
+            out.append(Goal(f"LMP {lmp:g}: every recipe loses at most {100 * limit:.0f}% against the same controller "
+                            "on the true state",
+                            f"{len(met)} of {len(losses_at)} recipes; least: {_label(best)} {100 * best_loss:+.1f}%, "
+                            f"most: {_label(worst)} {100 * worst_loss:+.1f}%", len(met) == len(losses_at)))
     return out
