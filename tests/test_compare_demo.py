@@ -21,7 +21,7 @@ def test_only_the_full_study_writes_the_committed_report_by_default(tmp_path):
     assert default_out([DEFAULT_SPEC]) == Path("runs/demo")
     assert default_out([QUICK_SPEC]) == Path("runs/quick")
     assert default_out(list(REPORT_SPECS)) == Path("results")
-    assert default_out(list(reversed(REPORT_SPECS))) == Path("runs/compare-models+compare")
+    assert default_out(list(reversed(REPORT_SPECS))) == Path("runs/compare-stopbar+compare-models+compare")
     assert default_out([REPORT_SPECS[0]]) == Path("runs/compare")
     assert default_out([tmp_path / "mine.toml"]) == Path("runs/mine")
     assert build_parser().parse_args([]).out is None  # decided from the specs

@@ -38,9 +38,14 @@ NAMES = {"fixed": "fixed time (Webster, scenario demand: oracle)",
          "fixed-detector": "fixed time (Webster, detector flows of the last period)",
          "fixed-probe": "fixed time (Webster, probe flows of the last period)",
          "actuated": "SUMO actuated (loop detectors on every lane)", "max-pressure": "max pressure",
-         "longest-queue": "greedy (longest queue)", "ppo": "PPO", "dqn": "DQN"}
+         "longest-queue": "greedy (longest queue)", "stop-bar-greedy": "stop-bar greedy (queue and arrivals)",
+         "max-pressure-queue": "max pressure on queues (Varaiya)", "efficient-pressure": "efficient pressure (Advanced-MP)",
+         "probe-actuated": "probe-actuated (gap-out on the arrivals)", "ppo": "PPO", "dqn": "DQN"}
+# the controllers of agents/stopbar.py: their own tempo, on the stop-bar state (estimated by the trajectory model)
+STOPBAR = ("stop-bar-greedy", "max-pressure-queue", "efficient-pressure", "probe-actuated")
+STOPBAR_MODEL = "trajectory"
 ORDER = ("fixed-oracle", "fixed", "fixed-detector", "fixed-probe", "actuated", "max-pressure", "longest-queue",
-         "ppo", "dqn")
+         *STOPBAR, "ppo", "dqn")
 
 
 @dataclass(frozen=True)
@@ -147,15 +152,17 @@ def _cell(g: Any, key: str, digits: int = 1) -> str:
 def losses(table: Table) -> dict[str, list[tuple[float, float, float, float]]]:
     """Delay lost against the LMP, per recipe: ``(lmp, loss, low, high)`` as fractions of the same controller's
     delay on true counts (low/high: the estimated-count cell's 95% interval over the true-count mean)."""
-    recipes = {"PPO trained on the estimates": ("ppo", "estimated"),
-               "PPO trained on true counts, deployed on the estimates": ("ppo", "true-on-estimated"),
-               "DQN trained on the estimates": ("dqn", "estimated"),
-               "DQN trained on true counts, deployed on the estimates": ("dqn", "true-on-estimated"),
-               "max pressure": ("max-pressure", "estimated"), "greedy (longest queue)": ("longest-queue", "estimated")}
+    recipes = {"PPO trained on the estimates": ("ppo", "estimated", "paper"),
+               "PPO trained on true counts, deployed on the estimates": ("ppo", "true-on-estimated", "paper"),
+               "DQN trained on the estimates": ("dqn", "estimated", "paper"),
+               "DQN trained on true counts, deployed on the estimates": ("dqn", "true-on-estimated", "paper"),
+               "max pressure": ("max-pressure", "estimated", "paper"),
+               "greedy (longest queue)": ("longest-queue", "estimated", "paper"),
+               **{f"{NAMES[c]}, {STOPBAR_MODEL} model": (c, "estimated", STOPBAR_MODEL) for c in STOPBAR}}
     out = {}
-    for name, (controller, observation) in recipes.items():
+    for name, (controller, observation, model) in recipes.items():
         true = table.get(controller, "true")
-        rows = table.series(controller, observation)
+        rows = table.series(controller, observation, model)
         if true is None or not rows:
             continue
         base = delay(true)
@@ -190,15 +197,18 @@ def plot(out: Path, table: Table, trace: dict[str, Any] | None) -> list[Path]:
     figs = out / "figures"
     paths = []
     lmps = table.lmps
-    colours = {"ppo": "tab:red", "dqn": "tab:brown", "max-pressure": "tab:blue", "longest-queue": "tab:olive"}
+    colours = {"ppo": "tab:red", "dqn": "tab:brown", "max-pressure": "tab:blue", "longest-queue": "tab:olive",
+               "stop-bar-greedy": "tab:purple", "max-pressure-queue": "tab:cyan", "efficient-pressure": "tab:pink",
+               "probe-actuated": "tab:orange"}
     fig, ax = plt.subplots(figsize=(8, 5))
-    for controller, observation, style, name in (
-            ("max-pressure", "estimated", "-", "max pressure, estimated"),
-            ("longest-queue", "estimated", "-", "greedy, estimated"),
-            ("ppo", "estimated", "-", "PPO trained on estimates"),
-            ("ppo", "true-on-estimated", "--", "PPO trained on true counts, run on estimates"),
-            ("dqn", "estimated", "-", "DQN trained on estimates")):
-        rows = table.series(controller, observation)
+    for controller, observation, model, style, name in (
+            ("max-pressure", "estimated", "paper", "-", "max pressure, estimated"),
+            ("longest-queue", "estimated", "paper", "-", "greedy, estimated"),
+            ("ppo", "estimated", "paper", "-", "PPO trained on estimates"),
+            ("ppo", "true-on-estimated", "paper", "--", "PPO trained on true counts, run on estimates"),
+            ("dqn", "estimated", "paper", "-", "DQN trained on estimates"),
+            *((c, "estimated", STOPBAR_MODEL, "-.", f"{NAMES[c]}, estimated ({STOPBAR_MODEL})") for c in STOPBAR)):
+        rows = table.series(controller, observation, model)
         if not rows:
             continue
         x = [lmp for lmp, _ in rows]
@@ -393,6 +403,13 @@ def write_report(path: Path, table: Table, trace: dict[str, Any] | None, timings
              "trip: SUMO's time loss plus its departure delay; a vehicle still in the network or not yet inserted "
              "at the end: its delay so far). `true-on-estimated`: the policy trained on true counts, run on the "
              "estimated counts. Estimated counts come from the estimator model in the `estimator` column.", ""]
+    if any(g.controller in STOPBAR for g in table.groups):
+        lines[-1:-1] = [
+            "The stop-bar controllers (`agents/stopbar.py`: " + ", ".join(f"`{c}`" for c in STOPBAR) + ") read the "
+            "queue and the vehicles arriving near the stop bar besides the counts, each at its own tempo (greedy and "
+            "probe-actuated every second, the two pressure controllers every 10 s slot); on the estimates these come "
+            "from the probes alone, by the estimator model in the `estimator` column (the queue and arrivals of the "
+            "`paper` model are the probes' divided by the LMP)."]
     if table.missing:
         lines += [f"**Not every cell of the specs has run**: this report leaves out {len(table.missing)} cells "
                   f"({', '.join(table.missing)}); a group's seeds are the ones that ran.", ""]
