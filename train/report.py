@@ -44,6 +44,7 @@ NAMES = {"fixed": "fixed time (Webster, scenario demand: oracle)",
 # the controllers of agents/stopbar.py: their own tempo, on the stop-bar state (estimated by the trajectory model)
 STOPBAR = ("stop-bar-greedy", "max-pressure-queue", "efficient-pressure", "probe-actuated")
 STOPBAR_MODEL = "trajectory"
+DELAY_AXIS_TOP = 2.5  # the delay figure's axis ends at this many times actuated's delay
 ORDER = ("fixed-oracle", "fixed", "fixed-detector", "fixed-probe", "actuated", "max-pressure", "longest-queue",
          *STOPBAR, "ppo", "dqn")
 
@@ -200,18 +201,21 @@ def plot(out: Path, table: Table, trace: dict[str, Any] | None) -> list[Path]:
     colours = {"ppo": "tab:red", "dqn": "tab:brown", "max-pressure": "tab:blue", "longest-queue": "tab:olive",
                "stop-bar-greedy": "tab:purple", "max-pressure-queue": "tab:cyan", "efficient-pressure": "tab:pink",
                "probe-actuated": "tab:orange"}
-    fig, ax = plt.subplots(figsize=(8, 5))
-    for controller, observation, model, style, name in (
-            ("max-pressure", "estimated", "paper", "-", "max pressure, estimated"),
-            ("longest-queue", "estimated", "paper", "-", "greedy, estimated"),
-            ("ppo", "estimated", "paper", "-", "PPO trained on estimates"),
-            ("ppo", "true-on-estimated", "paper", "--", "PPO trained on true counts, run on estimates"),
-            ("dqn", "estimated", "paper", "-", "DQN trained on estimates"),
-            *((c, "estimated", STOPBAR_MODEL, "-.", f"{NAMES[c]}, estimated ({STOPBAR_MODEL})") for c in STOPBAR)):
+    fig, ax = plt.subplots(figsize=(11, 5.5))
+    actuated = table.get("actuated")
+    top = DELAY_AXIS_TOP * delay(actuated) if actuated is not None else math.inf
+    series = [(c, o, m, st, n) for c, o, m, st, n in (
+        ("max-pressure", "estimated", "paper", "-", "max pressure, estimated"),
+        ("longest-queue", "estimated", "paper", "-", "greedy, estimated"),
+        ("ppo", "estimated", "paper", "-", "PPO trained on estimates"),
+        ("ppo", "true-on-estimated", "paper", "--", "PPO trained on true counts, run on estimates"),
+        ("dqn", "estimated", "paper", "-", "DQN trained on estimates"),
+        *((c, "estimated", STOPBAR_MODEL, "-.", f"{NAMES[c]}, estimated ({STOPBAR_MODEL})") for c in STOPBAR))
+        if table.series(c, o, m)]
+    for i, (controller, observation, model, style, name) in enumerate(series):
         rows = table.series(controller, observation, model)
-        if not rows:
-            continue
-        x = [lmp for lmp, _ in rows]
+        shift = 0.006 * (i - (len(series) - 1) / 2)  # side by side, so that the error bars do not hide one another
+        x = [lmp + shift for lmp, _ in rows]
         y = [delay(g) for _, g in rows]
         lo = [0.0 if math.isnan(g.figures["mean_delay_s"].ci_low) else delay(g) - g.figures["mean_delay_s"].ci_low
               for _, g in rows]
@@ -219,20 +223,27 @@ def plot(out: Path, table: Table, trace: dict[str, Any] | None) -> list[Path]:
               for _, g in rows]
         ax.errorbar(x, y, yerr=[lo, hi], marker="o", capsize=3, linestyle=style, color=colours[controller],
                     label=name)
+        for xi, yi in zip(x, y):
+            if yi > top:  # off the axis: its value at the top
+                ax.annotate(f"{yi:.0f} s", (xi, top), xytext=(0, -12), textcoords="offset points", ha="center",
+                            fontsize=7, color=colours[controller])
     for controller, colour in colours.items():
         t = table.get(controller, "true")
         if t is not None:
             ax.axhline(delay(t), color=colour, linestyle=":", linewidth=1.2, label=f"{NAMES[controller]}, true counts")
-    for controller, colour in (("actuated", "tab:green"), ("fixed-oracle", "tab:gray"), ("fixed-detector", "black")):
+    for controller, colour, width in (("actuated", "tab:green", 2.5), ("fixed-oracle", "tab:gray", 1.2),
+                                      ("fixed-detector", "black", 1.2)):
         t = table.get(controller)
         if t is not None:
-            ax.axhline(delay(t), color=colour, linestyle="-.", linewidth=1.2, label=NAMES[controller])
+            ax.axhline(delay(t), color=colour, linestyle="-.", linewidth=width, label=NAMES[controller])
+    if math.isfinite(top):
+        ax.set_ylim(0.0, top)
     ax.set_xlabel("LMP (share of probe vehicles)")
     ax.set_ylabel("mean delay per vehicle (s)")
     ax.set_title("Delay against LMP (learned: mean over training seeds, 95% CI over seeds)", fontsize=10)
     if lmps:
         ax.set_xticks(lmps)
-    ax.legend(fontsize=7, loc="best")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.grid(alpha=0.3)
     paths.append(_save(fig, figs / "comparison_delay_vs_lmp.png"))
 
@@ -418,7 +429,9 @@ def write_report(path: Path, table: Table, trace: dict[str, Any] | None, timings
     lines += ["", "## Figures", "",
               "![delay against LMP](figures/comparison_delay_vs_lmp.png)", "",
               "Mean delay per vehicle against the LMP for the estimated-count controllers; dotted: the same "
-              "controller on true counts; dash-dotted: SUMO's actuated program and fixed time.", "",
+              "controller on true counts; dash-dotted: SUMO's actuated program (the thick line) and fixed time. The "
+              f"axis ends at {DELAY_AXIS_TOP:g} times actuated's delay: a mean above it is marked at the top with "
+              "its value.", "",
               "![delay lost against LMP](figures/comparison_loss_vs_lmp.png)", "",
               "Delay lost on the estimates, per recipe, as a share of the same controller's delay on true counts "
               "(error bars: the estimated-count cell's 95% interval), beside the band Ducrocq and Farhi (2023) "
