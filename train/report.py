@@ -45,6 +45,7 @@ NAMES = {"fixed": "fixed time (Webster, scenario demand: oracle)",
 STOPBAR = ("stop-bar-greedy", "max-pressure-queue", "efficient-pressure", "probe-actuated")
 STOPBAR_MODEL = "trajectory"
 DELAY_AXIS_TOP = 2.5  # the delay figure's axis ends at this many times actuated's delay
+LOSS_AXIS = (-25.0, 150.0)  # the loss figure's axis (%)
 ORDER = ("fixed-oracle", "fixed", "fixed-detector", "fixed-probe", "actuated", "max-pressure", "longest-queue",
          *STOPBAR, "ppo", "dqn")
 
@@ -247,22 +248,30 @@ def plot(out: Path, table: Table, trace: dict[str, Any] | None) -> list[Path]:
     ax.grid(alpha=0.3)
     paths.append(_save(fig, figs / "comparison_delay_vs_lmp.png"))
 
-    fig, ax = plt.subplots(figsize=(8, 5))
+    fig, ax = plt.subplots(figsize=(11, 5.5))
     for (x0, x1), (y0, y1) in PUBLISHED_BAND:
         ax.fill_between([x0, x1], [100 * y0] * 2, [100 * y1] * 2, color="tab:gray", alpha=0.25, linewidth=0)
     ax.fill_between([], [], [], color="tab:gray", alpha=0.25, label="published band (Ducrocq and Farhi 2023, DQN)")
-    for name, rows in losses(table).items():
-        x = [r[0] for r in rows]
+    recipes = losses(table)
+    low, high = LOSS_AXIS
+    for i, (name, rows) in enumerate(recipes.items()):
+        shift = 0.006 * (i - (len(recipes) - 1) / 2)
+        x = [r[0] + shift for r in rows]
         y = [100 * r[1] for r in rows]
         err = [[0.0 if math.isnan(r[2]) else 100 * (r[1] - r[2]) for r in rows],
                [0.0 if math.isnan(r[3]) else 100 * (r[3] - r[1]) for r in rows]]
-        ax.errorbar(x, y, yerr=err, marker="o", capsize=3, label=name)
+        line = ax.errorbar(x, y, yerr=err, marker="o", capsize=3, label=name)
+        for xi, yi in zip(x, y):
+            if yi > high:  # off the axis: its value at the top
+                ax.annotate(f"{yi:+.0f} %", (xi, high), xytext=(0, -12), textcoords="offset points", ha="center",
+                            fontsize=7, color=line.lines[0].get_color())
+    ax.set_ylim(low, high)
     ax.axhline(0.0, color="black", linewidth=0.8)
     ax.set_xlabel("LMP (share of probe vehicles)")
     ax.set_ylabel("delay lost against the same controller on true counts (%)")
     ax.set_title("Delay lost on the estimates, per recipe", fontsize=10)
     ax.set_xlim(0.0, 1.0)
-    ax.legend(fontsize=7, loc="best")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax.grid(alpha=0.3)
     paths.append(_save(fig, figs / "comparison_loss_vs_lmp.png"))
 
@@ -436,7 +445,8 @@ def write_report(path: Path, table: Table, trace: dict[str, Any] | None, timings
               "Delay lost on the estimates, per recipe, as a share of the same controller's delay on true counts "
               "(error bars: the estimated-count cell's 95% interval), beside the band Ducrocq and Farhi (2023) "
               "report for a DQN on connected-vehicle detections only (20-40 % at 10-40 % penetration, 50-80 % "
-              "below 10 %).", ""]
+              f"below 10 %). The axis ends at {LOSS_AXIS[1]:+g} %: a loss above it is marked at the top with its "
+              "value.", ""]
     if trace is not None:
         lines += ["![estimated vs true counts](figures/comparison_counts.png)", "",
                   f"Estimated and true counts on one approach over one episode (seed {trace['seed']}, SUMO actuated "
