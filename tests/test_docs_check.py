@@ -52,7 +52,7 @@ def replace_once(path: Path, old: str, new: str) -> None:
 
 def test_a_changed_number_in_a_doc_fails_the_check(tmp_path):
     root = copy_checkout(tmp_path)
-    replace_once(root / "docs/comparison.md", "best controller of the table, 36.7 s", "best controller of the table, 36.8 s")
+    replace_once(root / "docs/comparison.md", "second) gives 36.7 s", "second) gives 36.8 s")
     found = check(root)
     assert len(found) == 1 and "docs/comparison.md" in found[0] and "not in the doc" in found[0]
 
