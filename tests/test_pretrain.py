@@ -59,6 +59,17 @@ def test_the_teacher_must_decide_at_the_policys_tempo_on_what_it_observes():
         make_teacher("stop-bar-greedy", PPOConfig(**{**BC, "observe": ("counts",)}))
 
 
+def test_a_teacher_takes_its_arguments_as_json_after_its_name():
+    cfg = PPOConfig(**{**BC, "pretrain": 'stop-bar-greedy:{"ratio": 4}'})
+    teacher = make_teacher(cfg.pretrain, cfg)
+    assert teacher.ratio == 4.0 and make_teacher("stop-bar-greedy", cfg).ratio == 2.0
+    assert PPOConfig.from_json(json.loads(json.dumps(cfg.to_json()))) == cfg
+    with pytest.raises(InputError, match=r"^pretrain: controller .*stop-bar-greedy takes no argument 'rate'"):
+        PPOConfig(**{**BC, "pretrain": 'stop-bar-greedy:{"rate": 4}'})
+    with pytest.raises(InputError, match="pretrain: must be a rule-based controller"):
+        PPOConfig(**{**BC, "pretrain": 'oracle:{"ratio": 4}'})
+
+
 def test_the_teachers_traffic_is_training_traffic_of_its_own():
     seeds = teacher_seeds(3, 4)
     assert seeds == teacher_seeds(3, 4) and len(set(seeds)) == 4

@@ -138,7 +138,7 @@ class PPOConfig:
         estimators' rho follow; :class:`train.vec.RandomLMP`), one policy for every LMP; ``None``: the environment's
         LMP. Estimated or probe observations only.
     :param lstm_hidden_size: RecurrentPPO: the LSTM's width (the actor and the critic each have one).
-    :param pretrain: a rule-based controller (``"stop-bar-greedy"``) whose decisions a new PPO or MaskablePPO
+    :param pretrain: a rule-based controller (``"stop-bar-greedy"``, or with arguments ``'stop-bar-greedy:{"ratio": 4}'``) whose decisions a new PPO or MaskablePPO
         policy is first cloned from (:mod:`train.pretrain`: its action distribution by cross-entropy, its value
         network on the teacher's returns), then fine-tuned for ``timesteps`` (0: the cloned policy alone);
         ``None``: a random start. The policy's actions must be ``"phase"``, the teacher's tempo and observation the
@@ -237,9 +237,9 @@ class PPOConfig:
             return
         from agents import CONTROLLER_CLASSES
 
-        if self.pretrain not in CONTROLLER_CLASSES:
-            raise InputError(f"pretrain: must be a rule-based controller ({', '.join(CONTROLLER_CLASSES)}), "
-                             f"got {self.pretrain!r}")
+        if self.pretrain.partition(":")[0] not in CONTROLLER_CLASSES:
+            raise InputError(f"pretrain: must be a rule-based controller ({', '.join(CONTROLLER_CLASSES)}, each "
+                             f"with its arguments as NAME:{{json}} if need be), got {self.pretrain!r}")
         if self.algorithm not in ("ppo", "maskable-ppo") or self.network:
             what = "a policy shared over a network's signals" if self.network else f"algorithm {self.algorithm}"
             raise InputError(f"pretrain: PPO or MaskablePPO on one intersection, not {what}")

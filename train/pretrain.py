@@ -68,15 +68,18 @@ def make_teacher(name: str, cfg: Any) -> Any:
     """The teacher controller ``name`` for the run ``cfg``, checked against the policy's training environment: the
     teacher must decide at the policy's tempo on what the policy observes.
 
-    :param name: a rule-based controller (:data:`agents.CONTROLLER_CLASSES`).
+    :param name: a rule-based controller (:data:`agents.CONTROLLER_CLASSES`), ``NAME:{json}`` with its arguments.
     :param cfg: the run's :class:`train.config.PPOConfig`.
-    :raises InputError: an unknown name, or a teacher that needs another environment than the policy's.
+    :raises InputError: an unknown name or argument, or a teacher that needs another environment than the policy's.
     """
     from agents import CONTROLLER_CLASSES, make_controller
 
-    if name not in CONTROLLER_CLASSES:
+    if name.partition(":")[0] not in CONTROLLER_CLASSES:
         raise InputError(f"pretrain: must be a rule-based controller ({', '.join(CONTROLLER_CLASSES)}), got {name!r}")
-    teacher = make_controller(name, scenario=cfg.env.scenario)
+    try:
+        teacher = make_controller(name, scenario=cfg.env.scenario)
+    except InputError as exc:
+        raise InputError(f"pretrain: {exc}") from None
     env = cfg.train_env
     wants = teacher.env_overrides(env) if hasattr(teacher, "env_overrides") else {}
     for key, value in wants.items():
