@@ -117,7 +117,8 @@ def test_the_best_probe_only_controller_at_lmp_0_3_may_be_any_recipe_on_the_esti
             group("max-pressure", 20.0, "true")]  # not the probes
     g = only(goals(table(ACTUATED, *rows)), "LMP 0.3, probe data only")
     assert g.met is True
-    assert g.measured == "+2.5%: ppo (true-on-estimated, paper) 41.0 s [40.0, 42.0], 2 seeds; actuated 40.0 s [38.0, 42.0]"
+    assert g.measured == ("+2.5%: ppo (true-on-estimated, paper) 41.0 s [40.0, 42.0], 2 seeds; "
+                          "actuated 40.0 s [38.0, 42.0]")
     worse = [group("stop-bar-greedy", 42.5, "estimated", 0.3, "trajectory")]
     assert only(goals(table(ACTUATED, *worse)), "LMP 0.3, probe data only").met is False
 

@@ -12,11 +12,11 @@ python -m train.compare [--spec FILE ...] [--quick] [--out DIR] [--sweeps runs/s
 
 1. Runs each spec (default ``train/specs/demo.toml``, what ``make demo`` runs; ``--quick``:
    ``train/specs/quick.toml``; the report of docs/comparison.md is ``--spec train/specs/compare.toml --spec
-   train/specs/compare-models.toml --spec train/specs/compare-stopbar.toml``) through the sweep runner: every cell a Ray task, stored under
-   ``SWEEPS/<spec name>/`` and skipped when it is there. A training cell whose run is in the policy library
-   (``--policies``, default ``results/models``: the comparison's trained policies, committed) is evaluated,
-   not trained again; ``--export-policies`` copies the policies trained here into the library, named
-   ``ppo-true-seed<K>``, ``ppo-estimated-lmp<P>-seed<K>``.
+   train/specs/compare-models.toml --spec train/specs/compare-stopbar.toml``) through the sweep runner: every
+   cell a Ray task, stored under ``SWEEPS/<spec name>/`` and skipped when it is there. A training cell whose run
+   is in the policy library (``--policies``, default ``results/models``: the comparison's trained policies,
+   committed) is evaluated, not trained again; ``--export-policies`` copies the policies trained here into the
+   library, named ``ppo-true-seed<K>``, ``ppo-estimated-lmp<P>-seed<K>``.
 2. Records one episode of estimated (every model) against true counts at three LMPs under the actuated
    program (the same traffic in every episode).
 3. Writes ``OUT/comparison.md`` (the table: learned controllers as the mean over training seeds with its
@@ -57,7 +57,8 @@ SPECS = Path(__file__).resolve().parent / "specs"
 DEFAULT_SPEC = SPECS / "demo.toml"
 QUICK_SPEC = SPECS / "quick.toml"
 TRACE_LMPS = (0.1, 0.3, 0.9)
-REPORT_SPECS = (SPECS / "compare.toml", SPECS / "compare-models.toml", SPECS / "compare-stopbar.toml")  # the full study: its report is committed
+# the full study: its report is committed
+REPORT_SPECS = (SPECS / "compare.toml", SPECS / "compare-models.toml", SPECS / "compare-stopbar.toml")
 REPORT_OUT = Path("results")
 RUNS = Path("runs")
 

@@ -138,9 +138,10 @@ class PPOConfig:
         estimators' rho follow; :class:`train.vec.RandomLMP`), one policy for every LMP; ``None``: the environment's
         LMP. Estimated or probe observations only.
     :param lstm_hidden_size: RecurrentPPO: the LSTM's width (the actor and the critic each have one).
-    :param pretrain: a rule-based controller (``"stop-bar-greedy"``, or with arguments ``'stop-bar-greedy:{"ratio": 4}'``) whose decisions a new PPO or MaskablePPO
-        policy is first cloned from (:mod:`train.pretrain`: its action distribution by cross-entropy, its value
-        network on the teacher's returns), then fine-tuned for ``timesteps`` (0: the cloned policy alone);
+    :param pretrain: a rule-based controller (``"stop-bar-greedy"``, or with arguments
+        ``'stop-bar-greedy:{"ratio": 4}'``) whose decisions a new PPO or MaskablePPO policy is first cloned from
+        (:mod:`train.pretrain`: its action distribution by cross-entropy, its value network on the teacher's
+        returns), then fine-tuned for ``timesteps`` (0: the cloned policy alone);
         ``None``: a random start. The policy's actions must be ``"phase"``, the teacher's tempo and observation the
         training environment's.
     :param pretrain_episodes: the teacher's episodes (on training traffic seeds, :func:`teacher_seeds`).

@@ -39,7 +39,8 @@ NAMES = {"fixed": "fixed time (Webster, scenario demand: oracle)",
          "fixed-probe": "fixed time (Webster, probe flows of the last period)",
          "actuated": "SUMO actuated (loop detectors on every lane)", "max-pressure": "max pressure",
          "longest-queue": "greedy (longest queue)", "stop-bar-greedy": "stop-bar greedy (queue and arrivals)",
-         "max-pressure-queue": "max pressure on queues (Varaiya)", "efficient-pressure": "efficient pressure (Advanced-MP)",
+         "max-pressure-queue": "max pressure on queues (Varaiya)",
+         "efficient-pressure": "efficient pressure (Advanced-MP)",
          "probe-actuated": "probe-actuated (gap-out on the arrivals)", "ppo": "PPO", "dqn": "DQN"}
 # the controllers of agents/stopbar.py: their own tempo, on the stop-bar state (estimated by the trajectory model)
 STOPBAR = ("stop-bar-greedy", "max-pressure-queue", "efficient-pressure", "probe-actuated")
