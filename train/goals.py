@@ -8,11 +8,9 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from train.controllers_study import GOAL_LOSS, GOAL_VS_ACTUATED
 from train.report import Table, delay, losses
 from train.sweeps.spec import LEARNED
-
-VS_ACTUATED = 0.05  # issue 21: the best controller within 5 % of actuated
-LOSS_LIMITS = {0.3: 0.10, 0.1: 0.25}  # issue 21: every recipe's loss against itself on the true state
 
 
 @dataclass(frozen=True)
@@ -113,8 +111,8 @@ def against_actuated(table: Table) -> list[Goal]:
                 gap = delay(best) / delay(actuated) - 1.0
                 out.append(Goal(f"{what} within 5% of SUMO actuated",
                                 f"{100 * gap:+.1f}%: {_label(best)} {_ci(best)}{_n(best)}; actuated {_ci(actuated)}",
-                                _at_most(gap, VS_ACTUATED)))
-    for lmp, limit in LOSS_LIMITS.items():
+                                _at_most(gap, GOAL_VS_ACTUATED)))
+    for lmp, limit in GOAL_LOSS.items():
         losses_at = []
         for g in table.groups:
             true = table.get(g.controller, "true")

@@ -185,6 +185,14 @@ def _save(fig: Any, path: Path) -> Path:
     return path
 
 
+def mark_off_axis(ax: Any, x: list[float], y: list[float], top: float, fmt: str, colour: Any) -> None:
+    """Write, at the top of the axes, the value of each point above ``top`` (where the axis ends)."""
+    for xi, yi in zip(x, y):
+        if yi > top:
+            ax.annotate(fmt.format(yi), (xi, top), xytext=(0, -12), textcoords="offset points", ha="center",
+                        fontsize=7, color=colour)
+
+
 def plot(out: Path, table: Table, trace: dict[str, Any] | None) -> list[Path]:
     """The figures; returns their paths.
 
@@ -225,10 +233,7 @@ def plot(out: Path, table: Table, trace: dict[str, Any] | None) -> list[Path]:
               for _, g in rows]
         ax.errorbar(x, y, yerr=[lo, hi], marker="o", capsize=3, linestyle=style, color=colours[controller],
                     label=name)
-        for xi, yi in zip(x, y):
-            if yi > top:  # off the axis: its value at the top
-                ax.annotate(f"{yi:.0f} s", (xi, top), xytext=(0, -12), textcoords="offset points", ha="center",
-                            fontsize=7, color=colours[controller])
+        mark_off_axis(ax, x, y, top, "{:.0f} s", colours[controller])
     for controller, colour in colours.items():
         t = table.get(controller, "true")
         if t is not None:
@@ -262,10 +267,7 @@ def plot(out: Path, table: Table, trace: dict[str, Any] | None) -> list[Path]:
         err = [[0.0 if math.isnan(r[2]) else 100 * (r[1] - r[2]) for r in rows],
                [0.0 if math.isnan(r[3]) else 100 * (r[3] - r[1]) for r in rows]]
         line = ax.errorbar(x, y, yerr=err, marker="o", capsize=3, label=name)
-        for xi, yi in zip(x, y):
-            if yi > high:  # off the axis: its value at the top
-                ax.annotate(f"{yi:+.0f} %", (xi, high), xytext=(0, -12), textcoords="offset points", ha="center",
-                            fontsize=7, color=line.lines[0].get_color())
+        mark_off_axis(ax, x, y, high, "{:+.0f} %", line.lines[0].get_color())
     ax.set_ylim(low, high)
     ax.axhline(0.0, color="black", linewidth=0.8)
     ax.set_xlabel("LMP (share of probe vehicles)")
