@@ -132,4 +132,4 @@ class JunctionFacts:
         from estimation.config import Stretch
 
         return Stretch(length_m=float(unit.length), lanes=len(unit.lanes), jam_spacing_m=float(self.config.jam_spacing_m),
-                       speed_limit_mps=float(unit.speed_limit))
+                       speed_limit_mps=float(unit.speed_limit), storage_veh=float(unit.jam_capacity))

@@ -106,21 +106,28 @@ class Stretch:
     :param lanes: lanes side by side at the stop bar.
     :param jam_spacing_m: space per vehicle in a standing queue (m), vehicle length plus gap.
     :param speed_limit_mps: the speed limit (m/s).
+    :param storage_veh: the vehicles the stretch holds at jam density, where it is more than its stop-bar lanes
+        over its length hold (an approach that widens upstream); ``None``: ``lanes * length_m / jam_spacing_m``.
     """
 
     length_m: float
     lanes: int = 1
     jam_spacing_m: float = 7.5
     speed_limit_mps: float = 13.89
+    storage_veh: float | None = None
 
     def __post_init__(self) -> None:
         number("length_m", self.length_m, 0.0, low_open=True)
         number("lanes", self.lanes, 1, integer=True)
         number("jam_spacing_m", self.jam_spacing_m, 0.0, low_open=True)
         number("speed_limit_mps", self.speed_limit_mps, 0.0, low_open=True)
+        if self.storage_veh is not None:
+            number("storage_veh", self.storage_veh, 0.0, low_open=True)
 
     @property
     def jam_capacity(self) -> float:
-        """Vehicles the stretch holds at jam density."""
+        """Vehicles the stretch holds at jam density (``storage_veh`` if given)."""
+        if self.storage_veh is not None:
+            return float(self.storage_veh)
         return self.lanes * self.length_m / self.jam_spacing_m
 

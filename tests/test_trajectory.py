@@ -114,6 +114,24 @@ def test_a_standing_queue_is_counted_from_the_probes_in_it():
     assert 0.5 < behind / (est.mu(0, 159.0) * (159.0 - 57.0)) < 2.0
 
 
+@pytest.mark.parametrize("storage, held", [(None, 16.0), (40.0, 40.0)])
+def test_a_lane_holds_the_stretchs_storage(storage, held):
+    """A 60 m two-lane stretch stores 2 x 60 / 7.5 = 16 cars unless it says it holds more (an approach that widens
+    upstream, as the environment's layout knows): the expected arrivals are counted up to what it holds."""
+    stretch = Stretch(60.0, 2, JAM, 13.89, storage_veh=storage)
+    assert stretch.jam_capacity == held
+    est = make_estimator(FilterConfig(rho=0.5, model="trajectory"), 0.0, stretch)
+    for curves in est.lanes:
+        assert curves.capacity == held / 2
+        curves.arrive(30.0)  # more than either storage
+        assert curves.count() == held / 2
+
+
+def test_a_stretch_refuses_a_storage_that_is_not_positive():
+    with pytest.raises(InputError, match="storage_veh"):
+        Stretch(60.0, storage_veh=0.0)
+
+
 def test_steady_arrivals_give_rate_times_travel_time():
     """Always green, a car every 5 s, every 5th a probe: the count is lambda T_f = 0.2 x 28.8 s."""
     est = estimator(0.2)

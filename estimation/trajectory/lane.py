@@ -38,7 +38,8 @@ from dataclasses import dataclass
 STOPPED_MPS = 0.3  # a probe slower than this stands in the queue (m/s)
 FOLLOW_TAU_S = 1.0  # car-following reaction time in the moving-spacing bound (s): SUMO's default tau
 GAP_SIGMAS = 3.0  # a measured gap further than this many Poisson sigmas from the curve's is two queues, not one
-START_WAVE_MPS = 5.0  # how fast a green's start-up wave runs upstream through a standing queue (m/s)
+START_WAVE_MPS = 5.0
+QUEUE_EVIDENCE = 0.01  # a standing probe with fewer probes ahead than this chance allows does not stand in a queue  # how fast a green's start-up wave runs upstream through a standing queue (m/s)
 
 
 @dataclass
@@ -70,15 +71,19 @@ class LaneCurves:
     :param length_m: the lane's length from the upstream observer to the stop bar (m).
     :param start_time: t_0 (s); the lane starts empty.
     :param rho: the LMP assumed (bounds the residual queue no probe is seen in, see :meth:`red`).
+    :param capacity: the vehicles the lane holds at jam density (default ``length_m / jam_spacing_m``; more where
+        the road widens upstream of the stop bar).
     """
 
-    def __init__(self, jam_spacing_m: float, length_m: float, start_time: float, rho: float = 1.0) -> None:
+    def __init__(self, jam_spacing_m: float, length_m: float, start_time: float, rho: float = 1.0,
+                 capacity: float | None = None) -> None:
         self.s_j = float(jam_spacing_m)
         # the longest queue that hides a probe at least as often as not: (1 - rho)^k = 1/2
         self.unseen_queue = math.log(0.5) / math.log(1.0 - rho) if rho < 1.0 else 0.0
         self.keep = 1.0 - rho
         self.length = float(length_m)
-        self.capacity = self.length / self.s_j  # vehicles the lane holds at jam density
+        # vehicles the lane holds at jam density: its share of the stretch's storage, or its length over s_j
+        self.capacity = self.length / self.s_j if capacity is None else float(capacity)
         self.a = 0.0  # a(t): index of the last vehicle that entered
         self.d = 0.0  # d(t): index of the last vehicle that crossed the stop bar
         self.probes: list[ProbeTrack] = []  # the probes on the lane, downstream first (ascending n)

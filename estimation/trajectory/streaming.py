@@ -150,7 +150,8 @@ class TrajectoryEstimator:
         self.stretch = stretch
         self.rho = float(config.rho)
         self.start_time = float(start_time)
-        self.lanes = [LaneCurves(stretch.jam_spacing_m, stretch.length_m, self.start_time, self.rho)
+        self.lanes = [LaneCurves(stretch.jam_spacing_m, stretch.length_m, self.start_time, self.rho,
+                                 stretch.jam_capacity / stretch.lanes)
                       for _ in range(stretch.lanes)]
         self.rates = [RateEstimate(self.rho, memory_s, prior_rate, counts=memory_counts) for _ in range(stretch.lanes)]
         self._true_rate = self._rate_function(arrival_rate, stretch.lanes)
