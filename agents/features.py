@@ -1,7 +1,8 @@
 """What a learned policy sees and does beyond the environment's own spaces.
 
 Observation features (``features=``): ``"green-memory"``, how long ago each green was last shown;
-``"green-memory+flows"``, that and the step's stop-bar departures and arrivals per unit.
+``"green-memory+flows"``, that and the step's stop-bar departures and arrivals per unit; ``"green-memory+sd"``,
+that and each unit's estimate's standard deviation.
 
 The environment's observation holds the current green and its time in phase, but no
 memory of the other greens: a reactive policy cannot tell a left turn that has waited
@@ -21,6 +22,12 @@ and whether vehicles are still coming. They are traffic information, so they fol
 mode as the counts do (``info["departures"]``, ``info["arrivals"]``: the truth on true counts,
 probes / rho on the estimates). :class:`PolicyFeatures` builds the features a name stands for from
 an environment; the wrapper and the SB3 controller both use it.
+
+:class:`Uncertainty` adds, per observed unit, the standard deviation of its estimated count (the square root of
+``info["estimated_lane_count_var"]``, or of ``info["estimated_count_var"]`` per approach) over the unit's jam
+capacity (the counts' own scale), clipped to [0, 1]: how far a policy can trust each count. On true counts it is
+0; an estimator without a variance gives 0. One policy trained over random LMPs sees the counts alone otherwise, and
+cannot tell the good estimates of a high LMP from the poor ones of a low LMP.
 
 Action masks (MaskablePPO): :class:`ActionMask`, only the current green while it is younger than its minimum or the
 signal is in a transition; :class:`ActionMaskWrapper` exposes it in training as ``action_masks()``.
@@ -42,7 +49,7 @@ import numpy as np
 
 from estimation.checks import InputError, choice, number
 
-FEATURES = ("none", "green-memory", "green-memory+flows")
+FEATURES = ("none", "green-memory", "green-memory+flows", "green-memory+sd")
 ACTIONS = ("phase", "cycle")
 DEFAULT_HORIZON_S = 120.0
 SATURATION_VEH_S_PER_LANE = 0.5
@@ -105,6 +112,33 @@ class Flows:
         return np.clip(rates, 0.0, FLOW_HIGH).astype(np.float32)
 
 
+class Uncertainty:
+    """Each observed unit's estimate's standard deviation over its jam capacity.
+
+    :param capacities: the jam capacity of each observed unit (veh).
+    :param truth: whether the observation is the true counts (the feature is then 0).
+    """
+
+    def __init__(self, capacities: Sequence[float], truth: bool) -> None:
+        if not len(capacities) or min(capacities) <= 0:
+            raise InputError(f"capacities: every unit needs a jam capacity > 0, got {list(capacities)}")
+        self.capacity = np.asarray(capacities, dtype=np.float64)
+        self.truth = bool(truth)
+        self.n = len(self.capacity)
+
+    def update(self, info: dict[str, Any]) -> np.ndarray:
+        """The features at this decision.
+
+        :param info: the decision's info (``estimated_lane_count_var`` per lane group, else ``estimated_count_var``).
+        """
+        if self.truth:
+            return np.zeros(self.n, dtype=np.float32)
+        var = info.get("estimated_lane_count_var")
+        var = info["estimated_count_var"] if var is None else var
+        var = np.nan_to_num(np.asarray(var, dtype=np.float64), nan=0.0)
+        return np.clip(np.sqrt(np.maximum(var, 0.0)) / self.capacity, 0.0, 1.0).astype(np.float32)
+
+
 class PolicyFeatures:
     """The features ``name`` stands for, for one environment.
 
@@ -118,12 +152,15 @@ class PolicyFeatures:
         self.name = name
         n = int(env.action_space.n)
         self.memory = GreenMemory(n) if name != "none" else None
-        self.flows = None
+        self.flows = self.sd = None
+        base = env.unwrapped
         if name == "green-memory+flows":
-            base = env.unwrapped
             self.flows = Flows([len(u.lanes) for u in base.units], float(base.config.delta_time))
-        self.size = (n if self.memory else 0) + (self.flows.n if self.flows else 0)
-        self.high = np.concatenate([np.ones(n if self.memory else 0), np.full(self.flows.n if self.flows else 0, FLOW_HIGH)])
+        if name == "green-memory+sd":
+            self.sd = Uncertainty([float(u.jam_capacity) for u in base.units], base.config.observation == "true")
+        self.size = (n if self.memory else 0) + (self.flows.n if self.flows else 0) + (self.sd.n if self.sd else 0)
+        self.high = np.concatenate([np.ones(n if self.memory else 0), np.full(self.flows.n if self.flows else 0, FLOW_HIGH),
+                                    np.ones(self.sd.n if self.sd else 0)])
 
     def reset(self, info: dict[str, Any]) -> np.ndarray:
         """Start an episode.
@@ -142,6 +179,8 @@ class PolicyFeatures:
         parts = [self.memory.update(info)] if self.memory is not None else []
         if self.flows is not None:
             parts.append(self.flows.update(info))
+        if self.sd is not None:
+            parts.append(self.sd.update(info))
         return np.concatenate(parts).astype(np.float32) if parts else np.zeros(0, dtype=np.float32)
 
 

@@ -346,7 +346,33 @@ def test_flows_are_the_steps_departures_and_arrivals_per_lane_at_saturation(make
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("features", ["green-memory", "green-memory+flows"])
+def test_sd_is_each_units_estimate_sd_over_its_jam_capacity_and_zero_on_true_counts(make_env):
+    from agents.features import Uncertainty, wrap
+
+    env = wrap(make_env(episode_seconds=SHORT, observation="estimated", lmp=0.3), "green-memory+sd", "phase")
+    units = env.unwrapped.units
+    n = len(units)
+    capacity = np.array([u.jam_capacity for u in units])
+    obs, info = env.reset(seed=0)
+    assert obs.shape == env.observation_space.shape == (n + 4 + 1 + 4 + n,)
+    seen = []
+    for a in [0] * 8 + [2] * 8:
+        obs, *_, info = env.step(a)
+        assert env.observation_space.contains(obs)
+        expected = np.clip(np.sqrt(info["estimated_lane_count_var"]) / capacity, 0.0, 1.0)
+        assert np.allclose(obs[-n:], expected, atol=1e-6)
+        seen.append(obs[-n:].copy())
+    assert np.max(seen) > 0  # the estimates are uncertain at LMP 0.3
+    truth = wrap(make_env(episode_seconds=SHORT, observation="true"), "green-memory+sd", "phase")
+    obs, _ = truth.reset(seed=0)
+    obs, *_ = truth.step(0)
+    assert not obs[-n:].any()
+    with pytest.raises(InputError, match="capacities"):
+        Uncertainty([10.0, 0.0], truth=False)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("features", ["green-memory", "green-memory+flows", "green-memory+sd"])
 def test_sb3_controller_acts_as_the_policy_did_in_its_training_wrappers(make_env, tmp_path, features):
     """Features and keep/advance actions computed by the controller equal the training wrappers'."""
     import json
