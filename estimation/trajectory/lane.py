@@ -38,8 +38,7 @@ from dataclasses import dataclass
 STOPPED_MPS = 0.3  # a probe slower than this stands in the queue (m/s)
 FOLLOW_TAU_S = 1.0  # car-following reaction time in the moving-spacing bound (s): SUMO's default tau
 GAP_SIGMAS = 3.0  # a measured gap further than this many Poisson sigmas from the curve's is two queues, not one
-START_WAVE_MPS = 5.0
-QUEUE_EVIDENCE = 0.01  # a standing probe with fewer probes ahead than this chance allows does not stand in a queue  # how fast a green's start-up wave runs upstream through a standing queue (m/s)
+START_WAVE_MPS = 5.0  # how fast a green's start-up wave runs upstream through a standing queue (m/s)
 
 
 @dataclass
